@@ -1,0 +1,1 @@
+"""Shared by every teleview component: messages, config, geometry, camera models, the CLI."""

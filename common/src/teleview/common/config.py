@@ -1,0 +1,50 @@
+"""Typed configuration loaded from YAML, validated on load; errors name the file and the key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TypeVar
+
+import msgspec
+import yaml
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message names the file and the offending key."""
+
+
+def _key_of(error: msgspec.ValidationError) -> tuple[str, str]:
+    """Split msgspec's ``"<problem> - at `$.a.b`"`` into ("a.b", "<problem>")."""
+    text = str(error)
+    problem, sep, where = text.rpartition(" - at `")
+    if not sep:
+        return "(top level)", text
+    key = where.rstrip("`").removeprefix("$").removeprefix(".") or "(top level)"
+    return key, problem
+
+
+def convert(data: object, kind: type[T], *, source: str = "<config>") -> T:
+    """Build ``kind`` from plain data (dicts, lists, numbers), raising :class:`ConfigError` on bad input."""
+    try:
+        return msgspec.convert({} if data is None else data, kind)
+    except msgspec.ValidationError as exc:
+        key, problem = _key_of(exc)
+        raise ConfigError(f"{source}: {key}: {problem}") from exc
+
+
+def load_yaml(path: str | Path, kind: type[T]) -> T:
+    """Read ``path`` as YAML and build ``kind`` from it (an empty file gives the defaults)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{p}: not valid YAML: {exc}") from exc
+    if data is not None and not isinstance(data, dict):
+        raise ConfigError(f"{p}: (top level): expected a mapping, got {type(data).__name__}")
+    return convert(data, kind, source=str(p))

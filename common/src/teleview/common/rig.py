@@ -1,0 +1,108 @@
+"""The camera rig: the PTZ camera on the gimbal and the omni camera fixed on the body, with extrinsics.
+
+The PTZ camera's centre is the body origin (the gimbal's rotation centre); the omni camera sits at
+``t_bo_m`` in the body (FRD, metres) with its front lens turned by ``ypr_deg`` from the body's forward axis.
+The example rig follows the seed: the PTZ is at ``o_t_p = [12.7, 152, 267]`` mm in the omni's optical frame,
+so with the lens facing forward ``t_bo = -R_bo @ o_t_p = [-0.267, -0.0127, -0.152]`` m.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Literal
+
+import msgspec
+import numpy as np
+
+from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, insta360_air_lens
+from teleview.common.config import load_yaml
+from teleview.common.geometry import R_BODY_OPTICAL, quat_from_euler, quat_to_matrix
+
+Positive = Annotated[float, msgspec.Meta(gt=0)]
+PositiveInt = Annotated[int, msgspec.Meta(gt=0, le=16384)]
+Vec3 = tuple[float, float, float]
+
+_AIR = insta360_air_lens()
+SEED_O_T_P_M: Vec3 = (0.0127, 0.152, 0.267)
+
+
+class PtzConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The PTZ camera (seed Table 1: 1920x1080, 3 µm pixels, 5-50 mm)."""
+
+    width: PositiveInt = 1920
+    height: PositiveInt = 1080
+    pixel_size_um: Positive = 3.0
+    focal_min_mm: Positive = 5.0
+    focal_max_mm: Positive = 50.0
+
+    def __post_init__(self) -> None:
+        if self.focal_max_mm < self.focal_min_mm:
+            raise ValueError(f"focal_max_mm {self.focal_max_mm} is below focal_min_mm {self.focal_min_mm}")
+
+    def model(self) -> ZoomPinhole:
+        return ZoomPinhole(self.width, self.height, self.pixel_size_um, self.focal_min_mm, self.focal_max_mm)
+
+
+class LensConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """One Kannala-Brandt lens: intrinsics in pixels of its own image, ``k`` as in ``cv2.fisheye``."""
+
+    fx: Positive = _AIR.fx
+    fy: Positive = _AIR.fy
+    cx: float = _AIR.cx
+    cy: float = _AIR.cy
+    k: tuple[float, float, float, float] = _AIR.k
+    width: PositiveInt = _AIR.width
+    height: PositiveInt = _AIR.height
+    max_fov_deg: Annotated[float, msgspec.Meta(gt=0, lt=360)] = 2 * _AIR.max_theta_deg
+
+    def __post_init__(self) -> None:
+        self.model()  # the lens must be usable: a monotonic distortion over its field
+
+    def model(self) -> KannalaBrandt:
+        return KannalaBrandt(
+            fx=self.fx,
+            fy=self.fy,
+            cx=self.cx,
+            cy=self.cy,
+            k=self.k,
+            width=self.width,
+            height=self.height,
+            max_theta_deg=self.max_fov_deg / 2,
+        )
+
+
+class OmniConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The omni camera: one fisheye or two back to back (Insta360 Air: 3008x1504), and its extrinsics."""
+
+    model: Literal["dual_fisheye", "fisheye"] = "dual_fisheye"
+    front: LensConfig = LensConfig()
+    back: LensConfig | None = None
+    ypr_deg: Vec3 = (0.0, 0.0, 0.0)
+    t_bo_m: Vec3 = (-SEED_O_T_P_M[2], -SEED_O_T_P_M[0], -SEED_O_T_P_M[1])
+
+    def camera(self) -> DualFisheye | KannalaBrandt:
+        if self.model == "fisheye":
+            return self.front.model()
+        return DualFisheye(front=self.front.model(), back=(self.back or self.front).model())
+
+    def r_bo(self) -> np.ndarray:
+        """Rotation of the omni optical frame {o} in the body."""
+        yaw, pitch, roll = (math.radians(a) for a in self.ypr_deg)
+        return quat_to_matrix(quat_from_euler(yaw, pitch, roll)) @ R_BODY_OPTICAL
+
+    def t_bo(self) -> np.ndarray:
+        return np.array(self.t_bo_m, dtype=np.float64)
+
+
+class RigConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """A vehicle's camera rig. The defaults are the seed's rig."""
+
+    vehicle: str = "uav1"
+    ptz: PtzConfig = PtzConfig()
+    omni: OmniConfig = OmniConfig()
+
+
+def load_rig(path: str | Path | None) -> RigConfig:
+    """The rig in ``path``, or the default (simulated seed) rig when ``path`` is None."""
+    return RigConfig() if path is None else load_yaml(path, RigConfig)

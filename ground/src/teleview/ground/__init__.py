@@ -1,0 +1,1 @@
+"""The ground station: attitude history, prediction and compositing, evaluation."""

@@ -1,0 +1,358 @@
+"""The compositor: the predicted PTZ view at display time, filled from the omni camera (DESIGN §4).
+
+Modes:
+  ``predictive`` PTZ homography + direct fisheye remap on a coarse grid, feathered seam, gain match.
+  ``paper``      the seed's steps 5-8 literally (:mod:`teleview.ground.paper`).
+  ``warp-only``  the PTZ frame warped to the display attitude, black elsewhere (single-camera "timewarp").
+  ``delayed``    the PTZ frame as it arrived, scaled to the output.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from teleview.common.cameras import DualFisheye, KannalaBrandt
+from teleview.common.geometry import IDENTITY_QUAT, Mat3, Quat, optical_rotation, quat_to_matrix, rotation_angle
+from teleview.common.rig import RigConfig
+from teleview.ground.history import AttitudeHistory
+from teleview.ground.paper import PaperBaseline, plane_homography
+from teleview.ground.predict import (
+    InspectionPlane,
+    apply_homography,
+    border_distance,
+    cell_pixels,
+    display_rays,
+    grid_points,
+    mixed_cells,
+    project_omni,
+    ptz_homography,
+    rays_in_omni,
+    upsample,
+)
+
+Image = NDArray[np.uint8]
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+MODES = ("predictive", "paper", "warp-only", "delayed")
+
+
+class FrameError(ValueError):
+    """A frame the compositor cannot use (wrong shape, dtype, or missing zoom)."""
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A decoded camera frame: BGR pixels, capture time (ground clock, ns), zoom at capture (PTZ only)."""
+
+    image: Image
+    capture_ns: int
+    focal_mm: float | None = None
+
+
+@dataclass(frozen=True)
+class CompositeMeta:
+    """What a composite shows: content ages, the rotation it predicts over, and where its pixels came from."""
+
+    mode: str
+    display_ns: int
+    ptz_capture_ns: int
+    omni_capture_ns: int | None
+    content_age_s: float
+    omni_age_s: float | None
+    rotation_deg: float
+    ptz_fraction: float
+    omni_fraction: float
+    empty_fraction: float
+    extrapolated_s: float
+    extrapolation_clamped: bool
+    gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class Composite:
+    image: Image
+    meta: CompositeMeta
+
+
+@dataclass
+class _Pose:
+    """Attitudes and centres needed by one composite."""
+
+    r_display: Mat3
+    r_capture: Mat3
+    q_display: Quat
+    q_capture: Quat
+    extrapolated_s: float
+    clamped: bool
+    r_wo: Mat3 = field(default_factory=lambda: np.eye(3))
+    centre_o: F64 = field(default_factory=lambda: np.zeros(3))
+
+
+def _check_image(name: str, image: object, width: int, height: int) -> Image:
+    """``image`` as an HxWx3 uint8 array with the camera's aspect ratio, or a :class:`FrameError`."""
+    if not isinstance(image, np.ndarray):
+        raise FrameError(f"{name} frame: expected a numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise FrameError(f"{name} frame: expected dtype uint8, got {image.dtype}")
+    if image.ndim != 3 or image.shape[2] != 3 or image.shape[0] < 2 or image.shape[1] < 2:
+        raise FrameError(f"{name} frame: expected shape (H, W, 3), got {image.shape}")
+    h, w = image.shape[:2]
+    if abs(w * height - h * width) > max(width, height):
+        raise FrameError(f"{name} frame: {w}x{h} does not have the camera's {width}x{height} aspect ratio")
+    return image
+
+
+def _check_size(size: tuple[int, int]) -> tuple[int, int]:
+    w, h = size
+    if not (isinstance(w, int) and isinstance(h, int) and 16 <= w <= 8192 and 16 <= h <= 8192):
+        raise ValueError(f"output size must be two integers in 16..8192, got {size!r}")
+    return w, h
+
+
+class Compositor:
+    """Builds composites for one rig. Holds the gain estimate between calls (reset with :meth:`reset`)."""
+
+    def __init__(
+        self,
+        rig: RigConfig,
+        *,
+        plane: InspectionPlane | None = None,
+        grid_step: int = 16,
+        feather_px: float = 24.0,
+        gain_alpha: float = 0.3,
+    ) -> None:
+        if grid_step < 2:
+            raise ValueError(f"grid_step must be >= 2, got {grid_step}")
+        self.rig = rig
+        self.ptz_model = rig.ptz.model()
+        self.omni_model = rig.omni.camera()
+        self.plane = plane or InspectionPlane()
+        self.grid_step = grid_step
+        self.feather_px = feather_px
+        self.gain_alpha = gain_alpha
+        self._r_bo = rig.omni.r_bo()
+        self._t_bo = rig.omni.t_bo()
+        self._gain = np.ones(3)
+        self._gain_measured = False
+        self._scaled: dict[int, DualFisheye | KannalaBrandt] = {}
+        self._paper: dict[int, PaperBaseline] = {}
+
+    def reset(self) -> None:
+        """Forget the gain estimate (a new scene or camera)."""
+        self._gain = np.ones(3)
+        self._gain_measured = False
+
+    def _omni_at(self, width: int) -> DualFisheye | KannalaBrandt:
+        """The omni model for a frame decoded at ``width`` pixels (frames may arrive downscaled)."""
+        if width not in self._scaled:
+            full = self.omni_model.width
+            self._scaled[width] = self.omni_model if width == full else self.omni_model.scaled(width / full)
+        return self._scaled[width]
+
+    def compose(
+        self,
+        *,
+        mode: str,
+        ptz: Frame,
+        omni: Frame | None,
+        gimbal: AttitudeHistory,
+        display_ns: int,
+        size: tuple[int, int],
+        zoom_mm: float | None = None,
+        body: AttitudeHistory | None = None,
+    ) -> Composite:
+        """The view at ``display_ns`` in ``mode``; ``zoom_mm`` is the zoom now (default: the frame's)."""
+        if mode not in MODES:
+            raise ValueError(f"unknown compositor mode {mode!r}; choose one of {', '.join(MODES)}")
+        size = _check_size(size)
+        ptz_img = _check_image("ptz", ptz.image, self.ptz_model.width, self.ptz_model.height)
+        if ptz.focal_mm is None:
+            raise FrameError("ptz frame: missing focal length at capture (focal_mm)")
+        focal_capture = self.ptz_model.check_focal(ptz.focal_mm)
+        focal_display = self.ptz_model.check_focal(focal_capture if zoom_mm is None else zoom_mm)
+        omni_img = None
+        if omni is not None:
+            omni_img = _check_image("omni", omni.image, self.omni_model.width, self.omni_model.height)
+        pose = self._pose(ptz, omni, gimbal, display_ns, body)
+        k_cap = self.ptz_model.intrinsics(focal_capture, (ptz_img.shape[1], ptz_img.shape[0]))
+        k_out = self.ptz_model.intrinsics(focal_display, size)
+        if mode == "delayed":
+            image = np.asarray(cv2.resize(ptz_img, size, interpolation=cv2.INTER_AREA))
+            fractions = (1.0, 0.0, 0.0)
+        elif mode == "warp-only":
+            image, fractions = self._warp_only(ptz_img, k_cap, k_out, pose, size)
+        elif mode == "paper":
+            image, fractions = self._paper_mode(ptz_img, omni, k_cap, k_out, pose, size)
+        else:
+            image, fractions = self._predictive(ptz_img, omni_img, k_cap, k_out, pose, size)
+        meta = CompositeMeta(
+            mode=mode,
+            display_ns=int(display_ns),
+            ptz_capture_ns=int(ptz.capture_ns),
+            omni_capture_ns=None if omni is None else int(omni.capture_ns),
+            content_age_s=(display_ns - ptz.capture_ns) / 1e9,
+            omni_age_s=None if omni is None else (display_ns - omni.capture_ns) / 1e9,
+            rotation_deg=math.degrees(rotation_angle(pose.q_capture, pose.q_display)),
+            ptz_fraction=fractions[0],
+            omni_fraction=fractions[1],
+            empty_fraction=fractions[2],
+            extrapolated_s=pose.extrapolated_s,
+            extrapolation_clamped=pose.clamped,
+            gain=(float(self._gain[0]), float(self._gain[1]), float(self._gain[2])),
+        )
+        return Composite(image, meta)
+
+    def _pose(
+        self,
+        ptz: Frame,
+        omni: Frame | None,
+        gimbal: AttitudeHistory,
+        display_ns: int,
+        body: AttitudeHistory | None,
+    ) -> _Pose:
+        now = gimbal.lookup(display_ns)
+        q_capture = gimbal.at(ptz.capture_ns)
+        pose = _Pose(
+            r_display=optical_rotation(now.q),
+            r_capture=optical_rotation(q_capture),
+            q_display=now.q,
+            q_capture=q_capture,
+            extrapolated_s=now.extrapolated_ns / 1e9,
+            clamped=now.clamped,
+        )
+        if omni is not None:
+            q_wb = IDENTITY_QUAT if body is None else body.at(omni.capture_ns)
+            r_wb = quat_to_matrix(q_wb)
+            pose.r_wo = r_wb @ self._r_bo
+            pose.centre_o = r_wb @ self._t_bo
+        return pose
+
+    def _warp_only(
+        self, ptz: Image, k_cap: F64, k_out: F64, pose: _Pose, size: tuple[int, int]
+    ) -> tuple[Image, tuple[float, float, float]]:
+        g = ptz_homography(k_out, pose.r_display, pose.r_capture, k_cap)
+        image = np.asarray(cv2.warpPerspective(ptz, g, size))
+        ptz_frac = self._ptz_coverage(g, ptz, size)
+        return image, (ptz_frac, 0.0, 1.0 - ptz_frac)
+
+    def _ptz_coverage(self, g: F64, ptz: Image, size: tuple[int, int]) -> float:
+        grid = grid_points(size[0], size[1], self.grid_step)
+        src, front = apply_homography(np.linalg.inv(g), grid)
+        inside = front & (border_distance(src, ptz.shape[1], ptz.shape[0]) > 0)
+        return float(inside.mean())
+
+    def _paper_mode(
+        self, ptz: Image, omni: Frame | None, k_cap: F64, k_out: F64, pose: _Pose, size: tuple[int, int]
+    ) -> tuple[Image, tuple[float, float, float]]:
+        if omni is None:
+            return self._warp_only(ptz, k_cap, k_out, pose, size)
+        model = self._omni_at(omni.image.shape[1])
+        lens = model.front if isinstance(model, DualFisheye) else model
+        baseline = self._paper.setdefault(omni.image.shape[1], PaperBaseline(lens))
+        centre_p = np.zeros(3)
+        image = baseline.compose(
+            ptz=ptz,
+            undistorted_omni=baseline.undistort(omni.image, omni.capture_ns),
+            k_capture=k_cap,
+            k_out=k_out,
+            h_capture=plane_homography(pose.r_capture, centre_p, pose.r_wo, pose.centre_o, self.plane),
+            h_display=plane_homography(pose.r_display, centre_p, pose.r_wo, pose.centre_o, self.plane),
+            size=size,
+        )
+        g = ptz_homography(k_out, pose.r_display, pose.r_capture, k_cap)
+        ptz_frac = self._ptz_coverage(g, ptz, size)
+        content = float(np.count_nonzero(image.max(axis=2)) / (size[0] * size[1]))
+        return image, (ptz_frac, max(0.0, content - ptz_frac), 1.0 - content)
+
+    def _omni_map(
+        self, model: DualFisheye | KannalaBrandt, pixels: F64, k_out: F64, pose: _Pose
+    ) -> tuple[F64, NDArray[np.bool_], NDArray[np.int8]]:
+        rays_w = display_rays(k_out, pose.r_display, pixels)
+        rays_o = rays_in_omni(rays_w, centre_p=np.zeros(3), centre_o=pose.centre_o, r_wo=pose.r_wo, plane=self.plane)
+        return project_omni(model, rays_o)
+
+    def _predictive(
+        self, ptz: Image, omni: Image | None, k_cap: F64, k_out: F64, pose: _Pose, size: tuple[int, int]
+    ) -> tuple[Image, tuple[float, float, float]]:
+        width, height = size
+        g = ptz_homography(k_out, pose.r_display, pose.r_capture, k_cap)
+        grid = grid_points(width, height, self.grid_step)
+        src, front = apply_homography(np.linalg.inv(g), grid)
+        # Feather width in output pixels, measured in captured pixels scaled by the zoom ratio.
+        dist = border_distance(src, ptz.shape[1], ptz.shape[0]) * (k_out[0, 0] / k_cap[0, 0])
+        ptz_in = front & (dist > 0)
+        weight = np.where(ptz_in, np.clip(dist / self.feather_px, 0.0, 1.0), 0.0)
+        if omni is not None:
+            model = self._omni_at(omni.shape[1])
+            omni_uv, omni_ok, lens = self._omni_map(model, grid, k_out, pose)
+        else:
+            omni_ok = np.zeros(weight.shape, bool)
+        # Where the omni has nothing, the PTZ is used at full weight right up to its edge.
+        weight = np.where(omni_ok, weight, ptz_in.astype(np.float64))
+        need_omni = bool(np.any(omni_ok & (weight < 1.0)))
+        need_ptz = bool(np.any(weight > 0.0))
+        warped = np.asarray(cv2.warpPerspective(ptz, g, size)) if need_ptz else None
+        filled = None
+        if need_omni and omni is not None:
+            filled = self._fill(omni, model, omni_uv, omni_ok, lens, k_out, pose, size)
+            self._match_gain(warped, filled, grid, weight, omni_ok)
+            filled = np.asarray(cv2.multiply(filled, (*self._gain.tolist(), 0.0)))
+        fractions = (
+            float(np.mean(weight >= 0.5)),
+            float(np.mean(omni_ok & (weight < 0.5))),
+            float(np.mean(~omni_ok & ~ptz_in)),
+        )
+        if filled is None:
+            return (warped if warped is not None else np.zeros((height, width, 3), np.uint8)), fractions
+        if warped is None:
+            return filled, fractions
+        w_full = upsample(weight.astype(np.float32), width, height)
+        blended = cv2.blendLinear(warped, filled, w_full, np.float32(1.0) - w_full)
+        return np.asarray(blended), fractions
+
+    def _fill(
+        self,
+        omni: Image,
+        model: DualFisheye | KannalaBrandt,
+        omni_uv: F64,
+        omni_ok: NDArray[np.bool_],
+        lens: NDArray[np.int8],
+        k_out: F64,
+        pose: _Pose,
+        size: tuple[int, int],
+    ) -> Image:
+        width, height = size
+        full_map = upsample(omni_uv.astype(np.float32), width, height)
+        cells = mixed_cells(lens)
+        if cells.any():  # the two lenses meet inside these cells: map their pixels exactly
+            pixels = cell_pixels(cells, width, height)
+            exact, _, _ = self._omni_map(model, pixels, k_out, pose)
+            full_map[pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)] = exact
+        filled = np.asarray(cv2.remap(omni, full_map, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
+        if not omni_ok.all():
+            valid = upsample(omni_ok.astype(np.float32), width, height) > 0.5
+            filled = np.asarray(cv2.bitwise_and(filled, filled, mask=valid.astype(np.uint8)))
+        return filled
+
+    def _match_gain(
+        self, warped: Image | None, filled: Image, grid: F64, weight: F64, omni_ok: NDArray[np.bool_]
+    ) -> None:
+        """Per-channel gain so the omni fill matches the PTZ exposure where both see the scene."""
+        if warped is None or self.gain_alpha <= 0:
+            return
+        both = omni_ok & (weight >= 1.0)
+        if np.count_nonzero(both) < 16:
+            return
+        xs = grid[..., 0][both].round().astype(np.intp)
+        ys = grid[..., 1][both].round().astype(np.intp)
+        p = warped[ys, xs].astype(np.float64).sum(axis=0)
+        o = filled[ys, xs].astype(np.float64).sum(axis=0)
+        measured = np.clip(p / np.maximum(o, 1.0), 0.5, 2.0)
+        alpha = self.gain_alpha if self._gain_measured else 1.0
+        self._gain = (1 - alpha) * self._gain + alpha * measured
+        self._gain_measured = True

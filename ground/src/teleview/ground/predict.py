@@ -1,0 +1,133 @@
+"""Prediction geometry (DESIGN §4): the PTZ homography, the direct omni map, and coarse-grid helpers.
+
+``G = K(z_T) R_wp(T)^T R_wp(t_c) K(z_c)^-1`` moves captured PTZ pixels to where they appear at display
+time T (a rotation about the camera centre). For the omni fill, each output pixel's ray is cast into the
+world, met with the inspection plane (or taken as a direction when the plane is at infinity), expressed
+in the omni frame at its capture time and projected through the fisheye model, with no undistortion step.
+Both are evaluated on a coarse grid of output pixels and upsampled, so per-pixel work is OpenCV's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from teleview.common.cameras import DualFisheye, KannalaBrandt
+from teleview.common.geometry import Mat3
+
+F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+
+
+@dataclass(frozen=True)
+class InspectionPlane:
+    """The plane ``normal . X = distance_m`` (world frame) that omni rays meet; ``inf`` is pure rotation."""
+
+    normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    distance_m: float = math.inf
+
+    def __post_init__(self) -> None:
+        if not (self.distance_m > 0):
+            raise ValueError(f"inspection plane distance must be positive (or inf), got {self.distance_m}")
+        if not np.isclose(np.linalg.norm(self.normal), 1.0, atol=1e-6):
+            raise ValueError(f"inspection plane normal must be a unit vector, got {self.normal}")
+
+    @property
+    def at_infinity(self) -> bool:
+        return math.isinf(self.distance_m)
+
+
+def ptz_homography(k_out: F64, r_wp_display: Mat3, r_wp_capture: Mat3, k_capture: F64) -> F64:
+    """Homography from captured PTZ pixels to their place in the view at display time."""
+    return np.asarray(k_out @ r_wp_display.T @ r_wp_capture @ np.linalg.inv(k_capture))
+
+
+def apply_homography(h: F64, pixels: F64) -> tuple[F64, NDArray[np.bool_]]:
+    """Map ``pixels`` (..., 2) through ``h``; also whether each maps from in front of the camera (w > 0)."""
+    homo = np.concatenate([pixels, np.ones(pixels.shape[:-1] + (1,))], axis=-1) @ h.T
+    w = homo[..., 2]
+    front = w > 1e-12
+    safe = np.where(front, w, 1.0)
+    return homo[..., :2] / safe[..., None], front
+
+
+def grid_points(width: int, height: int, step: int) -> F64:
+    """Output pixels on an evenly spaced grid that includes all four corners (spacing about ``step``)."""
+    nx = max(2, math.ceil((width - 1) / step) + 1)
+    ny = max(2, math.ceil((height - 1) / step) + 1)
+    gx, gy = np.meshgrid(np.linspace(0, width - 1, nx), np.linspace(0, height - 1, ny))
+    return np.stack([gx, gy], axis=-1)
+
+
+def upsample(coarse: F32, width: int, height: int) -> F32:
+    """Bilinear upsampling of a grid made by :func:`grid_points` to every output pixel (corners aligned)."""
+    ny, nx = coarse.shape[:2]
+    m = np.array([[(nx - 1) / (width - 1), 0.0, 0.0], [0.0, (ny - 1) / (height - 1), 0.0]])
+    return np.asarray(
+        cv2.warpAffine(
+            coarse,
+            m,
+            (width, height),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+    )
+
+
+def border_distance(pixels: F64, width: int, height: int) -> F64:
+    """Signed distance in pixels from ``pixels`` to the nearest edge of a ``width`` x ``height`` image."""
+    x, y = pixels[..., 0], pixels[..., 1]
+    return np.asarray(np.minimum(np.minimum(x + 0.5, width - 0.5 - x), np.minimum(y + 0.5, height - 0.5 - y)))
+
+
+def display_rays(k_out: F64, r_wp_display: Mat3, pixels: F64) -> F64:
+    """World-frame rays through output ``pixels`` of the predicted PTZ view."""
+    homo = np.concatenate([pixels, np.ones(pixels.shape[:-1] + (1,))], axis=-1)
+    return np.asarray(homo @ (r_wp_display @ np.linalg.inv(k_out)).T)
+
+
+def rays_in_omni(
+    rays_w: F64, *, centre_p: F64, centre_o: F64, r_wo: Mat3, plane: InspectionPlane
+) -> F64:
+    """Where world rays from the PTZ centre land, seen from the omni camera (vectors in {o})."""
+    if plane.at_infinity:
+        return np.asarray(rays_w @ r_wo)
+    n = np.asarray(plane.normal, dtype=np.float64)
+    denom = rays_w @ n
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (plane.distance_m - float(n @ centre_p)) / denom
+    hit = np.isfinite(s) & (s > 0)
+    points = centre_p + rays_w * np.where(hit, s, 0.0)[..., None]
+    through_plane = (points - centre_o) @ r_wo
+    return np.asarray(np.where(hit[..., None], through_plane, rays_w @ r_wo))
+
+
+def project_omni(
+    model: DualFisheye | KannalaBrandt, rays_o: F64
+) -> tuple[F64, NDArray[np.bool_], NDArray[np.int8]]:
+    """Omni pixels, validity and lens index (0 for a single fisheye) of rays in {o}."""
+    if isinstance(model, DualFisheye):
+        return model.project(rays_o)
+    uv, valid = model.project(rays_o)
+    return uv, valid, np.zeros(valid.shape, np.int8)
+
+
+def mixed_cells(lens: NDArray[np.int8]) -> NDArray[np.bool_]:
+    """Grid cells whose corners fall on different fisheye lenses (a bilinear map is wrong inside them)."""
+    a, b, c, d = lens[:-1, :-1], lens[:-1, 1:], lens[1:, :-1], lens[1:, 1:]
+    return np.asarray((a != b) | (a != c) | (a != d))
+
+
+def cell_pixels(cells: NDArray[np.bool_], width: int, height: int) -> F64:
+    """The output pixels (x, y) inside the marked grid cells."""
+    ny, nx = cells.shape[0] + 1, cells.shape[1] + 1
+    col = np.minimum((np.arange(width) * (nx - 1) / (width - 1)).astype(np.int64), nx - 2)
+    row = np.minimum((np.arange(height) * (ny - 1) / (height - 1)).astype(np.int64), ny - 2)
+    rows_hit = np.flatnonzero(cells.any(axis=1)[row])
+    inside = cells[row[rows_hit][:, None], col[None, :]]
+    ys, xs = np.nonzero(inside)
+    return np.stack([xs.astype(np.float64), rows_hit[ys].astype(np.float64)], axis=-1)

@@ -1,0 +1,1 @@
+"""The onboard (Jetson) side: camera and gimbal drivers, and the simulated rig."""

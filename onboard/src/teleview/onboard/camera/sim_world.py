@@ -1,0 +1,206 @@
+"""The simulated world: a textured panorama sphere at infinity, optionally an inspection plane in front.
+
+The texture is any image file or a built-in deterministic procedural one that looks like the underside
+of a steel bridge: girders, stiffeners, bracing, gusset plates with bolts, rust, a crack and some text.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+Image = NDArray[np.uint8]
+F64 = NDArray[np.float64]
+
+
+def _smooth_noise(rng: np.random.Generator, width: int, height: int, cells: int) -> NDArray[np.float32]:
+    """Value noise in [-1, 1]: random values on a coarse grid, upsampled with cubic interpolation."""
+    coarse = rng.uniform(-1.0, 1.0, (max(2, cells * height // width), cells)).astype(np.float32)
+    return np.asarray(cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC))
+
+
+def _draw_gusset(img: Image, rng: np.random.Generator, cx: int, cy: int, size: int) -> None:
+    pts = np.array(
+        [
+            (cx - size, cy - size // 2),
+            (cx - size // 2, cy - size),
+            (cx + size, cy - size // 3),
+            (cx + size // 2, cy + size),
+            (cx - size // 3, cy + size // 2),
+        ],
+        np.int32,
+    )
+    shade = int(rng.integers(95, 130))
+    cv2.fillPoly(img, [pts], (shade + 10, shade + 5, shade - 5), lineType=cv2.LINE_AA)
+    cv2.polylines(img, [pts], True, (40, 40, 45), max(1, size // 40), cv2.LINE_AA)
+    step = max(6, size // 5)
+    radius = max(2, size // 22)
+    for by in range(cy - size // 2, cy + size // 2, step):
+        for bx in range(cx - size // 2, cx + size // 2, step):
+            if cv2.pointPolygonTest(pts, (float(bx), float(by)), False) > 0:
+                cv2.circle(img, (bx, by), radius, (55, 55, 60), -1, cv2.LINE_AA)
+                cv2.circle(img, (bx - radius // 3, by - radius // 3), max(1, radius // 3), (190, 190, 195), -1)
+
+
+def procedural_texture(width: int = 8192, height: int = 4096, seed: int = 7) -> Image:
+    """A deterministic steel-bridge texture (BGR), rich in detail at every scale."""
+    return _procedural_texture(width, height, seed).copy()
+
+
+@functools.lru_cache(maxsize=4)
+def _procedural_texture(width: int, height: int, seed: int) -> Image:
+    rng = np.random.default_rng(seed)
+    base = 128 + 30 * _smooth_noise(rng, width, height, 24) + 14 * _smooth_noise(rng, width, height, 160)
+    base += rng.standard_normal((height, width), dtype=np.float32) * np.float32(7.0)
+    grey = np.asarray(cv2.convertScaleAbs(base))
+    img = np.asarray(cv2.merge([cv2.convertScaleAbs(grey, alpha=0.97), grey, cv2.convertScaleAbs(grey, alpha=1.02)]))
+    unit = max(8, width // 64)
+    # Girders: horizontal bands with flanges; stiffeners: vertical members every few units.
+    for gy in range(unit * 2, height - unit, unit * 5):
+        h = unit
+        cv2.rectangle(img, (0, gy), (width, gy + h), (92, 84, 78), -1)
+        cv2.rectangle(img, (0, gy - h // 6), (width, gy), (70, 64, 60), -1)
+        cv2.rectangle(img, (0, gy + h), (width, gy + h + h // 6), (70, 64, 60), -1)
+    for sx in range(unit, width, unit * 3):
+        w = max(3, unit // 3)
+        cv2.rectangle(img, (sx, 0), (sx + w, height), (100, 96, 90), -1)
+        cv2.line(img, (sx, 0), (sx, height), (50, 48, 46), max(1, w // 6))
+    # Bracing: diagonals between stiffeners.
+    for i, sx in enumerate(range(unit, width - unit * 3, unit * 6)):
+        y0 = unit * 2 + (i % 3) * unit * 5
+        y1 = min(height - 1, y0 + unit * 5)
+        cv2.line(img, (sx, y0), (sx + unit * 6, y1), (84, 80, 76), max(2, unit // 5), cv2.LINE_AA)
+        cv2.line(img, (sx, y1), (sx + unit * 6, y0), (84, 80, 76), max(2, unit // 5), cv2.LINE_AA)
+    # Gusset plates with bolts at some joints.
+    for _ in range(48):
+        cx = int(rng.integers(unit, width - unit))
+        cy = int(rng.integers(unit, height - unit))
+        _draw_gusset(img, rng, cx, cy, int(rng.integers(unit // 2, unit + unit // 2)))
+    # Rust stains, drawn and blurred at an eighth of the resolution.
+    small = (max(8, width // 8), max(8, height // 8))
+    rust = np.zeros((small[1], small[0]), np.float32)
+    for _ in range(60):
+        c = (int(rng.integers(0, small[0])), int(rng.integers(0, small[1])))
+        axes = (int(rng.integers(unit // 32 + 1, unit // 4 + 2)), int(rng.integers(unit // 32 + 1, unit // 8 + 2)))
+        cv2.ellipse(rust, c, axes, float(rng.uniform(0, 180)), 0, 360, float(rng.uniform(0.3, 0.8)), -1)
+    rust = cv2.resize(cv2.GaussianBlur(rust, (0, 0), max(1.0, unit / 32)), (width, height))
+    colour = np.full_like(img, (40, 80, 150))
+    img = np.asarray(cv2.blendLinear(img, colour, np.float32(1.0) - rust, rust))
+    # A crack: a jagged random walk across a girder.
+    pts = [(width // 3, height // 2)]
+    for _ in range(200):
+        x, y = pts[-1]
+        pts.append((x + int(rng.integers(2, 9)), y + int(rng.integers(-6, 7))))
+    cv2.polylines(img, [np.array(pts, np.int32)], False, (20, 20, 25), 2, cv2.LINE_AA)
+    # Text at several sizes.
+    labels = ["PIER 7", "G-12", "SPAN 3 N", "INSPECT 2026-05", "BOLT ROW C", "WELD 44", "teleview"]
+    for _ in range(40):
+        label = labels[int(rng.integers(0, len(labels)))]
+        scale = float(rng.uniform(0.6, 4.0)) * width / 8192
+        org = (int(rng.integers(0, width - unit * 4)), int(rng.integers(unit, height - unit)))
+        colour = (230, 230, 235) if rng.uniform() < 0.5 else (25, 25, 30)
+        cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, max(scale, 0.4), colour, 2, cv2.LINE_AA)
+    img.setflags(write=False)
+    return img
+
+
+def load_texture(path: str | Path) -> Image:
+    """A texture from any image file OpenCV reads (BGR)."""
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"cannot read texture image {str(path)!r} (missing, or not an image OpenCV reads)")
+    return np.asarray(img)
+
+
+@dataclass(frozen=True)
+class Plane:
+    """An inspection plane ``n . X = distance`` in the world, textured with ``metres_per_px``."""
+
+    normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    distance_m: float = 10.0
+    metres_per_px: float = 0.004
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.distance_m) and self.distance_m > 0):
+            raise ValueError(f"plane distance must be a positive number of metres, got {self.distance_m}")
+        if not np.isclose(np.linalg.norm(self.normal), 1.0, atol=1e-6):
+            raise ValueError(f"plane normal must be a unit vector, got {self.normal}")
+
+    def axes(self) -> tuple[F64, F64]:
+        """Two in-plane unit axes (texture x and y)."""
+        n = np.asarray(self.normal, dtype=np.float64)
+        down = np.array([0.0, 0.0, 1.0])
+        e1 = np.cross(down, n)
+        if np.linalg.norm(e1) < 1e-6:
+            e1 = np.array([0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        return e1, np.cross(n, e1)
+
+
+@dataclass(frozen=True)
+class World:
+    """A panorama sphere at infinity (equirectangular texture) and, optionally, a plane in front of it."""
+
+    panorama: Image
+    plane: Plane | None = None
+    plane_texture: Image | None = None
+    _pyramid: list[Image] = field(default_factory=list, compare=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.panorama.ndim != 3 or self.panorama.shape[2] != 3 or self.panorama.dtype != np.uint8:
+            raise ValueError(f"panorama must be an HxWx3 uint8 image, got {self.panorama.shape} {self.panorama.dtype}")
+        levels = [self.panorama]
+        while levels[-1].shape[1] > 1024:
+            levels.append(np.asarray(cv2.pyrDown(levels[-1])))
+        self._pyramid.extend(levels)
+
+    def _level(self, px_per_rad: float) -> Image:
+        """The pyramid level whose resolution is the lowest that still matches the camera's."""
+        for level in reversed(self._pyramid):
+            if level.shape[1] / (2 * math.pi) >= px_per_rad:
+                return level
+        return self._pyramid[0]
+
+    def sample(self, centre: F64, rays: F64, *, px_per_rad: float) -> Image:
+        """Colours seen along world ``rays`` (H, W, 3) from ``centre``: the plane if hit, else the panorama."""
+        pano = self._level(px_per_rad)
+        ph, pw = pano.shape[:2]
+        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+        lon = np.arctan2(y, x)
+        lat = np.arctan2(-z, np.hypot(x, y))
+        map_x = ((lon + math.pi) / (2 * math.pi) * pw - 0.5).astype(np.float32)
+        map_y = ((math.pi / 2 - lat) / math.pi * ph - 0.5).astype(np.float32)
+        out = np.asarray(cv2.remap(pano, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP))
+        if self.plane is None:
+            return out
+        if self.plane_texture is not None:
+            tex, mpp = self.plane_texture, self.plane.metres_per_px
+        else:  # the panorama's texture at the level chosen for this camera, keeping the plane's size
+            tex, mpp = pano, self.plane.metres_per_px * self.panorama.shape[1] / pw
+        n = np.asarray(self.plane.normal, dtype=np.float64)
+        denom = rays @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (self.plane.distance_m - float(n @ centre)) / denom
+        hit = np.isfinite(s) & (s > 0)
+        points = centre + rays * np.where(hit, s, 0.0)[..., None]
+        e1, e2 = self.plane.axes()
+        th, tw = tex.shape[:2]
+        tx = (points @ e1 / mpp + tw / 2 - 0.5).astype(np.float32)
+        ty = (points @ e2 / mpp + th / 2 - 0.5).astype(np.float32)
+        on_plane = hit & (tx >= 0) & (tx <= tw - 1) & (ty >= 0) & (ty <= th - 1)
+        plane_img = np.asarray(cv2.remap(tex, tx, ty, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT))
+        out[on_plane] = plane_img[on_plane]
+        return out
+
+
+def default_world(*, texture: Image | None = None, plane_distance_m: float | None = None) -> World:
+    """The built-in scene (or ``texture`` as the world), with an inspection plane if a distance is given."""
+    pano = texture if texture is not None else _procedural_texture(8192, 4096, 7)
+    plane = Plane(distance_m=plane_distance_m) if plane_distance_m is not None else None
+    return World(panorama=pano, plane=plane)

@@ -1,0 +1,1 @@
+"""Gimbal drivers behind one interface; ``sim`` holds the simulated dynamics."""
