@@ -25,6 +25,7 @@ from teleview.ground.predict import (
     InspectionPlane,
     apply_homography,
     border_distance,
+    cell_box,
     cell_pixels,
     display_rays,
     grid_points,
@@ -287,33 +288,41 @@ class Compositor:
         dist = border_distance(src, ptz.shape[1], ptz.shape[0]) * (k_out[0, 0] / k_cap[0, 0])
         ptz_in = front & (dist > 0)
         weight = np.where(ptz_in, np.clip(dist / self.feather_px, 0.0, 1.0), 0.0)
-        if omni is not None:
-            model = self._omni_at(omni.shape[1])
+        model = None if omni is None else self._omni_at(omni.shape[1])
+        if model is not None:
             omni_uv, omni_ok, lens = self._omni_map(model, grid, k_out, pose)
         else:
-            omni_ok = np.zeros(weight.shape, bool)
+            omni_uv, omni_ok, lens = np.zeros(grid.shape), np.zeros(weight.shape, bool), np.zeros(weight.shape, np.int8)
         # Where the omni has nothing, the PTZ is used at full weight right up to its edge.
         weight = np.where(omni_ok, weight, ptz_in.astype(np.float64))
-        need_omni = bool(np.any(omni_ok & (weight < 1.0)))
-        need_ptz = bool(np.any(weight > 0.0))
-        warped = np.asarray(cv2.warpPerspective(ptz, g, size)) if need_ptz else None
-        filled = None
-        if need_omni and omni is not None:
-            filled = self._fill(omni, model, omni_uv, omni_ok, lens, k_out, pose, size)
-            self._match_gain(warped, filled, grid, weight, omni_ok)
-            filled = np.asarray(cv2.multiply(filled, (*self._gain.tolist(), 0.0)))
         fractions = (
             float(np.mean(weight >= 0.5)),
             float(np.mean(omni_ok & (weight < 0.5))),
             float(np.mean(~omni_ok & ~ptz_in)),
         )
-        if filled is None:
-            return (warped if warped is not None else np.zeros((height, width, 3), np.uint8)), fractions
-        if warped is None:
-            return filled, fractions
-        w_full = upsample(weight.astype(np.float32), width, height)
-        blended = cv2.blendLinear(warped, filled, w_full, np.float32(1.0) - w_full)
-        return np.asarray(blended), fractions
+        out = np.zeros((height, width, 3), np.uint8)
+        # Each source is resampled only over the box of grid cells that use it, straight into the output.
+        omni_box = cell_box(omni_ok & (weight < 1.0), width, height)
+        ptz_box = cell_box(weight > 0.0, width, height)
+        if ptz_box is not None:
+            x0, y0, x1, y1 = ptz_box
+            shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+            cv2.warpPerspective(ptz, shift @ g, (x1 - x0, y1 - y0), dst=out[y0:y1, x0:x1])
+        if omni is not None and model is not None and omni_box is not None:
+            filled = self._fill(omni, model, omni_uv, omni_ok, lens, k_out, pose, size, omni_box)
+            if ptz_box is not None:
+                self._match_gain(ptz, g, filled, omni_box, grid, weight, omni_ok)
+            lut = self._gain_lut()
+            if lut is not None:
+                cv2.LUT(filled, lut, dst=filled)
+            x0, y0, x1, y1 = omni_box
+            view = out[y0:y1, x0:x1]
+            if ptz_box is None:
+                view[...] = filled
+            else:  # outside the PTZ footprint the weight is 0, so this also copies the pure fill
+                w = upsample(weight, width, height, omni_box)
+                cv2.blendLinear(view, filled, w, 1.0 - w, dst=view)
+        return out, fractions
 
     def _fill(
         self,
@@ -325,34 +334,60 @@ class Compositor:
         k_out: F64,
         pose: _Pose,
         size: tuple[int, int],
+        box: tuple[int, int, int, int],
     ) -> Image:
+        """The omni image remapped into the output box ``box`` (x0, y0, x1, y1), black where it sees nothing."""
         width, height = size
-        full_map = upsample(omni_uv.astype(np.float32), width, height)
+        x0, y0, x1, y1 = box
+        map_x = upsample(omni_uv[..., 0], width, height, box)
+        map_y = upsample(omni_uv[..., 1], width, height, box)
         cells = mixed_cells(lens)
         if cells.any():  # the two lenses meet inside these cells: map their pixels exactly
             pixels = cell_pixels(cells, width, height)
+            keep = (pixels[:, 0] >= x0) & (pixels[:, 0] < x1) & (pixels[:, 1] >= y0) & (pixels[:, 1] < y1)
+            pixels = pixels[keep]
             exact, _, _ = self._omni_map(model, pixels, k_out, pose)
-            full_map[pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)] = exact
-        filled = np.asarray(cv2.remap(omni, full_map, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
+            rows, cols = pixels[:, 1].astype(np.intp) - y0, pixels[:, 0].astype(np.intp) - x0
+            map_x[rows, cols] = exact[:, 0]
+            map_y[rows, cols] = exact[:, 1]
+        filled = np.asarray(cv2.remap(omni, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
         if not omni_ok.all():
-            valid = upsample(omni_ok.astype(np.float32), width, height) > 0.5
+            valid = upsample(omni_ok.astype(np.float32), width, height, box) > 0.5
             filled = np.asarray(cv2.bitwise_and(filled, filled, mask=valid.astype(np.uint8)))
         return filled
 
+    def _gain_lut(self) -> Image | None:
+        """Per-channel lookup table applying the gain (faster than a multiply on uint8); None if identity."""
+        if float(np.max(np.abs(self._gain - 1.0))) * 255 < 0.5:
+            return None
+        levels = np.arange(256, dtype=np.float64)[:, None] * self._gain[None, :]
+        return np.clip(levels + 0.5, 0, 255).astype(np.uint8).reshape(1, 256, 3)
+
     def _match_gain(
-        self, warped: Image | None, filled: Image, grid: F64, weight: F64, omni_ok: NDArray[np.bool_]
+        self,
+        ptz: Image,
+        g: F64,
+        filled: Image,
+        box: tuple[int, int, int, int],
+        grid: F64,
+        weight: F64,
+        omni_ok: NDArray[np.bool_],
     ) -> None:
         """Per-channel gain so the omni fill matches the PTZ exposure where both see the scene."""
-        if warped is None or self.gain_alpha <= 0:
+        if self.gain_alpha <= 0:
             return
-        both = omni_ok & (weight >= 1.0)
+        x0, y0, x1, y1 = box
+        gx, gy = grid[..., 0], grid[..., 1]
+        both = omni_ok & (weight >= 1.0) & (gx >= x0) & (gx < x1) & (gy >= y0) & (gy < y1)
         if np.count_nonzero(both) < 16:
             return
-        xs = grid[..., 0][both].round().astype(np.intp)
-        ys = grid[..., 1][both].round().astype(np.intp)
-        p = warped[ys, xs].astype(np.float64).sum(axis=0)
-        o = filled[ys, xs].astype(np.float64).sum(axis=0)
-        measured = np.clip(p / np.maximum(o, 1.0), 0.5, 2.0)
+        points = grid[both]
+        src, _ = apply_homography(np.linalg.inv(g), points)
+        sx = np.clip(src[:, 0].round(), 0, ptz.shape[1] - 1).astype(np.intp)
+        sy = np.clip(src[:, 1].round(), 0, ptz.shape[0] - 1).astype(np.intp)
+        p = ptz[sy, sx].astype(np.float64).sum(axis=0)
+        o = filled[points[:, 1].round().astype(np.intp) - y0, points[:, 0].round().astype(np.intp) - x0]
+        measured = np.clip(p / np.maximum(o.astype(np.float64).sum(axis=0), 1.0), 0.5, 2.0)
         alpha = self.gain_alpha if self._gain_measured else 1.0
         self._gain = (1 - alpha) * self._gain + alpha * measured
         self._gain_measured = True

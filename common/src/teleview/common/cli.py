@@ -1,0 +1,88 @@
+"""The ``teleview`` command: one entry point, a subcommand per job.
+
+Each component registers its subcommands in a ``commands`` module exposing ``register(groups)``; heavy
+imports happen inside each command's ``run`` so ``teleview --help`` stays quick.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Callable, Sequence
+
+from teleview.common.config import ConfigError
+
+#: Modules whose ``register`` adds subcommands, in the order they appear in ``--help``.
+COMMAND_MODULES = ("teleview.ground.commands",)
+
+Runner = Callable[[argparse.Namespace], int]
+
+
+class Groups:
+    """Two-level subcommands (``teleview eval prediction``) and one-level ones (``teleview onboard``)."""
+
+    def __init__(self, root: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+        self._root = root
+        self._groups: dict[str, argparse._SubParsersAction[argparse.ArgumentParser]] = {}
+
+    def group(self, name: str, help_text: str) -> argparse._SubParsersAction[argparse.ArgumentParser]:
+        if name not in self._groups:
+            parser = self._root.add_parser(name, help=help_text, description=help_text)
+            self._groups[name] = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
+        return self._groups[name]
+
+    def command(
+        self, group: str | None, name: str, help_text: str, runner: Runner, *, group_help: str = ""
+    ) -> argparse.ArgumentParser:
+        where = self._root if group is None else self.group(group, group_help)
+        parser = where.add_parser(
+            name, help=help_text, description=help_text, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+        )
+        parser.set_defaults(run=runner)
+        return parser
+
+
+def add_config_argument(parser: argparse.ArgumentParser) -> None:
+    """``--config FILE``: the rig YAML (no file: the simulated seed rig)."""
+    parser.add_argument("--config", metavar="FILE", help="rig YAML (default: the built-in simulated rig)")
+
+
+def size_argument(text: str) -> tuple[int, int]:
+    """Parse ``WIDTHxHEIGHT``."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1280x720, got {text!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise argparse.ArgumentTypeError(f"size {text!r} out of range (16..8192 per side)")
+    return w, h
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="teleview",
+        description="Seeing and acting through delay: predictive display for a PTZ + omni camera rig.",
+    )
+    root = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
+    groups = Groups(root)
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).register(groups)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args))
+    except ConfigError as exc:
+        print(f"teleview: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("teleview: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""The ground component's subcommands: ``eval prediction`` and ``bench compositor``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from teleview.common.cli import Groups, add_config_argument, size_argument
+
+EVAL_HELP = "offline evaluations on the simulated rig"
+BENCH_HELP = "benchmarks that print figures"
+
+
+def register(groups: Groups) -> None:
+    p = groups.command(
+        "eval", "prediction", "score every compositor mode against the true PTZ view at display time",
+        run_eval_prediction, group_help=EVAL_HELP,
+    )
+    add_config_argument(p)
+    p.add_argument("--json", metavar="FILE", help="also write the scores as JSON to FILE")
+    p.add_argument("--scene-image", metavar="PATH", help="use this picture as the world texture (panorama)")
+    p.add_argument("--plane-distance", metavar="M", type=float, help="put an inspection plane M metres ahead")
+    p.add_argument("--output", type=size_argument, default=(960, 540), metavar="WxH", help="composite size")
+    p.add_argument("--delays", type=float, nargs="+", metavar="S", help="delays in seconds (default 0.1 0.5 1.0 1.5)")
+    p.add_argument("--rates", type=float, nargs="+", metavar="DEG_S", help="gimbal rates (default 10 30 60)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the simulated IMU noise")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    b = groups.command(
+        "bench", "compositor", "time predictive and paper composites against one plain warpPerspective",
+        run_bench_compositor, group_help=BENCH_HELP,
+    )
+    b.add_argument("--iterations", type=int, default=200, help="composites timed per mode and output size")
+    b.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run_eval_prediction(args: argparse.Namespace) -> int:
+    from teleview.common.rig import load_rig
+    from teleview.ground import eval_prediction as ev
+    from teleview.ground.predict import InspectionPlane
+    from teleview.onboard.camera.sim_world import default_world, load_texture
+
+    rig = load_rig(args.config)
+    if args.plane_distance is not None and not args.plane_distance > 0:
+        raise SystemExit(f"teleview: error: --plane-distance must be positive, got {args.plane_distance}")
+    for name in ("delays", "rates"):
+        values = getattr(args, name) or []
+        if any(not v > 0 for v in values):
+            raise SystemExit(f"teleview: error: --{name} must be positive numbers, got {values}")
+    try:
+        texture = load_texture(args.scene_image) if args.scene_image else None
+    except ValueError as exc:
+        raise SystemExit(f"teleview: error: --scene-image: {exc}") from None
+    world = default_world(texture=texture, plane_distance_m=args.plane_distance)
+    plane = InspectionPlane(distance_m=args.plane_distance) if args.plane_distance else None
+    cases = ev.standard_cases(tuple(args.delays or ev.DELAYS_S), tuple(args.rates or ev.RATES_DEG_S))
+    scores = ev.evaluate(
+        rig=rig, world=world, cases=cases, size=args.output, plane=plane, seed=args.seed,
+        progress=not args.no_progress,
+    )
+    print(ev.format_table(scores))
+    if args.json:
+        settings = {
+            "output": list(args.output),
+            "scene": args.scene_image or "built-in",
+            "plane_distance_m": args.plane_distance,
+            "seed": args.seed,
+        }
+        ev.write_json(args.json, scores, settings)
+        print(f"wrote {os.path.abspath(args.json)}")
+    return 0
+
+
+def run_bench_compositor(args: argparse.Namespace) -> int:
+    import cv2
+
+    from teleview.ground import bench_compositor as bc
+
+    if args.iterations < 5:
+        raise SystemExit(f"teleview: error: --iterations must be at least 5, got {args.iterations}")
+    results = bc.run_bench(iterations=args.iterations, progress=not args.no_progress)
+    print(bc.format_results(results))
+    if args.json:
+        settings = {"iterations": args.iterations, "opencv_threads": cv2.getNumThreads(), "cpus": os.cpu_count()}
+        bc.write_json(args.json, results, settings)
+        print(f"wrote {os.path.abspath(args.json)}")
+    return 0
