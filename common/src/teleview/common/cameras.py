@@ -70,7 +70,7 @@ class ZoomPinhole:
 
 
 def pixel_grid(width: int, height: int, step: int = 1) -> F64:
-    """Pixel centres (x, y) of a ``width`` x ``height`` image every ``step`` pixels, last row/column included."""
+    """Pixel centres (x, y) of a ``width`` x ``height`` image every ``step`` pixels."""
     xs = np.arange(0, width + step - 1, step, dtype=np.float64)
     ys = np.arange(0, height + step - 1, step, dtype=np.float64)
     xs = np.minimum(xs, width - 1)
@@ -79,11 +79,14 @@ def pixel_grid(width: int, height: int, step: int = 1) -> F64:
     return np.stack([gx, gy], axis=-1)
 
 
+def homogeneous(pixels: F64) -> F64:
+    """``pixels`` (..., 2) with a third coordinate of 1."""
+    return np.concatenate([pixels, np.ones((*pixels.shape[:-1], 1))], axis=-1)
+
+
 def pinhole_rays(k: F64, pixels: F64) -> F64:
     """Rays (z = 1) through ``pixels`` of a pinhole camera with intrinsics ``k``."""
-    k_inv = np.linalg.inv(k)
-    homo = np.concatenate([pixels, np.ones(pixels.shape[:-1] + (1,))], axis=-1)
-    return np.asarray(homo @ k_inv.T)
+    return np.asarray(homogeneous(pixels) @ np.linalg.inv(k).T)
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,10 @@ class Groups:
     ) -> argparse.ArgumentParser:
         where = self._root if group is None else self.group(group, group_help)
         parser = where.add_parser(
-            name, help=help_text, description=help_text, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+            name,
+            help=help_text,
+            description=help_text,
+            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         )
         parser.set_defaults(run=runner)
         return parser

@@ -34,7 +34,7 @@ UNIT_TOLERANCE = 1e-3
 
 
 class InvalidQuaternion(ValueError):
-    """A quaternion that cannot be an attitude; ``reason`` is one of ``nan``, ``zero``, ``non_unit``, ``shape``."""
+    """A quaternion that cannot be an attitude; ``reason``: ``nan``, ``zero``, ``non_unit`` or ``shape``."""
 
     def __init__(self, reason: str, value: object) -> None:
         super().__init__(f"invalid quaternion ({reason}): {value!r}")

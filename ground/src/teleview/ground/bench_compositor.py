@@ -6,6 +6,7 @@ the same output size holds on a busy machine even when the absolute figures move
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import sys
@@ -16,14 +17,14 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
-
 from teleview.common.geometry import quat_from_euler
+from teleview.common.images import Image
 from teleview.common.rig import RigConfig
 from teleview.ground.composite import Compositor, Frame
 from teleview.ground.history import NS, AttitudeHistory
 from teleview.onboard.camera.sim import render_omni, render_ptz
 from teleview.onboard.camera.sim_world import default_world
+from tqdm import tqdm
 
 SIZES = ((1280, 720), (1920, 1080))
 MODES = ("predictive", "paper")
@@ -50,6 +51,32 @@ def _history() -> AttitudeHistory:
     return history
 
 
+def _plain_warp(image: Image, h: np.ndarray, size: tuple[int, int], _i: int) -> object:
+    return cv2.warpPerspective(image, h, size)
+
+
+@dataclass(frozen=True)
+class _CompositeJob:
+    """One composite per call; the display time walks through a second of motion so no two are alike."""
+
+    compositor: Compositor
+    mode: str
+    ptz: Frame
+    omni: Frame
+    history: AttitudeHistory
+    size: tuple[int, int]
+
+    def __call__(self, i: int) -> object:
+        return self.compositor.compose(
+            mode=self.mode,
+            ptz=self.ptz,
+            omni=self.omni,
+            gimbal=self.history,
+            display_ns=NS + (i % 50) * NS // 50,
+            size=self.size,
+        )
+
+
 def run_bench(
     *, iterations: int = 200, sizes: Sequence[tuple[int, int]] = SIZES, progress: bool = True
 ) -> list[BenchResult]:
@@ -67,12 +94,10 @@ def run_bench(
     for size in sizes:
         h = np.diag([size[0] / 1280, size[1] / 720, 1.0]) @ warp_h
         jobs: dict[str, Callable[[int], object]] = {
-            "warp": lambda _i, h=h, size=size: cv2.warpPerspective(ptz.image, h, size),
+            "warp": functools.partial(_plain_warp, ptz.image, h, size)
         }
         for mode in MODES:
-            jobs[mode] = lambda i, mode=mode, size=size: compositor.compose(
-                mode=mode, ptz=ptz, omni=omni, gimbal=history, display_ns=NS + (i % 50) * NS // 50, size=size
-            )
+            jobs[mode] = _CompositeJob(compositor, mode, ptz, omni, history, size)
         times: dict[str, list[float]] = {name: [] for name in jobs}
         for job in jobs.values():  # warm up caches and OpenCV's thread pool
             job(0)
@@ -93,9 +118,13 @@ def run_bench(
 
 def format_results(results: Sequence[BenchResult]) -> str:
     lines = [f"{'mode':<11} {'output':>10} {'p50 ms':>8} {'p95 ms':>8} {'x warp':>7}"]
-    lines += [f"{r.mode:<11} {r.output:>10} {r.p50_ms:8.2f} {r.p95_ms:8.2f} {r.ratio_to_warp:7.2f}" for r in results]
+    lines += [
+        f"{r.mode:<11} {r.output:>10} {r.p50_ms:8.2f} {r.p95_ms:8.2f} {r.ratio_to_warp:7.2f}" for r in results
+    ]
     return "\n".join(lines)
 
 
 def write_json(path: str | Path, results: Sequence[BenchResult], settings: dict[str, object]) -> None:
-    Path(path).write_text(json.dumps({"settings": settings, "results": [asdict(r) for r in results]}, indent=2))
+    Path(path).write_text(
+        json.dumps({"settings": settings, "results": [asdict(r) for r in results]}, indent=2)
+    )

@@ -13,22 +13,30 @@ BENCH_HELP = "benchmarks that print figures"
 
 def register(groups: Groups) -> None:
     p = groups.command(
-        "eval", "prediction", "score every compositor mode against the true PTZ view at display time",
-        run_eval_prediction, group_help=EVAL_HELP,
+        "eval",
+        "prediction",
+        "score every compositor mode against the true PTZ view at display time",
+        run_eval_prediction,
+        group_help=EVAL_HELP,
     )
     add_config_argument(p)
     p.add_argument("--json", metavar="FILE", help="also write the scores as JSON to FILE")
     p.add_argument("--scene-image", metavar="PATH", help="use this picture as the world texture (panorama)")
     p.add_argument("--plane-distance", metavar="M", type=float, help="put an inspection plane M metres ahead")
     p.add_argument("--output", type=size_argument, default=(960, 540), metavar="WxH", help="composite size")
-    p.add_argument("--delays", type=float, nargs="+", metavar="S", help="delays in seconds (default 0.1 0.5 1.0 1.5)")
+    p.add_argument(
+        "--delays", type=float, nargs="+", metavar="S", help="delays in seconds (default 0.1 0.5 1.0 1.5)"
+    )
     p.add_argument("--rates", type=float, nargs="+", metavar="DEG_S", help="gimbal rates (default 10 30 60)")
     p.add_argument("--seed", type=int, default=1, help="seed of the simulated IMU noise")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     b = groups.command(
-        "bench", "compositor", "time predictive and paper composites against one plain warpPerspective",
-        run_bench_compositor, group_help=BENCH_HELP,
+        "bench",
+        "compositor",
+        "time predictive and paper composites against one plain warpPerspective",
+        run_bench_compositor,
+        group_help=BENCH_HELP,
     )
     b.add_argument("--iterations", type=int, default=200, help="composites timed per mode and output size")
     b.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE")
@@ -56,7 +64,12 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
     plane = InspectionPlane(distance_m=args.plane_distance) if args.plane_distance else None
     cases = ev.standard_cases(tuple(args.delays or ev.DELAYS_S), tuple(args.rates or ev.RATES_DEG_S))
     scores = ev.evaluate(
-        rig=rig, world=world, cases=cases, size=args.output, plane=plane, seed=args.seed,
+        rig=rig,
+        world=world,
+        cases=cases,
+        size=args.output,
+        plane=plane,
+        seed=args.seed,
         progress=not args.no_progress,
     )
     print(ev.format_table(scores))
@@ -74,7 +87,6 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
 
 def run_bench_compositor(args: argparse.Namespace) -> int:
     import cv2
-
     from teleview.ground import bench_compositor as bc
 
     if args.iterations < 5:
@@ -82,7 +94,11 @@ def run_bench_compositor(args: argparse.Namespace) -> int:
     results = bc.run_bench(iterations=args.iterations, progress=not args.no_progress)
     print(bc.format_results(results))
     if args.json:
-        settings = {"iterations": args.iterations, "opencv_threads": cv2.getNumThreads(), "cpus": os.cpu_count()}
+        settings = {
+            "iterations": args.iterations,
+            "opencv_threads": cv2.getNumThreads(),
+            "cpus": os.cpu_count(),
+        }
         bc.write_json(args.json, results, settings)
         print(f"wrote {os.path.abspath(args.json)}")
     return 0

@@ -15,9 +15,16 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-
 from teleview.common.cameras import DualFisheye, KannalaBrandt
-from teleview.common.geometry import IDENTITY_QUAT, Mat3, Quat, optical_rotation, quat_to_matrix, rotation_angle
+from teleview.common.geometry import (
+    IDENTITY_QUAT,
+    Mat3,
+    Quat,
+    optical_rotation,
+    quat_to_matrix,
+    rotation_angle,
+)
+from teleview.common.images import Image, as_image
 from teleview.common.rig import RigConfig
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.paper import PaperBaseline, plane_homography
@@ -36,7 +43,6 @@ from teleview.ground.predict import (
     upsample,
 )
 
-Image = NDArray[np.uint8]
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
 MODES = ("predictive", "paper", "warp-only", "delayed")
@@ -81,9 +87,13 @@ class Composite:
 
 
 @dataclass
-class _Pose:
-    """Attitudes and centres needed by one composite."""
+class _Job:
+    """Everything one composite needs: the PTZ frame, intrinsics, attitudes, the homography, the omni pose."""
 
+    ptz: Image
+    size: tuple[int, int]
+    k_cap: F64
+    k_out: F64
     r_display: Mat3
     r_capture: Mat3
     q_display: Quat
@@ -92,6 +102,21 @@ class _Pose:
     clamped: bool
     r_wo: Mat3 = field(default_factory=lambda: np.eye(3))
     centre_o: F64 = field(default_factory=lambda: np.zeros(3))
+
+    @property
+    def homography(self) -> F64:
+        return ptz_homography(self.k_out, self.r_display, self.r_capture, self.k_cap)
+
+
+@dataclass(frozen=True)
+class _Coarse:
+    """The prediction on the coarse output grid: PTZ weight, omni pixel, omni validity, omni lens."""
+
+    grid: F64
+    weight: F64
+    omni_uv: F64
+    omni_ok: NDArray[np.bool_]
+    lens: NDArray[np.int8]
 
 
 def _check_image(name: str, image: object, width: int, height: int) -> Image:
@@ -179,18 +204,21 @@ class Compositor:
         omni_img = None
         if omni is not None:
             omni_img = _check_image("omni", omni.image, self.omni_model.width, self.omni_model.height)
-        pose = self._pose(ptz, omni, gimbal, display_ns, body)
-        k_cap = self.ptz_model.intrinsics(focal_capture, (ptz_img.shape[1], ptz_img.shape[0]))
-        k_out = self.ptz_model.intrinsics(focal_display, size)
+        job = self._job(
+            ptz_img, capture_ns=ptz.capture_ns, omni=omni, gimbal=gimbal, display_ns=display_ns, body=body
+        )
+        job.k_cap = self.ptz_model.intrinsics(focal_capture, (ptz_img.shape[1], ptz_img.shape[0]))
+        job.k_out = self.ptz_model.intrinsics(focal_display, size)
+        job.size = size
         if mode == "delayed":
-            image = np.asarray(cv2.resize(ptz_img, size, interpolation=cv2.INTER_AREA))
+            image = as_image(cv2.resize(ptz_img, size, interpolation=cv2.INTER_AREA))
             fractions = (1.0, 0.0, 0.0)
         elif mode == "warp-only":
-            image, fractions = self._warp_only(ptz_img, k_cap, k_out, pose, size)
+            image, fractions = self._warp_only(job)
         elif mode == "paper":
-            image, fractions = self._paper_mode(ptz_img, omni, k_cap, k_out, pose, size)
+            image, fractions = self._paper_mode(job, omni)
         else:
-            image, fractions = self._predictive(ptz_img, omni_img, k_cap, k_out, pose, size)
+            image, fractions = self._predictive(job, omni_img)
         meta = CompositeMeta(
             mode=mode,
             display_ns=int(display_ns),
@@ -198,27 +226,33 @@ class Compositor:
             omni_capture_ns=None if omni is None else int(omni.capture_ns),
             content_age_s=(display_ns - ptz.capture_ns) / 1e9,
             omni_age_s=None if omni is None else (display_ns - omni.capture_ns) / 1e9,
-            rotation_deg=math.degrees(rotation_angle(pose.q_capture, pose.q_display)),
+            rotation_deg=math.degrees(rotation_angle(job.q_capture, job.q_display)),
             ptz_fraction=fractions[0],
             omni_fraction=fractions[1],
             empty_fraction=fractions[2],
-            extrapolated_s=pose.extrapolated_s,
-            extrapolation_clamped=pose.clamped,
+            extrapolated_s=job.extrapolated_s,
+            extrapolation_clamped=job.clamped,
             gain=(float(self._gain[0]), float(self._gain[1]), float(self._gain[2])),
         )
         return Composite(image, meta)
 
-    def _pose(
+    def _job(
         self,
-        ptz: Frame,
+        ptz: Image,
+        *,
+        capture_ns: int,
         omni: Frame | None,
         gimbal: AttitudeHistory,
         display_ns: int,
         body: AttitudeHistory | None,
-    ) -> _Pose:
+    ) -> _Job:
         now = gimbal.lookup(display_ns)
-        q_capture = gimbal.at(ptz.capture_ns)
-        pose = _Pose(
+        q_capture = gimbal.at(capture_ns)
+        job = _Job(
+            ptz=ptz,
+            size=(0, 0),
+            k_cap=np.eye(3),
+            k_out=np.eye(3),
             r_display=optical_rotation(now.q),
             r_capture=optical_rotation(q_capture),
             q_display=now.q,
@@ -229,89 +263,95 @@ class Compositor:
         if omni is not None:
             q_wb = IDENTITY_QUAT if body is None else body.at(omni.capture_ns)
             r_wb = quat_to_matrix(q_wb)
-            pose.r_wo = r_wb @ self._r_bo
-            pose.centre_o = r_wb @ self._t_bo
-        return pose
+            job.r_wo = r_wb @ self._r_bo
+            job.centre_o = r_wb @ self._t_bo
+        return job
 
-    def _warp_only(
-        self, ptz: Image, k_cap: F64, k_out: F64, pose: _Pose, size: tuple[int, int]
-    ) -> tuple[Image, tuple[float, float, float]]:
-        g = ptz_homography(k_out, pose.r_display, pose.r_capture, k_cap)
-        image = np.asarray(cv2.warpPerspective(ptz, g, size))
-        ptz_frac = self._ptz_coverage(g, ptz, size)
+    def _warp_only(self, job: _Job) -> tuple[Image, tuple[float, float, float]]:
+        g = job.homography
+        image = as_image(cv2.warpPerspective(job.ptz, g, job.size))
+        ptz_frac = self._ptz_coverage(job)
         return image, (ptz_frac, 0.0, 1.0 - ptz_frac)
 
-    def _ptz_coverage(self, g: F64, ptz: Image, size: tuple[int, int]) -> float:
-        grid = grid_points(size[0], size[1], self.grid_step)
-        src, front = apply_homography(np.linalg.inv(g), grid)
-        inside = front & (border_distance(src, ptz.shape[1], ptz.shape[0]) > 0)
+    def _ptz_coverage(self, job: _Job) -> float:
+        grid = grid_points(job.size[0], job.size[1], self.grid_step)
+        src, front = apply_homography(np.linalg.inv(job.homography), grid)
+        inside = front & (border_distance(src, job.ptz.shape[1], job.ptz.shape[0]) > 0)
         return float(inside.mean())
 
-    def _paper_mode(
-        self, ptz: Image, omni: Frame | None, k_cap: F64, k_out: F64, pose: _Pose, size: tuple[int, int]
-    ) -> tuple[Image, tuple[float, float, float]]:
+    def _paper_mode(self, job: _Job, omni: Frame | None) -> tuple[Image, tuple[float, float, float]]:
         if omni is None:
-            return self._warp_only(ptz, k_cap, k_out, pose, size)
+            return self._warp_only(job)
         model = self._omni_at(omni.image.shape[1])
         lens = model.front if isinstance(model, DualFisheye) else model
         baseline = self._paper.setdefault(omni.image.shape[1], PaperBaseline(lens))
         centre_p = np.zeros(3)
         image = baseline.compose(
-            ptz=ptz,
+            ptz=job.ptz,
             undistorted_omni=baseline.undistort(omni.image, omni.capture_ns),
-            k_capture=k_cap,
-            k_out=k_out,
-            h_capture=plane_homography(pose.r_capture, centre_p, pose.r_wo, pose.centre_o, self.plane),
-            h_display=plane_homography(pose.r_display, centre_p, pose.r_wo, pose.centre_o, self.plane),
-            size=size,
+            k_capture=job.k_cap,
+            k_out=job.k_out,
+            h_capture=plane_homography(job.r_capture, centre_p, job.r_wo, job.centre_o, self.plane),
+            h_display=plane_homography(job.r_display, centre_p, job.r_wo, job.centre_o, self.plane),
+            size=job.size,
         )
-        g = ptz_homography(k_out, pose.r_display, pose.r_capture, k_cap)
-        ptz_frac = self._ptz_coverage(g, ptz, size)
-        content = float(np.count_nonzero(image.max(axis=2)) / (size[0] * size[1]))
+        ptz_frac = self._ptz_coverage(job)
+        content = float(np.count_nonzero(image.max(axis=2)) / (job.size[0] * job.size[1]))
         return image, (ptz_frac, max(0.0, content - ptz_frac), 1.0 - content)
 
     def _omni_map(
-        self, model: DualFisheye | KannalaBrandt, pixels: F64, k_out: F64, pose: _Pose
+        self, model: DualFisheye | KannalaBrandt, pixels: F64, job: _Job
     ) -> tuple[F64, NDArray[np.bool_], NDArray[np.int8]]:
-        rays_w = display_rays(k_out, pose.r_display, pixels)
-        rays_o = rays_in_omni(rays_w, centre_p=np.zeros(3), centre_o=pose.centre_o, r_wo=pose.r_wo, plane=self.plane)
+        rays_w = display_rays(job.k_out, job.r_display, pixels)
+        rays_o = rays_in_omni(
+            rays_w, centre_p=np.zeros(3), centre_o=job.centre_o, r_wo=job.r_wo, plane=self.plane
+        )
         return project_omni(model, rays_o)
 
-    def _predictive(
-        self, ptz: Image, omni: Image | None, k_cap: F64, k_out: F64, pose: _Pose, size: tuple[int, int]
-    ) -> tuple[Image, tuple[float, float, float]]:
-        width, height = size
-        g = ptz_homography(k_out, pose.r_display, pose.r_capture, k_cap)
+    def _coarse(self, job: _Job, model: DualFisheye | KannalaBrandt | None) -> _Coarse:
+        """PTZ feather weights and omni map on the coarse grid of output pixels."""
+        width, height = job.size
         grid = grid_points(width, height, self.grid_step)
-        src, front = apply_homography(np.linalg.inv(g), grid)
+        src, front = apply_homography(np.linalg.inv(job.homography), grid)
         # Feather width in output pixels, measured in captured pixels scaled by the zoom ratio.
-        dist = border_distance(src, ptz.shape[1], ptz.shape[0]) * (k_out[0, 0] / k_cap[0, 0])
+        dist = border_distance(src, job.ptz.shape[1], job.ptz.shape[0]) * (job.k_out[0, 0] / job.k_cap[0, 0])
         ptz_in = front & (dist > 0)
         weight = np.where(ptz_in, np.clip(dist / self.feather_px, 0.0, 1.0), 0.0)
-        model = None if omni is None else self._omni_at(omni.shape[1])
-        if model is not None:
-            omni_uv, omni_ok, lens = self._omni_map(model, grid, k_out, pose)
-        else:
-            omni_uv, omni_ok, lens = np.zeros(grid.shape), np.zeros(weight.shape, bool), np.zeros(weight.shape, np.int8)
+        if model is None:
+            shape = weight.shape
+            return _Coarse(
+                grid,
+                ptz_in.astype(np.float64),
+                np.zeros(grid.shape),
+                np.zeros(shape, bool),
+                np.zeros(shape, np.int8),
+            )
+        omni_uv, omni_ok, lens = self._omni_map(model, grid, job)
         # Where the omni has nothing, the PTZ is used at full weight right up to its edge.
         weight = np.where(omni_ok, weight, ptz_in.astype(np.float64))
+        return _Coarse(grid, weight, omni_uv, omni_ok, lens)
+
+    def _predictive(self, job: _Job, omni: Image | None) -> tuple[Image, tuple[float, float, float]]:
+        width, height = job.size
+        model = None if omni is None else self._omni_at(omni.shape[1])
+        c = self._coarse(job, model)
         fractions = (
-            float(np.mean(weight >= 0.5)),
-            float(np.mean(omni_ok & (weight < 0.5))),
-            float(np.mean(~omni_ok & ~ptz_in)),
+            float(np.mean(c.weight >= 0.5)),
+            float(np.mean(c.omni_ok & (c.weight < 0.5))),
+            float(np.mean(~c.omni_ok & (c.weight <= 0.0))),
         )
         out = np.zeros((height, width, 3), np.uint8)
         # Each source is resampled only over the box of grid cells that use it, straight into the output.
-        omni_box = cell_box(omni_ok & (weight < 1.0), width, height)
-        ptz_box = cell_box(weight > 0.0, width, height)
+        omni_box = cell_box(c.omni_ok & (c.weight < 1.0), width, height)
+        ptz_box = cell_box(c.weight > 0.0, width, height)
         if ptz_box is not None:
             x0, y0, x1, y1 = ptz_box
             shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-            cv2.warpPerspective(ptz, shift @ g, (x1 - x0, y1 - y0), dst=out[y0:y1, x0:x1])
+            cv2.warpPerspective(job.ptz, shift @ job.homography, (x1 - x0, y1 - y0), dst=out[y0:y1, x0:x1])
         if omni is not None and model is not None and omni_box is not None:
-            filled = self._fill(omni, model, omni_uv, omni_ok, lens, k_out, pose, size, omni_box)
+            filled = self._fill(job, omni, model, c, omni_box)
             if ptz_box is not None:
-                self._match_gain(ptz, g, filled, omni_box, grid, weight, omni_ok)
+                self._match_gain(job, filled, omni_box, c)
             lut = self._gain_lut()
             if lut is not None:
                 cv2.LUT(filled, lut, dst=filled)
@@ -320,40 +360,36 @@ class Compositor:
             if ptz_box is None:
                 view[...] = filled
             else:  # outside the PTZ footprint the weight is 0, so this also copies the pure fill
-                w = upsample(weight, width, height, omni_box)
+                w = upsample(c.weight, width, height, omni_box)
                 cv2.blendLinear(view, filled, w, 1.0 - w, dst=view)
         return out, fractions
 
     def _fill(
         self,
+        job: _Job,
         omni: Image,
         model: DualFisheye | KannalaBrandt,
-        omni_uv: F64,
-        omni_ok: NDArray[np.bool_],
-        lens: NDArray[np.int8],
-        k_out: F64,
-        pose: _Pose,
-        size: tuple[int, int],
+        c: _Coarse,
         box: tuple[int, int, int, int],
     ) -> Image:
-        """The omni image remapped into the output box ``box`` (x0, y0, x1, y1), black where it sees nothing."""
-        width, height = size
+        """The omni image remapped into output ``box`` (x0, y0, x1, y1), black where it sees nothing."""
+        width, height = job.size
         x0, y0, x1, y1 = box
-        map_x = upsample(omni_uv[..., 0], width, height, box)
-        map_y = upsample(omni_uv[..., 1], width, height, box)
-        cells = mixed_cells(lens)
+        map_x = upsample(c.omni_uv[..., 0], width, height, box)
+        map_y = upsample(c.omni_uv[..., 1], width, height, box)
+        cells = mixed_cells(c.lens)
         if cells.any():  # the two lenses meet inside these cells: map their pixels exactly
             pixels = cell_pixels(cells, width, height)
             keep = (pixels[:, 0] >= x0) & (pixels[:, 0] < x1) & (pixels[:, 1] >= y0) & (pixels[:, 1] < y1)
             pixels = pixels[keep]
-            exact, _, _ = self._omni_map(model, pixels, k_out, pose)
+            exact, _, _ = self._omni_map(model, pixels, job)
             rows, cols = pixels[:, 1].astype(np.intp) - y0, pixels[:, 0].astype(np.intp) - x0
             map_x[rows, cols] = exact[:, 0]
             map_y[rows, cols] = exact[:, 1]
-        filled = np.asarray(cv2.remap(omni, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
-        if not omni_ok.all():
-            valid = upsample(omni_ok.astype(np.float32), width, height, box) > 0.5
-            filled = np.asarray(cv2.bitwise_and(filled, filled, mask=valid.astype(np.uint8)))
+        filled = as_image(cv2.remap(omni, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
+        if not c.omni_ok.all():
+            valid = upsample(c.omni_ok.astype(np.float32), width, height, box) > 0.5
+            filled = as_image(cv2.bitwise_and(filled, filled, mask=valid.astype(np.uint8)))
         return filled
 
     def _gain_lut(self) -> Image | None:
@@ -363,29 +399,20 @@ class Compositor:
         levels = np.arange(256, dtype=np.float64)[:, None] * self._gain[None, :]
         return np.clip(levels + 0.5, 0, 255).astype(np.uint8).reshape(1, 256, 3)
 
-    def _match_gain(
-        self,
-        ptz: Image,
-        g: F64,
-        filled: Image,
-        box: tuple[int, int, int, int],
-        grid: F64,
-        weight: F64,
-        omni_ok: NDArray[np.bool_],
-    ) -> None:
+    def _match_gain(self, job: _Job, filled: Image, box: tuple[int, int, int, int], c: _Coarse) -> None:
         """Per-channel gain so the omni fill matches the PTZ exposure where both see the scene."""
         if self.gain_alpha <= 0:
             return
         x0, y0, x1, y1 = box
-        gx, gy = grid[..., 0], grid[..., 1]
-        both = omni_ok & (weight >= 1.0) & (gx >= x0) & (gx < x1) & (gy >= y0) & (gy < y1)
+        gx, gy = c.grid[..., 0], c.grid[..., 1]
+        both = c.omni_ok & (c.weight >= 1.0) & (gx >= x0) & (gx < x1) & (gy >= y0) & (gy < y1)
         if np.count_nonzero(both) < 16:
             return
-        points = grid[both]
-        src, _ = apply_homography(np.linalg.inv(g), points)
-        sx = np.clip(src[:, 0].round(), 0, ptz.shape[1] - 1).astype(np.intp)
-        sy = np.clip(src[:, 1].round(), 0, ptz.shape[0] - 1).astype(np.intp)
-        p = ptz[sy, sx].astype(np.float64).sum(axis=0)
+        points = c.grid[both]
+        src, _ = apply_homography(np.linalg.inv(job.homography), points)
+        sx = np.clip(src[:, 0].round(), 0, job.ptz.shape[1] - 1).astype(np.intp)
+        sy = np.clip(src[:, 1].round(), 0, job.ptz.shape[0] - 1).astype(np.intp)
+        p = job.ptz[sy, sx].astype(np.float64).sum(axis=0)
         o = filled[points[:, 1].round().astype(np.intp) - y0, points[:, 0].round().astype(np.intp) - x0]
         measured = np.clip(p / np.maximum(o.astype(np.float64).sum(axis=0), 1.0), 0.5, 2.0)
         alpha = self.gain_alpha if self._gain_measured else 1.0

@@ -17,15 +17,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 from skimage.metrics import structural_similarity
-from tqdm import tqdm
-
+from teleview.common.images import Image
 from teleview.common.rig import RigConfig
 from teleview.ground.composite import MODES, Compositor, Frame
 from teleview.ground.history import NS, AttitudeHistory
 from teleview.ground.predict import InspectionPlane
 from teleview.onboard.camera.sim import render_omni, render_ptz
-from teleview.onboard.camera.sim_world import Image, World
+from teleview.onboard.camera.sim_world import World
 from teleview.onboard.gimbal.sim import GimbalDynamics, GimbalDynamicsConfig, measure
+from tqdm import tqdm
 
 DELAYS_S = (0.1, 0.5, 1.0, 1.5)
 RATES_DEG_S = (10.0, 30.0, 60.0)
@@ -144,14 +144,22 @@ def evaluate(
         run = _simulate(case, dyn, rng)
         # The true view at T uses the true attitude; the history holds the noisy IMU samples.
         truth = render_ptz(world, ptz_model, run.q_display, case.focal_display_mm, size=size)
-        ptz = Frame(render_ptz(world, ptz_model, run.q_capture, case.focal_capture_mm), run.capture_ns,
-                    case.focal_capture_mm)
+        ptz = Frame(
+            render_ptz(world, ptz_model, run.q_capture, case.focal_capture_mm),
+            run.capture_ns,
+            case.focal_capture_mm,
+        )
         omni = Frame(omni_image, run.capture_ns)
         for mode in modes:
             compositor.reset()
             out = compositor.compose(
-                mode=mode, ptz=ptz, omni=omni, gimbal=run.history, display_ns=run.display_ns,
-                size=size, zoom_mm=case.focal_display_mm,
+                mode=mode,
+                ptz=ptz,
+                omni=omni,
+                gimbal=run.history,
+                display_ns=run.display_ns,
+                size=size,
+                zoom_mm=case.focal_display_mm,
             )
             psnr, ssim = score(out.image, truth)
             valid = 1.0 if mode == "delayed" else 1.0 - out.meta.empty_fraction
@@ -170,8 +178,10 @@ def format_table(scores: Sequence[Score], modes: Sequence[str] = MODES) -> str:
     for (case, delay, rate), row in by_case.items():
         cells = []
         for m in modes:
-            s = row.get(m)
-            cells.append("" if s is None else f"{s.psnr_db:6.2f} {s.ssim:6.3f} {s.valid_fraction * 100:6.1f}%")
+            got = row.get(m)
+            cells.append(
+                "" if got is None else f"{got.psnr_db:6.2f} {got.ssim:6.3f} {got.valid_fraction * 100:6.1f}%"
+            )
         lines.append(f"{case:<9} {delay:>7.1f} {rate:>8.0f} | " + " | ".join(f"{c:>22}" for c in cells))
     return "\n".join(lines)
 

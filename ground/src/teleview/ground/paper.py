@@ -10,18 +10,15 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-
 from teleview.common.cameras import KannalaBrandt
 from teleview.common.geometry import Mat3
+from teleview.common.images import Image, as_image
 from teleview.ground.predict import InspectionPlane
 
 F64 = NDArray[np.float64]
-Image = NDArray[np.uint8]
 
 
-def plane_homography(
-    r_wp: Mat3, centre_p: F64, r_wo: Mat3, centre_o: F64, plane: InspectionPlane
-) -> F64:
+def plane_homography(r_wp: Mat3, centre_p: F64, r_wo: Mat3, centre_o: F64, plane: InspectionPlane) -> F64:
     """Euclidean homography H (seed eq. 5) taking omni-frame rays to PTZ-frame rays via the plane."""
     r_po = r_wp.T @ r_wo
     if plane.at_infinity:
@@ -55,8 +52,10 @@ class PaperBaseline:
         cache_key = (key, id(omni))
         if self._cache_key != cache_key or self._cache is None:
             front = omni[:, : self.lens.width]
-            self._cache = np.asarray(
-                cv2.remap(front, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+            self._cache = as_image(
+                cv2.remap(
+                    front, self._maps[0], self._maps[1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+                )
             )
             self._cache_key = cache_key
         return self._cache
@@ -83,4 +82,4 @@ class PaperBaseline:
         ptz_tt = cv2.warpPerspective(ptz, g_tt, size)  # step 6
         o_tt = cv2.warpPerspective(o_t, g_tt, size)  # step 7
         uncovered = cv2.subtract(o_t_tau, o_tt)
-        return np.asarray(cv2.add(uncovered, ptz_tt))  # step 8
+        return as_image(cv2.add(uncovered, ptz_tt))  # step 8

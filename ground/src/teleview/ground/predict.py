@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-
-from teleview.common.cameras import DualFisheye, KannalaBrandt
+from teleview.common.cameras import DualFisheye, KannalaBrandt, homogeneous
 from teleview.common.geometry import Mat3
 
 F64 = NDArray[np.float64]
@@ -46,9 +46,9 @@ def ptz_homography(k_out: F64, r_wp_display: Mat3, r_wp_capture: Mat3, k_capture
     return np.asarray(k_out @ r_wp_display.T @ r_wp_capture @ np.linalg.inv(k_capture))
 
 
-def apply_homography(h: F64, pixels: F64) -> tuple[F64, NDArray[np.bool_]]:
+def apply_homography(h: NDArray[np.floating[Any]], pixels: F64) -> tuple[F64, NDArray[np.bool_]]:
     """Map ``pixels`` (..., 2) through ``h``; also whether each maps from in front of the camera (w > 0)."""
-    homo = np.concatenate([pixels, np.ones(pixels.shape[:-1] + (1,))], axis=-1) @ h.T
+    homo = homogeneous(pixels) @ h.T
     w = homo[..., 2]
     front = w > 1e-12
     safe = np.where(front, w, 1.0)
@@ -63,9 +63,7 @@ def grid_points(width: int, height: int, step: int) -> F64:
     return np.stack([gx, gy], axis=-1)
 
 
-def upsample(
-    coarse: F32 | F64, width: int, height: int, box: tuple[int, int, int, int] | None = None
-) -> F32:
+def upsample(coarse: F32 | F64, width: int, height: int, box: tuple[int, int, int, int] | None = None) -> F32:
     """Bilinear upsampling of one channel on a :func:`grid_points` grid to the output pixels in ``box``.
 
     ``box`` is (x0, y0, x1, y1), end exclusive, of a ``width`` x ``height`` output (default: all of it);
@@ -95,13 +93,10 @@ def border_distance(pixels: F64, width: int, height: int) -> F64:
 
 def display_rays(k_out: F64, r_wp_display: Mat3, pixels: F64) -> F64:
     """World-frame rays through output ``pixels`` of the predicted PTZ view."""
-    homo = np.concatenate([pixels, np.ones(pixels.shape[:-1] + (1,))], axis=-1)
-    return np.asarray(homo @ (r_wp_display @ np.linalg.inv(k_out)).T)
+    return np.asarray(homogeneous(pixels) @ (r_wp_display @ np.linalg.inv(k_out)).T)
 
 
-def rays_in_omni(
-    rays_w: F64, *, centre_p: F64, centre_o: F64, r_wo: Mat3, plane: InspectionPlane
-) -> F64:
+def rays_in_omni(rays_w: F64, *, centre_p: F64, centre_o: F64, r_wo: Mat3, plane: InspectionPlane) -> F64:
     """Where world rays from the PTZ centre land, seen from the omni camera (vectors in {o})."""
     if plane.at_infinity:
         return np.asarray(rays_w @ r_wo)
@@ -136,7 +131,7 @@ def cell_pixels(cells: NDArray[np.bool_], width: int, height: int) -> F64:
     ny, nx = cells.shape[0] + 1, cells.shape[1] + 1
     col = np.minimum((np.arange(width) * (nx - 1) / (width - 1)).astype(np.int64), nx - 2)
     row = np.minimum((np.arange(height) * (ny - 1) / (height - 1)).astype(np.int64), ny - 2)
-    rows_hit = np.flatnonzero(cells.any(axis=1)[row])
+    rows_hit = np.flatnonzero(np.asarray(cells.any(axis=1))[row])
     inside = cells[row[rows_hit][:, None], col[None, :]]
     ys, xs = np.nonzero(inside)
     return np.stack([xs.astype(np.float64), rows_hit[ys].astype(np.float64)], axis=-1)
@@ -150,8 +145,8 @@ def cell_box(points: NDArray[np.bool_], width: int, height: int) -> tuple[int, i
         return None
     ny, nx = points.shape
     sx, sy = (width - 1) / (nx - 1), (height - 1) / (ny - 1)
-    x0 = int(math.floor(max(cols[0] - 1, 0) * sx))
-    x1 = int(math.ceil(min(cols[-1] + 1, nx - 1) * sx)) + 1
-    y0 = int(math.floor(max(rows[0] - 1, 0) * sy))
-    y1 = int(math.ceil(min(rows[-1] + 1, ny - 1) * sy)) + 1
+    x0 = math.floor(max(cols[0] - 1, 0) * sx)
+    x1 = math.ceil(min(cols[-1] + 1, nx - 1) * sx) + 1
+    y0 = math.floor(max(rows[0] - 1, 0) * sy)
+    y1 = math.ceil(min(rows[-1] + 1, ny - 1) * sy) + 1
     return x0, y0, min(x1, width), min(y1, height)

@@ -11,10 +11,10 @@ import functools
 
 import numpy as np
 from numpy.typing import NDArray
-
 from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, pinhole_rays, pixel_grid
 from teleview.common.geometry import Mat3, Quat, optical_rotation
-from teleview.onboard.camera.sim_world import Image, World
+from teleview.common.images import Image
+from teleview.onboard.camera.sim_world import World
 
 F64 = NDArray[np.float64]
 
@@ -40,7 +40,7 @@ def render_ptz(
     size: tuple[int, int] | None = None,
     centre: F64 | None = None,
 ) -> Image:
-    """The PTZ image at gimbal attitude ``q_wg`` (world) and zoom ``focal_mm``, at ``size`` (default native)."""
+    """The PTZ image at gimbal attitude ``q_wg`` and zoom ``focal_mm``, at ``size`` (default native)."""
     width, height = size or (camera.width, camera.height)
     k = camera.intrinsics(focal_mm, (width, height))
     rays = _pinhole_rays(k.tobytes(), width, height) @ optical_rotation(q_wg).T
@@ -49,7 +49,7 @@ def render_ptz(
 
 
 def render_omni(world: World, model: DualFisheye | KannalaBrandt, r_wo: Mat3, centre: F64) -> Image:
-    """The omni image of a camera with optical frame ``r_wo`` at ``centre`` (world); black outside the lens."""
+    """The omni image of a camera with optical frame ``r_wo`` at ``centre``; black outside the lens."""
     rays_o, valid = _omni_rays(model)
     fx = model.front.fx if isinstance(model, DualFisheye) else model.fx
     img = world.sample(centre, rays_o @ r_wo.T, px_per_rad=fx)

@@ -14,8 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from teleview.common.images import Image, as_image
 
-Image = NDArray[np.uint8]
 F64 = NDArray[np.float64]
 
 
@@ -45,7 +45,9 @@ def _draw_gusset(img: Image, rng: np.random.Generator, cx: int, cy: int, size: i
         for bx in range(cx - size // 2, cx + size // 2, step):
             if cv2.pointPolygonTest(pts, (float(bx), float(by)), False) > 0:
                 cv2.circle(img, (bx, by), radius, (55, 55, 60), -1, cv2.LINE_AA)
-                cv2.circle(img, (bx - radius // 3, by - radius // 3), max(1, radius // 3), (190, 190, 195), -1)
+                cv2.circle(
+                    img, (bx - radius // 3, by - radius // 3), max(1, radius // 3), (190, 190, 195), -1
+                )
 
 
 def procedural_texture(width: int = 8192, height: int = 4096, seed: int = 7) -> Image:
@@ -59,7 +61,9 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
     base = 128 + 30 * _smooth_noise(rng, width, height, 24) + 14 * _smooth_noise(rng, width, height, 160)
     base += rng.standard_normal((height, width), dtype=np.float32) * np.float32(7.0)
     grey = np.asarray(cv2.convertScaleAbs(base))
-    img = np.asarray(cv2.merge([cv2.convertScaleAbs(grey, alpha=0.97), grey, cv2.convertScaleAbs(grey, alpha=1.02)]))
+    img = as_image(
+        cv2.merge([cv2.convertScaleAbs(grey, alpha=0.97), grey, cv2.convertScaleAbs(grey, alpha=1.02)])
+    )
     unit = max(8, width // 64)
     # Girders: horizontal bands with flanges; stiffeners: vertical members every few units.
     for gy in range(unit * 2, height - unit, unit * 5):
@@ -87,11 +91,16 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
     rust = np.zeros((small[1], small[0]), np.float32)
     for _ in range(60):
         c = (int(rng.integers(0, small[0])), int(rng.integers(0, small[1])))
-        axes = (int(rng.integers(unit // 32 + 1, unit // 4 + 2)), int(rng.integers(unit // 32 + 1, unit // 8 + 2)))
+        axes = (
+            int(rng.integers(unit // 32 + 1, unit // 4 + 2)),
+            int(rng.integers(unit // 32 + 1, unit // 8 + 2)),
+        )
         cv2.ellipse(rust, c, axes, float(rng.uniform(0, 180)), 0, 360, float(rng.uniform(0.3, 0.8)), -1)
-    rust = cv2.resize(cv2.GaussianBlur(rust, (0, 0), max(1.0, unit / 32)), (width, height))
+    rust = np.asarray(
+        cv2.resize(cv2.GaussianBlur(rust, (0, 0), max(1.0, unit / 32)), (width, height)), np.float32
+    )
     colour = np.full_like(img, (40, 80, 150))
-    img = np.asarray(cv2.blendLinear(img, colour, np.float32(1.0) - rust, rust))
+    img = as_image(cv2.blendLinear(img, colour, np.float32(1.0) - rust, rust))
     # A crack: a jagged random walk across a girder.
     pts = [(width // 3, height // 2)]
     for _ in range(200):
@@ -104,8 +113,8 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
         label = labels[int(rng.integers(0, len(labels)))]
         scale = float(rng.uniform(0.6, 4.0)) * width / 8192
         org = (int(rng.integers(0, width - unit * 4)), int(rng.integers(unit, height - unit)))
-        colour = (230, 230, 235) if rng.uniform() < 0.5 else (25, 25, 30)
-        cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, max(scale, 0.4), colour, 2, cv2.LINE_AA)
+        ink = (230, 230, 235) if rng.uniform() < 0.5 else (25, 25, 30)
+        cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, max(scale, 0.4), ink, 2, cv2.LINE_AA)
     img.setflags(write=False)
     return img
 
@@ -115,7 +124,7 @@ def load_texture(path: str | Path) -> Image:
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
         raise ValueError(f"cannot read texture image {str(path)!r} (missing, or not an image OpenCV reads)")
-    return np.asarray(img)
+    return as_image(img)
 
 
 @dataclass(frozen=True)
@@ -154,10 +163,12 @@ class World:
 
     def __post_init__(self) -> None:
         if self.panorama.ndim != 3 or self.panorama.shape[2] != 3 or self.panorama.dtype != np.uint8:
-            raise ValueError(f"panorama must be an HxWx3 uint8 image, got {self.panorama.shape} {self.panorama.dtype}")
+            raise ValueError(
+                f"panorama must be an HxWx3 uint8 image, got {self.panorama.shape} {self.panorama.dtype}"
+            )
         levels = [self.panorama]
         while levels[-1].shape[1] > 1024:
-            levels.append(np.asarray(cv2.pyrDown(levels[-1])))
+            levels.append(as_image(cv2.pyrDown(levels[-1])))
         self._pyramid.extend(levels)
 
     def _level(self, px_per_rad: float) -> Image:
@@ -168,7 +179,7 @@ class World:
         return self._pyramid[0]
 
     def sample(self, centre: F64, rays: F64, *, px_per_rad: float) -> Image:
-        """Colours seen along world ``rays`` (H, W, 3) from ``centre``: the plane if hit, else the panorama."""
+        """Colours along world ``rays`` (H, W, 3) from ``centre``: the plane if hit, else the panorama."""
         pano = self._level(px_per_rad)
         ph, pw = pano.shape[:2]
         x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
@@ -176,7 +187,7 @@ class World:
         lat = np.arctan2(-z, np.hypot(x, y))
         map_x = ((lon + math.pi) / (2 * math.pi) * pw - 0.5).astype(np.float32)
         map_y = ((math.pi / 2 - lat) / math.pi * ph - 0.5).astype(np.float32)
-        out = np.asarray(cv2.remap(pano, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP))
+        out = as_image(cv2.remap(pano, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP))
         if self.plane is None:
             return out
         if self.plane_texture is not None:
@@ -194,7 +205,7 @@ class World:
         tx = (points @ e1 / mpp + tw / 2 - 0.5).astype(np.float32)
         ty = (points @ e2 / mpp + th / 2 - 0.5).astype(np.float32)
         on_plane = hit & (tx >= 0) & (tx <= tw - 1) & (ty >= 0) & (ty <= th - 1)
-        plane_img = np.asarray(cv2.remap(tex, tx, ty, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT))
+        plane_img = as_image(cv2.remap(tex, tx, ty, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT))
         out[on_plane] = plane_img[on_plane]
         return out
 

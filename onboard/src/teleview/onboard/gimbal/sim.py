@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-
 from teleview.common.geometry import Quat, quat_from_euler, quat_from_rotvec, quat_multiply
 
 
@@ -32,7 +31,9 @@ class GimbalDynamicsConfig:
         if not self.lag_s >= 0:
             raise ValueError(f"lag_s must be >= 0, got {self.lag_s}")
         if not self.pitch_min_deg < self.pitch_max_deg:
-            raise ValueError(f"pitch_min_deg {self.pitch_min_deg} must be below pitch_max_deg {self.pitch_max_deg}")
+            raise ValueError(
+                f"pitch_min_deg {self.pitch_min_deg} must be below pitch_max_deg {self.pitch_max_deg}"
+            )
         if not self.imu_noise_deg >= 0:
             raise ValueError(f"imu_noise_deg must be >= 0, got {self.imu_noise_deg}")
 
@@ -108,11 +109,12 @@ class GimbalDynamics:
         return GimbalState(self.yaw_deg, self.pitch_deg, q, rate)
 
 
-def measure(state: GimbalState, rng: np.random.Generator, noise_deg: float) -> tuple[Quat, NDArray[np.float64]]:
+def measure(
+    state: GimbalState, rng: np.random.Generator, noise_deg: float
+) -> tuple[Quat, NDArray[np.float64]]:
     """What the gimbal's IMU reports: the attitude turned by a small random rotation, and the rate."""
     if noise_deg <= 0:
         return state.q, state.rate
     tilt = rng.normal(0.0, math.radians(noise_deg), 3)
     q = quat_multiply(quat_from_rotvec(tilt), state.q)
     return q / np.linalg.norm(q), state.rate + rng.normal(0.0, math.radians(noise_deg), 3)
-
