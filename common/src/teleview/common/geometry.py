@@ -171,8 +171,8 @@ def extrapolate(q: Quat, rate_world: ArrayLike, dt: float) -> Quat:
 
 def rotation_angle(qa: Quat, qb: Quat) -> float:
     """Angle in radians of the rotation that takes attitude ``qa`` to ``qb``."""
-    dot = min(1.0, abs(float(np.dot(qa, qb))))
-    return 2.0 * math.acos(dot)
+    d = quat_multiply(quat_conjugate(qa), qb)
+    return 2.0 * math.atan2(float(np.linalg.norm(d[1:])), abs(float(d[0])))  # exact for small angles too
 
 
 def rate_between(qa: Quat, qb: Quat, dt: float) -> NDArray[np.float64]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 import msgspec
 import numpy as np
@@ -24,6 +24,7 @@ Vec3 = tuple[float, float, float]
 
 _AIR = insta360_air_lens()
 SEED_O_T_P_M: Vec3 = (0.0127, 0.152, 0.267)
+OMNI_MODELS = ("dual_fisheye", "fisheye")
 
 
 class PtzConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
@@ -74,11 +75,15 @@ class LensConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 class OmniConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """The omni camera: one fisheye or two back to back (Insta360 Air: 3008x1504), and its extrinsics."""
 
-    model: Literal["dual_fisheye", "fisheye"] = "dual_fisheye"
+    model: str = "dual_fisheye"
     front: LensConfig = LensConfig()
     back: LensConfig | None = None
     ypr_deg: Vec3 = (0.0, 0.0, 0.0)
     t_bo_m: Vec3 = (-SEED_O_T_P_M[2], -SEED_O_T_P_M[0], -SEED_O_T_P_M[1])
+
+    def __post_init__(self) -> None:
+        if self.model not in OMNI_MODELS:
+            raise ValueError(f"model {self.model!r} is not one of {', '.join(OMNI_MODELS)}")
 
     def camera(self) -> DualFisheye | KannalaBrandt:
         if self.model == "fisheye":

@@ -35,12 +35,14 @@ from teleview.ground.predict import (
     cell_box,
     cell_pixels,
     display_rays,
+    edge_distances,
     grid_points,
     mixed_cells,
     project_omni,
     ptz_homography,
     rays_in_omni,
     upsample,
+    visible_edges,
 )
 
 F64 = NDArray[np.float64]
@@ -312,11 +314,18 @@ class Compositor:
         """PTZ feather weights and omni map on the coarse grid of output pixels."""
         width, height = job.size
         grid = grid_points(width, height, self.grid_step)
+        capture = (job.ptz.shape[1], job.ptz.shape[0])
         src, front = apply_homography(np.linalg.inv(job.homography), grid)
-        # Feather width in output pixels, measured in captured pixels scaled by the zoom ratio.
-        dist = border_distance(src, job.ptz.shape[1], job.ptz.shape[0]) * (job.k_out[0, 0] / job.k_cap[0, 0])
-        ptz_in = front & (dist > 0)
-        weight = np.where(ptz_in, np.clip(dist / self.feather_px, 0.0, 1.0), 0.0)
+        edges = edge_distances(src, *capture)
+        ptz_in = front & (edges.min(axis=0) > 0)
+        # Feather only along frame edges that show in the output, over feather_px output pixels
+        # (captured pixels scaled by the zoom ratio).
+        seen = visible_edges(job.homography, capture, job.size)
+        if seen.any():
+            dist = edges[seen].min(axis=0) * (job.k_out[0, 0] / job.k_cap[0, 0])
+            weight = np.where(ptz_in, np.clip(dist / self.feather_px, 0.0, 1.0), 0.0)
+        else:
+            weight = ptz_in.astype(np.float64)
         if model is None:
             shape = weight.shape
             return _Coarse(

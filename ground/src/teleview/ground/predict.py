@@ -85,10 +85,39 @@ def upsample(coarse: F32 | F64, width: int, height: int, box: tuple[int, int, in
     )
 
 
+def edge_distances(pixels: F64, width: int, height: int) -> F64:
+    """Signed distances (4, ...) from ``pixels`` to the left, right, top and bottom edges of an image."""
+    x, y = pixels[..., 0], pixels[..., 1]
+    return np.stack([x + 0.5, width - 0.5 - x, y + 0.5, height - 0.5 - y])
+
+
 def border_distance(pixels: F64, width: int, height: int) -> F64:
     """Signed distance in pixels from ``pixels`` to the nearest edge of a ``width`` x ``height`` image."""
-    x, y = pixels[..., 0], pixels[..., 1]
-    return np.asarray(np.minimum(np.minimum(x + 0.5, width - 0.5 - x), np.minimum(y + 0.5, height - 0.5 - y)))
+    return np.asarray(edge_distances(pixels, width, height).min(axis=0))
+
+
+def visible_edges(
+    g: F64, capture: tuple[int, int], output: tuple[int, int], samples: int = 33
+) -> NDArray[np.bool_]:
+    """Which edges (left, right, top, bottom) of a captured frame, moved by ``g``, show inside the output.
+
+    A seam is feathered only along these: where the frame's edge lies beyond the output there is nothing
+    to hide, and the PTZ content should reach the output's border.
+    """
+    cw, ch = capture
+    xs = np.linspace(-0.5, cw - 0.5, samples)
+    ys = np.linspace(-0.5, ch - 0.5, samples)
+    edges = np.stack(
+        [
+            np.stack([np.full(samples, -0.5), ys], axis=-1),
+            np.stack([np.full(samples, cw - 0.5), ys], axis=-1),
+            np.stack([xs, np.full(samples, -0.5)], axis=-1),
+            np.stack([xs, np.full(samples, ch - 0.5)], axis=-1),
+        ]
+    )
+    mapped, front = apply_homography(g, edges)
+    inside = front & (border_distance(mapped, output[0], output[1]) > 1.0)
+    return np.asarray(inside.any(axis=1))
 
 
 def display_rays(k_out: F64, r_wp_display: Mat3, pixels: F64) -> F64:
