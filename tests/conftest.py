@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+
 from teleview.common.rig import RigConfig
 from teleview.onboard.camera.sim_world import World, default_world
 

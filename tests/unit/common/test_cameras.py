@@ -5,6 +5,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+
 from teleview.common.cameras import (
     DualFisheye,
     KannalaBrandt,

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from teleview.common.config import ConfigError
 from teleview.common.rig import RigConfig, load_rig
 

@@ -7,6 +7,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+
 from teleview.common.cameras import ZoomOutOfRange
 from teleview.common.geometry import InvalidQuaternion, as_quat, quat_from_euler
 from teleview.common.rig import OmniConfig, RigConfig

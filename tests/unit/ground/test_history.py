@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from teleview.common.geometry import extrapolate, quat_from_euler, rotation_angle, slerp
 from teleview.ground.history import NS, AttitudeHistory, HistoryEmpty, TimeTooOld
 

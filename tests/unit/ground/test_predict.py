@@ -6,6 +6,7 @@ import math
 
 import cv2
 import numpy as np
+
 from teleview.common.geometry import optical_rotation, quat_from_euler
 from teleview.common.rig import RigConfig
 from teleview.ground.predict import (

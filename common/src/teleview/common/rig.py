@@ -14,6 +14,7 @@ from typing import Annotated
 
 import msgspec
 import numpy as np
+
 from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, insta360_air_lens
 from teleview.common.config import load_yaml
 from teleview.common.geometry import R_BODY_OPTICAL, quat_from_euler, quat_to_matrix

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm import tqdm
+
 from teleview.common.geometry import quat_from_euler
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
@@ -24,7 +26,6 @@ from teleview.ground.composite import Compositor, Frame
 from teleview.ground.history import NS, AttitudeHistory
 from teleview.onboard.camera.sim import render_omni, render_ptz
 from teleview.onboard.camera.sim_world import default_world
-from tqdm import tqdm
 
 SIZES = ((1280, 720), (1920, 1080))
 MODES = ("predictive", "paper")

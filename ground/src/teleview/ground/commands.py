@@ -87,6 +87,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
 
 def run_bench_compositor(args: argparse.Namespace) -> int:
     import cv2
+
     from teleview.ground import bench_compositor as bc
 
     if args.iterations < 5:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
 from teleview.common.cameras import DualFisheye, KannalaBrandt
 from teleview.common.geometry import (
     IDENTITY_QUAT,

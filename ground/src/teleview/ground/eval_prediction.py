@@ -17,6 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 from skimage.metrics import structural_similarity
+from tqdm import tqdm
+
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
 from teleview.ground.composite import MODES, Compositor, Frame
@@ -25,7 +27,6 @@ from teleview.ground.predict import InspectionPlane
 from teleview.onboard.camera.sim import render_omni, render_ptz
 from teleview.onboard.camera.sim_world import World
 from teleview.onboard.gimbal.sim import GimbalDynamics, GimbalDynamicsConfig, measure
-from tqdm import tqdm
 
 DELAYS_S = (0.1, 0.5, 1.0, 1.5)
 RATES_DEG_S = (10.0, 30.0, 60.0)

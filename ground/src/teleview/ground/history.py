@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
 from teleview.common.geometry import InvalidQuaternion, Quat, as_quat, extrapolate, rate_between, slerp
 
 NS = 1_000_000_000

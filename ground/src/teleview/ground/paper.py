@@ -10,6 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
 from teleview.common.cameras import KannalaBrandt
 from teleview.common.geometry import Mat3
 from teleview.common.images import Image, as_image

@@ -16,6 +16,7 @@ from typing import Any
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
 from teleview.common.cameras import DualFisheye, KannalaBrandt, homogeneous
 from teleview.common.geometry import Mat3
 

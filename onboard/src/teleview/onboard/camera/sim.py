@@ -11,6 +11,7 @@ import functools
 
 import numpy as np
 from numpy.typing import NDArray
+
 from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, pinhole_rays, pixel_grid
 from teleview.common.geometry import Mat3, Quat, optical_rotation
 from teleview.common.images import Image

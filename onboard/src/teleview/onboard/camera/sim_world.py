@@ -14,6 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
 from teleview.common.images import Image, as_image
 
 F64 = NDArray[np.float64]

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
 from teleview.common.geometry import Quat, quat_from_euler, quat_from_rotvec, quat_multiply
 
 

@@ -1,0 +1,119 @@
+"""The ``teleview`` command as a user runs it: real processes, real files, exit codes and output."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+TELEVIEW = [sys.executable, "-m", "teleview.common.cli"]
+
+
+def run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.run(
+        [*TELEVIEW, *args], capture_output=True, text=True, timeout=timeout, env=env, check=False
+    )
+
+
+def test_help_lists_the_subcommands() -> None:
+    out = run("--help")
+    assert out.returncode == 0
+    assert "eval" in out.stdout and "bench" in out.stdout
+    sub = run("eval", "prediction", "--help")
+    assert sub.returncode == 0 and "--scene-image" in sub.stdout and "--plane-distance" in sub.stdout
+
+
+@pytest.fixture(scope="module")
+def acceptance(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> dict[tuple[str, str, float, float], dict[str, float]]:
+    """One run of the acceptance subset: tau = 1.0 s at 30 °/s, the zoom cases, the ±40° yaw offsets."""
+    path = tmp_path_factory.mktemp("eval") / "scores.json"
+    out = run("eval", "prediction", "--delays", "1.0", "--rates", "30", "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    assert "eval prediction" in out.stderr  # the progress bar
+    assert "predictive" in out.stdout and "yaw+40" in out.stdout
+    data = json.loads(path.read_text())
+    rows = {}
+    for c in data["cases"]:
+        assert set(c) == {"mode", "delay_s", "rate_deg_s", "case", "psnr_db", "ssim", "valid_fraction"}
+        rows[(c["case"], c["mode"], c["delay_s"], c["rate_deg_s"])] = c
+    return rows
+
+
+def test_predictive_beats_delayed_and_warp_only(acceptance: dict) -> None:  # type: ignore[type-arg]
+    pred = acceptance[("rotation", "predictive", 1.0, 30.0)]
+    assert pred["valid_fraction"] == 1.0
+    assert pred["psnr_db"] >= acceptance[("rotation", "delayed", 1.0, 30.0)]["psnr_db"] + 6
+    assert pred["psnr_db"] >= acceptance[("rotation", "warp-only", 1.0, 30.0)]["psnr_db"] + 3
+
+
+def test_predictive_beats_paper_at_forty_degrees_off_axis(acceptance: dict) -> None:  # type: ignore[type-arg]
+    for case in ("yaw+40", "yaw-40"):
+        pred = acceptance[(case, "predictive", 1.0, 30.0)]
+        paper = acceptance[(case, "paper", 1.0, 30.0)]
+        assert pred["psnr_db"] > paper["psnr_db"] and pred["ssim"] > paper["ssim"]
+        assert pred["valid_fraction"] == 1.0 and paper["valid_fraction"] < 1.0
+
+
+def test_any_picture_and_an_inspection_plane(tmp_path: Path) -> None:
+    picture = tmp_path / "bridge.jpg"
+    rng = np.random.default_rng(0)
+    noise = cv2.resize(
+        rng.integers(0, 255, (64, 128, 3), dtype=np.uint8), (2048, 1024), interpolation=cv2.INTER_CUBIC
+    )
+    cv2.imwrite(str(picture), noise)
+    path = tmp_path / "plane.json"
+    out = run(
+        "eval",
+        "prediction",
+        "--scene-image",
+        str(picture),
+        "--plane-distance",
+        "8",
+        "--delays",
+        "0.5",
+        "--rates",
+        "10",
+        "--output",
+        "480x270",
+        "--no-progress",
+        "--json",
+        str(path),
+    )
+    assert out.returncode == 0, out.stderr
+    data = json.loads(path.read_text())
+    assert data["settings"]["plane_distance_m"] == 8.0 and data["settings"]["output"] == [480, 270]
+    assert len(data["cases"]) == 5 * 4
+
+
+def test_bad_arguments_are_named(tmp_path: Path) -> None:
+    missing = run("eval", "prediction", "--scene-image", str(tmp_path / "nope.png"), "--no-progress")
+    assert missing.returncode != 0 and "nope.png" in missing.stderr
+    rig = tmp_path / "rig.yaml"
+    rig.write_text("ptz:\n  focal_max_mm: -1\n")
+    bad_rig = run("eval", "prediction", "--config", str(rig), "--no-progress")
+    assert bad_rig.returncode == 2 and f"{rig}: ptz.focal_max_mm" in bad_rig.stderr
+    size = run("eval", "prediction", "--output", "big")
+    assert size.returncode == 2 and "WIDTHxHEIGHT" in size.stderr
+    plane = run("eval", "prediction", "--plane-distance", "-3", "--no-progress")
+    assert plane.returncode != 0 and "--plane-distance must be positive" in plane.stderr
+
+
+def test_bench_compositor_writes_its_figures(tmp_path: Path) -> None:
+    path = tmp_path / "bench.json"
+    out = run("bench", "compositor", "--iterations", "5", "--no-progress", "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    results = json.loads(path.read_text())["results"]
+    seen = {(r["mode"], r["output"]) for r in results}
+    assert {("predictive", "1280x720"), ("paper", "1920x1080"), ("warp", "1280x720")} <= seen
+    for r in results:
+        assert r["p95_ms"] >= r["p50_ms"] > 0 and r["ratio_to_warp"] > 0
+    assert run("bench", "compositor", "--iterations", "1").returncode != 0
