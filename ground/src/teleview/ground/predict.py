@@ -180,3 +180,22 @@ def cell_box(points: NDArray[np.bool_], width: int, height: int) -> tuple[int, i
     y0 = math.floor(max(rows[0] - 1, 0) * sy)
     y1 = math.ceil(min(rows[-1] + 1, ny - 1) * sy) + 1
     return x0, y0, min(x1, width), min(y1, height)
+
+
+Box = tuple[int, int, int, int]
+
+
+def box_intersection(a: Box, b: Box) -> Box | None:
+    """The overlap of two pixel boxes (x0, y0, x1, y1), end exclusive, or None."""
+    x0, y0, x1, y1 = max(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), min(a[3], b[3])
+    return (x0, y0, x1, y1) if x0 < x1 and y0 < y1 else None
+
+
+def box_difference(outer: Box, inner: Box | None) -> list[Box]:
+    """Up to four boxes covering ``outer`` minus ``inner`` (``inner`` lies within ``outer``)."""
+    if inner is None:
+        return [outer]
+    ox0, oy0, ox1, oy1 = outer
+    ix0, iy0, ix1, iy1 = inner
+    parts = [(ox0, oy0, ox1, iy0), (ox0, iy1, ox1, oy1), (ox0, iy0, ix0, iy1), (ix1, iy0, ox1, iy1)]
+    return [p for p in parts if p[0] < p[2] and p[1] < p[3]]
