@@ -71,19 +71,13 @@ def test_any_picture_and_an_inspection_plane(tmp_path: Path) -> None:
     )
     cv2.imwrite(str(picture), noise)
     path = tmp_path / "plane.json"
+    args = "--plane-distance 8 --delays 0.5 --rates 10 --output 480x270 --imu-noise-deg 0 --gimbal-lag-s 0.1"
     out = run(
         "eval",
         "prediction",
         "--scene-image",
         str(picture),
-        "--plane-distance",
-        "8",
-        "--delays",
-        "0.5",
-        "--rates",
-        "10",
-        "--output",
-        "480x270",
+        *args.split(),
         "--no-progress",
         "--json",
         str(path),
@@ -91,6 +85,7 @@ def test_any_picture_and_an_inspection_plane(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     data = json.loads(path.read_text())
     assert data["settings"]["plane_distance_m"] == 8.0 and data["settings"]["output"] == [480, 270]
+    assert data["settings"]["gimbal"] == {"rate_limit_deg_s": 120.0, "lag_s": 0.1, "imu_noise_deg": 0.0}
     assert len(data["cases"]) == 5 * 4
 
 
@@ -105,6 +100,8 @@ def test_bad_arguments_are_named(tmp_path: Path) -> None:
     assert size.returncode == 2 and "WIDTHxHEIGHT" in size.stderr
     plane = run("eval", "prediction", "--plane-distance", "-3", "--no-progress")
     assert plane.returncode != 0 and "--plane-distance must be positive" in plane.stderr
+    noise = run("eval", "prediction", "--imu-noise-deg", "-1", "--no-progress")
+    assert noise.returncode != 0 and "imu_noise_deg must be >= 0" in noise.stderr
 
 
 def test_bench_compositor_writes_its_figures(tmp_path: Path) -> None:

@@ -29,6 +29,11 @@ def register(groups: Groups) -> None:
     )
     p.add_argument("--rates", type=float, nargs="+", metavar="DEG_S", help="gimbal rates (default 10 30 60)")
     p.add_argument("--seed", type=int, default=1, help="seed of the simulated IMU noise")
+    p.add_argument("--imu-noise-deg", type=float, default=0.02, help="gimbal IMU noise, degrees (1 sigma)")
+    p.add_argument("--gimbal-lag-s", type=float, default=0.05, help="gimbal actuator time constant, seconds")
+    p.add_argument(
+        "--rate-limit-deg-s", type=float, default=120.0, help="gimbal rate limit, degrees per second"
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     b = groups.command(
@@ -48,6 +53,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
     from teleview.ground import eval_prediction as ev
     from teleview.ground.predict import InspectionPlane
     from teleview.onboard.camera.sim_world import default_world, load_texture
+    from teleview.onboard.gimbal.sim import GimbalDynamicsConfig
 
     rig = load_rig(args.config)
     if args.plane_distance is not None and not args.plane_distance > 0:
@@ -60,6 +66,12 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
         texture = load_texture(args.scene_image) if args.scene_image else None
     except ValueError as exc:
         raise SystemExit(f"teleview: error: --scene-image: {exc}") from None
+    try:
+        dynamics = GimbalDynamicsConfig(
+            rate_limit_deg_s=args.rate_limit_deg_s, lag_s=args.gimbal_lag_s, imu_noise_deg=args.imu_noise_deg
+        )
+    except ValueError as exc:
+        raise SystemExit(f"teleview: error: gimbal dynamics: {exc}") from None
     world = default_world(texture=texture, plane_distance_m=args.plane_distance)
     plane = InspectionPlane(distance_m=args.plane_distance) if args.plane_distance else None
     cases = ev.standard_cases(tuple(args.delays or ev.DELAYS_S), tuple(args.rates or ev.RATES_DEG_S))
@@ -69,6 +81,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
         cases=cases,
         size=args.output,
         plane=plane,
+        dynamics=dynamics,
         seed=args.seed,
         progress=not args.no_progress,
     )
@@ -79,6 +92,11 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
             "scene": args.scene_image or "built-in",
             "plane_distance_m": args.plane_distance,
             "seed": args.seed,
+            "gimbal": {
+                "rate_limit_deg_s": args.rate_limit_deg_s,
+                "lag_s": args.gimbal_lag_s,
+                "imu_noise_deg": args.imu_noise_deg,
+            },
         }
         ev.write_json(args.json, scores, settings)
         print(f"wrote {os.path.abspath(args.json)}")
