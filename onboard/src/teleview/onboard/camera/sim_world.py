@@ -60,6 +60,7 @@ def procedural_texture(width: int = 8192, height: int = 4096, seed: int = 7) -> 
 def _procedural_texture(width: int, height: int, seed: int) -> Image:
     rng = np.random.default_rng(seed)
     base = 128 + 30 * _smooth_noise(rng, width, height, 24) + 14 * _smooth_noise(rng, width, height, 160)
+    base += 10 * _smooth_noise(rng, width, height, 1024)  # pitting, fine enough to tell a sharp view
     base += rng.standard_normal((height, width), dtype=np.float32) * np.float32(7.0)
     grey = np.asarray(cv2.convertScaleAbs(base))
     img = as_image(
@@ -76,6 +77,16 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
         w = max(3, unit // 3)
         cv2.rectangle(img, (sx, 0), (sx + w, height), (100, 96, 90), -1)
         cv2.line(img, (sx, 0), (sx, height), (50, 48, 46), max(1, w // 6))
+        for wy in range(0, height, max(4, unit // 8)):  # weld beads along the stiffener's edge
+            cv2.ellipse(
+                img, (sx + w, wy), (max(1, unit // 40), max(2, unit // 20)), 0, 0, 360, (120, 116, 112), -1
+            )
+    # Bolt rows along every flange.
+    pitch, radius = max(4, unit // 5), max(1, unit // 24)
+    for gy in range(unit * 2, height - unit, unit * 5):
+        for by in (gy - unit // 12, gy + unit + unit // 12):
+            for bx in range(pitch // 2, width, pitch):
+                cv2.circle(img, (bx, by), radius, (45, 45, 50), -1, cv2.LINE_AA)
     # Bracing: diagonals between stiffeners.
     for i, sx in enumerate(range(unit, width - unit * 3, unit * 6)):
         y0 = unit * 2 + (i % 3) * unit * 5
@@ -108,6 +119,21 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
         x, y = pts[-1]
         pts.append((x + int(rng.integers(2, 9)), y + int(rng.integers(-6, 7))))
     cv2.polylines(img, [np.array(pts, np.int32)], False, (20, 20, 25), 2, cv2.LINE_AA)
+    # Small stencils: member marks readable only in a sharp view.
+    for _ in range(600):
+        mark = f"{chr(65 + int(rng.integers(0, 26)))}-{int(rng.integers(1, 99))}"
+        org = (int(rng.integers(0, width - unit)), int(rng.integers(unit // 2, height)))
+        ink = (235, 235, 240) if rng.uniform() < 0.5 else (20, 20, 25)
+        cv2.putText(
+            img,
+            mark,
+            org,
+            cv2.FONT_HERSHEY_PLAIN,
+            float(rng.uniform(0.5, 1.0)) * width / 8192,
+            ink,
+            1,
+            cv2.LINE_AA,
+        )
     # Text at several sizes.
     labels = ["PIER 7", "G-12", "SPAN 3 N", "INSPECT 2026-05", "BOLT ROW C", "WELD 44", "teleview"]
     for _ in range(40):
