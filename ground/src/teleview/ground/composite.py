@@ -23,11 +23,12 @@ from teleview.common.geometry import (
     quat_to_matrix,
     rotation_angle,
 )
+from teleview.common.grid import grid_points
 from teleview.common.images import Image, as_image
 from teleview.common.rig import RigConfig
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.paper import PaperBaseline, plane_homography
-from teleview.ground.predict import InspectionPlane, apply_homography, border_distance, grid_points
+from teleview.ground.predict import InspectionPlane, apply_homography, border_distance
 from teleview.ground.predictive import PredictiveCompositor, View
 
 F64 = NDArray[np.float64]

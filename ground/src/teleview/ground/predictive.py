@@ -15,22 +15,19 @@ from numpy.typing import NDArray
 
 from teleview.common.cameras import DualFisheye, KannalaBrandt
 from teleview.common.geometry import Mat3, Quat
+from teleview.common.grid import cell_box, cell_pixels, grid_points, upsample
 from teleview.common.images import Image, as_image
 from teleview.ground.predict import (
     Box,
     InspectionPlane,
     apply_homography,
     box_intersection,
-    cell_box,
-    cell_pixels,
     display_rays,
     edge_distances,
-    grid_points,
     mixed_cells,
     project_omni,
     ptz_homography,
     rays_in_omni,
-    upsample,
     visible_edges,
 )
 
