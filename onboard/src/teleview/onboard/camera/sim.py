@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import functools
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, pinhole_rays, pixel_grid
 from teleview.common.geometry import Mat3, Quat, optical_rotation
-from teleview.common.images import Image
-from teleview.onboard.camera.sim_world import World
+from teleview.common.grid import cell_pixels, grid_points, upsample
+from teleview.common.images import Image, as_image
+from teleview.onboard.camera.sim_world import World, panorama_coords
 
 F64 = NDArray[np.float64]
 
@@ -47,6 +49,48 @@ def render_ptz(
     rays = _pinhole_rays(k.tobytes(), width, height) @ optical_rotation(q_wg).T
     c = np.zeros(3) if centre is None else centre
     return world.sample(c, rays, px_per_rad=float(k[0, 0]))
+
+
+def render_ptz_fast(
+    world: World,
+    camera: ZoomPinhole,
+    q_wg: Quat,
+    focal_mm: float,
+    *,
+    size: tuple[int, int] | None = None,
+    step: int = 16,
+) -> Image:
+    """:func:`render_ptz` for live use: texture coordinates on a coarse grid, upsampled, one remap.
+
+    Cells that straddle the panorama's seam or come near a pole are mapped pixel by pixel. Worlds with an
+    inspection plane take the exact path.
+    """
+    if world.plane is not None:
+        return render_ptz(world, camera, q_wg, focal_mm, size=size)
+    width, height = size or (camera.width, camera.height)
+    k = camera.intrinsics(focal_mm, (width, height))
+    r = optical_rotation(q_wg)
+    pano = world.level(float(k[0, 0]))
+    ph, pw = pano.shape[:2]
+    grid = grid_points(width, height, step)
+    map_x, map_y = panorama_coords(pinhole_rays(k, grid) @ r.T, pw, ph)
+    # Longitude relative to the view's centre, so the map is continuous across the panorama's seam;
+    # the remap wraps coordinates beyond the texture's width.
+    centre = map_x[map_x.shape[0] // 2, map_x.shape[1] // 2]
+    map_x = centre + (map_x - centre + pw / 2) % pw - pw / 2
+    corners = np.stack([map_x[:-1, :-1], map_x[:-1, 1:], map_x[1:, :-1], map_x[1:, 1:]])
+    near_pole = (map_y < ph * 0.03) | (map_y > ph * 0.97)
+    pole_cells = near_pole[:-1, :-1] | near_pole[:-1, 1:] | near_pole[1:, :-1] | near_pole[1:, 1:]
+    bad = (corners.max(axis=0) - corners.min(axis=0) > pw / 16) | pole_cells
+    full_x = upsample(map_x, width, height)
+    full_y = upsample(map_y, width, height)
+    if bad.any():
+        pixels = cell_pixels(bad, width, height)
+        ex, ey = panorama_coords(pinhole_rays(k, pixels) @ r.T, pw, ph)
+        rows, cols = pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)
+        full_x[rows, cols] = ex
+        full_y[rows, cols] = ey
+    return as_image(cv2.remap(pano, full_x, full_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP))
 
 
 def render_omni(world: World, model: DualFisheye | KannalaBrandt, r_wo: Mat3, centre: F64) -> Image:

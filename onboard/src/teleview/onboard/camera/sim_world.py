@@ -179,6 +179,14 @@ class Plane:
         return e1, np.cross(n, e1)
 
 
+def panorama_coords(rays: F64, width: int, height: int) -> tuple[F64, F64]:
+    """Equirectangular pixel coordinates of world ``rays``: longitude east of north across, up at the top."""
+    x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
+    lon = np.arctan2(y, x)
+    lat = np.arctan2(-z, np.hypot(x, y))
+    return (lon + math.pi) / (2 * math.pi) * width - 0.5, (math.pi / 2 - lat) / math.pi * height - 0.5
+
+
 @dataclass(frozen=True)
 class World:
     """A panorama sphere at infinity (equirectangular texture) and, optionally, a plane in front of it."""
@@ -198,7 +206,7 @@ class World:
             levels.append(as_image(cv2.pyrDown(levels[-1])))
         self._pyramid.extend(levels)
 
-    def _level(self, px_per_rad: float) -> Image:
+    def level(self, px_per_rad: float) -> Image:
         """The pyramid level whose resolution is the lowest that still matches the camera's."""
         for level in reversed(self._pyramid):
             if level.shape[1] / (2 * math.pi) >= px_per_rad:
@@ -207,14 +215,18 @@ class World:
 
     def sample(self, centre: F64, rays: F64, *, px_per_rad: float) -> Image:
         """Colours along world ``rays`` (H, W, 3) from ``centre``: the plane if hit, else the panorama."""
-        pano = self._level(px_per_rad)
+        pano = self.level(px_per_rad)
         ph, pw = pano.shape[:2]
-        x, y, z = rays[..., 0], rays[..., 1], rays[..., 2]
-        lon = np.arctan2(y, x)
-        lat = np.arctan2(-z, np.hypot(x, y))
-        map_x = ((lon + math.pi) / (2 * math.pi) * pw - 0.5).astype(np.float32)
-        map_y = ((math.pi / 2 - lat) / math.pi * ph - 0.5).astype(np.float32)
-        out = as_image(cv2.remap(pano, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP))
+        map_x, map_y = panorama_coords(rays, pw, ph)
+        out = as_image(
+            cv2.remap(
+                pano,
+                map_x.astype(np.float32),
+                map_y.astype(np.float32),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_WRAP,
+            )
+        )
         if self.plane is None:
             return out
         if self.plane_texture is not None:
