@@ -17,7 +17,9 @@ import numpy as np
 
 from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, insta360_air_lens
 from teleview.common.config import load_yaml
+from teleview.common.devices import OnboardConfig
 from teleview.common.geometry import R_BODY_OPTICAL, quat_from_euler, quat_to_matrix
+from teleview.common.keys import check_id
 
 Positive = Annotated[float, msgspec.Meta(gt=0)]
 PositiveInt = Annotated[int, msgspec.Meta(gt=0, le=16384)]
@@ -106,6 +108,10 @@ class RigConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     vehicle: str = "uav1"
     ptz: PtzConfig = PtzConfig()
     omni: OmniConfig = OmniConfig()
+    onboard: OnboardConfig = OnboardConfig()
+
+    def __post_init__(self) -> None:
+        check_id(self.vehicle)
 
 
 def load_rig(path: str | Path | None) -> RigConfig:

@@ -1,4 +1,4 @@
-"""Exact renderers of the simulated rig: the PTZ view and the (dual-)fisheye omni image at any attitude.
+"""The simulated cameras: exact renderers of the PTZ view and the (dual-)fisheye omni image, and the driver.
 
 Plain functions, usable offline (the evaluation and tests) and by the simulated camera driver. Each
 pixel's ray is cast into :class:`~teleview.onboard.camera.sim_world.World`; rays in the camera frame are
@@ -8,15 +8,22 @@ cached per camera model and size, so a render costs one rotation and one texture
 from __future__ import annotations
 
 import functools
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
 from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, pinhole_rays, pixel_grid
-from teleview.common.geometry import Mat3, Quat, optical_rotation
+from teleview.common.devices import SimCamera
+from teleview.common.geometry import Mat3, Quat, optical_rotation, quat_to_matrix
 from teleview.common.grid import cell_pixels, grid_points, upsample
 from teleview.common.images import Image, as_image
+from teleview.common.rig import RigConfig
+from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
 from teleview.onboard.camera.sim_world import World, panorama_coords
 
 F64 = NDArray[np.float64]
@@ -100,3 +107,65 @@ def render_omni(world: World, model: DualFisheye | KannalaBrandt, r_wo: Mat3, ce
     img = world.sample(centre, rays_o @ r_wo.T, px_per_rad=fx)
     img[~valid] = 0
     return img
+
+
+@dataclass(frozen=True)
+class SimSources:
+    """What the simulated cameras see: the world, the rig, the live gimbal attitude, zoom and body attitude."""
+
+    world: World
+    rig: RigConfig
+    gimbal: Callable[[], Quat]
+    zoom_mm: Callable[[], float]
+    body: Callable[[], Quat]
+
+
+class SimCameraDriver(Camera):
+    """Renders the simulated rig at ``fps``.
+
+    Capture time: the instant the gimbal (PTZ) or body (omni) attitude is sampled for the render, which
+    is what an exposure at that instant would show. The omni image is rendered again only when the body
+    moves; every frame is still encoded and published as a new frame.
+    """
+
+    def __init__(self, name: str, config: SimCamera, sources: SimSources) -> None:
+        super().__init__(name)
+        if name not in ("ptz", "omni"):
+            raise CameraError(f"sim camera {name!r}: the simulated rig has a 'ptz' and an 'omni' camera")
+        self.config = config
+        self.sources = sources
+        self._stop = threading.Event()
+        self._next = 0.0
+        self._omni_cache: tuple[bytes, Image] | None = None
+
+    def connect(self) -> None:
+        self._stop.clear()
+        self._next = time.monotonic()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def read(self) -> CapturedFrame | None:
+        period = 1.0 / self.config.fps
+        self._next = max(self._next + period, time.monotonic())
+        if self._stop.wait(max(0.0, self._next - time.monotonic())):  # paced by the frame clock
+            return None
+        if self.name == "ptz":
+            q = self.sources.gimbal()
+            focal = self.sources.zoom_mm()
+            capture_ns = time.time_ns()
+            image = render_ptz_fast(self.sources.world, self.sources.rig.ptz.model(), q, focal)
+            return CapturedFrame(capture_ns, image.shape[1], image.shape[0], image=image, focal_mm=focal)
+        q_wb = self.sources.body()
+        capture_ns = time.time_ns()
+        key = np.round(q_wb, 9).tobytes()
+        if self._omni_cache is None or self._omni_cache[0] != key:
+            rig = self.sources.rig.omni
+            r_wb = quat_to_matrix(q_wb)
+            image = render_omni(self.sources.world, rig.camera(), r_wb @ rig.r_bo(), r_wb @ rig.t_bo())
+            self._omni_cache = (key, image)
+        image = self._omni_cache[1]
+        return CapturedFrame(capture_ns, image.shape[1], image.shape[0], image=image)
+
+    def disconnect(self) -> None:
+        self._stop.set()

@@ -1,0 +1,60 @@
+"""NTP-style clock offset and round-trip estimation with a minimum-RTT filter.
+
+Each exchange gives four times: the client's send ``t0`` and receive ``t3`` (client clock), and the
+server's receive ``t1`` and reply ``t2`` (server clock). With a symmetric path,
+``offset = ((t1 - t0) + (t2 - t3)) / 2`` and ``rtt = (t3 - t0) - (t2 - t1)``. Queueing only ever adds
+delay, so the exchange with the smallest RTT in a recent window carries the least error.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Exchange:
+    offset_ns: float
+    rtt_ns: int
+    at_ns: int
+
+
+class ClockOffsetEstimator:
+    """Offset of a remote clock (remote - local) from timed exchanges, over the last ``window`` of them."""
+
+    def __init__(self, *, window: int = 64) -> None:
+        if window < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        self._window: deque[Exchange] = deque(maxlen=window)
+        self.rejected = 0
+
+    def add(self, t0: int, t1: int, t2: int, t3: int) -> bool:
+        """Record one exchange; False (and counted) if its times are inconsistent."""
+        rtt = (t3 - t0) - (t2 - t1)
+        if t3 < t0 or t2 < t1 or rtt < 0:
+            self.rejected += 1
+            return False
+        self._window.append(Exchange(((t1 - t0) + (t2 - t3)) / 2, rtt, t3))
+        return True
+
+    def __len__(self) -> int:
+        return len(self._window)
+
+    def best(self) -> Exchange | None:
+        """The minimum-RTT exchange of the window, or None before the first."""
+        return min(self._window, key=lambda e: e.rtt_ns, default=None)
+
+    @property
+    def offset_ns(self) -> float | None:
+        best = self.best()
+        return None if best is None else best.offset_ns
+
+    @property
+    def rtt_ns(self) -> int | None:
+        best = self.best()
+        return None if best is None else best.rtt_ns
+
+    def to_local(self, remote_ns: int) -> int:
+        """A remote timestamp on the local clock (unchanged until the first exchange)."""
+        offset = self.offset_ns
+        return remote_ns if offset is None else round(remote_ns - offset)

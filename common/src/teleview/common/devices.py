@@ -1,0 +1,115 @@
+"""Configuration of the onboard devices: which driver each camera and the gimbal use, and their settings.
+
+Plain data, tagged by ``type``; the onboard factories import only the driver a configuration names.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import msgspec
+
+Rate = Annotated[float, msgspec.Meta(gt=0, le=240)]
+Seconds = Annotated[float, msgspec.Meta(ge=0, le=3600)]
+
+
+class CameraBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_field="type"):
+    """Settings every camera driver shares: JPEG quality and an optional downscale before encoding."""
+
+    jpeg_quality: Annotated[int, msgspec.Meta(ge=1, le=100)] = 85
+    scale: Annotated[float, msgspec.Meta(gt=0, le=1)] = 1.0
+
+
+class SimCamera(CameraBase, frozen=True, tag="sim"):
+    """Renders the simulated rig at a set rate; ``delay_s`` holds each frame back (the seed's Δcomp)."""
+
+    fps: Rate = 30.0
+    delay_s: Annotated[float, msgspec.Meta(ge=0, le=5)] = 0.0
+
+
+class V4l2Camera(CameraBase, frozen=True, tag="v4l2"):
+    """A V4L2 device through ``cv2.VideoCapture``; MJPEG is passed through without re-encoding."""
+
+    device: str = "/dev/video0"
+    width: int = 1920
+    height: int = 1080
+    fps: Rate = 30.0
+    fourcc: str = "MJPG"
+
+
+class GstreamerCamera(CameraBase, frozen=True, tag="gstreamer"):
+    """A GStreamer pipeline ending in ``appsink`` (Jetson CSI cameras, hardware JPEG)."""
+
+    pipeline: str = ""
+
+
+class ReplayCamera(CameraBase, frozen=True, tag="replay"):
+    """Frames of one camera from an MCAP recording, with their recorded timing or as fast as possible."""
+
+    path: str = ""
+    topic: str = ""
+    realtime: bool = True
+    loop: bool = False
+
+
+CameraConfig = SimCamera | V4l2Camera | GstreamerCamera | ReplayCamera
+
+
+class GimbalLimits(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """What the onboard service accepts in a command; anything beyond is refused and counted."""
+
+    yaw_rate_deg_s: Annotated[float, msgspec.Meta(gt=0)] = 120.0
+    pitch_rate_deg_s: Annotated[float, msgspec.Meta(gt=0)] = 120.0
+    pitch_min_deg: float = -90.0
+    pitch_max_deg: float = 30.0
+    yaw_min_deg: float = -180.0
+    yaw_max_deg: float = 180.0
+
+
+class GimbalBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_field="type"):
+    pass
+
+
+class SimGimbal(GimbalBase, frozen=True, tag="sim"):
+    """The gimbal dynamics in-process (no MAVLink)."""
+
+    rate_hz: Rate = 100.0
+    rate_limit_deg_s: Annotated[float, msgspec.Meta(gt=0)] = 120.0
+    lag_s: Seconds = 0.05
+    imu_noise_deg: Annotated[float, msgspec.Meta(ge=0)] = 0.02
+
+
+class MavlinkGimbal(GimbalBase, frozen=True, tag="mavlink"):
+    """A MAVLink 2 gimbal over UDP: ``endpoint`` is the device (or autopilot) to talk to."""
+
+    endpoint: str = "udp:127.0.0.1:14560"
+    bind: str = "udp:127.0.0.1:0"
+    system_id: Annotated[int, msgspec.Meta(ge=1, le=255)] = 245
+    component_id: Annotated[int, msgspec.Meta(ge=1, le=255)] = 191
+    signing_key_file: str | None = None
+    heartbeat_s: Annotated[float, msgspec.Meta(gt=0, le=10)] = 1.0
+    link_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 2.0
+
+
+GimbalConfig = SimGimbal | MavlinkGimbal
+
+
+class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The onboard service's devices. The defaults run the simulated rig."""
+
+    ptz: CameraConfig = SimCamera(fps=30.0)
+    omni: CameraConfig = SimCamera(fps=15.0)
+    gimbal: GimbalConfig = SimGimbal()
+    limits: GimbalLimits = GimbalLimits()
+    command_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 0.5
+    zoom_mm: Annotated[float, msgspec.Meta(gt=0)] = 5.0
+    health_period_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 1.0
+
+
+def parse_udp_endpoint(text: str) -> tuple[str, int]:
+    """``udp:HOST:PORT`` as (host, port)."""
+    scheme, _, rest = text.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme != "udp" or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ValueError(f"UDP endpoint {text!r} should look like udp:127.0.0.1:14560")
+    return host, int(port)

@@ -1,0 +1,40 @@
+"""Zenoh key expressions (DESIGN §2). ``{v}`` is the vehicle or cell id."""
+
+from __future__ import annotations
+
+import re
+
+_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def check_id(vehicle: str) -> str:
+    """A vehicle or cell id usable as one key chunk (letters, digits, ``_`` and ``-``)."""
+    if not _ID.match(vehicle):
+        raise ValueError(f"vehicle id {vehicle!r} must be 1-64 letters, digits, '_' or '-'")
+    return vehicle
+
+
+def camera(vehicle: str, name: str) -> str:
+    """``teleview/{v}/cam/{ptz|omni}/jpeg``"""
+    return f"teleview/{check_id(vehicle)}/cam/{name}/jpeg"
+
+
+def gimbal_attitude(vehicle: str) -> str:
+    return f"teleview/{check_id(vehicle)}/gimbal/attitude"
+
+
+def body_attitude(vehicle: str) -> str:
+    return f"teleview/{check_id(vehicle)}/body/attitude"
+
+
+def gimbal_cmd(vehicle: str) -> str:
+    return f"teleview/{check_id(vehicle)}/gimbal/cmd"
+
+
+def clock(vehicle: str) -> str:
+    return f"teleview/{check_id(vehicle)}/clock"
+
+
+def health(vehicle: str, service: str) -> str:
+    """``teleview/{v}/health/{service}``: the service's liveliness token and its periodic stats."""
+    return f"teleview/{check_id(vehicle)}/health/{service}"

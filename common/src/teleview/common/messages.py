@@ -1,0 +1,120 @@
+"""Wire messages, defined once (DESIGN §2). MessagePack maps via msgspec, each with a schema version.
+
+A peer whose major version differs is refused with :class:`SchemaMismatch` before its fields are read,
+so a message is never mis-decoded. Times are integer nanoseconds of the capturing host's clock.
+Quaternions are (w, x, y, z) and angular rates are rad/s in the quaternion's parent frame.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, TypeVar
+
+import msgspec
+
+SCHEMA: tuple[int, int] = (1, 0)
+MAX_MESSAGE_BYTES = 64 * 1024
+Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
+
+
+class MessageError(ValueError):
+    """A payload that is not a valid message of the expected kind; ``reason`` names why, for counters."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+class SchemaMismatch(MessageError):
+    """A message from a peer speaking another major schema version."""
+
+
+class Message(msgspec.Struct, kw_only=True):
+    schema: tuple[int, int] = SCHEMA
+    seq: int = 0
+
+
+class _Envelope(msgspec.Struct):
+    schema: tuple[int, int]
+
+
+class FrameHeader(Message, kw_only=True):
+    """Travels in the attachment of a JPEG frame."""
+
+    camera: str
+    capture_ns: int
+    publish_ns: int
+    width: int
+    height: int
+    encoding: Literal["jpeg"] = "jpeg"
+    focal_mm: float | None = None
+    drops: int = 0
+
+
+class AttitudeSample(Message, kw_only=True):
+    """A gimbal or body attitude. ``frame`` says what the quaternion is relative to."""
+
+    capture_ns: int
+    q: tuple[float, float, float, float]
+    rate: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    frame: Literal["earth", "vehicle"] = "earth"
+    flags: int = 0
+
+
+class GimbalCommand(Message, kw_only=True):
+    """A set-point for the gimbal: rates (deg/s) or angles (deg, earth frame), and optionally a zoom."""
+
+    sent_ns: int
+    mode: Literal["rate", "angle"] = "rate"
+    yaw: Finite = 0.0
+    pitch: Finite = 0.0
+    zoom_mm: float | None = None
+    source: str = ""
+
+
+class ClockRequest(Message, kw_only=True):
+    sent_ns: int
+
+
+class ClockReply(Message, kw_only=True):
+    """The onboard clock when the request arrived and when the reply left."""
+
+    request_sent_ns: int
+    received_ns: int
+    replied_ns: int
+
+
+class Health(Message, kw_only=True):
+    """Periodic statistics of one service; the sections are free-form maps of numbers and strings."""
+
+    service: str
+    stamp_ns: int
+    cameras: dict[str, dict[str, float | int | str]] = {}
+    gimbal: dict[str, float | int | str] = {}
+    commands: dict[str, float | int | str] = {}
+
+
+M = TypeVar("M", bound=Message)
+_encoder = msgspec.msgpack.Encoder()
+
+
+def encode(message: Message) -> bytes:
+    return _encoder.encode(message)
+
+
+def decode(payload: bytes | bytearray | memoryview, kind: type[M]) -> M:
+    """``payload`` as a ``kind``, or :class:`MessageError` (reasons: too_large, malformed, schema)."""
+    if len(payload) > MAX_MESSAGE_BYTES:
+        raise MessageError("too_large", f"{len(payload)} bytes (limit {MAX_MESSAGE_BYTES})")
+    try:
+        envelope = msgspec.msgpack.decode(payload, type=_Envelope)
+    except msgspec.DecodeError as exc:
+        raise MessageError("malformed", f"not a teleview message: {exc}") from exc
+    if envelope.schema[0] != SCHEMA[0]:
+        raise SchemaMismatch(
+            "schema",
+            f"peer speaks schema {envelope.schema[0]}.{envelope.schema[1]}, we speak {SCHEMA[0]}.{SCHEMA[1]}",
+        )
+    try:
+        return msgspec.msgpack.decode(payload, type=kind)
+    except msgspec.DecodeError as exc:
+        raise MessageError("malformed", f"bad {kind.__name__}: {exc}") from exc

@@ -1,0 +1,61 @@
+"""Zenoh sessions with explicit endpoints and scouting off, and the QoS of each kind of key (DESIGN §2)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import zenoh
+
+ENDPOINT_PREFIXES = ("tcp/", "udp/", "tls/", "quic/", "ws/", "unixsock-stream/")
+
+
+class EndpointError(ValueError):
+    """A Zenoh endpoint string that cannot be used."""
+
+
+def check_endpoint(endpoint: str) -> str:
+    if not endpoint.startswith(ENDPOINT_PREFIXES) or ":" not in endpoint.split("/", 1)[1]:
+        raise EndpointError(f"endpoint {endpoint!r} should look like tcp/127.0.0.1:7447")
+    return endpoint
+
+
+def session_config(
+    *, connect: Sequence[str] = (), listen: Sequence[str] = (), mode: str = "peer"
+) -> zenoh.Config:
+    """A peer configuration that talks only to the given endpoints: multicast and gossip scouting off."""
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(mode))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("scouting/gossip/enabled", "false")
+    cfg.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
+    cfg.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+    return cfg
+
+
+def open_session(*, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Session:
+    return zenoh.open(session_config(connect=connect, listen=listen))
+
+
+@dataclass(frozen=True)
+class Qos:
+    priority: zenoh.Priority
+    congestion_control: zenoh.CongestionControl
+    express: bool
+
+
+#: Frames: dropped rather than queued when the link is congested; the subscriber keeps the latest.
+FRAMES = Qos(zenoh.Priority.DATA, zenoh.CongestionControl.DROP, False)
+#: Attitude: highest data priority, sent at once.
+ATTITUDE = Qos(zenoh.Priority.REAL_TIME, zenoh.CongestionControl.DROP, True)
+#: Commands: never dropped, sent at once.
+COMMANDS = Qos(zenoh.Priority.INTERACTIVE_HIGH, zenoh.CongestionControl.BLOCK, True)
+#: Health and other housekeeping.
+HOUSEKEEPING = Qos(zenoh.Priority.DATA_LOW, zenoh.CongestionControl.DROP, False)
+
+
+def publisher(session: zenoh.Session, key: str, qos: Qos) -> zenoh.Publisher:
+    return session.declare_publisher(
+        key, priority=qos.priority, congestion_control=qos.congestion_control, express=qos.express
+    )

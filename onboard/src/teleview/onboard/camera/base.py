@@ -1,0 +1,77 @@
+"""The camera interface every driver implements, and the factory that picks a driver by config type.
+
+A driver delivers frames one by one from :meth:`Camera.read`, each stamped with its capture time on this
+host's clock (ns) as close to exposure as the driver can tell (each driver documents how). Frames come
+either decoded (``image``) or as the JPEG the device produced (``jpeg``), which is passed on untouched.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from teleview.common.devices import CameraConfig
+from teleview.common.images import Image
+
+if TYPE_CHECKING:
+    from teleview.onboard.camera.sim import SimSources
+
+
+class CameraError(RuntimeError):
+    """The camera cannot be opened or stopped delivering; the message says which device and why."""
+
+
+@dataclass(frozen=True)
+class CapturedFrame:
+    capture_ns: int
+    width: int
+    height: int
+    image: Image | None = None
+    jpeg: bytes | None = None
+    focal_mm: float | None = None
+
+
+class Camera(abc.ABC):
+    """One camera. Not thread-safe: one capture thread calls :meth:`read`."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    @abc.abstractmethod
+    def connect(self) -> None:
+        """Open the device; raise :class:`CameraError` naming it if that fails."""
+
+    @abc.abstractmethod
+    def read(self) -> CapturedFrame | None:
+        """The next frame (blocking until it is captured); None when the camera has been stopped."""
+
+    @abc.abstractmethod
+    def disconnect(self) -> None:
+        """Release the device; safe to call twice."""
+
+    def stop(self) -> None:  # noqa: B027 - optional hook: drivers that block in read() override it
+        """Make a blocked :meth:`read` return soon (called from another thread)."""
+
+
+def make_camera(name: str, config: CameraConfig, *, sources: SimSources | None = None) -> Camera:
+    """The driver ``config`` names, imported only now (the ground never imports Jetson drivers)."""
+    from teleview.common import devices
+
+    if isinstance(config, devices.SimCamera):
+        from teleview.onboard.camera.sim import SimCameraDriver
+
+        if sources is None:
+            raise CameraError(f"{name}: the sim camera needs the simulated rig's attitude sources")
+        return SimCameraDriver(name, config, sources)
+    if isinstance(config, devices.V4l2Camera):
+        from teleview.onboard.camera.v4l2 import V4l2CameraDriver
+
+        return V4l2CameraDriver(name, config)
+    if isinstance(config, devices.GstreamerCamera):
+        from teleview.onboard.camera.gstreamer import GstreamerCameraDriver
+
+        return GstreamerCameraDriver(name, config)
+    from teleview.onboard.camera.replay import ReplayCameraDriver
+
+    return ReplayCameraDriver(name, config)

@@ -1,0 +1,97 @@
+"""Frames of one camera from an MCAP recording (``foxglove.CompressedImage``).
+
+Frames keep their recorded spacing (``realtime``) or come as fast as they are read. Capture time: the
+replay instant on this host's clock, so a replayed stream looks live to the ground; the recorded
+capture time is kept in the frame only for the spacing.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import cv2
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+
+from teleview.common.devices import ReplayCamera
+from teleview.common.recording import COMPRESSED_IMAGE, read_compressed_image
+from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
+
+
+class ReplayCameraDriver(Camera):
+    def __init__(self, name: str, config: ReplayCamera) -> None:
+        super().__init__(name)
+        self.config = config
+        self._file: IO[bytes] | None = None
+        self._messages: Iterator[tuple[int, bytes, dict[str, Any]]] | None = None
+        self._stop = threading.Event()
+        self._first_recorded: int | None = None
+        self._first_wall = 0.0
+
+    def _iter(self) -> Iterator[tuple[int, bytes, dict[str, Any]]]:
+        assert self._file is not None
+        reader = make_reader(self._file)
+        topics = [self.config.topic] if self.config.topic else None
+        try:
+            for schema, channel, message in reader.iter_messages(topics=topics):
+                if (
+                    schema is not None
+                    and schema.name == COMPRESSED_IMAGE
+                    and (self.config.topic or channel.topic.endswith(f"/cam/{self.name}/jpeg"))
+                ):
+                    yield read_compressed_image(message.data)
+        except (McapError, ValueError, KeyError) as exc:
+            raise CameraError(f"{self.name}: recording {self.config.path} is unreadable: {exc}") from exc
+
+    def connect(self) -> None:
+        path = Path(self.config.path)
+        if not path.is_file():
+            raise CameraError(f"{self.name}: recording {path} does not exist")
+        self._file = path.open("rb")
+        self._messages = self._iter()
+        self._first_recorded = None
+        self._stop.clear()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def read(self) -> CapturedFrame | None:
+        if self._messages is None:
+            return None
+        item = next(self._messages, None)
+        if item is None:
+            if not self.config.loop or self._first_recorded is None:
+                return None
+            self.disconnect()
+            self.connect()
+            return self.read()
+        recorded_ns, jpeg, header = item
+        if self._first_recorded is None:
+            self._first_recorded, self._first_wall = recorded_ns, time.monotonic()
+        elif self.config.realtime:
+            due = self._first_wall + (recorded_ns - self._first_recorded) / 1e9
+            if self._stop.wait(max(0.0, due - time.monotonic())):  # keeps the recorded spacing
+                return None
+        width, height = int(header.get("width", 0)), int(header.get("height", 0))
+        if not (width and height):  # an older recording without the header: look at the JPEG once
+            decoded = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_REDUCED_GRAYSCALE_8)
+            if decoded is None:
+                raise CameraError(
+                    f"{self.name}: recording {self.config.path} holds a frame that is not a JPEG"
+                )
+            height, width = decoded.shape[0] * 8, decoded.shape[1] * 8
+        focal = header.get("focal_mm")
+        return CapturedFrame(
+            time.time_ns(), width, height, jpeg=jpeg, focal_mm=None if focal is None else float(focal)
+        )
+
+    def disconnect(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+        self._messages = None

@@ -1,0 +1,252 @@
+"""One camera's pipeline: capture thread, encoder thread, an optional delay line, then the publisher.
+
+Capture and encoding run on their own threads so a slow encoder never delays a capture stamp. Between
+them a one-frame slot keeps only the newest frame (an overwritten frame counts as a drop); the delay
+line, used to hold frames back by a fixed time, is bounded too. A camera that cannot be opened or
+fails is retried with exponential backoff; the other cameras are not affected.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from teleview.common.devices import CameraConfig
+from teleview.common.images import as_image
+from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
+
+log = logging.getLogger("teleview.onboard.camera")
+
+BACKOFF_START_S = 0.5
+BACKOFF_MAX_S = 8.0
+
+
+@dataclass(frozen=True)
+class EncodedFrame:
+    camera: str
+    seq: int
+    capture_ns: int
+    width: int
+    height: int
+    jpeg: bytes
+    focal_mm: float | None
+    drops: int
+
+
+class _Slot:
+    """Holds the newest item only; :meth:`put` reports whether it overwrote one never taken."""
+
+    def __init__(self) -> None:
+        self._item: CapturedFrame | None = None
+        self._cond = threading.Condition()
+
+    def put(self, item: CapturedFrame) -> bool:
+        with self._cond:
+            dropped = self._item is not None
+            self._item = item
+            self._cond.notify()
+            return dropped
+
+    def take(self, timeout: float) -> CapturedFrame | None:
+        with self._cond:
+            if self._item is None:
+                self._cond.wait(timeout)
+            item, self._item = self._item, None
+            return item
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+
+class CameraStream:
+    """Runs one camera until :meth:`stop`; hands each encoded frame to ``publish``."""
+
+    def __init__(
+        self,
+        name: str,
+        factory: Callable[[], Camera],
+        config: CameraConfig,
+        publish: Callable[[EncodedFrame], None],
+        *,
+        delay_s: float = 0.0,
+    ) -> None:
+        self.name = name
+        self._factory = factory
+        self.config = config
+        self._publish = publish
+        self.delay_s = delay_s
+        self._stop = threading.Event()
+        self._slot = _Slot()
+        self._camera: Camera | None = None
+        self._threads: list[threading.Thread] = []
+        self._delay_line: deque[EncodedFrame] = deque()
+        self._delay_cond = threading.Condition()
+        self._lock = threading.Lock()
+        self._seq = 0
+        self.state = "starting"
+        self.captured = 0
+        self.published = 0
+        self.drops = 0
+        self.errors = 0
+        self._encode_ms: deque[float] = deque(maxlen=60)
+        self._published_at: deque[float] = deque(maxlen=512)
+
+    def start(self) -> None:
+        targets = [(self._capture_loop, "capture"), (self._encode_loop, "encode")]
+        if self.delay_s > 0:
+            targets.append((self._release_loop, "delay"))
+        for target, role in targets:
+            thread = threading.Thread(target=target, name=f"{self.name}-{role}", daemon=True)
+            thread.start()
+            self._threads.append(thread)
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self._stop.set()
+        camera = self._camera
+        if camera is not None:
+            camera.stop()
+        self._slot.wake()
+        with self._delay_cond:
+            self._delay_cond.notify_all()
+        for thread in self._threads:
+            thread.join(timeout)
+
+    def _set_state(self, state: str) -> None:
+        if state != self.state:
+            log.info("camera %s: %s", self.name, state)
+            self.state = state
+
+    def _capture_loop(self) -> None:
+        backoff = BACKOFF_START_S
+        while not self._stop.is_set():
+            try:
+                camera = self._factory()
+                self._camera = camera
+                camera.connect()
+            except CameraError as exc:
+                self.errors += 1
+                self._set_state(f"unavailable ({exc}); retrying in {backoff:.1f} s")
+                if self._stop.wait(backoff):
+                    break
+                backoff = min(backoff * 2, BACKOFF_MAX_S)
+                continue
+            self._set_state("streaming")
+            backoff = BACKOFF_START_S
+            try:
+                while not self._stop.is_set():
+                    frame = camera.read()
+                    if frame is None:
+                        break
+                    self.captured += 1
+                    if self._slot.put(frame):
+                        self._count_drop()
+            except CameraError as exc:
+                self.errors += 1
+                self._set_state(f"failed ({exc}); reconnecting")
+            finally:
+                camera.disconnect()
+                self._camera = None
+
+    def _count_drop(self) -> None:
+        with self._lock:
+            self.drops += 1
+
+    def _encode_loop(self) -> None:
+        while not self._stop.is_set():
+            frame = self._slot.take(0.2)
+            if frame is None:
+                continue
+            started = time.perf_counter()
+            encoded = self._encode(frame)
+            self._encode_ms.append((time.perf_counter() - started) * 1e3)
+            if encoded is None:
+                continue
+            if self.delay_s > 0:
+                self._hold(encoded)
+            else:
+                self._emit(encoded)
+
+    def _encode(self, frame: CapturedFrame) -> EncodedFrame | None:
+        scale = self.config.scale
+        if frame.jpeg is not None and scale == 1.0:
+            jpeg, width, height = frame.jpeg, frame.width, frame.height  # passed through untouched
+        else:
+            image = frame.image
+            if image is None:
+                assert frame.jpeg is not None
+                decoded = cv2.imdecode(np.frombuffer(frame.jpeg, np.uint8), cv2.IMREAD_COLOR)
+                if decoded is None:
+                    self.errors += 1
+                    return None
+                image = as_image(decoded)
+            if scale != 1.0:
+                size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
+                image = as_image(cv2.resize(image, size, interpolation=cv2.INTER_AREA))
+            ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality])
+            if not ok:
+                self.errors += 1
+                return None
+            jpeg, width, height = buf.tobytes(), image.shape[1], image.shape[0]
+        with self._lock:
+            self._seq += 1
+            seq, drops = self._seq, self.drops
+        return EncodedFrame(self.name, seq, frame.capture_ns, width, height, jpeg, frame.focal_mm, drops)
+
+    def _hold(self, frame: EncodedFrame) -> None:
+        """Queue for release at capture + delay; the line holds at most what that delay needs."""
+        fps = getattr(self.config, "fps", 30.0)
+        limit = max(2, math.ceil(self.delay_s * fps * 1.5) + 2)
+        with self._delay_cond:
+            self._delay_line.append(frame)
+            while len(self._delay_line) > limit:
+                self._delay_line.popleft()
+                self._count_drop()
+            self._delay_cond.notify()
+
+    def _release_loop(self) -> None:
+        delay_ns = int(self.delay_s * 1e9)
+        while not self._stop.is_set():
+            with self._delay_cond:
+                if not self._delay_line:
+                    self._delay_cond.wait(0.2)
+                    continue
+                due_ns = self._delay_line[0].capture_ns + delay_ns
+                wait_s = (due_ns - time.time_ns()) / 1e9
+                if wait_s > 0:
+                    self._delay_cond.wait(wait_s)  # until the head is due, or a stop
+                    continue
+                frame = self._delay_line.popleft()
+            self._emit(frame)
+
+    def _emit(self, frame: EncodedFrame) -> None:
+        self._publish(frame)
+        self.published += 1
+        self._published_at.append(time.monotonic())
+
+    def stats(self) -> dict[str, float | int | str]:
+        now = time.monotonic()
+        recent = [t for t in self._published_at if now - t <= 2.0]
+        fps = (
+            (len(recent) - 1) / (recent[-1] - recent[0])
+            if len(recent) > 2 and recent[-1] > recent[0]
+            else 0.0
+        )
+        encode = sorted(self._encode_ms)
+        return {
+            "state": self.state,
+            "fps": round(fps, 2),
+            "captured": self.captured,
+            "published": self.published,
+            "drops": self.drops,
+            "errors": self.errors,
+            "encode_ms_p50": round(encode[len(encode) // 2], 2) if encode else 0.0,
+        }
