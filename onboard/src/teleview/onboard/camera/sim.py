@@ -111,7 +111,7 @@ def render_omni(world: World, model: DualFisheye | KannalaBrandt, r_wo: Mat3, ce
 
 @dataclass(frozen=True)
 class SimSources:
-    """What the simulated cameras see: the world, the rig, the live gimbal attitude, zoom and body attitude."""
+    """What the simulated cameras see: the world, the rig, and the live gimbal, zoom and body state."""
 
     world: World
     rig: RigConfig
