@@ -1,4 +1,4 @@
-"""Simulated gimbal dynamics: rate limit, first-order actuator lag, angle limits, IMU noise.
+"""Simulated gimbal: dynamics (rate limit, first-order actuator lag, angle limits, IMU noise) and a driver.
 
 Yaw and pitch are the Z-Y-X angles of the gimbal body in the world (see ``teleview.common.geometry``);
 roll is held level. Usable as plain objects offline and by the simulated gimbal driver.
@@ -7,12 +7,16 @@ roll is held level. Usable as plain objects offline and by the simulated gimbal 
 from __future__ import annotations
 
 import math
+import threading
+import time
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from teleview.common.devices import SimGimbal
 from teleview.common.geometry import Quat, quat_from_euler, quat_from_rotvec, quat_multiply
+from teleview.onboard.gimbal.base import AttitudeReading, Gimbal
 
 
 @dataclass(frozen=True)
@@ -119,3 +123,66 @@ def measure(
     tilt = rng.normal(0.0, math.radians(noise_deg), 3)
     q = quat_multiply(quat_from_rotvec(tilt), state.q)
     return q / np.linalg.norm(q), state.rate + rng.normal(0.0, math.radians(noise_deg), 3)
+
+
+class SimGimbalDriver(Gimbal):
+    """The dynamics run in-process at ``rate_hz``; samples are stamped when they are measured."""
+
+    def __init__(self, config: SimGimbal, *, seed: int = 0) -> None:
+        super().__init__()
+        self.config = config
+        self.dynamics = GimbalDynamics(
+            GimbalDynamicsConfig(
+                rate_limit_deg_s=config.rate_limit_deg_s,
+                lag_s=config.lag_s,
+                imu_noise_deg=config.imu_noise_deg,
+            )
+        )
+        self._rng = np.random.default_rng(seed)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._cmd_lock = threading.Lock()
+        self.samples = 0
+
+    def connect(self) -> None:
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="sim-gimbal", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        period = 1.0 / self.config.rate_hz
+        last = time.monotonic()
+        next_tick = last
+        while not self._stop.is_set():
+            next_tick += period
+            if self._stop.wait(max(0.0, next_tick - time.monotonic())):  # the sample clock
+                break
+            now = time.monotonic()
+            with self._cmd_lock:
+                self.dynamics.step(now - last)
+                state = self.dynamics.state()
+            last = now
+            q, rate = measure(state, self._rng, self.config.imu_noise_deg)
+            self.samples += 1
+            self._emit_attitude(AttitudeReading(time.time_ns(), q, rate))
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+            self._thread = None
+
+    def set_rates(self, yaw_deg_s: float, pitch_deg_s: float) -> None:
+        with self._cmd_lock:
+            self.dynamics.command_rate(yaw_deg_s, pitch_deg_s)
+
+    def set_angles(self, yaw_deg: float, pitch_deg: float) -> None:
+        with self._cmd_lock:
+            self.dynamics.command_angle(yaw_deg, pitch_deg)
+
+    def link(self) -> dict[str, float | int | str]:
+        return {
+            "driver": "sim",
+            "state": "up" if self._thread is not None else "down",
+            "samples": self.samples,
+        }

@@ -1,0 +1,189 @@
+"""A MAVLink 2 gimbal over UDP (a gimbal device, or a Pixhawk relaying one).
+
+Reads ``GIMBAL_DEVICE_ATTITUDE_STATUS`` (earth or vehicle frame, as its flags say; vehicle-frame
+attitudes are turned into the earth frame with the body attitude from ``ATTITUDE_QUATERNION``) and
+``HEARTBEAT``; sends heartbeats and ``GIMBAL_MANAGER_SET_PITCHYAW`` rate and angle set-points. With a
+signing key, outgoing messages are signed and unsigned or wrongly signed ones are refused and counted.
+
+Capture time: the device's ``time_boot_ms`` mapped onto this host's clock by the smallest
+arrival-minus-boot offset seen (a minimum filter, so link jitter does not move the stamps), kept
+strictly increasing.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from teleview.common.devices import MavlinkGimbal, parse_udp_endpoint
+from teleview.common.geometry import InvalidQuaternion, as_quat, quat_multiply, quat_to_matrix
+from teleview.onboard.gimbal.base import AttitudeReading, Gimbal, GimbalError
+from teleview.onboard.gimbal.mavlink_link import MavlinkLink, load_signing_key, mavlink2
+
+log = logging.getLogger("teleview.onboard.gimbal")
+
+EARTH_FLAGS = mavlink2.GIMBAL_DEVICE_FLAGS_YAW_LOCK | mavlink2.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
+
+
+class BootClock:
+    """Maps a device's millisecond boot clock onto this host's ns clock with a minimum-offset filter."""
+
+    def __init__(self, window: int = 500) -> None:
+        self._offsets: deque[int] = deque(maxlen=window)
+        self._last = 0
+
+    def stamp(self, boot_ms: int, arrival_ns: int) -> int:
+        self._offsets.append(arrival_ns - boot_ms * 1_000_000)
+        stamp = boot_ms * 1_000_000 + min(self._offsets)
+        self._last = max(stamp, self._last + 1)
+        return self._last
+
+
+class MavlinkGimbalDriver(Gimbal):
+    def __init__(self, config: MavlinkGimbal) -> None:
+        super().__init__()
+        self.config = config
+        self._link: MavlinkLink | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._clock = BootClock()
+        self._body_clock = BootClock()
+        self._state = "down"
+        self.invalid_attitude = 0
+
+    def connect(self) -> None:
+        try:
+            peer = parse_udp_endpoint(self.config.endpoint)
+            bind = parse_udp_endpoint(self.config.bind)
+            key = load_signing_key(self.config.signing_key_file) if self.config.signing_key_file else None
+            self._link = MavlinkLink(
+                bind=bind,
+                peer=peer,
+                system_id=self.config.system_id,
+                component_id=self.config.component_id,
+                key=key,
+            )
+        except (ValueError, OSError) as exc:
+            raise GimbalError(f"gimbal {self.config.endpoint}: {exc}") from exc
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="mavlink-gimbal", daemon=True)
+        self._thread.start()
+        log.info(
+            "gimbal: MAVLink 2 to %s from %s%s",
+            self.config.endpoint,
+            self._link.address,
+            " (signed)" if key else "",
+        )
+
+    def _run(self) -> None:
+        link = self._link
+        assert link is not None
+        next_heartbeat = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                link.send(
+                    link.mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                )
+                next_heartbeat = now + self.config.heartbeat_s
+            for message, _ in link.poll(min(0.05, max(0.0, next_heartbeat - time.monotonic()))):
+                self._handle(message, time.time_ns())
+            self._update_state()
+
+    def _update_state(self) -> None:
+        link = self._link
+        last = None if link is None else link.last_rx_monotonic
+        up = last is not None and time.monotonic() - last <= self.config.link_timeout_s
+        state = "up" if up else ("lost" if last is not None else "down")
+        if state != self._state:
+            log.info("gimbal link %s (%s)", state, self.config.endpoint)
+            self._state = state
+
+    def _handle(self, message: Any, arrival_ns: int) -> None:
+        kind = message.get_type()
+        if kind == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+            try:
+                q = as_quat(list(message.q))
+            except InvalidQuaternion:
+                self.invalid_attitude += 1
+                return
+            rate = np.array(
+                [message.angular_velocity_x, message.angular_velocity_y, message.angular_velocity_z]
+            )
+            rate = np.where(np.isfinite(rate), rate, 0.0)
+            stamp = self._clock.stamp(int(message.time_boot_ms), arrival_ns)
+            flags = int(message.flags)
+            if flags & EARTH_FLAGS:
+                self._emit_attitude(AttitudeReading(stamp, q, rate, "earth", flags))
+                return
+            body = self.latest_body()
+            if body is None:  # vehicle frame and no autopilot attitude: pass on as it is
+                self._emit_attitude(AttitudeReading(stamp, q, rate, "vehicle", flags))
+                return
+            r_wb = quat_to_matrix(body.q)
+            self._emit_attitude(
+                AttitudeReading(stamp, quat_multiply(body.q, q), body.rate + r_wb @ rate, "earth", flags)
+            )
+        elif kind == "ATTITUDE_QUATERNION":
+            try:
+                q = as_quat([message.q1, message.q2, message.q3, message.q4])
+            except InvalidQuaternion:
+                self.invalid_attitude += 1
+                return
+            rate_b = np.array([message.rollspeed, message.pitchspeed, message.yawspeed])
+            stamp = self._body_clock.stamp(int(message.time_boot_ms), arrival_ns)
+            self._emit_body(AttitudeReading(stamp, q, quat_to_matrix(q) @ rate_b, "earth"))
+
+    def _send_pitchyaw(self, *, pitch: float, yaw: float, pitch_rate: float, yaw_rate: float) -> None:
+        link = self._link
+        if link is None:
+            return
+        flags = mavlink2.GIMBAL_MANAGER_FLAGS_YAW_LOCK | mavlink2.GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
+        link.send(
+            link.mav.gimbal_manager_set_pitchyaw_encode(0, 0, flags, 0, pitch, yaw, pitch_rate, yaw_rate)
+        )
+
+    def set_rates(self, yaw_deg_s: float, pitch_deg_s: float) -> None:
+        nan = math.nan
+        self._send_pitchyaw(
+            pitch=nan, yaw=nan, pitch_rate=math.radians(pitch_deg_s), yaw_rate=math.radians(yaw_deg_s)
+        )
+
+    def set_angles(self, yaw_deg: float, pitch_deg: float) -> None:
+        nan = math.nan
+        self._send_pitchyaw(
+            pitch=math.radians(pitch_deg), yaw=math.radians(yaw_deg), pitch_rate=nan, yaw_rate=nan
+        )
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+            self._thread = None
+        if self._link is not None:
+            self._link.close()
+            self._link = None
+
+    def link(self) -> dict[str, float | int | str]:
+        link = self._link
+        out: dict[str, float | int | str] = {
+            "driver": "mavlink",
+            "state": self._state,
+            "endpoint": self.config.endpoint,
+        }
+        if link is None:
+            return out
+        last = link.last_rx_monotonic
+        out["last_rx_age_s"] = -1.0 if last is None else round(time.monotonic() - last, 3)
+        out["signed"] = int(link.signing)
+        out["send_errors"] = link.send_errors
+        out["invalid_attitude"] = self.invalid_attitude
+        out.update({f"rx_{k.lower()}": v for k, v in link.received.items()})
+        out.update({f"rejected_{k}": v for k, v in link.rejected.items()})
+        return out
