@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 
 from teleview.common.config import ConfigError
 
 #: Modules whose ``register`` adds subcommands, in the order they appear in ``--help``.
-COMMAND_MODULES = ("teleview.ground.commands",)
+COMMAND_MODULES = ("teleview.onboard.commands", "teleview.ground.commands")
 
 Runner = Callable[[argparse.Namespace], int]
 
@@ -49,6 +51,40 @@ class Groups:
 def add_config_argument(parser: argparse.ArgumentParser) -> None:
     """``--config FILE``: the rig YAML (no file: the simulated seed rig)."""
     parser.add_argument("--config", metavar="FILE", help="rig YAML (default: the built-in simulated rig)")
+
+
+def add_network_arguments(parser: argparse.ArgumentParser) -> None:
+    """The Zenoh endpoints and the vehicle id, as every networked service takes them."""
+    parser.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to (repeatable)",
+    )
+    parser.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to listen on (repeatable)",
+    )
+    parser.add_argument(
+        "--vehicle", metavar="ID", help="vehicle id in the key expressions (default: the config's)"
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def wait_for_signal() -> threading.Event:
+    """An event set by SIGINT or SIGTERM, for services that run until stopped."""
+    stop = threading.Event()
+
+    def handler(signum: int, _frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+    return stop
 
 
 def size_argument(text: str) -> tuple[int, int]:

@@ -99,6 +99,7 @@ class CameraStream:
         self.errors = 0
         self._encode_ms: deque[float] = deque(maxlen=60)
         self._published_at: deque[float] = deque(maxlen=512)
+        self.first_frame = threading.Event()
 
     def start(self) -> None:
         targets = [(self._capture_loop, "capture"), (self._encode_loop, "encode")]
@@ -230,6 +231,7 @@ class CameraStream:
     def _emit(self, frame: EncodedFrame) -> None:
         self._publish(frame)
         self.published += 1
+        self.first_frame.set()
         self._published_at.append(time.monotonic())
 
     def stats(self) -> dict[str, float | int | str]:

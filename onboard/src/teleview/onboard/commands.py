@@ -1,0 +1,205 @@
+"""The onboard component's subcommands: ``onboard``, ``sim-gimbal`` and ``bench onboard``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from typing import TYPE_CHECKING, Any
+
+from teleview.common.cli import Groups, add_config_argument, add_network_arguments, wait_for_signal
+
+if TYPE_CHECKING:
+    from teleview.common.rig import RigConfig
+
+
+def register(groups: Groups) -> None:
+    p = groups.command(None, "onboard", "cameras and gimbal of one vehicle, published on Zenoh", run_onboard)
+    add_config_argument(p)
+    add_network_arguments(p)
+    p.add_argument("--gimbal", metavar="udp:HOST:PORT", help="use the MAVLink gimbal at this UDP endpoint")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file for the gimbal link")
+    p.add_argument("--delay", type=float, metavar="S", help="hold simulated frames back by S seconds (Δcomp)")
+
+    g = groups.command(
+        None, "sim-gimbal", "a simulated gimbal device speaking MAVLink 2 over UDP", run_sim_gimbal
+    )
+    g.add_argument(
+        "--listen", default="udp:127.0.0.1:14560", metavar="udp:HOST:PORT", help="UDP address to bind"
+    )
+    g.add_argument(
+        "--signing-key", metavar="FILE", help="sign outgoing and refuse unsigned or wrongly signed input"
+    )
+    g.add_argument("--rate-hz", type=float, default=100.0, help="attitude messages per second")
+    g.add_argument("--rate-limit-deg-s", type=float, default=120.0, help="rate limit, degrees per second")
+    g.add_argument("--lag-s", type=float, default=0.05, help="actuator time constant, seconds")
+    g.add_argument("--imu-noise-deg", type=float, default=0.02, help="IMU noise, degrees (1 sigma)")
+    g.add_argument("--pitch-min-deg", type=float, default=-90.0, help="lowest pitch")
+    g.add_argument("--pitch-max-deg", type=float, default=30.0, help="highest pitch")
+    g.add_argument(
+        "--autopilot", action="store_true", help="also send a (level) ATTITUDE_QUATERNION body attitude"
+    )
+
+    b = groups.command(
+        "bench",
+        "onboard",
+        "frames per second and encode ms per camera, attitude rate",
+        run_bench_onboard,
+        group_help="benchmarks that print figures",
+    )
+    add_config_argument(b)
+    b.add_argument("--duration", type=float, default=10.0, metavar="S", help="seconds to measure")
+    b.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _rig_for(args: argparse.Namespace) -> RigConfig:
+    import msgspec
+
+    from teleview.common.devices import MavlinkGimbal, SimCamera
+    from teleview.common.rig import load_rig
+
+    rig = load_rig(args.config)
+    onboard = rig.onboard
+    if getattr(args, "gimbal", None) or getattr(args, "signing_key", None):
+        base = onboard.gimbal if isinstance(onboard.gimbal, MavlinkGimbal) else MavlinkGimbal()
+        onboard = msgspec.structs.replace(
+            onboard,
+            gimbal=msgspec.structs.replace(
+                base,
+                endpoint=args.gimbal or base.endpoint,
+                signing_key_file=args.signing_key or base.signing_key_file,
+            ),
+        )
+    if getattr(args, "delay", None) is not None:
+        if not 0 <= args.delay <= 5:
+            raise SystemExit(f"teleview: error: --delay must be within 0..5 s, got {args.delay}")
+        onboard = msgspec.structs.replace(
+            onboard,
+            ptz=msgspec.structs.replace(onboard.ptz, delay_s=args.delay)
+            if isinstance(onboard.ptz, SimCamera)
+            else onboard.ptz,
+            omni=msgspec.structs.replace(onboard.omni, delay_s=args.delay)
+            if isinstance(onboard.omni, SimCamera)
+            else onboard.omni,
+        )
+    vehicle = getattr(args, "vehicle", None) or rig.vehicle
+    return msgspec.structs.replace(rig, onboard=onboard, vehicle=vehicle)
+
+
+def run_onboard(args: argparse.Namespace) -> int:
+    from teleview.common.logs import setup_logging
+    from teleview.common.session import EndpointError
+    from teleview.onboard.gimbal.base import GimbalError
+    from teleview.onboard.service import OnboardService
+
+    setup_logging(verbose=args.verbose)
+    rig = _rig_for(args)
+    stop = wait_for_signal()
+    try:
+        service = OnboardService(rig, connect=args.connect, listen=args.listen)
+        service.start()
+    except (EndpointError, GimbalError, ValueError) as exc:
+        print(f"teleview: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        stop.wait()
+    finally:
+        service.close()
+    return 0
+
+
+def run_sim_gimbal(args: argparse.Namespace) -> int:
+    import threading
+
+    from teleview.common.devices import parse_udp_endpoint
+    from teleview.onboard.gimbal.mavlink_link import load_signing_key
+    from teleview.onboard.gimbal.sim import GimbalDynamicsConfig
+    from teleview.onboard.gimbal.sim_device import SimGimbalDevice
+
+    try:
+        listen = parse_udp_endpoint(args.listen)
+        key = load_signing_key(args.signing_key) if args.signing_key else None
+        dynamics = GimbalDynamicsConfig(
+            rate_limit_deg_s=args.rate_limit_deg_s,
+            lag_s=args.lag_s,
+            imu_noise_deg=args.imu_noise_deg,
+            pitch_min_deg=args.pitch_min_deg,
+            pitch_max_deg=args.pitch_max_deg,
+        )
+        device = SimGimbalDevice(
+            listen=listen, dynamics=dynamics, rate_hz=args.rate_hz, key=key, autopilot=args.autopilot
+        )
+    except (ValueError, OSError) as exc:
+        print(f"teleview: error: sim-gimbal: {exc}", file=sys.stderr)
+        return 2
+    stop: threading.Event = wait_for_signal()
+    host, port = device.link.address
+    print(
+        f"sim-gimbal: listening on udp:{host}:{port}{' (signed)' if key else ''}", file=sys.stderr, flush=True
+    )
+    device.run(stop, lambda line: print(line, file=sys.stderr, flush=True))
+    return 0
+
+
+def run_bench_onboard(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from teleview.common.logs import setup_logging
+    from teleview.onboard.service import OnboardService
+
+    if not 2 <= args.duration <= 600:
+        raise SystemExit(f"teleview: error: --duration must be within 2..600 s, got {args.duration}")
+    setup_logging()
+    rig = _rig_for(args)
+    service = OnboardService(rig)
+    service.start()
+    try:
+        # Warm up until both cameras stream, then measure over the duration.
+        for stream in service.streams.values():
+            if not stream.first_frame.wait(60):
+                raise SystemExit(
+                    f"teleview: error: camera {stream.name} gave no frame in 60 s ({stream.state})"
+                )
+        start = {name: s.published for name, s in service.streams.items()}
+        att0, t0 = service.attitude_published, time.monotonic()
+        for _ in tqdm(
+            range(int(args.duration * 10)), desc="bench onboard", disable=args.no_progress, file=sys.stderr
+        ):
+            time.sleep(0.1)
+        elapsed = time.monotonic() - t0
+        cameras: dict[str, dict[str, Any]] = {}
+        for name, s in service.streams.items():
+            st = s.stats()
+            cameras[name] = {
+                "fps": round((s.published - start[name]) / elapsed, 2),
+                "encode_ms_p50": st["encode_ms_p50"],
+                "drops": st["drops"],
+                "resolution": _resolution(rig, name),
+            }
+        figures = {
+            "duration_s": round(elapsed, 2),
+            "cpus": os.cpu_count(),
+            "cameras": cameras,
+            "attitude_hz": round((service.attitude_published - att0) / elapsed, 1),
+        }
+    finally:
+        service.close()
+    print(f"{'camera':<6} {'resolution':>11} {'fps':>7} {'encode ms p50':>14} {'drops':>6}")
+    for name, f in cameras.items():
+        print(f"{name:<6} {f['resolution']:>11} {f['fps']:7.2f} {f['encode_ms_p50']:14.2f} {f['drops']:6d}")
+    print(f"attitude {figures['attitude_hz']} Hz")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(figures, fh, indent=2)
+        print(f"wrote {os.path.abspath(args.json)}")
+    return 0
+
+
+def _resolution(rig: RigConfig, name: str) -> str:
+    if name == "ptz":
+        return f"{rig.ptz.width}x{rig.ptz.height}"
+    omni = rig.omni.camera()
+    return f"{omni.width}x{omni.height}"

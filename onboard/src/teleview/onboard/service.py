@@ -1,0 +1,265 @@
+"""``teleview onboard``: cameras and gimbal of one vehicle, published on Zenoh (DESIGN §2).
+
+Publishes PTZ and omni JPEG frames (header in the attachment), gimbal and body attitude; answers the
+clock queryable; follows gimbal commands within limits, with a watchdog that stops the gimbal when
+commands stop; declares a liveliness token and publishes health once a second.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+import threading
+import time
+from collections import Counter
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import zenoh
+
+from teleview.common import keys, messages
+from teleview.common.devices import OnboardConfig, SimCamera
+from teleview.common.geometry import IDENTITY_QUAT, Quat
+from teleview.common.rig import RigConfig
+from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, open_session, publisher
+from teleview.onboard.camera.base import make_camera
+from teleview.onboard.camera.stream import CameraStream, EncodedFrame
+from teleview.onboard.gimbal.base import AttitudeReading, make_gimbal
+
+if TYPE_CHECKING:
+    from teleview.onboard.camera.sim import SimSources
+
+log = logging.getLogger("teleview.onboard")
+WATCHDOG_PERIOD_S = 0.01
+
+
+class CommandRejected(ValueError):
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+def check_command(cmd: messages.GimbalCommand, config: OnboardConfig, rig: RigConfig) -> None:
+    """Raise :class:`CommandRejected` if ``cmd`` is outside the configured limits."""
+    lim = config.limits
+    if not (math.isfinite(cmd.yaw) and math.isfinite(cmd.pitch)):
+        raise CommandRejected("not_finite", f"yaw {cmd.yaw}, pitch {cmd.pitch}")
+    if cmd.mode == "rate":
+        if abs(cmd.yaw) > lim.yaw_rate_deg_s or abs(cmd.pitch) > lim.pitch_rate_deg_s:
+            raise CommandRejected(
+                "out_of_range",
+                f"rates yaw {cmd.yaw}, pitch {cmd.pitch} deg/s beyond "
+                f"{lim.yaw_rate_deg_s}/{lim.pitch_rate_deg_s}",
+            )
+    elif not (
+        lim.pitch_min_deg <= cmd.pitch <= lim.pitch_max_deg and lim.yaw_min_deg <= cmd.yaw <= lim.yaw_max_deg
+    ):
+        raise CommandRejected(
+            "out_of_range", f"angles yaw {cmd.yaw}, pitch {cmd.pitch} deg outside the limits"
+        )
+    if cmd.zoom_mm is not None and not (rig.ptz.focal_min_mm <= cmd.zoom_mm <= rig.ptz.focal_max_mm):
+        raise CommandRejected(
+            "out_of_range", f"zoom {cmd.zoom_mm} mm outside {rig.ptz.focal_min_mm}-{rig.ptz.focal_max_mm}"
+        )
+
+
+class OnboardService:
+    def __init__(self, rig: RigConfig, *, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> None:
+        self.rig = rig
+        self.config = rig.onboard
+        self.vehicle = rig.vehicle
+        self._connect, self._listen = list(connect), list(listen)
+        self.session: zenoh.Session | None = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._declared: list[Any] = []
+        self.streams: dict[str, CameraStream] = {}
+        self.gimbal = make_gimbal(self.config.gimbal)
+        self.zoom_mm = self.config.zoom_mm
+        self._seq: Counter[str] = Counter()
+        self._seq_lock = threading.Lock()
+        self.attitude_published = 0
+        self.commands: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self._last_command = 0.0
+        self._moving = False
+        self._cmd_lock = threading.Lock()
+        self.watchdog_stops = 0
+
+    def _next_seq(self, key: str) -> int:
+        with self._seq_lock:
+            self._seq[key] += 1
+            return self._seq[key]
+
+    def start(self) -> None:
+        self.session = session = open_session(connect=self._connect, listen=self._listen)
+        v = self.vehicle
+        self._pub = {
+            "ptz": publisher(session, keys.camera(v, "ptz"), FRAMES),
+            "omni": publisher(session, keys.camera(v, "omni"), FRAMES),
+            "attitude": publisher(session, keys.gimbal_attitude(v), ATTITUDE),
+            "body": publisher(session, keys.body_attitude(v), ATTITUDE),
+            "health": publisher(session, keys.health(v, "onboard"), HOUSEKEEPING),
+        }
+        self._declared += [
+            session.liveliness().declare_token(keys.health(v, "onboard")),
+            session.declare_queryable(keys.clock(v), self._on_clock),
+            session.declare_subscriber(keys.gimbal_cmd(v), self._on_command),
+        ]
+        self.gimbal.on_attitude(self._publish_attitude)
+        self.gimbal.on_body(self._publish_body)
+        self.gimbal.connect()
+        self._start_cameras()
+        for target, name in [(self._watchdog_loop, "watchdog"), (self._health_loop, "health")]:
+            thread = threading.Thread(target=target, name=name, daemon=True)
+            thread.start()
+            self._threads.append(thread)
+        log.info("onboard %s: up (listen %s, connect %s)", v, self._listen or "-", self._connect or "-")
+
+    def _start_cameras(self) -> None:
+        sources: SimSources | None = None
+        if any(isinstance(c, SimCamera) for c in (self.config.ptz, self.config.omni)):
+            from teleview.onboard.camera.sim import SimSources  # noqa: PLC0415 - only sim cameras need it
+            from teleview.onboard.camera.sim_world import default_world  # noqa: PLC0415
+
+            sources = SimSources(
+                world=default_world(),
+                rig=self.rig,
+                gimbal=self._gimbal_q,
+                zoom_mm=lambda: self.zoom_mm,
+                body=self._body_q,
+            )
+        for name, cfg in (("ptz", self.config.ptz), ("omni", self.config.omni)):
+            stream = CameraStream(
+                name,
+                functools.partial(make_camera, name, cfg, sources=sources),
+                cfg,
+                self._publish_frame,
+                delay_s=cfg.delay_s if isinstance(cfg, SimCamera) else 0.0,
+            )
+            stream.start()
+            self.streams[name] = stream
+
+    def _zoom(self) -> float:
+        return self.zoom_mm
+
+    def _gimbal_q(self) -> Quat:
+        reading = self.gimbal.latest()
+        return IDENTITY_QUAT if reading is None else reading.q
+
+    def _body_q(self) -> Quat:
+        reading = self.gimbal.latest_body()
+        return IDENTITY_QUAT if reading is None else reading.q
+
+    def _publish_frame(self, frame: EncodedFrame) -> None:
+        header = messages.FrameHeader(
+            seq=frame.seq,
+            camera=frame.camera,
+            capture_ns=frame.capture_ns,
+            publish_ns=time.time_ns(),
+            width=frame.width,
+            height=frame.height,
+            focal_mm=frame.focal_mm,
+            drops=frame.drops,
+        )
+        self._pub[frame.camera].put(frame.jpeg, attachment=messages.encode(header))
+
+    def _attitude_message(self, key: str, reading: AttitudeReading) -> bytes:
+        q = reading.q
+        rate = reading.rate
+        return messages.encode(
+            messages.AttitudeSample(
+                seq=self._next_seq(key),
+                capture_ns=reading.capture_ns,
+                q=(float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+                rate=(float(rate[0]), float(rate[1]), float(rate[2])),
+                frame="vehicle" if reading.frame == "vehicle" else "earth",
+                flags=reading.flags,
+            )
+        )
+
+    def _publish_attitude(self, reading: AttitudeReading) -> None:
+        self._pub["attitude"].put(self._attitude_message("attitude", reading))
+        self.attitude_published += 1
+
+    def _publish_body(self, reading: AttitudeReading) -> None:
+        self._pub["body"].put(self._attitude_message("body", reading))
+
+    def _on_clock(self, query: zenoh.Query) -> None:
+        received = time.time_ns()
+        sent = 0
+        payload = query.payload
+        if payload is not None:
+            try:
+                sent = messages.decode(payload.to_bytes(), messages.ClockRequest).sent_ns
+            except messages.MessageError as exc:
+                self.rejected[f"clock_{exc.reason}"] += 1
+        reply = messages.ClockReply(request_sent_ns=sent, received_ns=received, replied_ns=time.time_ns())
+        query.reply(query.key_expr, messages.encode(reply))
+
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        try:
+            cmd = messages.decode(sample.payload.to_bytes(), messages.GimbalCommand)
+            check_command(cmd, self.config, self.rig)
+        except (messages.MessageError, CommandRejected) as exc:
+            self.rejected[exc.reason] += 1
+            log.debug("gimbal command rejected: %s", exc)
+            return
+        with self._cmd_lock:
+            self._last_command = time.monotonic()
+            if cmd.mode == "rate":
+                self.gimbal.set_rates(cmd.yaw, cmd.pitch)
+                self._moving = cmd.yaw != 0.0 or cmd.pitch != 0.0
+            else:
+                self.gimbal.set_angles(cmd.yaw, cmd.pitch)
+                self._moving = False
+            if cmd.zoom_mm is not None:
+                self.zoom_mm = cmd.zoom_mm
+        self.commands[cmd.mode] += 1
+
+    def _watchdog_loop(self) -> None:
+        timeout = self.config.command_timeout_s
+        while not self._stop.wait(WATCHDOG_PERIOD_S):  # a periodic check, not a synchronisation
+            with self._cmd_lock:
+                if self._moving and time.monotonic() - self._last_command > timeout:
+                    self.gimbal.set_rates(0.0, 0.0)
+                    self._moving = False
+                    self.watchdog_stops += 1
+                    log.info(
+                        "command watchdog: no command for %.0f ms, gimbal rates set to zero", timeout * 1000
+                    )
+
+    def health(self) -> messages.Health:
+        return messages.Health(
+            seq=self._next_seq("health"),
+            service="onboard",
+            stamp_ns=time.time_ns(),
+            cameras={name: stream.stats() for name, stream in self.streams.items()},
+            gimbal={**self.gimbal.link(), "attitude_published": self.attitude_published},
+            commands={
+                **{f"accepted_{k}": v for k, v in self.commands.items()},
+                **{f"rejected_{k}": v for k, v in self.rejected.items()},
+                "watchdog_stops": self.watchdog_stops,
+                "zoom_mm": self.zoom_mm,
+            },
+        )
+
+    def _health_loop(self) -> None:
+        while not self._stop.wait(self.config.health_period_s):  # the health period
+            self._pub["health"].put(messages.encode(self.health()))
+
+    def close(self) -> None:
+        self._stop.set()
+        for stream in self.streams.values():
+            stream.stop()
+        self.gimbal.close()
+        for thread in self._threads:
+            thread.join(2.0)
+        for entity in self._declared:
+            entity.undeclare()
+        self._declared.clear()
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        log.info("onboard %s: stopped", self.vehicle)
