@@ -87,6 +87,13 @@ def wait_for_signal() -> threading.Event:
     return stop
 
 
+def block_until(stop: threading.Event) -> None:
+    """Return once ``stop`` is set. A signal taken by one of Zenoh's threads does not interrupt a wait in
+    the main thread, so the main thread wakes twice a second to let Python run the pending handler."""
+    while not stop.wait(0.5):
+        pass
+
+
 def size_argument(text: str) -> tuple[int, int]:
     """Parse ``WIDTHxHEIGHT``."""
     try:

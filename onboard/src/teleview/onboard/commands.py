@@ -9,7 +9,13 @@ import sys
 import time
 from typing import TYPE_CHECKING, Any
 
-from teleview.common.cli import Groups, add_config_argument, add_network_arguments, wait_for_signal
+from teleview.common.cli import (
+    Groups,
+    add_config_argument,
+    add_network_arguments,
+    block_until,
+    wait_for_signal,
+)
 
 if TYPE_CHECKING:
     from teleview.common.rig import RigConfig
@@ -105,7 +111,7 @@ def run_onboard(args: argparse.Namespace) -> int:
         print(f"teleview: error: {exc}", file=sys.stderr)
         return 2
     try:
-        stop.wait()
+        block_until(stop)
     finally:
         service.close()
     return 0

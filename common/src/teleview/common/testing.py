@@ -1,0 +1,161 @@
+"""Helpers that tests share: free loopback ports, real processes started and stopped as a user would.
+
+Processes start in their own session and are stopped with SIGINT to the group; their output is read
+on a thread so a test can wait for a line (an event with a timeout, never a sleep).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+
+LOOPBACK = "127.0.0.1"
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A port on 127.0.0.1 that was free a moment ago (TCP by default, ``socket.SOCK_DGRAM`` for UDP)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind((LOOPBACK, 0))
+        return int(s.getsockname()[1])
+
+
+class Process:
+    """A ``teleview`` subcommand as a real process, its stderr collected line by line."""
+
+    def __init__(self, args: Sequence[str], *, env: dict[str, str] | None = None) -> None:
+        self.args = [sys.executable, "-m", "teleview.common.cli", *args]
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        self.proc = subprocess.Popen(
+            self.args,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONFAULTHANDLER": "1", **(env or {})},
+        )
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            with self._cond:
+                self.lines.append(line.rstrip("\n"))
+                self._cond.notify_all()
+        with self._cond:
+            self._cond.notify_all()
+
+    def wait_for(self, pattern: str, timeout: float, *, after: int = 0) -> re.Match[str]:
+        """The first stderr line from index ``after`` on matching ``pattern``; AssertionError on timeout."""
+        regex = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                for line in self.lines[after:]:
+                    match = regex.search(line)
+                    if match:
+                        return match
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or (self.proc.poll() is not None and not self._reader.is_alive()):
+                    tail = "\n".join(self.lines[-20:])
+                    raise AssertionError(
+                        f"no line matching {pattern!r} within {timeout} s; last output:\n{tail}"
+                    )
+                self._cond.wait(remaining)
+
+    def stop(self, timeout: float = 15.0) -> int:
+        """SIGINT to the process group, then the exit code (SIGKILL if it does not stop in time)."""
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:  # hung: dump every thread's stack (faulthandler), then kill
+                os.killpg(self.proc.pid, signal.SIGABRT)
+                try:
+                    self.proc.wait(5)
+                except subprocess.TimeoutExpired:
+                    os.killpg(self.proc.pid, signal.SIGKILL)
+                    self.proc.wait(5)
+        self._reader.join(5)
+        return int(self.proc.returncode)
+
+
+class Probe:
+    """A Zenoh session of the test's own that records what arrives on some keys, with arrival times."""
+
+    def __init__(self, connect: Sequence[str]) -> None:
+        from teleview.common.session import open_session  # noqa: PLC0415 - keep this module import-light
+
+        self.session = open_session(connect=connect)
+        self.samples: dict[str, list[tuple[float, bytes, bytes | None]]] = {}
+        self._cond = threading.Condition()
+        self._subs: list[object] = []
+
+    def watch(self, key: str) -> None:
+        self.samples.setdefault(key, [])
+
+        def on_sample(sample: object) -> None:
+            payload = sample.payload.to_bytes()  # type: ignore[attr-defined]
+            attachment = sample.attachment  # type: ignore[attr-defined]
+            with self._cond:
+                self.samples[key].append(
+                    (time.monotonic(), payload, None if attachment is None else attachment.to_bytes())
+                )
+                self._cond.notify_all()
+
+        self._subs.append(self.session.declare_subscriber(key, on_sample))
+
+    def count(self, key: str) -> int:
+        with self._cond:
+            return len(self.samples[key])
+
+    def wait_count(self, key: str, n: int, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while len(self.samples[key]) < n:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise AssertionError(
+                        f"{key}: {len(self.samples[key])} samples, expected {n} within {timeout} s"
+                    )
+                self._cond.wait(remaining)
+
+    def since(self, key: str, t: float) -> list[tuple[float, bytes, bytes | None]]:
+        with self._cond:
+            return [s for s in self.samples[key] if s[0] >= t]
+
+    def put(self, key: str, payload: bytes) -> None:
+        """Publish as a command is published: blocking rather than dropping under congestion."""
+        from teleview.common.session import COMMANDS  # noqa: PLC0415
+
+        self.session.put(
+            key,
+            payload,
+            priority=COMMANDS.priority,
+            congestion_control=COMMANDS.congestion_control,
+            express=True,
+        )
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.undeclare()  # type: ignore[attr-defined]
+        self.session.close()
+
+    def wait_until(self, predicate: Callable[[], bool], timeout: float, what: str) -> float:
+        """Wait for ``predicate`` (checked at each arrival); the monotonic time it became true."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while not predicate():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+                self._cond.wait(remaining)
+            return time.monotonic()
