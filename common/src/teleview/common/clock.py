@@ -3,7 +3,8 @@
 Each exchange gives four times: the client's send ``t0`` and receive ``t3`` (client clock), and the
 server's receive ``t1`` and reply ``t2`` (server clock). With a symmetric path,
 ``offset = ((t1 - t0) + (t2 - t3)) / 2`` and ``rtt = (t3 - t0) - (t2 - t1)``. Queueing only ever adds
-delay, so the exchange with the smallest RTT in a recent window carries the least error.
+delay, so the exchanges with the smallest RTT in a recent window carry the least error; the estimate is
+the mean offset of the ``best`` of them, which also averages out what asymmetry they still have.
 """
 
 from __future__ import annotations
@@ -22,10 +23,13 @@ class Exchange:
 class ClockOffsetEstimator:
     """Offset of a remote clock (remote - local) from timed exchanges, over the last ``window`` of them."""
 
-    def __init__(self, *, window: int = 64) -> None:
+    def __init__(self, *, window: int = 128, best: int = 8) -> None:
         if window < 1:
             raise ValueError(f"window must be >= 1, got {window}")
+        if not 1 <= best <= window:
+            raise ValueError(f"best must be in 1..window, got {best}")
         self._window: deque[Exchange] = deque(maxlen=window)
+        self._best = best
         self.rejected = 0
 
     def add(self, t0: int, t1: int, t2: int, t3: int) -> bool:
@@ -40,19 +44,20 @@ class ClockOffsetEstimator:
     def __len__(self) -> int:
         return len(self._window)
 
-    def best(self) -> Exchange | None:
-        """The minimum-RTT exchange of the window, or None before the first."""
-        return min(self._window, key=lambda e: e.rtt_ns, default=None)
+    def best(self) -> list[Exchange]:
+        """The lowest-RTT exchanges of the window, lowest first."""
+        return sorted(self._window, key=lambda e: e.rtt_ns)[: self._best]
 
     @property
     def offset_ns(self) -> float | None:
         best = self.best()
-        return None if best is None else best.offset_ns
+        return None if not best else sum(e.offset_ns for e in best) / len(best)
 
     @property
     def rtt_ns(self) -> int | None:
+        """The smallest round trip in the window."""
         best = self.best()
-        return None if best is None else best.rtt_ns
+        return None if not best else best[0].rtt_ns
 
     def to_local(self, remote_ns: int) -> int:
         """A remote timestamp on the local clock (unchanged until the first exchange)."""

@@ -1,0 +1,48 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from teleview.common.clock import ClockOffsetEstimator
+
+
+def exchange(
+    rng: np.random.Generator, offset_ns: int, now_ns: int, base_ns: float, jitter_ns: float
+) -> tuple[int, ...]:
+    """One request/reply with a fixed path delay plus independent, identically distributed jitter each way."""
+    up = base_ns + rng.exponential(jitter_ns)
+    down = base_ns + rng.exponential(jitter_ns)
+    t0 = now_ns
+    t1 = round(t0 + up + offset_ns)
+    t2 = t1 + 20_000
+    t3 = round(t2 - offset_ns + down)
+    return t0, t1, t2, t3
+
+
+@pytest.mark.parametrize("offset_ns", [123_456_789, -2_000_000_000, 0])
+def test_converges_within_a_millisecond_under_symmetric_jitter(offset_ns: int) -> None:
+    rng = np.random.default_rng(abs(offset_ns) % 97)
+    est = ClockOffsetEstimator()
+    now = 10**18
+    errors = []
+    for i in range(300):  # 10 Hz for 30 s
+        assert est.add(*exchange(rng, offset_ns, now + i * 100_000_000, base_ns=5e6, jitter_ns=5e6))
+        errors.append(abs(est.offset_ns - offset_ns))  # type: ignore[operator]
+    assert max(errors[50:]) < 1e6, f"offset error {max(errors[50:]) / 1e6:.2f} ms after 5 s"
+    assert est.rtt_ns is not None and est.rtt_ns >= 10e6  # never below the true path delay
+    assert est.to_local(5_000_000_000 + offset_ns) == pytest.approx(5_000_000_000, abs=1e6)
+
+
+def test_window_forgets_and_inconsistent_exchanges_are_refused() -> None:
+    est = ClockOffsetEstimator(window=4, best=2)
+    assert est.offset_ns is None and est.to_local(42) == 42
+    assert not est.add(100, 50, 40, 200)  # server replied before it received
+    assert not est.add(100, 150, 160, 90)  # client received before it sent
+    assert est.rejected == 2
+    for i in range(10):
+        est.add(i * 1000, i * 1000 + 500, i * 1000 + 500, i * 1000 + 1000)
+    assert len(est) == 4
+    with pytest.raises(ValueError, match="window"):
+        ClockOffsetEstimator(window=0)
+    with pytest.raises(ValueError, match="best"):
+        ClockOffsetEstimator(window=4, best=5)
