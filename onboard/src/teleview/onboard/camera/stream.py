@@ -100,6 +100,7 @@ class CameraStream:
         self._encode_ms: deque[float] = deque(maxlen=60)
         self._published_at: deque[float] = deque(maxlen=512)
         self.first_frame = threading.Event()
+        self.ended = threading.Event()
 
     def start(self) -> None:
         targets = [(self._capture_loop, "capture"), (self._encode_loop, "encode")]
@@ -127,6 +128,12 @@ class CameraStream:
             self.state = state
 
     def _capture_loop(self) -> None:
+        try:
+            self._capture()
+        finally:
+            self.ended.set()
+
+    def _capture(self) -> None:
         backoff = BACKOFF_START_S
         while not self._stop.is_set():
             try:
@@ -145,8 +152,10 @@ class CameraStream:
             try:
                 while not self._stop.is_set():
                     frame = camera.read()
-                    if frame is None:
-                        break
+                    if frame is None:  # stopped, or a recording came to its end
+                        if not self._stop.is_set():
+                            self._set_state("finished")
+                        return
                     self.captured += 1
                     if self._slot.put(frame):
                         self._count_drop()

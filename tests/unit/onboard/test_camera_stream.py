@@ -1,0 +1,155 @@
+"""Camera drivers and the capture/encode pipeline, with real recordings and the simulated rig."""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from mcap.writer import Writer
+
+from teleview.common import recording
+from teleview.common.devices import GstreamerCamera, ReplayCamera, SimCamera, V4l2Camera
+from teleview.common.geometry import IDENTITY_QUAT
+from teleview.common.rig import RigConfig
+from teleview.onboard.camera.base import CameraError, make_camera
+from teleview.onboard.camera.sim import SimSources
+from teleview.onboard.camera.sim_world import World
+from teleview.onboard.camera.stream import CameraStream, EncodedFrame
+
+
+def write_recording(
+    path: Path, n: int, spacing_ns: int, topic: str = "teleview/uav1/cam/ptz/jpeg"
+) -> list[bytes]:
+    frames = []
+    with path.open("wb") as fh:
+        writer = Writer(fh)
+        writer.start()
+        schema = writer.register_schema(
+            recording.COMPRESSED_IMAGE,
+            "jsonschema",
+            recording.json.dumps(recording.COMPRESSED_IMAGE_SCHEMA).encode(),
+        )
+        channel = writer.register_channel(topic, "json", schema)
+        for i in range(n):
+            img = np.full((48, 64, 3), (i * 20) % 256, np.uint8)
+            jpeg = cv2.imencode(".jpg", img)[1].tobytes()
+            frames.append(jpeg)
+            t = 10**18 + i * spacing_ns
+            data = recording.compressed_image(
+                capture_ns=t, jpeg=jpeg, frame_id="ptz", header={"width": 64, "height": 48}
+            )
+            writer.add_message(channel, log_time=t, data=data, publish_time=t)
+        writer.finish()
+    return frames
+
+
+def test_replay_keeps_the_recorded_spacing(tmp_path: Path) -> None:
+    path = tmp_path / "rec.mcap"
+    jpegs = write_recording(path, 6, 50_000_000)
+    cam = make_camera("ptz", ReplayCamera(path=str(path)))
+    cam.connect()
+    got, times = [], []
+    while (frame := cam.read()) is not None:
+        got.append(frame)
+        times.append(time.monotonic())
+    cam.disconnect()
+    assert [f.jpeg for f in got] == jpegs
+    assert {(f.width, f.height) for f in got} == {(64, 48)}
+    assert all(b - a >= 0.045 for a, b in itertools.pairwise(times)), np.diff(times)
+    fast = make_camera("ptz", ReplayCamera(path=str(path), realtime=False))
+    fast.connect()
+    t0 = time.monotonic()
+    assert sum(1 for _ in iter(fast.read, None)) == 6
+    assert time.monotonic() - t0 < 0.2
+    missing = make_camera("ptz", ReplayCamera(path=str(tmp_path / "nope.mcap")))
+    with pytest.raises(CameraError, match=r"nope\.mcap does not exist"):
+        missing.connect()
+
+
+def run_stream(stream: CameraStream, until: threading.Event, timeout: float = 10.0) -> None:
+    stream.start()
+    assert until.wait(timeout), f"camera {stream.name}: {stream.stats()}"
+    stream.stop()
+
+
+def test_jpeg_is_passed_through_or_downscaled(tmp_path: Path) -> None:
+    path = tmp_path / "rec.mcap"
+    jpegs = write_recording(path, 5, 20_000_000)  # at a pace the encoder keeps up with
+    for scale in (1.0, 0.5):
+        out: list[EncodedFrame] = []
+        done = threading.Event()
+        cfg = ReplayCamera(path=str(path), scale=scale)
+
+        def publish(frame: EncodedFrame, out: list[EncodedFrame] = out, done: threading.Event = done) -> None:
+            out.append(frame)
+            if len(out) == 5:
+                done.set()
+
+        run_stream(CameraStream("ptz", lambda cfg=cfg: make_camera("ptz", cfg), cfg, publish), done)
+        if scale == 1.0:
+            assert [f.jpeg for f in out] == jpegs  # untouched
+        else:
+            assert {(f.width, f.height) for f in out} == {(32, 24)}
+            assert cv2.imdecode(np.frombuffer(out[0].jpeg, np.uint8), cv2.IMREAD_COLOR).shape == (24, 32, 3)
+        assert [f.seq for f in out] == [1, 2, 3, 4, 5]
+
+
+def test_newest_frame_wins_and_drops_are_counted(tmp_path: Path) -> None:
+    path = tmp_path / "rec.mcap"
+    write_recording(path, 40, 10_000_000)
+    cfg = ReplayCamera(path=str(path))  # 40 frames over 0.4 s
+    release = threading.Event()
+    out: list[EncodedFrame] = []
+    two = threading.Event()
+
+    def stuck_publish(frame: EncodedFrame) -> None:
+        release.wait(10)  # the link is stuck while the camera keeps capturing
+        out.append(frame)
+        if len(out) == 2:
+            two.set()
+
+    stream = CameraStream("ptz", lambda: make_camera("ptz", cfg), cfg, stuck_publish)
+    stream.start()
+    assert stream.ended.wait(10)  # the camera read the whole recording while the publisher was stuck
+    release.set()
+    assert two.wait(10), stream.stats()
+    stream.stop()
+    assert stream.captured == 40
+    # Frame 1 went to the publisher and stuck; frames 2-39 were overwritten in the one-frame slot and
+    # frame 40 waited there: nothing queued.
+    assert stream.drops == 38
+    assert [f.seq for f in out] == [1, 2] and out[1].drops == 38
+    assert stream.state == "finished"
+
+
+def test_delay_line_holds_frames_back(world: World, rig: RigConfig) -> None:
+    sources = SimSources(
+        world=world, rig=rig, gimbal=lambda: IDENTITY_QUAT, zoom_mm=lambda: 5.0, body=lambda: IDENTITY_QUAT
+    )
+    cfg = SimCamera(fps=10.0, delay_s=0.3, jpeg_quality=60, scale=0.25)
+    ages: list[float] = []
+    done = threading.Event()
+
+    def publish(frame: EncodedFrame) -> None:
+        ages.append((time.time_ns() - frame.capture_ns) / 1e9)
+        if len(ages) == 5:
+            done.set()
+
+    run_stream(
+        CameraStream("ptz", lambda: make_camera("ptz", cfg, sources=sources), cfg, publish, delay_s=0.3), done
+    )
+    assert min(ages) >= 0.3 and max(ages) < 0.45, ages
+
+
+def test_missing_devices_name_themselves() -> None:
+    with pytest.raises(CameraError, match="V4L2 device /dev/video-nope does not exist"):
+        make_camera("ptz", V4l2Camera(device="/dev/video-nope")).connect()
+    with pytest.raises(CameraError, match="appsink"):
+        make_camera("ptz", GstreamerCamera(pipeline="videotestsrc ! fakesink")).connect()
+    with pytest.raises(CameraError, match="thermal: the sim camera needs"):
+        make_camera("thermal", SimCamera(), sources=None)  # type: ignore[arg-type]
