@@ -114,3 +114,17 @@ def test_bench_compositor_writes_its_figures(tmp_path: Path) -> None:
     for r in results:
         assert r["p95_ms"] >= r["p50_ms"] > 0 and r["ratio_to_warp"] > 0
     assert run("bench", "compositor", "--iterations", "1").returncode != 0
+
+
+def test_bench_onboard_prints_camera_and_attitude_figures(tmp_path: Path) -> None:
+    path = tmp_path / "onboard.json"
+    out = run("bench", "onboard", "--duration", "2", "--no-progress", "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    figures = json.loads(path.read_text())
+    assert set(figures["cameras"]) == {"ptz", "omni"}
+    assert figures["cameras"]["ptz"]["resolution"] == "1920x1080"
+    for cam in figures["cameras"].values():
+        assert cam["fps"] > 0 and cam["encode_ms_p50"] > 0
+    assert figures["attitude_hz"] > 50
+    assert "attitude" in out.stdout and "encode ms" in out.stdout
+    assert run("bench", "onboard", "--duration", "0.5").returncode != 0

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import threading
 import time
 from pathlib import Path
@@ -60,7 +59,9 @@ def test_replay_keeps_the_recorded_spacing(tmp_path: Path) -> None:
     cam.disconnect()
     assert [f.jpeg for f in got] == jpegs
     assert {(f.width, f.height) for f in got} == {(64, 48)}
-    assert all(b - a >= 0.045 for a, b in itertools.pairwise(times)), np.diff(times)
+    # Each frame comes no earlier than its recorded offset from the first (late ones do not shift the rest).
+    offsets = [t - times[0] for t in times]
+    assert all(off >= i * 0.05 - 0.002 for i, off in enumerate(offsets)), offsets
     fast = make_camera("ptz", ReplayCamera(path=str(path), realtime=False))
     fast.connect()
     t0 = time.monotonic()
