@@ -12,7 +12,7 @@ import logging
 import math
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
@@ -80,6 +80,7 @@ class OnboardService:
         self._seq: Counter[str] = Counter()
         self._seq_lock = threading.Lock()
         self.attitude_published = 0
+        self._attitude_times: deque[float] = deque(maxlen=2048)
         self.commands: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
         self._last_command = 0.0
@@ -182,6 +183,13 @@ class OnboardService:
     def _publish_attitude(self, reading: AttitudeReading) -> None:
         self._pub["attitude"].put(self._attitude_message("attitude", reading))
         self.attitude_published += 1
+        self._attitude_times.append(time.monotonic())
+
+    def attitude_hz(self) -> float:
+        """Attitude samples published per second over the last two seconds."""
+        now = time.monotonic()
+        recent = [t for t in list(self._attitude_times) if now - t <= 2.0]
+        return 0.0 if len(recent) < 2 else (len(recent) - 1) / max(recent[-1] - recent[0], 1e-9)
 
     def _publish_body(self, reading: AttitudeReading) -> None:
         self._pub["body"].put(self._attitude_message("body", reading))
@@ -236,7 +244,11 @@ class OnboardService:
             service="onboard",
             stamp_ns=time.time_ns(),
             cameras={name: stream.stats() for name, stream in self.streams.items()},
-            gimbal={**self.gimbal.link(), "attitude_published": self.attitude_published},
+            gimbal={
+                **self.gimbal.link(),
+                "attitude_published": self.attitude_published,
+                "attitude_hz": round(self.attitude_hz(), 1),
+            },
             commands={
                 **{f"accepted_{k}": v for k, v in self.commands.items()},
                 **{f"rejected_{k}": v for k, v in self.rejected.items()},
