@@ -24,3 +24,29 @@ omni:
   # The seed measured the PTZ at o_t_p = [12.7, 152, 267] mm in the omni's optical frame; the PTZ
   # centre is the body origin, so the omni sits at -R_bo @ o_t_p in the body (FRD, metres).
   t_bo_m: [-0.267, -0.0127, -0.152]
+# The onboard service's devices (teleview onboard). Without this section: simulated cameras and gimbal.
+onboard:
+  ptz:
+    type: sim          # sim | v4l2 | gstreamer | replay
+    fps: 30
+    delay_s: 0.0       # hold frames back (the seed's Δcomp)
+    jpeg_quality: 85
+    scale: 1.0         # downscale before encoding
+  # ptz: {type: v4l2, device: /dev/video0, width: 1920, height: 1080, fps: 30, fourcc: MJPG}
+  # ptz: {type: gstreamer, pipeline: "nvarguscamerasrc ! video/x-raw(memory:NVMM),width=1920,height=1080 ! nvvidconv ! video/x-raw,format=BGRx ! videoconvert ! video/x-raw,format=BGR ! appsink"}
+  # ptz: {type: replay, path: flight.mcap, realtime: true}
+  omni:
+    type: sim
+    fps: 15
+  gimbal:
+    type: mavlink      # mavlink | sim
+    endpoint: udp:127.0.0.1:14560
+    bind: udp:127.0.0.1:0
+    # signing_key_file: /etc/teleview/gimbal.key   # 64 hex digits, or a passphrase (SHA-256, as MAVProxy)
+  limits:
+    yaw_rate_deg_s: 120
+    pitch_rate_deg_s: 120
+    pitch_min_deg: -90
+    pitch_max_deg: 30
+  command_timeout_s: 0.5   # the watchdog stops the gimbal when commands stop
+  zoom_mm: 5.0
