@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from teleview.common.config import ConfigError
 
 #: Modules whose ``register`` adds subcommands, in the order they appear in ``--help``.
-COMMAND_MODULES = ("teleview.onboard.commands", "teleview.ground.commands")
+COMMAND_MODULES = ("teleview.onboard.commands", "teleview.ground.commands", "teleview.operator.commands")
 
 Runner = Callable[[argparse.Namespace], int]
 

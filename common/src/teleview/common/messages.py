@@ -71,6 +71,30 @@ class GimbalCommand(Message, kw_only=True):
     source: str = ""
 
 
+class CompositeHeader(Message, kw_only=True):
+    """Travels in the attachment of a ``view/composite`` or ``view/delayed`` JPEG (ground clock, ns)."""
+
+    view: Literal["composite", "delayed"]
+    mode: str
+    display_ns: int
+    publish_ns: int
+    ptz_capture_ns: int
+    omni_capture_ns: int | None = None
+    content_age_s: float
+    rotation_deg: float
+    ptz_fraction: float
+    omni_fraction: float
+    empty_fraction: float
+    predicting: bool
+    stale: bool = False
+    attitude_seq: int = 0
+    attitude_arrival_ns: int = 0
+    yaw_deg: float = 0.0
+    pitch_deg: float = 0.0
+    width: int
+    height: int
+
+
 class ClockRequest(Message, kw_only=True):
     sent_ns: int
 

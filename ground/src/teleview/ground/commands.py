@@ -5,13 +5,42 @@ from __future__ import annotations
 import argparse
 import os
 
-from teleview.common.cli import Groups, add_config_argument, size_argument
+from teleview.common.cli import (
+    Groups,
+    add_config_argument,
+    add_network_arguments,
+    block_until,
+    size_argument,
+    wait_for_signal,
+)
 
 EVAL_HELP = "offline evaluations on the simulated rig"
 BENCH_HELP = "benchmarks that print figures"
 
 
 def register(groups: Groups) -> None:
+    g = groups.command(
+        None, "ground", "the live predictive display: composites published on Zenoh", run_ground
+    )
+    add_config_argument(g)
+    add_network_arguments(g)
+    g.add_argument(
+        "--delay", type=float, default=0.0, metavar="S", help="hold frames until they are S seconds old"
+    )
+    g.add_argument("--rate", type=float, default=60.0, metavar="HZ", help="display rate")
+    g.add_argument("--size", type=size_argument, default=(1280, 720), metavar="WxH", help="composite size")
+    g.add_argument(
+        "--mode",
+        default="predictive",
+        choices=["predictive", "paper", "warp-only", "delayed"],
+        help="compositor mode of view/composite",
+    )
+    g.add_argument(
+        "--no-attitude-trigger",
+        action="store_true",
+        help="render only on the display clock, not also at once on a new attitude sample",
+    )
+
     p = groups.command(
         "eval",
         "prediction",
@@ -120,4 +149,41 @@ def run_bench_compositor(args: argparse.Namespace) -> int:
         }
         bc.write_json(args.json, results, settings)
         print(f"wrote {os.path.abspath(args.json)}")
+    return 0
+
+
+def run_ground(args: argparse.Namespace) -> int:
+    import sys
+
+    import msgspec
+
+    from teleview.common.logs import setup_logging
+    from teleview.common.rig import load_rig
+    from teleview.common.session import EndpointError
+    from teleview.ground.service import GroundService
+
+    setup_logging(verbose=args.verbose)
+    rig = load_rig(args.config)
+    if args.vehicle:
+        rig = msgspec.structs.replace(rig, vehicle=args.vehicle)
+    stop = wait_for_signal()
+    try:
+        service = GroundService(
+            rig,
+            connect=args.connect,
+            listen=args.listen,
+            delay_s=args.delay,
+            rate_hz=args.rate,
+            size=args.size,
+            on_attitude=not args.no_attitude_trigger,
+            mode=args.mode,
+        )
+        service.start()
+    except (EndpointError, ValueError) as exc:
+        print(f"teleview: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        block_until(stop)
+    finally:
+        service.close()
     return 0

@@ -7,6 +7,7 @@ of order or twice; bad quaternions are refused and counted by reason, never stor
 from __future__ import annotations
 
 import bisect
+import threading
 from collections import Counter
 from dataclasses import dataclass
 
@@ -57,6 +58,7 @@ class AttitudeHistory:
         self._q: list[Quat] = []
         self._rate: list[NDArray[np.float64] | None] = []
         self.rejected: Counter[str] = Counter()
+        self._lock = threading.RLock()  # samples arrive on one thread, lookups come from another
 
     def __len__(self) -> int:
         return len(self._t)
@@ -87,18 +89,19 @@ class AttitudeHistory:
                 self.rejected["bad_rate"] += 1
                 return False
         t = int(t_ns)
-        if self._t and t < self._t[-1] - self.duration_ns:
-            self.rejected["too_old"] += 1
-            return False
-        i = bisect.bisect_left(self._t, t)
-        if i < len(self._t) and self._t[i] == t:
-            self.rejected["duplicate"] += 1
-            return False
-        self._t.insert(i, t)
-        self._q.insert(i, unit)
-        self._rate.insert(i, w)
-        self._trim()
-        return True
+        with self._lock:
+            if self._t and t < self._t[-1] - self.duration_ns:
+                self.rejected["too_old"] += 1
+                return False
+            i = bisect.bisect_left(self._t, t)
+            if i < len(self._t) and self._t[i] == t:
+                self.rejected["duplicate"] += 1
+                return False
+            self._t.insert(i, t)
+            self._q.insert(i, unit)
+            self._rate.insert(i, w)
+            self._trim()
+            return True
 
     def _trim(self) -> None:
         cut = bisect.bisect_left(self._t, self._t[-1] - self.duration_ns)
@@ -116,6 +119,10 @@ class AttitudeHistory:
 
     def lookup(self, t_ns: int) -> Lookup:
         """Attitude at ``t_ns``: slerp inside the buffer, extrapolation by angular rate past its end."""
+        with self._lock:
+            return self._lookup(int(t_ns))
+
+    def _lookup(self, t_ns: int) -> Lookup:
         if not self._t:
             raise HistoryEmpty("attitude history is empty")
         t = int(t_ns)

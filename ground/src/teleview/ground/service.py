@@ -1,0 +1,390 @@
+"""``teleview ground``: the live predictive display (DESIGN §2, §4).
+
+Subscribes to the vehicle's frames (newest wins) and attitude, maps onboard times to the ground clock
+through the ``clock`` queryable, keeps the attitude history, and runs the compositor on its own display
+clock (and at once on a new attitude sample), publishing ``view/composite`` and ``view/delayed``. JPEG
+decoding runs off the render thread. ``delay_s`` holds frames until they are that old (the seed's
+experimental condition); attitude is never held.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+import zenoh
+
+from teleview.common import keys, messages
+from teleview.common.clock import ClockOffsetEstimator
+from teleview.common.geometry import euler_from_quat
+from teleview.common.rig import RigConfig
+from teleview.common.session import FRAMES, HOUSEKEEPING, open_session, publisher
+from teleview.ground.composite import Compositor, Frame, FrameError
+from teleview.ground.history import AttitudeHistory, HistoryError
+
+log = logging.getLogger("teleview.ground")
+MAX_FRAME_BYTES = 8 * 1024 * 1024
+CLOCK_PERIOD_S = 0.5
+STALE_AFTER_S = 2.0
+
+
+@dataclass(frozen=True)
+class _Received:
+    header: messages.FrameHeader
+    capture_ns: int  # ground clock
+    jpeg: bytes
+
+
+class _FrameQueue:
+    """The frames of one camera not yet shown, newest last, bounded; the display takes the newest that is
+    old enough (``delay_ns``)."""
+
+    def __init__(self, limit: int) -> None:
+        self._items: deque[_Received] = deque(maxlen=limit)
+        self._lock = threading.Lock()
+        self.dropped = 0
+
+    def put(self, item: _Received) -> None:
+        with self._lock:
+            if self._items and item.capture_ns <= self._items[-1].capture_ns:
+                self.dropped += 1  # older than what is already waiting: out of order
+                return
+            if len(self._items) == self._items.maxlen:
+                self.dropped += 1
+            self._items.append(item)
+
+    def due(self, now_ns: int, delay_ns: int) -> _Received | None:
+        """The newest frame captured at least ``delay_ns`` ago; older ones are discarded."""
+        with self._lock:
+            best = None
+            while self._items and self._items[0].capture_ns <= now_ns - delay_ns:
+                best = self._items.popleft()
+            return best
+
+
+class GroundService:
+    def __init__(
+        self,
+        rig: RigConfig,
+        *,
+        connect: Sequence[str] = (),
+        listen: Sequence[str] = (),
+        delay_s: float = 0.0,
+        rate_hz: float = 60.0,
+        size: tuple[int, int] = (1280, 720),
+        on_attitude: bool = True,
+        jpeg_quality: int = 80,
+        mode: str = "predictive",
+    ) -> None:
+        if not 0 <= delay_s <= 10:
+            raise ValueError(f"display delay must be within 0..10 s, got {delay_s}")
+        if not 1 <= rate_hz <= 240:
+            raise ValueError(f"display rate must be within 1..240 Hz, got {rate_hz}")
+        self.rig = rig
+        self.vehicle = rig.vehicle
+        self._connect, self._listen = list(connect), list(listen)
+        self.delay_ns = int(delay_s * 1e9)
+        self.rate_hz = rate_hz
+        self.size = size
+        self.render_on_attitude = on_attitude
+        self.jpeg_quality = jpeg_quality
+        self.mode = mode
+        self.compositor = Compositor(rig)
+        self.history = AttitudeHistory(duration_s=max(10.0, delay_s + 5.0))
+        self.body = AttitudeHistory(duration_s=max(10.0, delay_s + 5.0))
+        self.clock = ClockOffsetEstimator()
+        limit = max(4, math.ceil(delay_s * 60 * 1.5) + 4)
+        self._queues = {"ptz": _FrameQueue(limit), "omni": _FrameQueue(limit)}
+        self._frames: dict[str, Frame | None] = {"ptz": None, "omni": None}
+        self._frame_headers: dict[str, messages.FrameHeader | None] = {"ptz": None, "omni": None}
+        self._lock = threading.Lock()
+        self._wake = threading.Condition()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._declared: list[Any] = []
+        self.session: zenoh.Session | None = None
+        self.rejected: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self.published = 0
+        self._seq = 0
+        self._last_attitude: tuple[int, int, int] = (0, 0, 0)  # seq, arrival ns (ground), capture ns (ground)
+        self._new_attitude = False
+        self._new_frame = False
+        self.latencies_ms: deque[float] = deque(maxlen=4096)
+        self.errors: Counter[str] = Counter()
+
+    # -- wiring ----------------------------------------------------------------------------------------
+    def start(self) -> None:
+        self.session = session = open_session(connect=self._connect, listen=self._listen)
+        v = self.vehicle
+        self._pub_composite = publisher(session, f"teleview/{v}/view/composite", FRAMES)
+        self._pub_delayed = publisher(session, f"teleview/{v}/view/delayed", FRAMES)
+        self._pub_health = publisher(session, keys.health(v, "ground"), HOUSEKEEPING)
+        self._declared += [
+            session.liveliness().declare_token(keys.health(v, "ground")),
+            session.declare_subscriber(keys.camera(v, "ptz"), lambda s: self._on_frame("ptz", s)),
+            session.declare_subscriber(keys.camera(v, "omni"), lambda s: self._on_frame("omni", s)),
+            session.declare_subscriber(keys.gimbal_attitude(v), self._on_attitude),
+            session.declare_subscriber(keys.body_attitude(v), self._on_body),
+        ]
+        for target, name in [
+            (self._clock_loop, "clock"),
+            (self._decode_loop, "decode"),
+            (self._render_loop, "render"),
+            (self._health_loop, "health"),
+        ]:
+            thread = threading.Thread(target=target, name=f"ground-{name}", daemon=True)
+            thread.start()
+            self._threads.append(thread)
+        log.info(
+            "ground %s: up (listen %s, connect %s, delay %.2f s)",
+            v,
+            self._listen or "-",
+            self._connect or "-",
+            self.delay_ns / 1e9,
+        )
+
+    def close(self) -> None:
+        self._stop.set()
+        with self._wake:
+            self._wake.notify_all()
+        for thread in self._threads:
+            thread.join(3.0)
+        for entity in self._declared:
+            entity.undeclare()
+        self._declared.clear()
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+        log.info("ground %s: stopped", self.vehicle)
+
+    # -- inputs ----------------------------------------------------------------------------------------
+    def _to_ground(self, onboard_ns: int) -> int:
+        return self.clock.to_local(onboard_ns)
+
+    def _on_frame(self, camera: str, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        attachment = sample.attachment
+        if len(payload) > MAX_FRAME_BYTES:
+            self.rejected[f"{camera}_too_large"] += 1
+            return
+        if attachment is None:
+            self.rejected[f"{camera}_no_header"] += 1
+            return
+        try:
+            header = messages.decode(attachment.to_bytes(), messages.FrameHeader)
+        except messages.MessageError as exc:
+            self.rejected[f"{camera}_{exc.reason}"] += 1
+            return
+        if (
+            header.camera != camera
+            or header.width <= 0
+            or header.height <= 0
+            or not payload.startswith(b"\xff\xd8")
+        ):
+            self.rejected[f"{camera}_malformed"] += 1
+            return
+        self.received[camera] += 1
+        self._queues[camera].put(_Received(header, self._to_ground(header.capture_ns), payload))
+        with self._wake:
+            self._new_frame = True
+            self._wake.notify_all()
+
+    def _attitude(self, sample: zenoh.Sample, kind: str) -> messages.AttitudeSample | None:
+        try:
+            msg = messages.decode(sample.payload.to_bytes(), messages.AttitudeSample)
+        except messages.MessageError as exc:
+            self.rejected[f"{kind}_{exc.reason}"] += 1
+            return None
+        return msg
+
+    def _on_attitude(self, sample: zenoh.Sample) -> None:
+        arrival = time.time_ns()
+        msg = self._attitude(sample, "attitude")
+        if msg is None:
+            return
+        capture = self._to_ground(msg.capture_ns)
+        if not self.history.add(capture, msg.q, msg.rate):
+            return  # counted by the history (nan, zero, non_unit, duplicate, too_old)
+        self.received["attitude"] += 1
+        with self._wake:
+            if capture >= self._last_attitude[2]:
+                self._last_attitude = (msg.seq, arrival, capture)
+                self._new_attitude = True
+                self._wake.notify_all()
+
+    def _on_body(self, sample: zenoh.Sample) -> None:
+        msg = self._attitude(sample, "body")
+        if msg is not None and self.body.add(self._to_ground(msg.capture_ns), msg.q, msg.rate):
+            self.received["body"] += 1
+
+    def _clock_loop(self) -> None:
+        assert self.session is not None
+        key = keys.clock(self.vehicle)
+        while not self._stop.wait(CLOCK_PERIOD_S):  # the query period
+            t0 = time.time_ns()
+            try:
+                replies = self.session.get(
+                    key, payload=messages.encode(messages.ClockRequest(sent_ns=t0)), timeout=1.0
+                )
+                for reply in replies:
+                    t3 = time.time_ns()
+                    if reply.ok is None:
+                        continue
+                    r = messages.decode(reply.ok.payload.to_bytes(), messages.ClockReply)
+                    if r.request_sent_ns == t0:
+                        self.clock.add(t0, r.received_ns, r.replied_ns, t3)
+            except messages.MessageError as exc:
+                self.rejected[f"clock_{exc.reason}"] += 1
+            except zenoh.ZError as exc:
+                self.errors["clock_query"] += 1
+                log.debug("clock query failed: %s", exc)
+
+    # -- decoding --------------------------------------------------------------------------------------
+    def _decode_loop(self) -> None:
+        while not self._stop.is_set():
+            with self._wake:
+                self._wake.wait(0.02)  # new frames wake us; the timeout releases held (delayed) frames
+                self._new_frame = False
+            now = time.time_ns()
+            for camera, queue in self._queues.items():
+                item = queue.due(now, self.delay_ns)
+                if item is not None:
+                    self._decode(camera, item)
+
+    def _decode(self, camera: str, item: _Received) -> None:
+        flags = cv2.IMREAD_COLOR
+        if camera == "omni" and self._omni_reduction() == 2:
+            flags = cv2.IMREAD_REDUCED_COLOR_2
+        image = cv2.imdecode(np.frombuffer(item.jpeg, np.uint8), flags)
+        if image is None:
+            self.rejected[f"{camera}_undecodable"] += 1
+            return
+        frame = Frame(np.asarray(image, np.uint8), item.capture_ns, item.header.focal_mm)
+        with self._lock:
+            self._frames[camera] = frame
+            self._frame_headers[camera] = item.header
+        with self._wake:
+            self._wake.notify_all()
+
+    def _omni_reduction(self) -> int:
+        """2 when the output's angular resolution is at most half the omni's, else 1."""
+        header = self._frame_headers["ptz"]
+        focal = self.rig.ptz.focal_min_mm if header is None or header.focal_mm is None else header.focal_mm
+        out_px_per_rad = self.rig.ptz.model().focal_px(focal) * self.size[0] / self.rig.ptz.width
+        omni_px_per_rad = self.rig.omni.front.fx
+        return 2 if out_px_per_rad * 2 <= omni_px_per_rad else 1
+
+    # -- display ---------------------------------------------------------------------------------------
+    def _render_loop(self) -> None:
+        period_ns = int(1e9 / self.rate_hz)
+        next_ns = time.monotonic_ns()
+        last_ptz: Frame | None = None
+        while not self._stop.is_set():
+            with self._wake:
+                while not self._stop.is_set():
+                    now = time.monotonic_ns()
+                    if now >= next_ns or (self.render_on_attitude and self._new_attitude):
+                        break
+                    self._wake.wait((next_ns - now) / 1e9)  # the display clock, or a new attitude sample
+                self._new_attitude = False
+                seq, arrival, _ = self._last_attitude
+            next_ns = max(next_ns + period_ns, time.monotonic_ns())
+            with self._lock:
+                ptz, omni = self._frames["ptz"], self._frames["omni"]
+            if ptz is None or len(self.history) == 0:
+                continue
+            self._render("composite", ptz, omni, seq, arrival)
+            if ptz is not last_ptz:  # the delayed view changes only with a new PTZ frame
+                self._render("delayed", ptz, omni, seq, arrival)
+                last_ptz = ptz
+
+    def _render(
+        self, view: Literal["composite", "delayed"], ptz: Frame, omni: Frame | None, seq: int, arrival: int
+    ) -> None:
+        display = time.time_ns()
+        mode = self.mode if view == "composite" else "delayed"
+        try:
+            out = self.compositor.compose(
+                mode=mode,
+                ptz=ptz,
+                omni=omni,
+                gimbal=self.history,
+                display_ns=display,
+                size=self.size,
+                body=self.body if len(self.body) else None,
+            )
+        except (HistoryError, FrameError, ValueError) as exc:
+            self.errors[type(exc).__name__] += 1
+            return
+        ok, jpeg = cv2.imencode(".jpg", out.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        if not ok:
+            self.errors["encode"] += 1
+            return
+        m = out.meta
+        yaw, pitch, _ = euler_from_quat(
+            self.history.at(display) if view == "composite" else self.history.at(ptz.capture_ns)
+        )
+        self._seq += 1
+        published = time.time_ns()
+        header = messages.CompositeHeader(
+            seq=self._seq,
+            view=view,
+            mode=mode,
+            display_ns=display,
+            publish_ns=published,
+            ptz_capture_ns=m.ptz_capture_ns,
+            omni_capture_ns=m.omni_capture_ns,
+            content_age_s=m.content_age_s,
+            rotation_deg=m.rotation_deg,
+            ptz_fraction=m.ptz_fraction,
+            omni_fraction=m.omni_fraction,
+            empty_fraction=m.empty_fraction,
+            predicting=view == "composite" and mode != "delayed",
+            stale=m.content_age_s > self.delay_ns / 1e9 + STALE_AFTER_S or m.extrapolation_clamped,
+            attitude_seq=seq,
+            attitude_arrival_ns=arrival,
+            yaw_deg=math.degrees(yaw),
+            pitch_deg=math.degrees(pitch),
+            width=self.size[0],
+            height=self.size[1],
+        )
+        publisher_ = self._pub_composite if view == "composite" else self._pub_delayed
+        publisher_.put(jpeg.tobytes(), attachment=messages.encode(header))
+        if view == "composite":
+            self.published += 1
+            if arrival:
+                self.latencies_ms.append((published - arrival) / 1e6)
+
+    def health(self) -> messages.Health:
+        offset = self.clock.offset_ns
+        rtt = self.clock.rtt_ns
+        return messages.Health(
+            service="ground",
+            stamp_ns=time.time_ns(),
+            gimbal={
+                "attitude_samples": len(self.history),
+                **{f"history_rejected_{k}": v for k, v in self.history.rejected.items()},
+            },
+            commands={
+                "published": self.published,
+                "clock_offset_ms": -1.0 if offset is None else round(offset / 1e6, 3),
+                "clock_rtt_ms": -1.0 if rtt is None else round(rtt / 1e6, 3),
+                **{f"received_{k}": v for k, v in self.received.items()},
+                **{f"rejected_{k}": v for k, v in self.rejected.items()},
+                **{f"error_{k}": v for k, v in self.errors.items()},
+                **{f"dropped_{k}": q.dropped for k, q in self._queues.items()},
+            },
+        )
+
+    def _health_loop(self) -> None:
+        while not self._stop.wait(1.0):  # the health period
+            self._pub_health.put(messages.encode(self.health()))

@@ -1,0 +1,106 @@
+"""The operator component's subcommands: ``operator`` and ``demo``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from teleview.common.cli import Groups, add_config_argument, add_network_arguments, wait_for_signal
+
+
+def register(groups: Groups) -> None:
+    o = groups.command(
+        None, "operator", "the operator's web page: composite, HUD, keyboard and gamepad", run_operator
+    )
+    add_config_argument(o)
+    add_network_arguments(o)
+    o.add_argument("--http", default="127.0.0.1:8080", metavar="HOST:PORT", help="where to serve the page")
+
+    d = groups.command(None, "demo", "the whole system on simulated hardware, on this machine", run_demo)
+    add_config_argument(d)
+    d.add_argument(
+        "--delay", type=float, default=0.0, metavar="S", help="display delay (the seed's condition)"
+    )
+    d.add_argument("--http", default="127.0.0.1:8080", metavar="HOST:PORT", help="where to serve the page")
+    d.add_argument(
+        "--zenoh-port",
+        type=int,
+        default=7447,
+        metavar="PORT",
+        help="first of three loopback TCP ports for Zenoh (onboard, ground, operator)",
+    )
+    d.add_argument(
+        "--gimbal-port", type=int, default=14560, metavar="PORT", help="UDP port of the simulated gimbal"
+    )
+    d.add_argument("--size", default="960x540", metavar="WxH", help="composite size")
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, _, port = text.rpartition(":")
+    if not host or not port.isdigit():
+        raise SystemExit(f"teleview: error: --http must be HOST:PORT, got {text!r}")
+    return host, int(port)
+
+
+def run_operator(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from teleview.common.logs import setup_logging
+    from teleview.common.rig import load_rig
+    from teleview.operator.server import OperatorServer
+
+    setup_logging(verbose=args.verbose)
+    rig = load_rig(args.config)
+    host, port = _host_port(args.http)
+    stop = wait_for_signal()
+
+    async def main() -> None:
+        server = OperatorServer(
+            vehicle=args.vehicle or rig.vehicle,
+            connect=args.connect,
+            host=host,
+            port=port,
+            zoom_range_mm=(rig.ptz.focal_min_mm, rig.ptz.focal_max_mm),
+        )
+        await server.start()
+        try:
+            while not stop.is_set():
+                await asyncio.sleep(0.2)  # wakes to notice the stop signal; the page is served meanwhile
+        finally:
+            await server.close()
+
+    try:
+        asyncio.run(main())
+    except OSError as exc:
+        print(f"teleview: error: operator: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    from teleview.operator.demo import Demo
+
+    host, port = _host_port(args.http)
+    demo = Demo(
+        config=args.config,
+        delay_s=args.delay,
+        http=(host, port),
+        zenoh_port=args.zenoh_port,
+        gimbal_port=args.gimbal_port,
+        size=args.size,
+    )
+    stop = wait_for_signal()
+    code = demo.start()
+    if code:
+        return code
+    print(f"teleview demo: open http://{host}:{port}/", flush=True)
+    print("  arrow keys or WASD steer, +/- zoom, P toggles prediction, Ctrl-C stops", flush=True)
+    try:
+        while not stop.wait(0.5):  # wakes to notice a signal or a process that died
+            dead = demo.dead()
+            if dead:
+                print(f"teleview demo: {dead} stopped unexpectedly; stopping the rest", file=sys.stderr)
+                return 1
+    finally:
+        demo.stop()
+    return 0

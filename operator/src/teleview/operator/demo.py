@@ -1,0 +1,79 @@
+"""``teleview demo``: sim-gimbal, onboard (simulated cameras), ground and operator as real processes on
+loopback, each with explicit endpoints: onboard listens, ground connects to it and listens, the operator
+connects to the ground."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Sequence
+
+LOOP = "127.0.0.1"
+
+
+class Demo:
+    def __init__(
+        self,
+        *,
+        config: str | None,
+        delay_s: float,
+        http: tuple[str, int],
+        zenoh_port: int,
+        gimbal_port: int,
+        size: str,
+    ) -> None:
+        onboard_ep = f"tcp/{LOOP}:{zenoh_port}"
+        ground_ep = f"tcp/{LOOP}:{zenoh_port + 1}"
+        cfg = ["--config", config] if config else []
+        self.specs: list[tuple[str, list[str]]] = [
+            ("sim-gimbal", ["sim-gimbal", "--listen", f"udp:{LOOP}:{gimbal_port}"]),
+            ("onboard", ["onboard", *cfg, "--listen", onboard_ep, "--gimbal", f"udp:{LOOP}:{gimbal_port}"]),
+            (
+                "ground",
+                [
+                    "ground",
+                    *cfg,
+                    "--connect",
+                    onboard_ep,
+                    "--listen",
+                    ground_ep,
+                    "--delay",
+                    str(delay_s),
+                    "--size",
+                    size,
+                ],
+            ),
+            ("operator", ["operator", *cfg, "--connect", ground_ep, "--http", f"{http[0]}:{http[1]}"]),
+        ]
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def _spawn(self, args: Sequence[str]) -> subprocess.Popen[bytes]:
+        return subprocess.Popen(
+            [sys.executable, "-m", "teleview.common.cli", *args],
+            start_new_session=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+
+    def start(self) -> int:
+        for name, args in self.specs:
+            self.procs[name] = self._spawn(args)
+        return 0
+
+    def dead(self) -> str | None:
+        for name, proc in self.procs.items():
+            if proc.poll() is not None:
+                return name
+        return None
+
+    def stop(self, timeout: float = 10.0) -> None:
+        for proc in reversed(list(self.procs.values())):
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGINT)
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(5)

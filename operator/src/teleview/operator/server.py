@@ -1,0 +1,220 @@
+"""``teleview operator``: a local web server and one page for the operator.
+
+The page gets the composite (or the delayed view, toggled with ``P``) over a WebSocket as binary JPEG,
+each preceded by its metadata as JSON, and paints it at once. Keyboard and gamepad input arrive as JSON
+and become gimbal rate commands on Zenoh. Many viewers may watch; one holds control at a time.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import itertools
+import json
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from typing import Any
+
+import zenoh
+from aiohttp import WSMsgType, web
+
+from teleview.common import keys, messages
+from teleview.common.session import COMMANDS, open_session, publisher
+
+log = logging.getLogger("teleview.operator")
+MAX_RATE_DEG_S = 60.0
+INPUT_PERIOD_S = 0.05
+
+
+@dataclass
+class Viewer:
+    name: str
+    ws: web.WebSocketResponse
+    predicting: bool = True
+    sending: bool = False
+    pending: dict[str, tuple[bytes, bytes]] = field(default_factory=dict)
+
+
+def shape_input(value: float, *, deadzone: float = 0.08, expo: float = 0.5) -> float:
+    """Stick value in [-1, 1] with a deadzone and an exponential curve (fine control near the centre)."""
+    if not math.isfinite(value):
+        return 0.0
+    v = max(-1.0, min(1.0, value))
+    if abs(v) < deadzone:
+        return 0.0
+    v = math.copysign((abs(v) - deadzone) / (1 - deadzone), v)
+    return (1 - expo) * v + expo * v**3
+
+
+class OperatorServer:
+    def __init__(
+        self,
+        *,
+        vehicle: str,
+        connect: Sequence[str],
+        host: str = "127.0.0.1",
+        port: int = 8080,
+        zoom_range_mm: tuple[float, float] = (5.0, 50.0),
+    ) -> None:
+        self.vehicle = vehicle
+        self.zoom_min_mm, self.zoom_max_mm = zoom_range_mm
+        self.zoom_mm = zoom_range_mm[0]
+        self.connect = list(connect)
+        self.host, self.port = host, port
+        self.viewers: dict[str, Viewer] = {}
+        self.controller: str | None = None
+        self._names = itertools.count(1)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._latest: dict[str, tuple[bytes, bytes]] = {}
+        self._declared: list[Any] = []
+        self.session: zenoh.Session | None = None
+        self.commands_sent = 0
+        self.runner: web.AppRunner | None = None
+        self._tasks: set[asyncio.Future[None]] = set()
+
+    # -- Zenoh side (callbacks on Zenoh threads hand over to the event loop) --------------------------
+    def _on_view(self, view: str, sample: zenoh.Sample) -> None:
+        attachment = sample.attachment
+        if attachment is None or self._loop is None:
+            return
+        item = (attachment.to_bytes(), sample.payload.to_bytes())
+        self._loop.call_soon_threadsafe(self._deliver, view, item)
+
+    def _deliver(self, view: str, item: tuple[bytes, bytes]) -> None:
+        self._latest[view] = item
+        for viewer in self.viewers.values():
+            if (view == "composite") == viewer.predicting:
+                viewer.pending[view] = item  # newest wins: a slow browser skips frames, it never queues them
+                if not viewer.sending:
+                    viewer.sending = True
+                    task = asyncio.ensure_future(self._send_pending(viewer))
+                    self._tasks.add(task)
+                    task.add_done_callback(self._tasks.discard)
+
+    async def _send_pending(self, viewer: Viewer) -> None:
+        try:
+            while viewer.pending and not viewer.ws.closed:
+                _, (header_bytes, jpeg) = viewer.pending.popitem()
+                try:
+                    header = messages.decode(header_bytes, messages.CompositeHeader)
+                except messages.MessageError:
+                    continue
+                meta = {
+                    "type": "frame",
+                    "view": header.view,
+                    "predicting": header.predicting,
+                    "contentAgeMs": round(header.content_age_s * 1000, 1),
+                    "displayNs": header.display_ns,
+                    "sentNs": time.time_ns(),
+                    "stale": header.stale,
+                    "yawDeg": round(header.yaw_deg, 3),
+                    "pitchDeg": round(header.pitch_deg, 3),
+                    "omniFraction": round(header.omni_fraction, 3),
+                    "emptyFraction": round(header.empty_fraction, 3),
+                    "controlHeld": self.controller == viewer.name,
+                    "controller": self.controller,
+                }
+                await viewer.ws.send_str(json.dumps(meta))
+                await viewer.ws.send_bytes(jpeg)
+        except (ConnectionResetError, RuntimeError):
+            pass
+        finally:
+            viewer.sending = False
+
+    def send_command(self, yaw_rate: float, pitch_rate: float, zoom_mm: float | None, source: str) -> None:
+        cmd = messages.GimbalCommand(
+            sent_ns=time.time_ns(),
+            mode="rate",
+            yaw=yaw_rate,
+            pitch=pitch_rate,
+            zoom_mm=zoom_mm,
+            source=source,
+        )
+        self._pub_cmd.put(messages.encode(cmd))
+        self.commands_sent += 1
+
+    # -- web side -------------------------------------------------------------------------------------
+    async def index(self, _request: web.Request) -> web.Response:
+        page = resources.files("teleview.operator").joinpath("static/index.html").read_text(encoding="utf-8")
+        return web.Response(text=page, content_type="text/html")
+
+    async def websocket(self, request: web.Request) -> web.WebSocketResponse:
+        ws = web.WebSocketResponse(heartbeat=10.0)
+        await ws.prepare(request)
+        viewer = Viewer(f"viewer-{next(self._names)}", ws)
+        self.viewers[viewer.name] = viewer
+        log.info("operator: %s connected (%d watching)", viewer.name, len(self.viewers))
+        await ws.send_str(json.dumps({"type": "hello", "name": viewer.name, "controller": self.controller}))
+        try:
+            async for msg in ws:
+                if msg.type == WSMsgType.TEXT:
+                    await self._on_message(viewer, msg.data)
+        finally:
+            del self.viewers[viewer.name]
+            if self.controller == viewer.name:
+                self.controller = None
+                self.send_command(0.0, 0.0, None, viewer.name)
+                log.info("operator: %s released control", viewer.name)
+            log.info("operator: %s left (%d watching)", viewer.name, len(self.viewers))
+        return ws
+
+    async def _on_message(self, viewer: Viewer, data: str) -> None:
+        try:
+            msg = json.loads(data)
+            kind = msg["type"]
+        except (ValueError, KeyError, TypeError):
+            return
+        if kind == "mode":
+            viewer.predicting = bool(msg.get("predicting", True))
+        elif kind == "input":
+            if self.controller not in (None, viewer.name):
+                await viewer.ws.send_str(
+                    json.dumps({"type": "control", "controller": self.controller, "held": False})
+                )
+                return
+            if self.controller is None:
+                self.controller = viewer.name
+                log.info("operator: %s took control", viewer.name)
+            yaw = shape_input(float(msg.get("yaw", 0.0))) * MAX_RATE_DEG_S
+            pitch = shape_input(float(msg.get("pitch", 0.0))) * MAX_RATE_DEG_S
+            step = msg.get("zoom")
+            if step is not None:  # zoom keys: one step of 25 % in or out, within the lens range
+                self.zoom_mm = min(
+                    self.zoom_max_mm, max(self.zoom_min_mm, self.zoom_mm * (1.25 if float(step) > 0 else 0.8))
+                )
+            self.send_command(yaw, pitch, self.zoom_mm if step is not None else None, viewer.name)
+        elif kind == "release" and self.controller == viewer.name:
+            self.controller = None
+
+    async def start(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self.session = session = open_session(connect=self.connect)
+        self._pub_cmd = publisher(session, keys.gimbal_cmd(self.vehicle), COMMANDS)
+        for view in ("composite", "delayed"):
+            self._declared.append(
+                session.declare_subscriber(
+                    f"teleview/{self.vehicle}/view/{view}", functools.partial(self._on_view, view)
+                )
+            )
+        app = web.Application()
+        app.router.add_get("/", self.index)
+        app.router.add_get("/ws", self.websocket)
+        self.runner = web.AppRunner(app)
+        await self.runner.setup()
+        site = web.TCPSite(self.runner, self.host, self.port)
+        await site.start()
+        log.info("operator: serving http://%s:%d/", self.host, self.port)
+
+    async def close(self) -> None:
+        for viewer in list(self.viewers.values()):
+            await viewer.ws.close()
+        if self.runner is not None:
+            await self.runner.cleanup()
+        for entity in self._declared:
+            entity.undeclare()
+        if self.session is not None:
+            self.session.close()
