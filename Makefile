@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test lint typecheck pytest demo clean
+.PHONY: install test lint typecheck pytest demo clean browser
 
 install: $(STAMP)
 
@@ -22,8 +22,12 @@ lint: install
 typecheck: install
 	$(BIN)/mypy
 
+# The operator page is tested in Debian's Chromium (Playwright drives it; no browser download).
+browser:
+	@test -x /usr/bin/chromium || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; }
+
 # pytest exits 5 when it collected no test; that is a failure here, as any non-zero exit is.
-pytest: install
+pytest: install browser
 	$(BIN)/pytest
 
 test: lint typecheck pytest

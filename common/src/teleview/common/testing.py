@@ -159,3 +159,14 @@ class Probe:
                     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
                 self._cond.wait(remaining)
             return time.monotonic()
+
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]

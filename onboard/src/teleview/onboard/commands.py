@@ -47,6 +47,7 @@ def register(groups: Groups) -> None:
     g.add_argument(
         "--autopilot", action="store_true", help="also send a (level) ATTITUDE_QUATERNION body attitude"
     )
+    g.add_argument("--status-s", type=float, default=1.0, metavar="S", help="seconds between status lines")
 
     b = groups.command(
         "bench",
@@ -136,7 +137,12 @@ def run_sim_gimbal(args: argparse.Namespace) -> int:
             pitch_max_deg=args.pitch_max_deg,
         )
         device = SimGimbalDevice(
-            listen=listen, dynamics=dynamics, rate_hz=args.rate_hz, key=key, autopilot=args.autopilot
+            listen=listen,
+            dynamics=dynamics,
+            rate_hz=args.rate_hz,
+            key=key,
+            autopilot=args.autopilot,
+            status_s=args.status_s,
         )
     except (ValueError, OSError) as exc:
         print(f"teleview: error: sim-gimbal: {exc}", file=sys.stderr)

@@ -28,7 +28,7 @@ class Demo:
         ground_ep = f"tcp/{LOOP}:{zenoh_port + 1}"
         cfg = ["--config", config] if config else []
         self.specs: list[tuple[str, list[str]]] = [
-            ("sim-gimbal", ["sim-gimbal", "--listen", f"udp:{LOOP}:{gimbal_port}"]),
+            ("sim-gimbal", ["sim-gimbal", "--listen", f"udp:{LOOP}:{gimbal_port}", "--status-s", "30"]),
             ("onboard", ["onboard", *cfg, "--listen", onboard_ep, "--gimbal", f"udp:{LOOP}:{gimbal_port}"]),
             (
                 "ground",
@@ -45,7 +45,21 @@ class Demo:
                     size,
                 ],
             ),
-            ("operator", ["operator", *cfg, "--connect", ground_ep, "--http", f"{http[0]}:{http[1]}"]),
+            # Zenoh peers do not forward for each other: the operator reaches the ground for the composite
+            # and the onboard service for its commands directly.
+            (
+                "operator",
+                [
+                    "operator",
+                    *cfg,
+                    "--connect",
+                    ground_ep,
+                    "--connect",
+                    onboard_ep,
+                    "--http",
+                    f"{http[0]}:{http[1]}",
+                ],
+            ),
         ]
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 

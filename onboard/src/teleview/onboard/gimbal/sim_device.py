@@ -35,9 +35,13 @@ class SimGimbalDevice:
         system_id: int = 1,
         autopilot: bool = False,
         seed: int = 0,
+        status_s: float = 1.0,
     ) -> None:
         if not 1 <= rate_hz <= 1000:
             raise ValueError(f"rate_hz must be in 1..1000, got {rate_hz}")
+        if not status_s > 0:
+            raise ValueError(f"status_s must be positive, got {status_s}")
+        self.status_s = status_s
         self.link = MavlinkLink(
             bind=listen, peer=None, system_id=system_id, component_id=MAV_COMP_ID_GIMBAL, key=key, link_id=1
         )
@@ -73,7 +77,7 @@ class SimGimbalDevice:
         boot = time.monotonic()
         period = 1.0 / self.rate_hz
         next_tick = last = boot
-        next_second = boot
+        next_second = next_status = boot
         while not stop.is_set():
             for message, _ in self.link.poll(max(0.0, next_tick - time.monotonic())):
                 self._handle(message)
@@ -105,6 +109,8 @@ class SimGimbalDevice:
                         mavlink2.MAV_STATE_ACTIVE,
                     )
                 )
+            if now >= next_status:
+                next_status += self.status_s
                 report("sim-gimbal: " + json.dumps(self.status(), sort_keys=True))
         report("sim-gimbal: stopped " + json.dumps(self.status(), sort_keys=True))
         self.link.close()
