@@ -90,7 +90,7 @@ def grey(jpeg: bytes) -> np.ndarray:
 def first_change(
     samples: list[tuple[float, bytes, bytes | None]], ref_jpeg: bytes, ref_yaw: float
 ) -> tuple[float, float]:
-    """When the first frame whose metadata yaw, and the first whose picture, moved from the reference arrived."""
+    """Arrival of the first frame whose yaw moved from the reference, and of the first whose picture did."""
     ref = grey(ref_jpeg)
     t_meta = t_image = float("inf")
     for t, jpeg, att in samples:
