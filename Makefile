@@ -33,7 +33,7 @@ pytest: install browser
 test: lint typecheck pytest
 
 demo: install
-	$(BIN)/teleview eval prediction
+	$(BIN)/teleview demo
 
 clean:
 	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache

@@ -1,7 +1,9 @@
-"""How teleview stores frames in MCAP: ``foxglove.CompressedImage`` messages in JSON, so Foxglove opens them.
+"""How teleview stores its traffic in MCAP, so Foxglove opens it and ``teleview replay`` restores it exactly.
 
-The JSON encoding of Foxglove's schemas carries bytes as base64. The teleview frame header rides along
-in ``teleview_header`` (extra fields are ignored by Foxglove).
+Frames and composites are ``foxglove.CompressedImage``, attitudes ``foxglove.FrameTransform``, everything
+else JSON, all in Foxglove's JSON encoding (bytes as base64). Each message also keeps what went over
+Zenoh: the attachment (``teleview_attachment``) and, where the Foxglove fields do not hold the payload
+itself, the payload (``teleview_payload``), both base64; Foxglove ignores the extra fields.
 """
 
 from __future__ import annotations
@@ -50,3 +52,33 @@ def read_compressed_image(data: bytes) -> tuple[int, bytes, dict[str, Any]]:
         base64.b64decode(message["data"]),
         dict(message.get("teleview_header") or {}),
     )
+
+
+FRAME_TRANSFORM = "foxglove.FrameTransform"
+FRAME_TRANSFORM_SCHEMA: dict[str, Any] = {
+    "title": FRAME_TRANSFORM,
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+        },
+        "parent_frame_id": {"type": "string"},
+        "child_frame_id": {"type": "string"},
+        "translation": {"type": "object"},
+        "rotation": {"type": "object"},
+    },
+}
+JSON_SCHEMA: dict[str, Any] = {"type": "object"}
+
+
+def b64(data: bytes | None) -> str | None:
+    return None if data is None else base64.b64encode(data).decode("ascii")
+
+
+def unb64(text: str | None) -> bytes | None:
+    return None if text is None else base64.b64decode(text)
+
+
+def stamp(ns: int) -> dict[str, int]:
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}

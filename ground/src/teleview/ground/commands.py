@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from typing import TYPE_CHECKING
 
 from teleview.common.cli import (
     Groups,
@@ -13,6 +14,9 @@ from teleview.common.cli import (
     size_argument,
     wait_for_signal,
 )
+
+if TYPE_CHECKING:
+    import zenoh
 
 EVAL_HELP = "offline evaluations on the simulated rig"
 BENCH_HELP = "benchmarks that print figures"
@@ -40,6 +44,20 @@ def register(groups: Groups) -> None:
         action="store_true",
         help="render only on the display clock, not also at once on a new attitude sample",
     )
+
+    r = groups.command(
+        None, "record", "record every teleview key of a vehicle to MCAP (Foxglove opens it)", run_record
+    )
+    r.add_argument("out", metavar="OUT.mcap")
+    add_config_argument(r)
+    add_network_arguments(r)
+    r.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: on Ctrl-C)")
+
+    rp = groups.command(None, "replay", "publish a recording on Zenoh with its recorded timing", run_replay)
+    rp.add_argument("recording", metavar="IN.mcap")
+    add_config_argument(rp)
+    add_network_arguments(rp)
+    rp.add_argument("--speed", type=float, default=1.0, help="timing factor; 0 publishes as fast as possible")
 
     p = groups.command(
         "eval",
@@ -182,8 +200,90 @@ def run_ground(args: argparse.Namespace) -> int:
     except (EndpointError, ValueError) as exc:
         print(f"teleview: error: {exc}", file=sys.stderr)
         return 2
+    recorder = None
+    if args.record:
+        from teleview.ground.record import Recorder
+
+        assert service.session is not None
+        try:
+            recorder = Recorder(service.session, vehicle=rig.vehicle, path=args.record)
+        except ValueError as exc:
+            service.close()
+            print(f"teleview: error: {exc}", file=sys.stderr)
+            return 2
     try:
         block_until(stop)
     finally:
+        if recorder is not None:
+            recorder.close()
         service.close()
+    return 0
+
+
+def _session_for(args: argparse.Namespace) -> zenoh.Session:
+    from teleview.common.session import open_session
+
+    return open_session(connect=args.connect, listen=args.listen)
+
+
+def run_record(args: argparse.Namespace) -> int:
+    import sys
+    import time
+
+    from teleview.common.logs import setup_logging
+    from teleview.common.rig import load_rig
+    from teleview.ground.record import Recorder
+
+    setup_logging(verbose=args.verbose)
+    vehicle = args.vehicle or load_rig(args.config).vehicle
+    if args.duration is not None and not 0 < args.duration <= 86400:
+        raise SystemExit(f"teleview: error: --duration must be within 0..86400 s, got {args.duration}")
+    stop = wait_for_signal()
+    session = _session_for(args)
+    try:
+        recorder = Recorder(session, vehicle=vehicle, path=args.out)
+    except ValueError as exc:
+        session.close()
+        print(f"teleview: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"teleview record: recording teleview/{vehicle}/** to {args.out}", file=sys.stderr, flush=True)
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    try:
+        while not stop.wait(0.2):  # wakes to notice a signal or the end of the duration
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+    finally:
+        recorder.close()
+        session.close()
+    counts = dict(sorted(recorder.counts.items()))
+    print(f"teleview record: {sum(counts.values())} messages: {counts}", file=sys.stderr, flush=True)
+    return 0
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    import sys
+
+    from mcap.exceptions import McapError
+
+    from teleview.common.logs import setup_logging
+    from teleview.ground.record import replay
+
+    setup_logging(verbose=args.verbose)
+    if args.speed < 0:
+        raise SystemExit(f"teleview: error: --speed must be >= 0, got {args.speed}")
+    stop = wait_for_signal()
+    session = _session_for(args)
+    try:
+        print(f"teleview replay: publishing {args.recording}", file=sys.stderr, flush=True)
+        counts = replay(args.recording, session, speed=args.speed, stop=stop)
+    except (ValueError, McapError) as exc:
+        print(f"teleview: error: replay: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        session.close()
+    print(
+        f"teleview replay: {sum(counts.values())} messages: {dict(sorted(counts.items()))}",
+        file=sys.stderr,
+        flush=True,
+    )
     return 0

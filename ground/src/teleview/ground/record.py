@@ -1,0 +1,195 @@
+"""Recording every teleview key of a vehicle to MCAP, and replaying a recording onto Zenoh.
+
+See :mod:`teleview.common.recording` for the layout. The recorder writes from Zenoh's callback threads
+under one lock; the MCAP writer chunks and compresses (zstd) with CRCs on.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from typing import IO, Any
+
+import msgspec
+import zenoh
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+from teleview.common import messages, recording
+from teleview.common.recording import b64, stamp, unb64
+
+log = logging.getLogger("teleview.record")
+
+
+def _schema_for(key: str) -> str:
+    if key.endswith("/jpeg") or "/view/" in key:
+        return recording.COMPRESSED_IMAGE
+    if key.endswith("/attitude"):
+        return recording.FRAME_TRANSFORM
+    return "teleview.Message"
+
+
+def encode_sample(key: str, payload: bytes, attachment: bytes | None) -> tuple[str, bytes, int]:
+    """(schema name, JSON message, publish time ns) for one Zenoh sample."""
+    kind = _schema_for(key)
+    if kind == recording.COMPRESSED_IMAGE:
+        header: dict[str, Any] = {}
+        capture_ns = time.time_ns()
+        if attachment is not None:
+            try:
+                header = msgspec.msgpack.decode(attachment)
+                capture_ns = int(header.get("capture_ns") or header.get("display_ns") or capture_ns)
+            except (msgspec.DecodeError, TypeError, ValueError):
+                header = {}
+        message = json.loads(
+            recording.compressed_image(capture_ns=capture_ns, jpeg=payload, frame_id=key, header=header)
+        )
+        message["teleview_attachment"] = b64(attachment)
+        return kind, json.dumps(message).encode(), capture_ns
+    if kind == recording.FRAME_TRANSFORM:
+        try:
+            sample = messages.decode(payload, messages.AttitudeSample)
+            w, x, y, z = sample.q
+            capture_ns = sample.capture_ns
+            body: dict[str, Any] = {
+                "timestamp": stamp(capture_ns),
+                "parent_frame_id": "world" if sample.frame == "earth" else "vehicle",
+                "child_frame_id": "body" if key.endswith("body/attitude") else "gimbal",
+                "translation": {"x": 0.0, "y": 0.0, "z": 0.0},
+                "rotation": {"x": x, "y": y, "z": z, "w": w},  # Foxglove's order
+                "rate": list(sample.rate),
+                "seq": sample.seq,
+            }
+        except messages.MessageError:
+            capture_ns, body = time.time_ns(), {"timestamp": stamp(time.time_ns()), "invalid": True}
+        body["teleview_payload"] = b64(payload)
+        body["teleview_attachment"] = b64(attachment)
+        return kind, json.dumps(body).encode(), capture_ns
+    try:
+        decoded: Any = msgspec.msgpack.decode(payload)
+    except msgspec.DecodeError:
+        decoded = None
+    now = time.time_ns()
+    body = {"message": decoded, "teleview_payload": b64(payload), "teleview_attachment": b64(attachment)}
+    return kind, json.dumps(body, default=str).encode(), now
+
+
+class Recorder:
+    """Writes every sample under ``teleview/{vehicle}/**`` to ``path`` until :meth:`close`."""
+
+    def __init__(self, session: zenoh.Session, *, vehicle: str, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self._file: IO[bytes] = self.path.open("wb")
+        except OSError as exc:
+            raise ValueError(f"cannot write recording {self.path}: {exc.strerror or exc}") from exc
+        self._writer = Writer(self._file)
+        self._writer.start(profile="", library="teleview")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self.counts: Counter[str] = Counter()
+        self._closed = False
+        self._sub = session.declare_subscriber(f"teleview/{vehicle}/**", self._on_sample)
+
+    def _channel(self, key: str, schema: str) -> int:
+        if key not in self._channels:
+            if schema not in self._schemas:
+                body = {
+                    recording.COMPRESSED_IMAGE: recording.COMPRESSED_IMAGE_SCHEMA,
+                    recording.FRAME_TRANSFORM: recording.FRAME_TRANSFORM_SCHEMA,
+                }.get(schema, recording.JSON_SCHEMA)
+                self._schemas[schema] = self._writer.register_schema(
+                    schema, "jsonschema", json.dumps(body).encode()
+                )
+            self._channels[key] = self._writer.register_channel(key, "json", self._schemas[schema])
+        return self._channels[key]
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        arrival = time.time_ns()
+        key = str(sample.key_expr)
+        attachment = None if sample.attachment is None else sample.attachment.to_bytes()
+        schema, data, publish = encode_sample(key, sample.payload.to_bytes(), attachment)
+        with self._lock:
+            if self._closed:
+                return
+            self._writer.add_message(
+                self._channel(key, schema), log_time=arrival, data=data, publish_time=publish
+            )
+            self.counts[key] += 1
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        with self._lock:
+            self._closed = True
+            self._writer.finish()
+            self._file.close()
+        log.info(
+            "recorded %d messages on %d keys to %s", sum(self.counts.values()), len(self.counts), self.path
+        )
+
+
+def recorded_bytes(data: bytes) -> tuple[bytes, bytes | None]:
+    """The Zenoh payload and attachment that a recorded message carried."""
+    message = json.loads(data)
+    payload = unb64(message.get("teleview_payload"))
+    if payload is None:  # a CompressedImage: the picture is the payload
+        payload = unb64(message.get("data")) or b""
+    return payload, unb64(message.get("teleview_attachment"))
+
+
+def replay(
+    path: str | Path,
+    session: zenoh.Session,
+    *,
+    speed: float = 1.0,
+    stop: threading.Event,
+    wait_for_subscribers_s: float = 5.0,
+) -> Counter[str]:
+    """Publish a recording's messages on their keys with the recorded spacing (divided by ``speed``; 0 is as
+    fast as possible), once a subscriber matches one of them (or after ``wait_for_subscribers_s``).
+    Returns the count per key."""
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"recording {p} does not exist")
+    counts: Counter[str] = Counter()
+    publishers: dict[str, zenoh.Publisher] = {}
+    matched = threading.Event()
+
+    def on_matching(status: zenoh.MatchingStatus) -> None:
+        if status.matching:
+            matched.set()
+
+    listeners = []
+    with p.open("rb") as fh:
+        summary = make_reader(fh).get_summary()
+        for channel in [] if summary is None else summary.channels.values():
+            pub = publishers[channel.topic] = session.declare_publisher(channel.topic)
+            listeners.append(pub.declare_matching_listener(on_matching))
+    matched.wait(wait_for_subscribers_s)
+    first: int | None = None
+    start = time.monotonic()
+    with p.open("rb") as fh:
+        for _, channel, message in make_reader(fh, validate_crcs=True).iter_messages(log_time_order=True):
+            if first is None:
+                first = message.log_time
+            if speed > 0:
+                due = start + (message.log_time - first) / 1e9 / speed
+                if stop.wait(max(0.0, due - time.monotonic())):  # keeps the recorded timing
+                    break
+            elif stop.is_set():
+                break
+            payload, attachment = recorded_bytes(message.data)
+            if channel.topic not in publishers:
+                publishers[channel.topic] = session.declare_publisher(channel.topic)
+            publishers[channel.topic].put(payload, attachment=attachment)
+            counts[channel.topic] += 1
+    for listener in listeners:
+        listener.undeclare()
+    for pub in publishers.values():
+        pub.undeclare()
+    return counts
