@@ -71,6 +71,15 @@ class Process:
                     )
                 self._cond.wait(remaining)
 
+    def wait(self, timeout: float) -> int:
+        """The exit code of a process that ends by itself (AssertionError if it is still running)."""
+        try:
+            code = self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"{self.args[3:]} still running after {timeout} s") from None
+        self._reader.join(5)
+        return int(code)
+
     def stop(self, timeout: float = 15.0) -> int:
         """SIGINT to the process group, then the exit code (SIGKILL if it does not stop in time)."""
         if self.proc.poll() is None:

@@ -1,0 +1,118 @@
+"""MCAP round trip: record 10 s of the demo, replay it, and compare what arrives with what was recorded."""
+
+from __future__ import annotations
+
+import json
+import socket
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+
+from teleview.common import recording
+from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+from teleview.ground.record import recorded_bytes
+
+V = "uav1"
+EXPECTED = {
+    f"teleview/{V}/cam/ptz/jpeg": recording.COMPRESSED_IMAGE,
+    f"teleview/{V}/cam/omni/jpeg": recording.COMPRESSED_IMAGE,
+    f"teleview/{V}/view/composite": recording.COMPRESSED_IMAGE,
+    f"teleview/{V}/view/delayed": recording.COMPRESSED_IMAGE,
+    f"teleview/{V}/gimbal/attitude": recording.FRAME_TRANSFORM,
+    f"teleview/{V}/health/onboard": "teleview.Message",
+    f"teleview/{V}/health/ground": "teleview.Message",
+}
+
+
+def consecutive_ports(n: int) -> int:
+    while True:
+        base = free_port()
+        ok = True
+        for i in range(n):
+            with socket.socket() as s:
+                try:
+                    s.bind((LOOPBACK, base + i))
+                except OSError:
+                    ok = False
+        if ok:
+            return base
+
+
+def test_record_replay_round_trip(tmp_path: Path) -> None:
+    zport = consecutive_ports(3)
+    demo = Process(
+        [
+            "demo",
+            "--http",
+            f"{LOOPBACK}:{free_port()}",
+            "--zenoh-port",
+            str(zport),
+            "--gimbal-port",
+            str(free_port(socket.SOCK_DGRAM)),
+        ]
+    )
+    out = tmp_path / "demo.mcap"
+    try:
+        demo.wait_for(r"onboard uav1: up", 60)
+        demo.wait_for(r"ground uav1: up", 60)
+        rec = Process(
+            [
+                "record",
+                str(out),
+                "--connect",
+                f"tcp/{LOOPBACK}:{zport}",
+                "--connect",
+                f"tcp/{LOOPBACK}:{zport + 1}",
+                "--duration",
+                "10",
+            ]
+        )
+        assert rec.wait(60) == 0
+        rec.wait_for(r"teleview record: \d+ messages", 1)
+    finally:
+        assert demo.stop(30) == 0
+
+    # The file reads back with CRC checks on; every key is there with its Foxglove schema.
+    recorded: dict[str, list[tuple[int, bytes, bytes | None]]] = {}
+    with out.open("rb") as fh:
+        reader = make_reader(fh, validate_crcs=True)
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            assert schema is not None and channel.message_encoding == "json"
+            if channel.topic in EXPECTED:
+                assert schema.name == EXPECTED[channel.topic], channel.topic
+            payload, attachment = recorded_bytes(message.data)
+            recorded.setdefault(channel.topic, []).append((message.log_time, payload, attachment))
+            json.loads(message.data)
+    assert set(EXPECTED) <= set(recorded), set(recorded)
+    span = {k: (v[-1][0] - v[0][0]) / 1e9 for k, v in recorded.items()}
+    assert 9.0 <= span[f"teleview/{V}/gimbal/attitude"] <= 10.5
+    assert len(recorded[f"teleview/{V}/gimbal/attitude"]) >= 500
+    assert len(recorded[f"teleview/{V}/cam/ptz/jpeg"]) >= 150
+    assert len(recorded[f"teleview/{V}/view/composite"]) >= 300
+
+    # Replay onto a fresh Zenoh endpoint with a probe listening: same keys, counts, bytes and timing.
+    rport = free_port()
+    probe = Probe(listen=[f"tcp/{LOOPBACK}:{rport}"])
+    for key in recorded:
+        probe.watch(key)
+    replayer = Process(["replay", str(out), "--connect", f"tcp/{LOOPBACK}:{rport}"])
+    try:
+        assert replayer.wait(60) == 0
+        match = replayer.wait_for(r"teleview replay: (\d+) messages", 1)
+        assert int(match.group(1)) == sum(len(v) for v in recorded.values())
+        total = sum(len(v) for v in recorded.values())
+        probe.wait_until(lambda: sum(probe.count(k) for k in recorded) >= total, 10, "every replayed message")
+        for key, messages in recorded.items():
+            got = probe.since(key, 0.0)
+            assert len(got) == len(messages), key
+            assert [(p, a) for _, p, a in got] == [(p, a) for _, p, a in messages], f"{key}: bytes differ"
+        # Timing: arrival offsets follow the recorded log times.
+        att = f"teleview/{V}/gimbal/attitude"
+        rec_t = np.array([t for t, _, _ in recorded[att]], dtype=np.float64) / 1e9
+        got_t = np.array([t for t, _, _ in probe.since(att, 0.0)])
+        err = np.abs((got_t - got_t[0]) - (rec_t - rec_t[0]))
+        assert float(np.median(err)) < 0.02 and float(np.max(err)) < 0.25, (np.median(err), np.max(err))
+    finally:
+        probe.close()
+        replayer.stop()
