@@ -39,6 +39,7 @@ def register(groups: Groups) -> None:
         choices=["predictive", "paper", "warp-only", "delayed"],
         help="compositor mode of view/composite",
     )
+    g.add_argument("--record", metavar="OUT.mcap", help="also record every teleview key of the vehicle")
     g.add_argument(
         "--no-attitude-trigger",
         action="store_true",

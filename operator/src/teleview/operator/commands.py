@@ -95,12 +95,14 @@ def run_demo(args: argparse.Namespace) -> int:
         return code
     print(f"teleview demo: open http://{host}:{port}/", flush=True)
     print("  arrow keys or WASD steer, +/- zoom, P toggles prediction, Ctrl-C stops", flush=True)
+    failed = 0
     try:
         while not stop.wait(0.5):  # wakes to notice a signal or a process that died
             dead = demo.dead()
             if dead:
                 print(f"teleview demo: {dead} stopped unexpectedly; stopping the rest", file=sys.stderr)
-                return 1
+                failed = 1
+                break
     finally:
-        demo.stop()
-    return 0
+        failed = demo.stop() or failed
+    return failed

@@ -81,13 +81,19 @@ class Demo:
                 return name
         return None
 
-    def stop(self, timeout: float = 10.0) -> None:
+    def stop(self, timeout: float = 10.0) -> int:
+        """Stop every process (SIGINT, then SIGKILL after ``timeout``); 0 if all exited cleanly."""
         for proc in reversed(list(self.procs.values())):
             if proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGINT)
-        for proc in self.procs.values():
+        worst = 0
+        for name, proc in self.procs.items():
             try:
                 proc.wait(timeout)
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(5)
+            if proc.returncode != 0:
+                print(f"teleview demo: {name} exited with {proc.returncode}", file=sys.stderr, flush=True)
+                worst = worst or 1
+        return worst

@@ -1,0 +1,89 @@
+"""``teleview ground`` against ``teleview onboard``: bad input on every subscription is refused and
+counted while the display keeps running on the valid traffic."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import cv2
+import msgspec
+import numpy as np
+
+from teleview.common import keys, messages
+from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+
+V = "uav1"
+COMPOSITE = f"teleview/{V}/view/composite"
+GROUND_HEALTH = keys.health(V, "ground")
+
+
+def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
+    onboard_port, ground_port = free_port(), free_port()
+    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}"])
+    ground = Process(
+        [
+            "ground",
+            "--connect",
+            f"tcp/{LOOPBACK}:{onboard_port}",
+            "--listen",
+            f"tcp/{LOOPBACK}:{ground_port}",
+            "--size",
+            "640x360",
+        ]
+    )
+    probe = None
+    try:
+        onboard.wait_for("onboard uav1: up", 60)
+        ground.wait_for("ground uav1: up", 60)
+        probe = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
+        probe.watch(COMPOSITE)
+        probe.watch(GROUND_HEALTH)
+        probe.wait_count(COMPOSITE, 30, 60)
+        jpeg = cv2.imencode(".jpg", np.zeros((108, 192, 3), np.uint8))[1].tobytes()
+        good = messages.FrameHeader(
+            camera="ptz", capture_ns=time.time_ns(), publish_ns=0, width=192, height=108
+        )
+        future = msgspec.msgpack.encode({**msgspec.structs.asdict(good), "schema": [7, 0]})
+        nan = messages.AttitudeSample(capture_ns=time.time_ns(), q=(math.nan, 0.0, 0.0, 0.0))
+        s = probe.session
+        for _ in range(3):
+            s.put(keys.camera(V, "ptz"), b"\x00not a jpeg")  # no header at all
+            s.put(keys.camera(V, "ptz"), jpeg, attachment=b"\xc1garbage")
+            s.put(keys.camera(V, "ptz"), jpeg, attachment=future)
+            s.put(
+                keys.camera(V, "omni"),
+                b"\xff\xd8" + b"\x00" * (9 * 1024 * 1024),
+                attachment=messages.encode(good),
+            )
+            s.put(keys.gimbal_attitude(V), b"\x93\x01\x02")
+            s.put(keys.gimbal_attitude(V), messages.encode(nan))
+
+        def health() -> dict[str, float | int | str]:
+            got = probe.since(GROUND_HEALTH, 0.0) if probe else []
+            return (
+                {}
+                if not got
+                else messages.decode(got[-1][1], messages.Health).commands
+                | messages.decode(got[-1][1], messages.Health).gimbal
+            )
+
+        wanted = {
+            "rejected_ptz_no_header": 3,
+            "rejected_ptz_malformed": 3,
+            "rejected_ptz_schema": 3,
+            "rejected_omni_too_large": 3,
+            "rejected_attitude_malformed": 3,
+            "history_rejected_nan": 3,
+        }
+        probe.wait_until(
+            lambda: all(int(health().get(k, 0)) >= n for k, n in wanted.items()), 10, f"{wanted}"
+        )
+        n = probe.count(COMPOSITE)
+        probe.wait_count(COMPOSITE, n + 60, 10)  # still composing from the valid stream
+    finally:
+        if probe is not None:
+            probe.close()
+        code = ground.stop()
+        assert code == 0, "\n".join(ground.lines[-200:])
+        assert onboard.stop() == 0
