@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import pytest
 
 from teleview.common.rig import RigConfig
+from teleview.common.testing import Process
 from teleview.onboard.camera.sim_world import World, default_world
 
 
@@ -16,3 +19,9 @@ def world() -> World:
 @pytest.fixture(scope="session")
 def rig() -> RigConfig:
     return RigConfig()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _no_process_outlives_the_run() -> Iterator[None]:
+    yield
+    Process.stop_all()

@@ -84,6 +84,5 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
     finally:
         if probe is not None:
             probe.close()
-        code = ground.stop()
-        assert code == 0, "\n".join(ground.lines[-200:])
-        assert onboard.stop() == 0
+        codes = {"ground": ground.stop(), "onboard": onboard.stop()}  # both stopped before judging either
+        assert codes == {"ground": 0, "onboard": 0}, "\n".join(ground.lines[-40:])

@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from typing import ClassVar
 
 LOOPBACK = "127.0.0.1"
 
@@ -28,6 +29,14 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
 
 class Process:
     """A ``teleview`` subcommand as a real process, its stderr collected line by line."""
+
+    running: ClassVar[set[Process]] = set()
+
+    @classmethod
+    def stop_all(cls) -> None:
+        """Stop whatever a failed test left running."""
+        for proc in list(cls.running):
+            proc.stop(5.0)
 
     def __init__(self, args: Sequence[str], *, env: dict[str, str] | None = None) -> None:
         self.args = [sys.executable, "-m", "teleview.common.cli", *args]
@@ -43,6 +52,7 @@ class Process:
         )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
+        Process.running.add(self)
 
     def _read(self) -> None:
         assert self.proc.stderr is not None
@@ -78,6 +88,7 @@ class Process:
         except subprocess.TimeoutExpired:
             raise AssertionError(f"{self.args[3:]} still running after {timeout} s") from None
         self._reader.join(5)
+        Process.running.discard(self)
         return int(code)
 
     def stop(self, timeout: float = 15.0) -> int:
@@ -94,6 +105,7 @@ class Process:
                     os.killpg(self.proc.pid, signal.SIGKILL)
                     self.proc.wait(5)
         self._reader.join(5)
+        Process.running.discard(self)
         return int(self.proc.returncode)
 
 
