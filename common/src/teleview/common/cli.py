@@ -118,6 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    # Services mix CPU-bound threads (rendering, coding) with ones that must answer at once (commands,
+    # attitude); a 1 ms GIL switch interval (default 5 ms) keeps the latter from queueing behind the former.
+    sys.setswitchinterval(0.001)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -105,6 +105,7 @@ class GroundService:
         self._queues = {"ptz": _FrameQueue(limit), "omni": _FrameQueue(limit)}
         self._frames: dict[str, Frame | None] = {"ptz": None, "omni": None}
         self._frame_headers: dict[str, messages.FrameHeader | None] = {"ptz": None, "omni": None}
+        self._jpegs: dict[str, bytes] = {}
         self._lock = threading.Lock()
         self._wake = threading.Condition()
         self._stop = threading.Event()
@@ -261,6 +262,15 @@ class GroundService:
                     self._decode(camera, item)
 
     def _decode(self, camera: str, item: _Received) -> None:
+        with self._lock:
+            previous, previous_jpeg = self._frames[camera], self._jpegs.get(camera)
+        if (
+            previous is not None and previous_jpeg == item.jpeg
+        ):  # the same picture again: only the time is new
+            with self._lock:
+                self._frames[camera] = Frame(previous.image, item.capture_ns, item.header.focal_mm)
+                self._frame_headers[camera] = item.header
+            return
         flags = cv2.IMREAD_COLOR
         if camera == "omni" and self._omni_reduction() == 2:
             flags = cv2.IMREAD_REDUCED_COLOR_2
@@ -272,6 +282,7 @@ class GroundService:
         with self._lock:
             self._frames[camera] = frame
             self._frame_headers[camera] = item.header
+            self._jpegs[camera] = item.jpeg
         with self._wake:
             self._wake.notify_all()
 
@@ -285,19 +296,29 @@ class GroundService:
 
     # -- display ---------------------------------------------------------------------------------------
     def _render_loop(self) -> None:
+        """Composites at the display rate. With ``render_on_attitude`` a new attitude sample is shown at once
+        rather than at the next tick, as long as that keeps within the display rate (the clock re-phases)."""
         period_ns = int(1e9 / self.rate_hz)
-        next_ns = time.monotonic_ns()
+        min_gap_ns = period_ns * 3 // 4
+        next_ns = last_ns = time.monotonic_ns()
         last_ptz: Frame | None = None
         while not self._stop.is_set():
             with self._wake:
                 while not self._stop.is_set():
                     now = time.monotonic_ns()
-                    if now >= next_ns or (self.render_on_attitude and self._new_attitude):
+                    early = self.render_on_attitude and self._new_attitude and now - last_ns >= min_gap_ns
+                    if now >= next_ns or early:
                         break
-                    self._wake.wait((next_ns - now) / 1e9)  # the display clock, or a new attitude sample
+                    wake_at = next_ns
+                    if self.render_on_attitude and self._new_attitude:
+                        wake_at = min(next_ns, last_ns + min_gap_ns)
+                    self._wake.wait(
+                        max(0, wake_at - now) / 1e9
+                    )  # the display clock, or a new attitude sample
                 self._new_attitude = False
                 seq, arrival, _ = self._last_attitude
-            next_ns = max(next_ns + period_ns, time.monotonic_ns())
+            last_ns = time.monotonic_ns()
+            next_ns = last_ns + period_ns
             with self._lock:
                 ptz, omni = self._frames["ptz"], self._frames["omni"]
             if ptz is None or len(self.history) == 0:

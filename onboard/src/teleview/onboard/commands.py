@@ -28,6 +28,8 @@ def register(groups: Groups) -> None:
     p.add_argument("--gimbal", metavar="udp:HOST:PORT", help="use the MAVLink gimbal at this UDP endpoint")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file for the gimbal link")
     p.add_argument("--delay", type=float, metavar="S", help="hold simulated frames back by S seconds (Δcomp)")
+    p.add_argument("--ptz-fps", type=float, metavar="FPS", help="frame rate of a simulated PTZ camera")
+    p.add_argument("--omni-fps", type=float, metavar="FPS", help="frame rate of a simulated omni camera")
 
     g = groups.command(
         None, "sim-gimbal", "a simulated gimbal device speaking MAVLink 2 over UDP", run_sim_gimbal
@@ -92,6 +94,13 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
             if isinstance(onboard.omni, SimCamera)
             else onboard.omni,
         )
+    for name in ("ptz", "omni"):
+        fps = getattr(args, f"{name}_fps", None)
+        cam = getattr(onboard, name)
+        if fps is not None and isinstance(cam, SimCamera):
+            if not 0 < fps <= 240:
+                raise SystemExit(f"teleview: error: --{name}-fps must be within 0..240, got {fps}")
+            onboard = msgspec.structs.replace(onboard, **{name: msgspec.structs.replace(cam, fps=fps)})
     vehicle = getattr(args, "vehicle", None) or rig.vehicle
     return msgspec.structs.replace(rig, onboard=onboard, vehicle=vehicle)
 

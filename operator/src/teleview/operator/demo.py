@@ -29,7 +29,22 @@ class Demo:
         cfg = ["--config", config] if config else []
         self.specs: list[tuple[str, list[str]]] = [
             ("sim-gimbal", ["sim-gimbal", "--listen", f"udp:{LOOP}:{gimbal_port}", "--status-s", "30"]),
-            ("onboard", ["onboard", *cfg, "--listen", onboard_ep, "--gimbal", f"udp:{LOOP}:{gimbal_port}"]),
+            # Everything shares this machine's cores: the omni camera runs at 10 fps, enough for the fill.
+            (
+                "onboard",
+                [
+                    "onboard",
+                    *cfg,
+                    "--listen",
+                    onboard_ep,
+                    "--gimbal",
+                    f"udp:{LOOP}:{gimbal_port}",
+                    "--ptz-fps",
+                    "25",
+                    "--omni-fps",
+                    "10",
+                ],
+            ),
             (
                 "ground",
                 [
