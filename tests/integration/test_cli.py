@@ -128,3 +128,14 @@ def test_bench_onboard_prints_camera_and_attitude_figures(tmp_path: Path) -> Non
     assert figures["attitude_hz"] > 50
     assert "attitude" in out.stdout and "encode ms" in out.stdout
     assert run("bench", "onboard", "--duration", "0.5").returncode != 0
+
+
+def test_bench_ground_prints_latency_and_rate(tmp_path: Path) -> None:
+    path = tmp_path / "ground.json"
+    out = run("bench", "ground", "--duration", "5", "--size", "640x360", "--no-progress", "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    figures = json.loads(path.read_text())
+    assert figures["composites_per_s"] > 20 and figures["viewer_composites_per_s"] > 20
+    assert 0 < figures["latency_p50_ms"] <= figures["latency_p95_ms"]
+    assert 0 < figures["cpu_percent"] < 200
+    assert "latency_p50_ms" in out.stdout

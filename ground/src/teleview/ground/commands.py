@@ -91,6 +91,18 @@ def register(groups: Groups) -> None:
         run_bench_compositor,
         group_help=BENCH_HELP,
     )
+    bg = groups.command(
+        "bench",
+        "ground",
+        "attitude-to-composite latency, composite rate and CPU of the ground service",
+        run_bench_ground,
+        group_help=BENCH_HELP,
+    )
+    bg.add_argument("--duration", type=float, default=60.0, metavar="S", help="seconds to measure")
+    bg.add_argument("--size", type=size_argument, default=(1280, 720), metavar="WxH", help="composite size")
+    bg.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+    bg.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     b.add_argument("--iterations", type=int, default=200, help="composites timed per mode and output size")
     b.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE")
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -287,4 +299,24 @@ def run_replay(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+    return 0
+
+
+def run_bench_ground(args: argparse.Namespace) -> int:
+    import json
+    from dataclasses import asdict
+
+    from teleview.common.logs import setup_logging
+    from teleview.ground.bench_ground import run_bench
+
+    if not 5 <= args.duration <= 3600:
+        raise SystemExit(f"teleview: error: --duration must be within 5..3600 s, got {args.duration}")
+    setup_logging()
+    figures = run_bench(duration_s=args.duration, size=args.size, progress=not args.no_progress)
+    for name, value in asdict(figures).items():
+        print(f"{name:<20} {value}")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(asdict(figures), fh, indent=2)
+        print(f"wrote {os.path.abspath(args.json)}")
     return 0

@@ -274,6 +274,12 @@ class GroundService:
         flags = cv2.IMREAD_COLOR
         if camera == "omni" and self._omni_reduction() == 2:
             flags = cv2.IMREAD_REDUCED_COLOR_2
+        elif (
+            camera == "ptz"
+            and item.header.width >= 2 * self.size[0]
+            and item.header.height >= 2 * self.size[1]
+        ):
+            flags = cv2.IMREAD_REDUCED_COLOR_2  # the output needs no more than half the camera's pixels
         image = cv2.imdecode(np.frombuffer(item.jpeg, np.uint8), flags)
         if image is None:
             self.rejected[f"{camera}_undecodable"] += 1
@@ -324,9 +330,16 @@ class GroundService:
             if ptz is None or len(self.history) == 0:
                 continue
             self._render("composite", ptz, omni, seq, arrival)
-            if ptz is not last_ptz:  # the delayed view changes only with a new PTZ frame
+            # The delayed view changes only with a new PTZ frame, and is made only while someone watches it.
+            if ptz is not last_ptz and self._watched(self._pub_delayed):
                 self._render("delayed", ptz, omni, seq, arrival)
                 last_ptz = ptz
+
+    @staticmethod
+    def _watched(pub: zenoh.Publisher) -> bool:
+        """Whether a subscriber matches ``pub`` (the stubs say bool; the binding returns a MatchingStatus)."""
+        status: object = pub.matching_status
+        return bool(getattr(status, "matching", status))
 
     def _render(
         self, view: Literal["composite", "delayed"], ptz: Frame, omni: Frame | None, seq: int, arrival: int

@@ -1,0 +1,105 @@
+"""``teleview bench ground``: the live display's latency and load, with a real onboard service feeding it.
+
+``teleview onboard`` runs as its own process (simulated PTZ at 30 fps, omni at 15 fps, gimbal at 100 Hz);
+the ground service runs here, so its CPU time is this process's. Latency is the time from the arrival of
+an attitude sample to the publication of the composite that used it.
+"""
+
+from __future__ import annotations
+
+import resource
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from tqdm import tqdm
+
+from teleview.common.rig import RigConfig
+from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+from teleview.ground.service import GroundService
+
+
+@dataclass(frozen=True)
+class GroundFigures:
+    duration_s: float
+    composites_per_s: float
+    latency_p50_ms: float
+    latency_p95_ms: float
+    first_half_p50_ms: float
+    second_half_p50_ms: float
+    cpu_percent: float
+    received_ptz_fps: float
+    received_omni_fps: float
+    dropped_frames: int
+    viewer_composites_per_s: float
+
+
+def _cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
+def run_bench(
+    *, duration_s: float = 60.0, size: tuple[int, int] = (1280, 720), progress: bool = True
+) -> GroundFigures:
+    port = free_port()
+    onboard = Process(
+        ["onboard", "--listen", f"tcp/{LOOPBACK}:{port}", "--ptz-fps", "30", "--omni-fps", "15"]
+    )
+    ground_port = free_port()
+    ground = GroundService(
+        RigConfig(),
+        connect=[f"tcp/{LOOPBACK}:{port}"],
+        listen=[f"tcp/{LOOPBACK}:{ground_port}"],
+        size=size,
+        rate_hz=60.0,
+    )
+    viewer: Probe | None = None
+    try:
+        onboard.wait_for("onboard uav1: up", 120)
+        ground.start()
+        viewer = Probe(
+            [f"tcp/{LOOPBACK}:{ground_port}"]
+        )  # a display receiving the composites, as the operator
+        viewer.watch("teleview/uav1/view/composite")
+        warm = threading.Event()
+        deadline = time.monotonic() + 120
+        while ground.published < 60 and time.monotonic() < deadline:
+            warm.wait(0.2)  # until composites flow (the onboard world takes seconds to build)
+        if ground.published < 60:
+            raise RuntimeError("no composites within 120 s; is teleview onboard running?")
+        ground.latencies_ms.clear()
+        start_pub, start_rx = ground.published, dict(ground.received)
+        start_view = viewer.count("teleview/uav1/view/composite")
+        t0, cpu0 = time.monotonic(), _cpu_s()
+        halves: list[list[float]] = [[], []]
+        ticks = int(duration_s * 10)
+        for i in tqdm(range(ticks), desc="bench ground", disable=not progress, file=sys.stderr):
+            warm.wait(0.1)  # the measurement window itself
+            while ground.latencies_ms:
+                halves[0 if i < ticks // 2 else 1].append(ground.latencies_ms.popleft())
+        elapsed = time.monotonic() - t0
+        cpu = _cpu_s() - cpu0
+        all_lat = np.array(halves[0] + halves[1])
+        return GroundFigures(
+            duration_s=round(elapsed, 2),
+            composites_per_s=round((ground.published - start_pub) / elapsed, 2),
+            latency_p50_ms=round(float(np.percentile(all_lat, 50)), 2),
+            latency_p95_ms=round(float(np.percentile(all_lat, 95)), 2),
+            first_half_p50_ms=round(float(np.percentile(halves[0], 50)), 2),
+            second_half_p50_ms=round(float(np.percentile(halves[1], 50)), 2),
+            cpu_percent=round(100 * cpu / elapsed, 1),
+            received_ptz_fps=round((ground.received["ptz"] - start_rx.get("ptz", 0)) / elapsed, 2),
+            received_omni_fps=round((ground.received["omni"] - start_rx.get("omni", 0)) / elapsed, 2),
+            dropped_frames=sum(q.dropped for q in ground._queues.values()),
+            viewer_composites_per_s=round(
+                (viewer.count("teleview/uav1/view/composite") - start_view) / elapsed, 2
+            ),
+        )
+    finally:
+        if viewer is not None:
+            viewer.close()
+        ground.close()
+        onboard.stop()
