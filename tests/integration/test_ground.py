@@ -4,7 +4,10 @@ counted while the display keeps running on the valid traffic."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 import cv2
 import msgspec
@@ -86,3 +89,52 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             probe.close()
         codes = {"ground": ground.stop(), "onboard": onboard.stop()}  # both stopped before judging either
         assert codes == {"ground": 0, "onboard": 0}, "\n".join(ground.lines[-40:])
+
+
+def test_rerun_recording_holds_every_stream(tmp_path: Path) -> None:
+    rerun_cli = str(Path(sys.executable).with_name("rerun"))
+    # Opt out of the viewer's usage statistics first: a local setting, nothing leaves this machine.
+    subprocess.run([rerun_cli, "analytics", "disable"], capture_output=True, check=True, timeout=60)
+    port = free_port()
+    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{port}"])
+    rrd = tmp_path / "ground.rrd"
+    ground = Process(
+        ["ground", "--connect", f"tcp/{LOOPBACK}:{port}", "--size", "640x360", "--rerun", f"save:{rrd}"]
+    )
+    probe = None
+    try:
+        onboard.wait_for("onboard uav1: up", 60)
+        ground.wait_for("ground uav1: up", 60)
+        probe = Probe([f"tcp/{LOOPBACK}:{port}"])
+        probe.watch(keys.camera(V, "omni"))
+        probe.wait_count(keys.camera(V, "omni"), 20, 60)  # a couple of seconds of everything
+    finally:
+        if probe is not None:
+            probe.close()
+        codes = {"ground": ground.stop(), "onboard": onboard.stop()}
+    assert codes == {"ground": 0, "onboard": 0}
+    verify = subprocess.run(
+        [rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert verify.returncode == 0, verify.stderr
+    printed = subprocess.run(
+        [rerun_cli, "rrd", "print", str(rrd)], capture_output=True, text=True, timeout=60, check=False
+    )
+    for entity in (
+        "/view/composite",
+        "/camera/ptz",
+        "/camera/omni",
+        "/camera/omni/ptz_footprint",
+        "/gimbal/yaw_deg",
+        "/latency/arrival_to_publish_ms",
+        "/latency/content_age_ms",
+    ):
+        assert entity in printed.stdout, entity
+    bad = subprocess.run(
+        [sys.executable, "-m", "teleview.common.cli", "ground", "--rerun", "elsewhere"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert bad.returncode == 2 and "spawn, connect, save:PATH" in bad.stderr

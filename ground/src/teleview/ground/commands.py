@@ -41,6 +41,9 @@ def register(groups: Groups) -> None:
     )
     g.add_argument("--record", metavar="OUT.mcap", help="also record every teleview key of the vehicle")
     g.add_argument(
+        "--rerun", metavar="TARGET", help="log to Rerun: spawn (a viewer), connect[:URL], or save:FILE.rrd"
+    )
+    g.add_argument(
         "--no-attitude-trigger",
         action="store_true",
         help="render only on the display clock, not also at once on a new attitude sample",
@@ -198,9 +201,19 @@ def run_ground(args: argparse.Namespace) -> int:
     if args.vehicle:
         rig = msgspec.structs.replace(rig, vehicle=args.vehicle)
     stop = wait_for_signal()
+    rerun = None
+    if args.rerun:
+        from teleview.ground.rerun_log import RerunLogger
+
+        try:
+            rerun = RerunLogger(args.rerun, rig=rig)
+        except ValueError as exc:
+            print(f"teleview: error: {exc}", file=sys.stderr)
+            return 2
     try:
         service = GroundService(
             rig,
+            rerun=rerun,
             connect=args.connect,
             listen=args.listen,
             delay_s=args.delay,

@@ -16,7 +16,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import cv2
 import numpy as np
@@ -29,6 +29,9 @@ from teleview.common.rig import RigConfig
 from teleview.common.session import FRAMES, HOUSEKEEPING, open_session, publisher
 from teleview.ground.composite import Compositor, Frame, FrameError
 from teleview.ground.history import AttitudeHistory, HistoryError
+
+if TYPE_CHECKING:
+    from teleview.ground.rerun_log import RerunLogger
 
 log = logging.getLogger("teleview.ground")
 MAX_FRAME_BYTES = 8 * 1024 * 1024
@@ -83,6 +86,7 @@ class GroundService:
         on_attitude: bool = True,
         jpeg_quality: int = 80,
         mode: str = "predictive",
+        rerun: RerunLogger | None = None,
     ) -> None:
         if not 0 <= delay_s <= 10:
             raise ValueError(f"display delay must be within 0..10 s, got {delay_s}")
@@ -97,6 +101,7 @@ class GroundService:
         self.render_on_attitude = on_attitude
         self.jpeg_quality = jpeg_quality
         self.mode = mode
+        self.rerun = rerun
         self.compositor = Compositor(rig)
         self.history = AttitudeHistory(duration_s=max(10.0, delay_s + 5.0))
         self.body = AttitudeHistory(duration_s=max(10.0, delay_s + 5.0))
@@ -155,6 +160,8 @@ class GroundService:
 
     def close(self) -> None:
         self._stop.set()
+        if self.rerun is not None:
+            self.rerun.close()
         with self._wake:
             self._wake.notify_all()
         for thread in self._threads:
@@ -194,7 +201,10 @@ class GroundService:
             self.rejected[f"{camera}_malformed"] += 1
             return
         self.received[camera] += 1
-        self._queues[camera].put(_Received(header, self._to_ground(header.capture_ns), payload))
+        capture = self._to_ground(header.capture_ns)
+        self._queues[camera].put(_Received(header, capture, payload))
+        if self.rerun is not None:
+            self.rerun.frame(camera, payload, capture)
         with self._wake:
             self._new_frame = True
             self._wake.notify_all()
@@ -216,6 +226,8 @@ class GroundService:
         if not self.history.add(capture, msg.q, msg.rate):
             return  # counted by the history (nan, zero, non_unit, duplicate, too_old)
         self.received["attitude"] += 1
+        if self.rerun is not None:
+            self.rerun.attitude(capture, np.asarray(msg.q))
         with self._wake:
             if capture >= self._last_attitude[2]:
                 self._last_attitude = (msg.seq, arrival, capture)
@@ -395,8 +407,22 @@ class GroundService:
         publisher_.put(jpeg.tobytes(), attachment=messages.encode(header))
         if view == "composite":
             self.published += 1
+            latency_ms = (published - arrival) / 1e6 if arrival else 0.0
             if arrival:
-                self.latencies_ms.append((published - arrival) / 1e6)
+                self.latencies_ms.append(latency_ms)
+            if self.rerun is not None:
+                k_out = self.compositor.ptz_model.intrinsics(
+                    ptz.focal_mm or self.rig.ptz.focal_min_mm, self.size
+                )
+                self.rerun.composite(
+                    jpeg.tobytes(),
+                    display_ns=display,
+                    latency_ms=latency_ms,
+                    content_age_s=m.content_age_s,
+                    q_display=self.history.at(display),
+                    k_out=k_out,
+                    omni_width=None if omni is None else omni.image.shape[1],
+                )
 
     def health(self) -> messages.Health:
         offset = self.clock.offset_ns
