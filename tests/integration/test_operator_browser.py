@@ -159,6 +159,9 @@ def test_page_paints_and_a_key_steers_with_prediction(page: Page, delayed_demo: 
         }.items()
     }
     moved = next(header(a) for t, _, a in p.since(COMPOSITE, pressed) if t >= comp_meta)
+    ms["stages: page handled the key"] = round(
+        page.evaluate("window.televiewStats.lastKeyAtMs") - pressed_wall / 1e6
+    )
     ms["stages: attitude arrival"] = round((moved.attitude_arrival_ns - pressed_wall) / 1e6)
     ms["stages: composite published"] = round((moved.publish_ns - pressed_wall) / 1e6)
     print("key-to-view ms:", ms, f"painted {fps:.1f}/s, still-image floors {comp_floor:.2f} {del_floor:.2f}")
