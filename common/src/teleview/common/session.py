@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import zenoh
 
@@ -67,3 +68,12 @@ def publisher(session: zenoh.Session, key: str, qos: Qos) -> zenoh.Publisher:
     return session.declare_publisher(
         key, priority=qos.priority, congestion_control=qos.congestion_control, express=qos.express
     )
+
+
+def close_session(session: zenoh.Session | None, declared: list[Any]) -> None:
+    """Undeclare what a service declared (subscribers, queryables, tokens), then close its session."""
+    for entity in declared:
+        entity.undeclare()
+    declared.clear()
+    if session is not None:
+        session.close()

@@ -26,7 +26,7 @@ from teleview.common import keys, messages
 from teleview.common.clock import ClockOffsetEstimator
 from teleview.common.geometry import euler_from_quat
 from teleview.common.rig import RigConfig
-from teleview.common.session import FRAMES, HOUSEKEEPING, open_session, publisher
+from teleview.common.session import FRAMES, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.ground.composite import Compositor, Frame, FrameError
 from teleview.ground.history import AttitudeHistory, HistoryError
 
@@ -160,18 +160,14 @@ class GroundService:
 
     def close(self) -> None:
         self._stop.set()
-        if self.rerun is not None:
-            self.rerun.close()
         with self._wake:
             self._wake.notify_all()
         for thread in self._threads:
             thread.join(3.0)
-        for entity in self._declared:
-            entity.undeclare()
-        self._declared.clear()
-        if self.session is not None:
-            self.session.close()
-            self.session = None
+        close_session(self.session, self._declared)
+        self.session = None
+        if self.rerun is not None:  # after the threads that log to it have stopped
+            self.rerun.close()
         log.info("ground %s: stopped", self.vehicle)
 
     # -- inputs ----------------------------------------------------------------------------------------

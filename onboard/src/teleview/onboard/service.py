@@ -22,7 +22,7 @@ from teleview.common import keys, messages
 from teleview.common.devices import OnboardConfig, SimCamera
 from teleview.common.geometry import IDENTITY_QUAT, Quat
 from teleview.common.rig import RigConfig
-from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, open_session, publisher
+from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.onboard.camera.base import make_camera
 from teleview.onboard.camera.stream import CameraStream, EncodedFrame
 from teleview.onboard.gimbal.base import AttitudeReading, make_gimbal
@@ -268,10 +268,6 @@ class OnboardService:
         self.gimbal.close()
         for thread in self._threads:
             thread.join(2.0)
-        for entity in self._declared:
-            entity.undeclare()
-        self._declared.clear()
-        if self.session is not None:
-            self.session.close()
-            self.session = None
+        close_session(self.session, self._declared)
+        self.session = None
         log.info("onboard %s: stopped", self.vehicle)
