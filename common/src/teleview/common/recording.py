@@ -12,15 +12,17 @@ import base64
 import json
 from typing import Any
 
+#: Foxglove's time: seconds and nanoseconds.
+TIME_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+}
 COMPRESSED_IMAGE = "foxglove.CompressedImage"
 COMPRESSED_IMAGE_SCHEMA: dict[str, Any] = {
     "title": COMPRESSED_IMAGE,
     "type": "object",
     "properties": {
-        "timestamp": {
-            "type": "object",
-            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
-        },
+        "timestamp": TIME_SCHEMA,
         "frame_id": {"type": "string"},
         "data": {"type": "string", "contentEncoding": "base64"},
         "format": {"type": "string"},
@@ -59,10 +61,7 @@ FRAME_TRANSFORM_SCHEMA: dict[str, Any] = {
     "title": FRAME_TRANSFORM,
     "type": "object",
     "properties": {
-        "timestamp": {
-            "type": "object",
-            "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
-        },
+        "timestamp": TIME_SCHEMA,
         "parent_frame_id": {"type": "string"},
         "child_frame_id": {"type": "string"},
         "translation": {"type": "object"},
