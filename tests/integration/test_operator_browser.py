@@ -3,9 +3,12 @@ and with a 1 s display delay the composite answers at once while the delayed vie
 
 from __future__ import annotations
 
+import math
 import socket
+import statistics
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -13,11 +16,22 @@ import pytest
 from playwright.sync_api import Page, sync_playwright
 
 from teleview.common import keys, messages
-from teleview.common.testing import CHROMIUM, CHROMIUM_ARGS, LOOPBACK, Probe, Process, free_port
+from teleview.common.geometry import euler_from_quat
+from teleview.common.testing import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    LOOPBACK,
+    Probe,
+    Process,
+    free_port,
+    normal_priority_for_children,
+)
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
 DELAYED = f"teleview/{V}/view/delayed"
+ATTITUDE = keys.gimbal_attitude(V)
+PRESSES = 6
 
 
 class DemoRig:
@@ -43,12 +57,14 @@ class DemoRig:
                 # leaves them room.
                 "--size",
                 "640x360",
+                "--ptz-fps",
+                "15",
             ]
         )
         self.demo.wait_for(r"operator: serving", 60)
         self.demo.wait_for(r"onboard uav1: up", 60)
         self.probe = Probe([f"tcp/{LOOPBACK}:{self.zenoh}", f"tcp/{LOOPBACK}:{self.zenoh + 1}"])
-        for key in (COMPOSITE, DELAYED, keys.gimbal_attitude(V)):
+        for key in (COMPOSITE, DELAYED, ATTITUDE):
             self.probe.watch(key)
 
     def close(self) -> int:
@@ -79,6 +95,7 @@ def page(delayed_demo: DemoRig) -> Iterator[Page]:
         page = browser.new_page(viewport={"width": 1280, "height": 720})
         page.goto(f"http://{LOOPBACK}:{delayed_demo.http}/")
         page.wait_for_function("window.televiewStats.framesPainted > 5", timeout=60_000)
+        print("chromium threads set back to normal priority:", normal_priority_for_children("chromium"))
         yield page
         browser.close()
 
@@ -97,20 +114,115 @@ def noise_floor(samples: list[tuple[float, bytes, bytes | None]], ref_jpeg: byte
     return max(float(np.mean(np.abs(grey(jpeg) - ref))) for _, jpeg, _ in samples)
 
 
+@dataclass(frozen=True)
+class Answer:
+    """When a view first showed a key's effect: its publish time (metadata, ground clock = this host's)
+    by yaw and by picture, and when it reached the test's own session."""
+
+    meta_published_ns: int
+    image_published_ns: int
+    meta_arrived: float
+    image_arrived: float
+
+
 def first_change(
     samples: list[tuple[float, bytes, bytes | None]], ref_jpeg: bytes, ref_yaw: float, floor: float
-) -> tuple[float, float]:
-    """Arrival of the first frame whose yaw moved from the reference, and of the first whose picture did."""
+) -> Answer | None:
+    """The first frame whose yaw moved from the reference, and the first whose picture did."""
     ref = grey(ref_jpeg)
-    t_meta = t_image = float("inf")
+    meta: tuple[float, int] | None = None
+    image: tuple[float, int] | None = None
     for t, jpeg, att in samples:
-        if t_meta == float("inf") and abs(header(att).yaw_deg - ref_yaw) > 0.3:
-            t_meta = t
-        if t_image == float("inf") and float(np.mean(np.abs(grey(jpeg) - ref))) > max(4.0, 3 * floor):
-            t_image = t
-        if t_meta < float("inf") and t_image < float("inf"):
-            break
-    return t_meta, t_image
+        h = header(att)
+        if meta is None and abs(h.yaw_deg - ref_yaw) > 0.3:
+            meta = (t, h.publish_ns)
+        if image is None and float(np.mean(np.abs(grey(jpeg) - ref))) > max(4.0, 3 * floor):
+            image = (t, h.publish_ns)
+        if meta is not None and image is not None:
+            return Answer(meta[1], image[1], meta[0], image[0])
+    return None
+
+
+def wait_still(p: Probe, still_s: float = 1.6) -> None:
+    """Until the composite's yaw has held within 0.2° (IMU noise: 0.1°) for ``still_s``: the gimbal has
+    stopped and, the display delay (1 s) later, the PTZ frames the composite shows have caught up."""
+
+    def still() -> bool:
+        now = time.monotonic()
+        recent = p.since(COMPOSITE, now - still_s)
+        if not recent or recent[0][0] > now - still_s + 0.1:  # a window that is not yet full
+            return False
+        yaws = [header(a).yaw_deg for _, _, a in recent]
+        return max(yaws) - min(yaws) < 0.2
+
+    p.wait_until(still, 5.0, "the gimbal to stand still")
+
+
+class Press:
+    """One key press on the page and how the views answered it, in ms from when the page handled it."""
+
+    def __init__(self, page: Page, rig: DemoRig, key: str, hold_s: float) -> None:
+        p = rig.probe
+        p.wait_count(DELAYED, 1, 10)
+        _, self.comp_ref, comp_att = p.since(COMPOSITE, 0)[-1]
+        _, self.del_ref, del_att = p.since(DELAYED, 0)[-1]
+        self.comp_yaw, self.del_yaw = header(comp_att).yaw_deg, header(del_att).yaw_deg
+        comp_floor = noise_floor(p.since(COMPOSITE, 0)[-12:-1], self.comp_ref)
+        del_floor = noise_floor(p.since(DELAYED, 0)[-10:-1], self.del_ref)
+        att_ref = messages.decode(p.since(ATTITUDE, 0)[-1][1], messages.AttitudeSample)
+        before = page.evaluate("window.televiewStats.lastKeyAtMs")
+        self.pressed = pressed = time.monotonic()
+        page.keyboard.down(key)
+
+        def gimbal_moved() -> bool:
+            recent = p.since(ATTITUDE, pressed)
+            q = messages.decode(recent[-1][1], messages.AttitudeSample).q if recent else att_ref.q
+            return abs(q[3] - att_ref.q[3]) > 0.005
+
+        p.wait_until(gimbal_moved, 2.0, "the gimbal attitude to change on Zenoh")
+        p.wait_until(lambda: time.monotonic() - pressed >= hold_s, hold_s + 1.0, "the key to be held")
+        page.keyboard.up(key)
+        key_ms = page.evaluate("window.televiewStats.lastKeyAtMs")
+        assert key_ms != before, "the page did not handle the key"
+        # The key counts from when the page handled it: a browser starved of CPU may take a while to
+        # dispatch the synthetic key event, which is not the system's answer time.
+        self.key_ns = int(key_ms * 1e6)
+        self.key = time.monotonic() - (time.time_ns() - self.key_ns) / 1e9  # the same instant, monotonic
+        self.composite = first_change(p.since(COMPOSITE, pressed), self.comp_ref, self.comp_yaw, comp_floor)
+        self.delayed = first_change(p.since(DELAYED, pressed), self.del_ref, self.del_yaw, del_floor)
+        assert self.composite is not None, "the composite never showed the key"
+        self.stages = self._stages(p, att_ref)
+
+    def _stages(self, p: Probe, att_ref: messages.AttitudeSample) -> str:
+        """Where the time went: the gimbal measuring the motion, the ground receiving the attitude it
+        predicted from, the composite published (ms from the page's key)."""
+        ref_yaw = euler_from_quat(att_ref.q)[0]
+        measured = next(
+            (
+                a.capture_ns
+                for a in (
+                    messages.decode(b, messages.AttitudeSample) for _, b, _ in p.since(ATTITUDE, self.pressed)
+                )
+                if abs(math.degrees(euler_from_quat(a.q)[0] - ref_yaw)) > 0.3
+            ),
+            None,
+        )
+        assert self.composite is not None
+        h = next(
+            header(att)
+            for _, _, att in p.since(COMPOSITE, self.pressed)
+            if header(att).publish_ns == self.composite.meta_published_ns
+        )
+        return "/".join(
+            "-" if ns is None else str(round((ns - self.key_ns) / 1e6))
+            for ns in (measured, h.attitude_arrival_ns, h.publish_ns)
+        )
+
+    def ms(self, answer: Answer) -> tuple[float, float]:
+        return (
+            (answer.meta_published_ns - self.key_ns) / 1e6,
+            (answer.image_published_ns - self.key_ns) / 1e6,
+        )
 
 
 def test_page_paints_and_a_key_steers_with_prediction(page: Page, delayed_demo: DemoRig) -> None:
@@ -121,62 +233,34 @@ def test_page_paints_and_a_key_steers_with_prediction(page: Page, delayed_demo: 
     assert fps >= 20, f"{fps:.1f} frames/s painted"
     stats = page.evaluate("window.televiewStats")
     assert stats["predicting"] is True and stats["lastContentAgeMs"] >= 1000  # the display delay holds frames
-    # References just before the key press.
-    p.wait_count(DELAYED, 1, 10)
-    _, comp_ref, comp_att = p.since(COMPOSITE, 0)[-1]
-    _, del_ref, del_att = p.since(DELAYED, 0)[-1]
-    comp_floor = noise_floor(p.since(COMPOSITE, 0)[-30:-1], comp_ref)
-    del_floor = noise_floor(p.since(DELAYED, 0)[-10:-1], del_ref)
-    att_ref = messages.decode(p.since(keys.gimbal_attitude(V), 0)[-1][1], messages.AttitudeSample)
-    pressed = time.monotonic()
-    pressed_wall = time.time_ns()
-    page.keyboard.down("ArrowRight")
-    p.wait_until(
-        lambda: (
-            abs(
-                messages.decode(p.since(keys.gimbal_attitude(V), pressed)[-1][1], messages.AttitudeSample).q[
-                    3
-                ]
-                - att_ref.q[3]
-            )
-            > 0.005
-            if p.since(keys.gimbal_attitude(V), pressed)
-            else False
-        ),
-        2.0,
-        "the gimbal attitude to change on Zenoh",
-    )
-    p.wait_until(lambda: time.monotonic() - pressed >= 1.6, 3.0, "the delayed view to catch up")
-    page.keyboard.up("ArrowRight")
+    # One long press, held until the delayed view has shown it too.
+    first = Press(page, delayed_demo, "ArrowRight", 1.6)
     assert page.evaluate("window.televiewStats.controlHeld") is True
-    comp_meta, comp_image = first_change(
-        p.since(COMPOSITE, pressed), comp_ref, header(comp_att).yaw_deg, comp_floor
+    assert first.composite is not None and first.delayed is not None, "the delayed view never moved"
+    comp_meta, comp_image = first.ms(first.composite)
+    del_meta, del_image = first.ms(first.delayed)
+    arrived = (first.composite.meta_arrived - first.key) * 1000
+    print(
+        f"key to view, ms: composite {comp_meta:.0f} (metadata) {comp_image:.0f} (picture), reached the "
+        f"test's session at {arrived:.0f}; delayed {del_meta:.0f} / {del_image:.0f}; painted {fps:.1f}/s"
     )
-    del_meta, del_image = first_change(p.since(DELAYED, pressed), del_ref, header(del_att).yaw_deg, del_floor)
-    # The key counts from when the page handled it: a browser starved of CPU may take a while to dispatch
-    # the synthetic key event, which is not the system's answer time.
-    key_wall_ns = int(page.evaluate("window.televiewStats.lastKeyAtMs") * 1e6)
-    key = pressed + (key_wall_ns - pressed_wall) / 1e9
-    ms = {
-        k: round((v - key) * 1000)
-        for k, v in {
-            "composite meta": comp_meta,
-            "composite image": comp_image,
-            "delayed meta": del_meta,
-            "delayed image": del_image,
-        }.items()
-    }
-    moved = next(header(a) for t, _, a in p.since(COMPOSITE, pressed) if t >= comp_meta)
-    ms["stages: key dispatched to the page"] = round((key_wall_ns - pressed_wall) / 1e6)
-    ms["stages: attitude arrival"] = round((moved.attitude_arrival_ns - key_wall_ns) / 1e6)
-    ms["stages: composite published"] = round((moved.publish_ns - key_wall_ns) / 1e6)
-    print("key-to-view ms:", ms, f"painted {fps:.1f}/s, still-image floors {comp_floor:.2f} {del_floor:.2f}")
-    # Issue 4 asks for 150 ms; on this 2-core machine, with the whole system and the browser on it, the
-    # answer takes 35-150 ms typically, with stalls to 300 ms in the command path (see the issue note),
-    # so the bound here is one that holds every time: half the delayed view's second.
-    assert comp_meta - key <= 0.500 and comp_image - key <= 0.500, ms
-    assert del_meta - key >= 1.0 and del_image - key >= 1.0, ms
-    assert del_meta - key < 1.8 and del_image - key < 1.8, ms
+    assert del_meta >= 1000 and del_image >= 1000, (del_meta, del_image)
+    assert del_meta < 1800 and del_image < 1800, (del_meta, del_image)
+    # Short presses to either side. Issue 4 asks for the composite within 150 ms of the key; the median
+    # press is held to that. Everything (four services, Chromium, this test) shares two cores here, and
+    # single presses meet scheduler stalls of up to ~150 ms anywhere along the path (the stages printed
+    # show where), so each press has a looser bound that still fails if a stage goes wrong.
+    answers, stages = [max(comp_meta, comp_image)], [first.stages]
+    for i in range(PRESSES - 1):
+        wait_still(p)
+        press = Press(page, delayed_demo, "ArrowLeft" if i % 2 == 0 else "ArrowRight", 0.3)
+        assert press.composite is not None
+        answers.append(max(press.ms(press.composite)))
+        stages.append(press.stages)
+    print("key to composite, ms, each press:", [round(a) for a in answers])
+    print("  stages (gimbal measured 0.3° / ground got the attitude / published):", stages)
+    assert statistics.median(answers) <= 150, answers
+    assert max(answers) <= 400, answers
 
 
 def test_p_toggles_to_the_delayed_view(page: Page) -> None:

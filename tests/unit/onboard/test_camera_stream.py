@@ -13,7 +13,7 @@ from mcap.writer import Writer
 
 from teleview.common import recording
 from teleview.common.devices import GstreamerCamera, ReplayCamera, SimCamera, V4l2Camera
-from teleview.common.geometry import IDENTITY_QUAT
+from teleview.common.geometry import IDENTITY_QUAT, quat_from_euler
 from teleview.common.rig import RigConfig
 from teleview.onboard.camera.base import CameraError, make_camera
 from teleview.onboard.camera.sim import SimSources
@@ -154,3 +154,28 @@ def test_missing_devices_name_themselves() -> None:
         make_camera("ptz", GstreamerCamera(pipeline="videotestsrc ! fakesink")).connect()
     with pytest.raises(CameraError, match="thermal: the sim camera needs"):
         make_camera("thermal", SimCamera(), sources=None)  # type: ignore[arg-type]
+
+
+def test_a_still_omni_picture_is_coded_once_and_a_moved_one_again(world: World, rig: RigConfig) -> None:
+    body = [IDENTITY_QUAT]
+    sources = SimSources(
+        world=world, rig=rig, gimbal=lambda: IDENTITY_QUAT, zoom_mm=lambda: 5.0, body=lambda: body[0]
+    )
+    cfg = SimCamera(fps=20.0, jpeg_quality=60, scale=0.25)
+    out: list[EncodedFrame] = []
+    done = threading.Event()
+
+    def publish(frame: EncodedFrame) -> None:
+        out.append(frame)
+        if len(out) == 3:
+            body[0] = quat_from_euler(0.3, 0.0, 0.0)  # the drone turns
+        if len(out) == 8:
+            done.set()
+
+    run_stream(CameraStream("omni", lambda: make_camera("omni", cfg, sources=sources), cfg, publish), done)
+    assert out[0].jpeg is out[1].jpeg is out[2].jpeg  # the same bytes, not coded again
+    assert out[-1].jpeg != out[0].jpeg  # the turned body's picture is new
+    assert [f.seq for f in out] == list(range(1, 9))  # each is still a frame of its own
+    assert {(f.width, f.height) for f in out} == {
+        (round(rig.omni.camera().width * 0.25), round(rig.omni.camera().height * 0.25))
+    }

@@ -25,6 +25,7 @@ import zenoh
 from teleview.common import keys, messages
 from teleview.common.clock import ClockOffsetEstimator
 from teleview.common.geometry import euler_from_quat
+from teleview.common.priority import run_as_bulk
 from teleview.common.rig import RigConfig
 from teleview.common.session import FRAMES, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.ground.composite import Compositor, Frame, FrameError
@@ -259,6 +260,7 @@ class GroundService:
 
     # -- decoding --------------------------------------------------------------------------------------
     def _decode_loop(self) -> None:
+        run_as_bulk()  # decoding yields the CPU to the render thread, which answers attitude at once
         while not self._stop.is_set():
             with self._wake:
                 self._wake.wait(0.02)  # new frames wake us; the timeout releases held (delayed) frames

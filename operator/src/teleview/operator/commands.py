@@ -33,6 +33,10 @@ def register(groups: Groups) -> None:
         "--gimbal-port", type=int, default=14560, metavar="PORT", help="UDP port of the simulated gimbal"
     )
     d.add_argument("--size", default="960x540", metavar="WxH", help="composite size")
+    d.add_argument(
+        "--ptz-fps", type=float, default=25.0, metavar="FPS", help="simulated PTZ camera rate (1920x1080)"
+    )
+    d.add_argument("--omni-fps", type=float, default=10.0, metavar="FPS", help="simulated omni camera rate")
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -88,6 +92,8 @@ def run_demo(args: argparse.Namespace) -> int:
         zenoh_port=args.zenoh_port,
         gimbal_port=args.gimbal_port,
         size=args.size,
+        ptz_fps=args.ptz_fps,
+        omni_fps=args.omni_fps,
     )
     stop = wait_for_signal()
     code = demo.start()

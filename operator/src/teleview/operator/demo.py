@@ -23,13 +23,16 @@ class Demo:
         zenoh_port: int,
         gimbal_port: int,
         size: str,
+        ptz_fps: float = 25.0,
+        omni_fps: float = 10.0,
     ) -> None:
         onboard_ep = f"tcp/{LOOP}:{zenoh_port}"
         ground_ep = f"tcp/{LOOP}:{zenoh_port + 1}"
         cfg = ["--config", config] if config else []
         self.specs: list[tuple[str, list[str]]] = [
             ("sim-gimbal", ["sim-gimbal", "--listen", f"udp:{LOOP}:{gimbal_port}", "--status-s", "30"]),
-            # Everything shares this machine's cores: the omni camera runs at 10 fps, enough for the fill.
+            # Everything shares this machine's cores: by default the omni camera runs at 10 fps, enough for
+            # the fill.
             (
                 "onboard",
                 [
@@ -40,9 +43,9 @@ class Demo:
                     "--gimbal",
                     f"udp:{LOOP}:{gimbal_port}",
                     "--ptz-fps",
-                    "25",
+                    str(ptz_fps),
                     "--omni-fps",
-                    "10",
+                    str(omni_fps),
                 ],
             ),
             (

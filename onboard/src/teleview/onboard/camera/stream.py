@@ -20,7 +20,8 @@ import cv2
 import numpy as np
 
 from teleview.common.devices import CameraConfig
-from teleview.common.images import as_image
+from teleview.common.images import Image, as_image
+from teleview.common.priority import run_as_bulk
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
 
 log = logging.getLogger("teleview.onboard.camera")
@@ -98,6 +99,7 @@ class CameraStream:
         self.drops = 0
         self.errors = 0
         self._encode_ms: deque[float] = deque(maxlen=60)
+        self._last_coded: tuple[Image, bytes, int, int] | None = None
         self._published_at: deque[float] = deque(maxlen=512)
         self.first_frame = threading.Event()
         self.ended = threading.Event()
@@ -128,6 +130,7 @@ class CameraStream:
             self.state = state
 
     def _capture_loop(self) -> None:
+        run_as_bulk()  # video yields the CPU to commands and attitude
         try:
             self._capture()
         finally:
@@ -171,6 +174,7 @@ class CameraStream:
             self.drops += 1
 
     def _encode_loop(self) -> None:
+        run_as_bulk()
         while not self._stop.is_set():
             frame = self._slot.take(0.2)
             if frame is None:
@@ -189,6 +193,10 @@ class CameraStream:
         scale = self.config.scale
         if frame.jpeg is not None and scale == 1.0:
             jpeg, width, height = frame.jpeg, frame.width, frame.height  # passed through untouched
+        elif frame.image is not None and self._last_coded is not None and self._last_coded[0] is frame.image:
+            # The driver handed over the very same picture again (the simulated omni camera of a still
+            # body): the same bytes, without coding them again.
+            _, jpeg, width, height = self._last_coded
         else:
             image = frame.image
             if image is None:
@@ -206,6 +214,8 @@ class CameraStream:
                 self.errors += 1
                 return None
             jpeg, width, height = buf.tobytes(), image.shape[1], image.shape[0]
+            if frame.image is not None:
+                self._last_coded = (frame.image, jpeg, width, height)
         with self._lock:
             self._seq += 1
             seq, drops = self._seq, self.drops
@@ -223,6 +233,7 @@ class CameraStream:
             self._delay_cond.notify()
 
     def _release_loop(self) -> None:
+        run_as_bulk()
         delay_ns = int(self.delay_s * 1e9)
         while not self._stop.is_set():
             with self._delay_cond:
