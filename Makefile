@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test lint typecheck pytest demo clean browser
+.PHONY: install test test-slow lint typecheck pytest demo clean browser toxiproxy
 
 install: $(STAMP)
 
@@ -26,9 +26,22 @@ typecheck: install
 browser:
 	@test -x /usr/bin/chromium || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; }
 
+# Toxiproxy injects latency and faults into the Zenoh links (the kernel here has no netem).
+TOXIPROXY := .tools/bin/toxiproxy-server
+toxiproxy: $(TOXIPROXY)
+
+$(TOXIPROXY):
+	@command -v go >/dev/null || { echo "make: Go is needed to build Toxiproxy (apt-get install golang)"; exit 1; }
+	GOBIN=$(CURDIR)/.tools/gobin go install github.com/Shopify/toxiproxy/v2/cmd/server@v2.11.0
+	@mkdir -p .tools/bin && mv .tools/gobin/server $(TOXIPROXY)
+
 # pytest exits 5 when it collected no test; that is a failure here, as any non-zero exit is.
-pytest: install browser
-	$(BIN)/pytest
+pytest: install browser toxiproxy
+	$(BIN)/pytest -m "not slow"
+
+# The soak variants: longer outages and bandwidth runs.
+test-slow: install browser toxiproxy
+	$(BIN)/pytest -m slow
 
 test: lint typecheck pytest
 
@@ -36,4 +49,4 @@ demo: install
 	$(BIN)/teleview demo
 
 clean:
-	rm -rf $(VENV) .mypy_cache .pytest_cache .ruff_cache
+	rm -rf $(VENV) .tools .mypy_cache .pytest_cache .ruff_cache

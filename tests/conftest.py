@@ -6,6 +6,7 @@ from collections.abc import Iterator
 
 import pytest
 
+from teleview.common import testing
 from teleview.common.rig import RigConfig
 from teleview.common.testing import Process
 from teleview.onboard.camera.sim_world import World, default_world
@@ -25,3 +26,7 @@ def rig() -> RigConfig:
 def _no_process_outlives_the_run() -> Iterator[None]:
     yield
     Process.stop_all()
+
+
+#: One Toxiproxy for the whole run; each test makes its own proxies.
+toxiproxy = pytest.fixture(scope="session")(testing.toxiproxy_server)

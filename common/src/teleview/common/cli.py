@@ -16,7 +16,12 @@ from collections.abc import Callable, Sequence
 from teleview.common.config import ConfigError
 
 #: Modules whose ``register`` adds subcommands, in the order they appear in ``--help``.
-COMMAND_MODULES = ("teleview.onboard.commands", "teleview.ground.commands", "teleview.operator.commands")
+COMMAND_MODULES = (
+    "teleview.onboard.commands",
+    "teleview.ground.commands",
+    "teleview.operator.commands",
+    "teleview.common.commands",
+)
 
 Runner = Callable[[argparse.Namespace], int]
 

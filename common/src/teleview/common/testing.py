@@ -14,9 +14,12 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
+
+if TYPE_CHECKING:
+    from teleview.common.netem import Link, ToxiproxyServer
 
 LOOPBACK = "127.0.0.1"
 
@@ -233,3 +236,22 @@ CHROMIUM_ARGS = [
     "--disable-sync",
     "--no-first-run",
 ]
+
+
+def toxiproxy_server() -> Iterator[ToxiproxyServer]:
+    """A pytest fixture body: a Toxiproxy of the test's own on loopback, stopped afterwards.
+
+    Use it as ``toxiproxy = pytest.fixture(scope="module")(testing.toxiproxy_server)`` in a conftest.
+    """
+    from teleview.common.netem import ToxiproxyServer  # noqa: PLC0415 - keep this module import-light
+
+    server = ToxiproxyServer(LOOPBACK).start()
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+def proxied_link(server: ToxiproxyServer, name: str, upstream_port: int) -> Link:
+    """A proxy ``name`` on a free loopback port in front of ``upstream_port``: connect to ``.endpoint``."""
+    return server.api.link(name, f"{LOOPBACK}:{free_port()}", f"{LOOPBACK}:{upstream_port}")
