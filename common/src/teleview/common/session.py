@@ -40,6 +40,13 @@ def session_config(
     cfg.insert_json5(
         "transport/link/tx/queue/congestion_control/drop/max_wait_before_drop_fragments", "250000"
     )
+    # A link that drops (a radio outage) comes back on its own: keep trying the connect endpoints, at
+    # most a second apart, for ever, and start even when the other side is not up yet.
+    cfg.insert_json5("connect/timeout_ms", "-1")
+    cfg.insert_json5("connect/exit_on_failure", "false")
+    cfg.insert_json5(
+        "connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2})
+    )
     return cfg
 
 

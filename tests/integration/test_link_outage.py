@@ -1,0 +1,173 @@
+"""The radio link between the drone and the ground goes down for 3 s and for 15 s (past Zenoh's 10 s
+lease): the gimbal stops (command watchdog), the composite says it is stale, nothing dies, every service
+comes back on its own within 5 s of the link's return, and resident memory does not grow."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from teleview.common import keys, messages
+from teleview.common.netem import PROFILES, Link, ToxiproxyServer
+from teleview.common.testing import LOOPBACK, Probe, Process, free_port, proxied_link
+
+V = "uav1"
+COMPOSITE = f"teleview/{V}/view/composite"
+ATTITUDE = keys.gimbal_attitude(V)
+
+
+def rss_mb(proc: Process) -> float:
+    for line in Path(f"/proc/{proc.proc.pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise AssertionError(f"no VmRSS for {proc.args}")
+
+
+@dataclass
+class Radio:
+    """Onboard and ground with the drone's radio between them: the ground's Zenoh link to the onboard
+    service and the operator's command link both go through Toxiproxy."""
+
+    onboard: Process
+    ground: Process
+    video: Link
+    commands: Link
+    viewer: Probe  # on the ground station's side of the radio
+    operator: Probe  # sends commands to the drone over the radio
+
+    def set_up(self, up: bool) -> None:
+        self.video.set_enabled(up)
+        self.commands.set_enabled(up)
+
+
+@pytest.fixture
+def radio(toxiproxy: ToxiproxyServer) -> Iterator[Radio]:
+    onboard_port, ground_port = free_port(), free_port()
+    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", "--ptz-fps", "15"])
+    video = proxied_link(toxiproxy, "radio-video", onboard_port)
+    commands = proxied_link(toxiproxy, "radio-commands", onboard_port)
+    for link in (video, commands):
+        link.apply(PROFILES["wifi-good"])
+    ground = Process(
+        [
+            "ground",
+            "--connect",
+            video.endpoint,
+            "--listen",
+            f"tcp/{LOOPBACK}:{ground_port}",
+            "--size",
+            "320x180",
+        ]
+    )
+    viewer = operator = None
+    try:
+        onboard.wait_for("onboard uav1: up", 60)
+        ground.wait_for("ground uav1: up", 60)
+        viewer = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
+        viewer.watch(COMPOSITE)
+        operator = Probe([commands.endpoint])
+        operator.watch(ATTITUDE)
+        yield Radio(onboard, ground, video, commands, viewer, operator)
+    finally:
+        for probe in (viewer, operator):
+            if probe is not None:
+                probe.close()
+        assert ground.stop(30) == 0
+        assert onboard.stop(30) == 0
+
+
+def header(attachment: bytes | None) -> messages.CompositeHeader:
+    return messages.decode(attachment or b"", messages.CompositeHeader)
+
+
+def fresh_composite_since(viewer: Probe, wall_ns: int) -> bool:
+    """A composite that is not stale and shows a PTZ frame captured after ``wall_ns``."""
+    got = viewer.since(COMPOSITE, time.monotonic() - 1.0)
+    return any(not header(a).stale and header(a).ptz_capture_ns > wall_ns for _, _, a in got)
+
+
+def steer(operator: Probe, stop: threading.Event) -> None:
+    """The operator holding a stick: a rate command every 50 ms, for at most 60 s."""
+    deadline = time.monotonic() + 60
+    cmd = messages.GimbalCommand(sent_ns=0, mode="rate", yaw=5.0, pitch=0.0, source="test")
+    while not stop.wait(0.05) and time.monotonic() < deadline:  # the stick's own rate
+        operator.put(
+            keys.gimbal_cmd(V),
+            messages.encode(
+                messages.GimbalCommand(
+                    sent_ns=time.time_ns(), mode=cmd.mode, yaw=cmd.yaw, pitch=cmd.pitch, source=cmd.source
+                )
+            ),
+        )
+
+
+@pytest.mark.parametrize("outage_s", [3.0, 15.0])
+def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -> None:
+    r = radio
+    r.viewer.wait_until(
+        lambda: fresh_composite_since(r.viewer, time.time_ns() - 500_000_000),
+        60,
+        "live composites before the outage",
+    )
+    r.operator.wait_count(ATTITUDE, 10, 30)
+    stop = threading.Event()
+    stick = threading.Thread(target=steer, args=(r.operator, stop), daemon=True)
+    stick.start()
+    try:
+        r.viewer.wait_until(
+            lambda: abs(header(r.viewer.since(COMPOSITE, 0)[-1][2]).yaw_deg) > 0.5,
+            10,
+            "the gimbal to turn under the operator's stick",
+        )
+        steering = time.monotonic()  # a few seconds of normal work first: caches and buffers warm up
+        r.viewer.wait_until(lambda: time.monotonic() - steering >= 3.0, 5, "three seconds of steering")
+        rss_before = {name: rss_mb(p) for name, p in (("onboard", r.onboard), ("ground", r.ground))}
+        lines_before = len(r.onboard.lines)
+        down = time.monotonic()
+        r.set_up(False)
+        r.onboard.wait_for("command watchdog: no command", 2.0, after=lines_before)
+        stopped_after = time.monotonic() - down
+        r.viewer.wait_until(
+            lambda: any(header(a).stale for _, _, a in r.viewer.since(COMPOSITE, down)),
+            outage_s + 5,
+            "the composite to say it is stale",
+        )
+        stale_after = next(t for t, _, a in r.viewer.since(COMPOSITE, down) if header(a).stale) - down
+        r.viewer.wait_until(lambda: time.monotonic() - down >= outage_s, outage_s + 1, "the outage to last")
+        up, up_ns = time.monotonic(), time.time_ns()
+        r.set_up(True)
+        video_back = (
+            r.viewer.wait_until(
+                lambda: fresh_composite_since(r.viewer, up_ns), 10, "fresh composites after the link's return"
+            )
+            - up
+        )
+        commands_back = (
+            r.operator.wait_until(
+                lambda: bool(r.operator.since(ATTITUDE, up)),
+                10,
+                "the operator's link to the drone after the link's return",
+            )
+            - up
+        )
+    finally:
+        stop.set()
+        stick.join(5)
+    assert r.onboard.proc.poll() is None and r.ground.proc.poll() is None, "a service died"
+    # Settle, then compare memory: what the outage queued must have been let go.
+    r.viewer.wait_until(lambda: time.monotonic() - up >= 3.0, 5, "three seconds of normal running")
+    rss_after = {name: rss_mb(p) for name, p in (("onboard", r.onboard), ("ground", r.ground))}
+    print(
+        f"outage {outage_s:g} s: gimbal stopped after {stopped_after * 1000:.0f} ms, stale after "
+        f"{stale_after:.2f} s; back after the link's return: video {video_back:.2f} s, commands "
+        f"{commands_back:.2f} s; RSS MB before/after {rss_before} / {rss_after}"
+    )
+    assert stopped_after <= 0.5 + 0.2 + 0.3  # the 500 ms watchdog, its 200 ms period, scheduling
+    assert video_back <= 5.0 and commands_back <= 5.0
+    for name, before in rss_before.items():
+        assert rss_after[name] <= before * 1.1 + 10, (name, before, rss_after[name])
