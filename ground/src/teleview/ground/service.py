@@ -37,6 +37,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("teleview.ground")
 MAX_FRAME_BYTES = 8 * 1024 * 1024
 CLOCK_PERIOD_S = 0.5
+#: Longer than any link's round trip (a satellite link's is over a second): a late reply still counts.
+CLOCK_TIMEOUT_S = 5.0
 STALE_AFTER_S = 2.0
 
 
@@ -243,7 +245,7 @@ class GroundService:
             t0 = time.time_ns()
             try:
                 replies = self.session.get(
-                    key, payload=messages.encode(messages.ClockRequest(sent_ns=t0)), timeout=1.0
+                    key, payload=messages.encode(messages.ClockRequest(sent_ns=t0)), timeout=CLOCK_TIMEOUT_S
                 )
                 for reply in replies:
                     t3 = time.time_ns()
