@@ -49,6 +49,14 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
         )
         future = msgspec.msgpack.encode({**msgspec.structs.asdict(good), "schema": [7, 0]})
         nan = messages.AttitudeSample(capture_ns=time.time_ns(), q=(math.nan, 0.0, 0.0, 0.0))
+        inf_rate = messages.AttitudeSample(
+            capture_ns=time.time_ns(), q=(1.0, 0.0, 0.0, 0.0), rate=(math.inf, 0, 0)
+        )
+        hour_ns = 3600 * 10**9
+        ahead = messages.AttitudeSample(capture_ns=time.time_ns() + hour_ns, q=(1.0, 0.0, 0.0, 0.0))
+        ahead_frame = messages.FrameHeader(
+            camera="ptz", capture_ns=time.time_ns() + hour_ns, publish_ns=0, width=192, height=108
+        )
         s = probe.session
         for _ in range(3):
             s.put(keys.camera(V, "ptz"), b"\x00not a jpeg")  # no header at all
@@ -61,6 +69,11 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             )
             s.put(keys.gimbal_attitude(V), b"\x93\x01\x02")
             s.put(keys.gimbal_attitude(V), messages.encode(nan))
+            s.put(keys.gimbal_attitude(V), messages.encode(inf_rate))
+            # Stamps an hour ahead would push the real samples out of the history and hold every real
+            # frame back behind them; an hour behind is older than anything kept.
+            s.put(keys.gimbal_attitude(V), messages.encode(ahead))
+            s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(ahead_frame))
 
         def health() -> dict[str, float | int | str]:
             got = probe.since(GROUND_HEALTH, 0.0) if probe else []
@@ -78,12 +91,25 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             "rejected_omni_too_large": 3,
             "rejected_attitude_malformed": 3,
             "history_rejected_nan": 3,
+            "history_rejected_bad_rate": 3,
+            "rejected_attitude_future": 3,
+            "rejected_ptz_future": 3,
         }
         probe.wait_until(
             lambda: all(int(health().get(k, 0)) >= n for k, n in wanted.items()), 10, f"{wanted}"
         )
         n = probe.count(COMPOSITE)
         probe.wait_count(COMPOSITE, n + 60, 10)  # still composing from the valid stream
+        fresh_after = time.time_ns()
+        probe.wait_until(  # on live frames and attitude: nothing bad got stuck in front of them
+            lambda: any(
+                not messages.decode(a or b"", messages.CompositeHeader).stale
+                and messages.decode(a or b"", messages.CompositeHeader).ptz_capture_ns > fresh_after
+                for _, _, a in probe.since(COMPOSITE, time.monotonic() - 1)
+            ),
+            10,
+            "a live composite after the bad input",
+        )
     finally:
         if probe is not None:
             probe.close()

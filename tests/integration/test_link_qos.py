@@ -27,7 +27,10 @@ def test_large_frames_cross_wifi_good_without_loss(toxiproxy: ToxiproxyServer) -
         receiver.watch(KEY)
         pub = publisher(sender, KEY, FRAMES)
         # The subscription has to reach the sender before the count starts.
-        receiver.wait_until(lambda: pub.matching_status.matching, 10, "the sender to see the subscriber")
+        matched = threading.Event()
+        listener = pub.declare_matching_listener(lambda status: status.matching and matched.set())
+        assert matched.wait(10), "the sender never saw the subscriber"
+        listener.undeclare()
         clock = threading.Event()  # never set: a pacing clock
         started = time.monotonic()
         for i in range(FRAMES_SENT):

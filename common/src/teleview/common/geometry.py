@@ -48,6 +48,8 @@ def as_quat(q: ArrayLike, *, tolerance: float = UNIT_TOLERANCE) -> Quat:
         raise InvalidQuaternion("shape", q)
     if not np.all(np.isfinite(arr)):
         raise InvalidQuaternion("nan", q)
+    if np.max(np.abs(arr)) > 2.0:  # no unit quaternion has such a component (and its norm would overflow)
+        raise InvalidQuaternion("non_unit", q)
     norm = float(np.linalg.norm(arr))
     if norm < 1e-12:
         raise InvalidQuaternion("zero", q)

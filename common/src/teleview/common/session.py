@@ -45,7 +45,8 @@ def session_config(
     cfg.insert_json5("connect/timeout_ms", "-1")
     cfg.insert_json5("connect/exit_on_failure", "false")
     cfg.insert_json5(
-        "connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2})
+        "connect/retry",
+        json.dumps({"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}),
     )
     return cfg
 

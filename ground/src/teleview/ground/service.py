@@ -39,6 +39,8 @@ MAX_FRAME_BYTES = 8 * 1024 * 1024
 CLOCK_PERIOD_S = 0.5
 #: Longer than any link's round trip (a satellite link's is over a second): a late reply still counts.
 CLOCK_TIMEOUT_S = 5.0
+#: How far ahead of the ground clock a capture stamp may be before it is refused as a bad stamp.
+FUTURE_TOLERANCE_NS = 2_000_000_000
 STALE_AFTER_S = 2.0
 
 
@@ -199,8 +201,11 @@ class GroundService:
         ):
             self.rejected[f"{camera}_malformed"] += 1
             return
-        self.received[camera] += 1
         capture = self._to_ground(header.capture_ns)
+        if self._from_the_future(capture):
+            self.rejected[f"{camera}_future"] += 1  # it would hold back every real frame behind it
+            return
+        self.received[camera] += 1
         self._queues[camera].put(_Received(header, capture, payload))
         if self.rerun is not None:
             self.rerun.frame(camera, payload, capture)
@@ -222,6 +227,9 @@ class GroundService:
         if msg is None:
             return
         capture = self._to_ground(msg.capture_ns)
+        if self._from_the_future(capture):
+            self.rejected["attitude_future"] += 1  # it would push every real sample out of the history
+            return
         if not self.history.add(capture, msg.q, msg.rate):
             return  # counted by the history (nan, zero, non_unit, duplicate, too_old)
         self.received["attitude"] += 1
@@ -235,8 +243,18 @@ class GroundService:
 
     def _on_body(self, sample: zenoh.Sample) -> None:
         msg = self._attitude(sample, "body")
-        if msg is not None and self.body.add(self._to_ground(msg.capture_ns), msg.q, msg.rate):
+        if msg is None:
+            return
+        capture = self._to_ground(msg.capture_ns)
+        if self._from_the_future(capture):
+            self.rejected["body_future"] += 1
+        elif self.body.add(capture, msg.q, msg.rate):
             self.received["body"] += 1
+
+    @staticmethod
+    def _from_the_future(capture_ns: int) -> bool:
+        """Stamped later than now by more than two clocks that were synchronised can disagree."""
+        return capture_ns > time.time_ns() + FUTURE_TOLERANCE_NS
 
     def _clock_loop(self) -> None:
         assert self.session is not None
