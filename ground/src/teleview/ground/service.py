@@ -205,6 +205,9 @@ class GroundService:
         if self._from_the_future(capture):
             self.rejected[f"{camera}_future"] += 1  # it would hold back every real frame behind it
             return
+        if self._older_than_shown(camera, capture):
+            self.rejected[f"{camera}_out_of_order"] += 1  # late: a newer frame is already on display
+            return
         self.received[camera] += 1
         self._queues[camera].put(_Received(header, capture, payload))
         if self.rerun is not None:
@@ -291,9 +294,17 @@ class GroundService:
                 if item is not None:
                     self._decode(camera, item)
 
+    def _older_than_shown(self, camera: str, capture_ns: int) -> bool:
+        with self._lock:
+            shown = self._frames[camera]
+        return shown is not None and capture_ns <= shown.capture_ns
+
     def _decode(self, camera: str, item: _Received) -> None:
         with self._lock:
             previous, previous_jpeg = self._frames[camera], self._jpegs.get(camera)
+        if previous is not None and item.capture_ns <= previous.capture_ns:
+            self.rejected[f"{camera}_out_of_order"] += 1
+            return
         if (
             previous is not None and previous_jpeg == item.jpeg
         ):  # the same picture again: only the time is new
