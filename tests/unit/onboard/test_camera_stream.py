@@ -80,7 +80,7 @@ def run_stream(stream: CameraStream, until: threading.Event, timeout: float = 10
 
 def test_jpeg_is_passed_through_or_downscaled(tmp_path: Path) -> None:
     path = tmp_path / "rec.mcap"
-    jpegs = write_recording(path, 5, 20_000_000)  # at a pace the encoder keeps up with
+    jpegs = write_recording(path, 5, 100_000_000)  # at a pace the encoder keeps up with, even niced
     for scale in (1.0, 0.5):
         out: list[EncodedFrame] = []
         done = threading.Event()

@@ -104,6 +104,8 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     command_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 0.5
     zoom_mm: Annotated[float, msgspec.Meta(gt=0)] = 5.0
     health_period_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 1.0
+    #: Fit JPEG quality, size and rate to the ground's reception reports (``teleview/{v}/link/feedback``).
+    adapt_to_link: bool = True
 
 
 def parse_udp_endpoint(text: str) -> tuple[str, int]:

@@ -31,6 +31,11 @@ def gimbal_cmd(vehicle: str) -> str:
     return f"teleview/{check_id(vehicle)}/gimbal/cmd"
 
 
+def link_feedback(vehicle: str) -> str:
+    """The ground's reception report, which the onboard service fits its video to."""
+    return f"teleview/{check_id(vehicle)}/link/feedback"
+
+
 def clock(vehicle: str) -> str:
     return f"teleview/{check_id(vehicle)}/clock"
 

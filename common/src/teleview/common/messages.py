@@ -95,6 +95,23 @@ class CompositeHeader(Message, kw_only=True):
     height: int
 
 
+class CameraFeedback(msgspec.Struct, kw_only=True):
+    """How one camera's frames reached the ground over the last second (ground clock)."""
+
+    fps: float
+    age_p50_ms: float
+    age_p95_ms: float
+    age_min_ms: float  # the least over the last half minute: the link's own latency (and a transfer)
+    bytes_per_s: float
+
+
+class LinkFeedback(Message, kw_only=True):
+    """The ground's report to the onboard service, which fits its video to the link with it."""
+
+    stamp_ns: int
+    cameras: dict[str, CameraFeedback] = {}
+
+
 class ClockRequest(Message, kw_only=True):
     sent_ns: int
 

@@ -40,6 +40,10 @@ def session_config(
     cfg.insert_json5(
         "transport/link/tx/queue/congestion_control/drop/max_wait_before_drop_fragments", "250000"
     )
+    # Zenoh moves large payloads between processes of one host through shared memory, sending only a
+    # reference over the link: on loopback, frames would go round a latency proxy's bandwidth limit. The
+    # drone and the ground are different hosts; nothing of ours gains from it.
+    cfg.insert_json5("transport/shared_memory/enabled", "false")
     # A link that drops (a radio outage) comes back on its own: keep trying the connect endpoints, at
     # most a second apart, for ever, and start even when the other side is not up yet.
     cfg.insert_json5("connect/timeout_ms", "-1")

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 import cv2
+import msgspec
 import numpy as np
 import zenoh
 
@@ -27,9 +28,10 @@ from teleview.common.clock import ClockOffsetEstimator
 from teleview.common.geometry import euler_from_quat
 from teleview.common.priority import run_as_bulk
 from teleview.common.rig import RigConfig
-from teleview.common.session import FRAMES, HOUSEKEEPING, close_session, open_session, publisher
+from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.ground.composite import Compositor, Frame, FrameError
 from teleview.ground.history import AttitudeHistory, HistoryError
+from teleview.ground.link_report import ReceptionStats
 
 if TYPE_CHECKING:
     from teleview.ground.rerun_log import RerunLogger
@@ -39,6 +41,8 @@ MAX_FRAME_BYTES = 8 * 1024 * 1024
 CLOCK_PERIOD_S = 0.5
 #: Longer than any link's round trip (a satellite link's is over a second): a late reply still counts.
 CLOCK_TIMEOUT_S = 5.0
+#: How often the onboard service hears how its video arrives.
+FEEDBACK_PERIOD_S = 0.5
 #: How far ahead of the ground clock a capture stamp may be before it is refused as a bad stamp.
 FUTURE_TOLERANCE_NS = 2_000_000_000
 STALE_AFTER_S = 2.0
@@ -113,6 +117,8 @@ class GroundService:
         self.clock = ClockOffsetEstimator()
         limit = max(4, math.ceil(delay_s * 60 * 1.5) + 4)
         self._queues = {"ptz": _FrameQueue(limit), "omni": _FrameQueue(limit)}
+        self.reception = {"ptz": ReceptionStats(), "omni": ReceptionStats()}
+        self.attitude_reception = ReceptionStats()
         self._frames: dict[str, Frame | None] = {"ptz": None, "omni": None}
         self._frame_headers: dict[str, messages.FrameHeader | None] = {"ptz": None, "omni": None}
         self._jpegs: dict[str, bytes] = {}
@@ -139,6 +145,7 @@ class GroundService:
         self._pub_composite = publisher(session, f"teleview/{v}/view/composite", FRAMES)
         self._pub_delayed = publisher(session, f"teleview/{v}/view/delayed", FRAMES)
         self._pub_health = publisher(session, keys.health(v, "ground"), HOUSEKEEPING)
+        self._pub_feedback = publisher(session, keys.link_feedback(v), ATTITUDE)
         self._declared += [
             session.liveliness().declare_token(keys.health(v, "ground")),
             session.declare_subscriber(keys.camera(v, "ptz"), lambda s: self._on_frame("ptz", s)),
@@ -209,6 +216,7 @@ class GroundService:
             self.rejected[f"{camera}_out_of_order"] += 1  # late: a newer frame is already on display
             return
         self.received[camera] += 1
+        self.reception[camera].add(time.time_ns(), capture, len(payload))
         self._queues[camera].put(_Received(header, capture, payload))
         if self.rerun is not None:
             self.rerun.frame(camera, payload, capture)
@@ -233,6 +241,7 @@ class GroundService:
         if self._from_the_future(capture):
             self.rejected["attitude_future"] += 1  # it would push every real sample out of the history
             return
+        self.attitude_reception.add(arrival, capture, 0)
         if not self.history.add(capture, msg.q, msg.rate):
             return  # counted by the history (nan, zero, non_unit, duplicate, too_old)
         self.received["attitude"] += 1
@@ -456,9 +465,16 @@ class GroundService:
     def health(self) -> messages.Health:
         offset = self.clock.offset_ns
         rtt = self.clock.rtt_ns
+        now = time.time_ns()
+        arrivals = {**self.reception, "attitude": self.attitude_reception}
         return messages.Health(
             service="ground",
-            stamp_ns=time.time_ns(),
+            stamp_ns=now,
+            cameras={  # how each stream arrived over the last second
+                name: msgspec.structs.asdict(r)
+                for name, stats in arrivals.items()
+                if (r := stats.report(now))
+            },
             gimbal={
                 "attitude_samples": len(self.history),
                 **{f"history_rejected_{k}": v for k, v in self.history.rejected.items()},
@@ -475,5 +491,13 @@ class GroundService:
         )
 
     def _health_loop(self) -> None:
-        while not self._stop.wait(1.0):  # the health period
-            self._pub_health.put(messages.encode(self.health()))
+        ticks = 0
+        while not self._stop.wait(FEEDBACK_PERIOD_S):  # the feedback period; health every other tick
+            now = time.time_ns()
+            arrivals = {**self.reception, "attitude": self.attitude_reception}
+            cameras = {c: r for c, stats in arrivals.items() if (r := stats.report(now)) is not None}
+            if cameras:
+                self._pub_feedback.put(messages.encode(messages.LinkFeedback(stamp_ns=now, cameras=cameras)))
+            ticks += 1
+            if ticks % 2 == 0:
+                self._pub_health.put(messages.encode(self.health()))

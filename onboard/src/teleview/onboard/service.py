@@ -26,6 +26,7 @@ from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_sessio
 from teleview.onboard.camera.base import make_camera
 from teleview.onboard.camera.stream import CameraStream, EncodedFrame
 from teleview.onboard.gimbal.base import AttitudeReading, make_gimbal
+from teleview.onboard.link_adapt import Configured, LinkAdapter
 
 if TYPE_CHECKING:
     from teleview.onboard.camera.sim import SimSources
@@ -75,6 +76,7 @@ class OnboardService:
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
         self.streams: dict[str, CameraStream] = {}
+        self.link: LinkAdapter | None = None  # fits the video to the ground's reports (config adapt_to_link)
         self.gimbal = make_gimbal(self.config.gimbal)
         self.zoom_mm = self.config.zoom_mm
         self._seq: Counter[str] = Counter()
@@ -107,6 +109,7 @@ class OnboardService:
             session.liveliness().declare_token(keys.health(v, "onboard")),
             session.declare_queryable(keys.clock(v), self._on_clock),
             session.declare_subscriber(keys.gimbal_cmd(v), self._on_command),
+            session.declare_subscriber(keys.link_feedback(v), self._on_feedback),
         ]
         self.gimbal.on_attitude(self._publish_attitude)
         self.gimbal.on_body(self._publish_body)
@@ -119,6 +122,13 @@ class OnboardService:
         log.info("onboard %s: up (listen %s, connect %s)", v, self._listen or "-", self._connect or "-")
 
     def _start_cameras(self) -> None:
+        if self.config.adapt_to_link:
+            self.link = LinkAdapter(
+                {
+                    name: Configured(cfg.jpeg_quality, cfg.scale, getattr(cfg, "fps", 30.0))
+                    for name, cfg in (("ptz", self.config.ptz), ("omni", self.config.omni))
+                }
+            )
         sources: SimSources | None = None
         if any(isinstance(c, SimCamera) for c in (self.config.ptz, self.config.omni)):
             from teleview.onboard.camera.sim import SimSources  # noqa: PLC0415 - only sim cameras need it
@@ -139,6 +149,7 @@ class OnboardService:
                 self._publish_frame,
                 delay_s=cfg.delay_s if isinstance(cfg, SimCamera) else 0.0,
             )
+            stream.adapter = self.link
             stream.start()
             self.streams[name] = stream
 
@@ -225,6 +236,28 @@ class OnboardService:
             if cmd.zoom_mm is not None:
                 self.zoom_mm = cmd.zoom_mm
         self.commands[cmd.mode] += 1
+
+    def _on_feedback(self, sample: zenoh.Sample) -> None:
+        try:
+            report = messages.decode(sample.payload.to_bytes(), messages.LinkFeedback)
+        except messages.MessageError as exc:
+            self.rejected[f"feedback_{exc.reason}"] += 1
+            return
+        if self.link is None:
+            return
+        before = self.link.level
+        level = self.link.update(report, {n: float(st.stats()["fps"]) for n, st in self.streams.items()})
+        if level != before:
+            ptz = self.link.applied("ptz")
+            log.info(
+                "link level %d -> %d (ptz: quality %d, scale %.2f, at most %g fps; queueing %.0f ms)",
+                before,
+                level,
+                ptz.quality,
+                ptz.scale,
+                ptz.max_fps,
+                self.link.queue_s * 1000,
+            )
 
     def _watchdog_loop(self) -> None:
         timeout = self.config.command_timeout_s

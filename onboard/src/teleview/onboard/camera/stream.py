@@ -23,6 +23,7 @@ from teleview.common.devices import CameraConfig
 from teleview.common.images import Image, as_image
 from teleview.common.priority import run_as_bulk
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
+from teleview.onboard.link_adapt import Applied, LinkAdapter
 
 log = logging.getLogger("teleview.onboard.camera")
 
@@ -99,7 +100,10 @@ class CameraStream:
         self.drops = 0
         self.errors = 0
         self._encode_ms: deque[float] = deque(maxlen=60)
-        self._last_coded: tuple[Image, bytes, int, int] | None = None
+        self._last_coded: tuple[Image, bytes, int, int, Applied] | None = None
+        self.adapter: LinkAdapter | None = None  # set by a service that gets the ground's feedback
+        self.skipped = 0
+        self._last_encoded_at = 0.0
         self._published_at: deque[float] = deque(maxlen=512)
         self.first_frame = threading.Event()
         self.ended = threading.Event()
@@ -179,8 +183,14 @@ class CameraStream:
             frame = self._slot.take(0.2)
             if frame is None:
                 continue
+            setting = self.setting()
+            now = time.monotonic()
+            if now - self._last_encoded_at < 1.0 / setting.max_fps - 0.002:
+                self.skipped += 1  # above the rate the link carries now
+                continue
+            self._last_encoded_at = now
             started = time.perf_counter()
-            encoded = self._encode(frame)
+            encoded = self._encode(frame, setting)
             self._encode_ms.append((time.perf_counter() - started) * 1e3)
             if encoded is None:
                 continue
@@ -189,14 +199,25 @@ class CameraStream:
             else:
                 self._emit(encoded)
 
-    def _encode(self, frame: CapturedFrame) -> EncodedFrame | None:
-        scale = self.config.scale
-        if frame.jpeg is not None and scale == 1.0:
+    def setting(self) -> Applied:
+        """The quality, scale and rate to encode with: the link adapter's, or the configured ones."""
+        if self.adapter is not None and self.adapter.engaged:
+            return self.adapter.applied(self.name)
+        return Applied(0, self.config.jpeg_quality, self.config.scale, 1000.0)
+
+    def _encode(self, frame: CapturedFrame, setting: Applied) -> EncodedFrame | None:
+        scale, quality = setting.scale, setting.quality
+        if frame.jpeg is not None and scale == 1.0 and setting.level == 0:
             jpeg, width, height = frame.jpeg, frame.width, frame.height  # passed through untouched
-        elif frame.image is not None and self._last_coded is not None and self._last_coded[0] is frame.image:
+        elif (
+            frame.image is not None
+            and self._last_coded is not None
+            and self._last_coded[0] is frame.image
+            and self._last_coded[4] == setting
+        ):
             # The driver handed over the very same picture again (the simulated omni camera of a still
             # body): the same bytes, without coding them again.
-            _, jpeg, width, height = self._last_coded
+            _, jpeg, width, height, _ = self._last_coded
         else:
             image = frame.image
             if image is None:
@@ -209,13 +230,13 @@ class CameraStream:
             if scale != 1.0:
                 size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
                 image = as_image(cv2.resize(image, size, interpolation=cv2.INTER_AREA))
-            ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality])
+            ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
             if not ok:
                 self.errors += 1
                 return None
             jpeg, width, height = buf.tobytes(), image.shape[1], image.shape[0]
             if frame.image is not None:
-                self._last_coded = (frame.image, jpeg, width, height)
+                self._last_coded = (frame.image, jpeg, width, height, setting)
         with self._lock:
             self._seq += 1
             seq, drops = self._seq, self.drops
@@ -271,4 +292,6 @@ class CameraStream:
             "drops": self.drops,
             "errors": self.errors,
             "encode_ms_p50": round(encode[len(encode) // 2], 2) if encode else 0.0,
+            "skipped": self.skipped,
+            **{f"link_{k}": v for k, v in vars(self.setting()).items()},
         }

@@ -1,0 +1,143 @@
+"""Fitting the video to the link: JPEG quality, size and frame rate follow the ground's feedback.
+
+Twice a second the ground reports how each stream reached it over the last second: frames per second and
+their age on arrival (median, p95, least). The attitude stream is the probe: its samples are tiny and
+steady, so the amount by which their median age exceeds the lowest median of the last half minute is the
+time they now spend queued behind video somewhere on the way (a slow radio, a proxy, socket buffers); the
+median, not a percentile near the edge, so that a link's jitter does not read as queueing. Queueing
+above :data:`QUEUE_HIGH_S`, or frames lost (fewer received than sent), steps every camera down a
+:data:`LADDER` of settings together; a few reports in a row below :data:`QUEUE_LOW_S` step them back up.
+After a step down the controller waits for the queue it built to drain before judging again, so one burst
+does not send it to the bottom. It starts at :data:`START_LEVEL` when the first report comes, a rate any
+useful link carries, and climbs from there.
+
+Without feedback (no ground, or an older one) a camera keeps its configured settings.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass
+
+from teleview.common.messages import LinkFeedback
+
+
+@dataclass(frozen=True)
+class Setting:
+    """JPEG quality (capped by the camera's own), scale of the camera's size, and the highest rate."""
+
+    quality: int
+    scale: float
+    max_fps: float
+
+
+#: From the camera's configured settings (level 0) down to a trickle that still shows the scene.
+LADDER = (
+    Setting(100, 1.0, 1000.0),
+    Setting(70, 1.0, 1000.0),
+    Setting(60, 0.75, 1000.0),
+    Setting(50, 0.5, 1000.0),
+    Setting(50, 0.5, 10.0),
+    Setting(45, 0.5, 6.0),
+    Setting(40, 0.35, 5.0),
+    Setting(35, 0.25, 4.0),
+    Setting(30, 0.25, 2.0),
+    Setting(30, 0.2, 1.0),
+)
+GOOD_REPORTS_TO_CLIMB = 4
+START_LEVEL = 4
+QUEUE_HIGH_S = 0.030
+QUEUE_LOW_S = 0.010
+BASE_WINDOW_S = 30.0
+SEVERE_QUEUE_S = 0.5
+MIN_HOLD_S = 1.0
+
+
+@dataclass(frozen=True)
+class Applied:
+    """What a stream encodes with now."""
+
+    level: int
+    quality: int
+    scale: float
+    max_fps: float
+
+
+@dataclass(frozen=True)
+class Configured:
+    """A camera's own settings: level 0."""
+
+    quality: int
+    scale: float
+    fps: float
+
+
+class LinkAdapter:
+    """The controller of one link's cameras. Thread-safe: reports arrive on a Zenoh thread, encoders read."""
+
+    def __init__(self, cameras: dict[str, Configured]) -> None:
+        self.cameras = dict(cameras)
+        self.level = 0
+        self.engaged = False  # no report yet: the configured settings
+        self.changes = 0
+        self.queue_s = 0.0
+        self._good = 0
+        self._hold_until = 0.0
+        self._medians: deque[tuple[float, float]] = deque()  # (when, attitude median age s)
+        self._lock = threading.Lock()
+
+    def applied(self, camera: str) -> Applied:
+        with self._lock:
+            return self._at(camera, self.level)
+
+    def _at(self, camera: str, level: int) -> Applied:
+        base, step = self.cameras[camera], LADDER[level]
+        return Applied(
+            level, min(base.quality, step.quality), base.scale * step.scale, min(base.fps, step.max_fps)
+        )
+
+    def update(self, report: LinkFeedback, sent_fps: dict[str, float], now: float | None = None) -> int:
+        """Judge one report against what was sent; the level to encode at from now."""
+        now = time.monotonic() if now is None else now
+        attitude = report.cameras.get("attitude")
+        with self._lock:
+            if not self.engaged:
+                self.engaged = True
+                self._step(START_LEVEL, now, 0.0)
+                return self.level
+            queue = 0.0 if attitude is None else self._queueing(attitude.age_p50_ms / 1000, now)
+            self.queue_s = queue
+            lossy = any(
+                sent_fps.get(name, 0.0) > 2 and cam.fps < 0.8 * sent_fps[name]
+                for name, cam in report.cameras.items()
+                if name in self.cameras
+            )
+            if now < self._hold_until:
+                return self.level
+            if queue > SEVERE_QUEUE_S:
+                self._step(min(len(LADDER) - 1, self.level + 2), now, queue)
+            elif queue > QUEUE_HIGH_S or lossy:
+                self._step(min(len(LADDER) - 1, self.level + 1), now, queue)
+            elif queue < QUEUE_LOW_S:
+                self._good += 1
+                if self._good >= GOOD_REPORTS_TO_CLIMB and self.level > 0:
+                    self._step(self.level - 1, now, 0.0)
+            else:
+                self._good = 0
+            return self.level
+
+    def _queueing(self, median_s: float, now: float) -> float:
+        self._medians.append((now, median_s))
+        while self._medians[0][0] < now - BASE_WINDOW_S:
+            self._medians.popleft()
+        return max(0.0, median_s - min(m for _, m in self._medians))
+
+    def _step(self, level: int, now: float, queue_s: float) -> None:
+        if level != self.level:
+            self.changes += 1
+        self.level = level
+        self._good = 0
+        # What was queued at the old settings drains at the link's rate: wait for it.
+        self._hold_until = now + max(MIN_HOLD_S, 2 * queue_s)
