@@ -48,6 +48,11 @@ class FrameHeader(Message, kw_only=True):
     encoding: Literal["jpeg"] = "jpeg"
     focal_mm: float | None = None
     drops: int = 0
+    # A frame sent in pieces (:mod:`teleview.common.chunks`): this is piece ``chunk`` of ``chunks``, of a
+    # JPEG of ``size`` bytes. Whole frames keep the defaults.
+    chunk: int = 0
+    chunks: int = 1
+    size: int = 0
 
 
 class AttitudeSample(Message, kw_only=True):
@@ -103,6 +108,7 @@ class CameraFeedback(msgspec.Struct, kw_only=True):
     age_p95_ms: float
     age_min_ms: float  # the least over the last half minute: the link's own latency (and a transfer)
     bytes_per_s: float
+    lost: int = 0  # frames missing from the sequence: dropped on the way
 
 
 class LinkFeedback(Message, kw_only=True):

@@ -19,7 +19,7 @@ import zenoh
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from teleview.common import messages, recording
+from teleview.common import chunks, messages, recording
 from teleview.common.recording import b64, stamp, unb64
 
 log = logging.getLogger("teleview.record")
@@ -94,6 +94,7 @@ class Recorder:
         self._lock = threading.Lock()
         self.counts: Counter[str] = Counter()
         self._closed = False
+        self._assemblers: dict[str, chunks.Assembler] = {}
         self._sub = session.declare_subscriber(f"teleview/{vehicle}/**", self._on_sample)
 
     def _channel(self, key: str, schema: str) -> int:
@@ -113,7 +114,13 @@ class Recorder:
         arrival = time.time_ns()
         key = str(sample.key_expr)
         attachment = None if sample.attachment is None else sample.attachment.to_bytes()
-        schema, data, publish = encode_sample(key, sample.payload.to_bytes(), attachment)
+        payload = sample.payload.to_bytes()
+        if key.endswith("/jpeg") and attachment is not None:
+            whole = self._whole_frame(key, attachment, payload)
+            if whole is None:
+                return  # a piece of a frame still being put together
+            attachment, payload = whole
+        schema, data, publish = encode_sample(key, payload, attachment)
         with self._lock:
             if self._closed:
                 return
@@ -121,6 +128,22 @@ class Recorder:
                 self._channel(key, schema), log_time=arrival, data=data, publish_time=publish
             )
             self.counts[key] += 1
+
+    def _whole_frame(self, key: str, attachment: bytes, payload: bytes) -> tuple[bytes, bytes] | None:
+        """A frame sent in pieces is recorded once, whole (as Foxglove expects an image)."""
+        try:
+            header = messages.decode(attachment, messages.FrameHeader)
+        except messages.MessageError:
+            return attachment, payload  # recorded as it came
+        if header.chunks == 1:
+            return attachment, payload
+        with self._lock:
+            assembler = self._assemblers.setdefault(key, chunks.Assembler())
+            try:
+                whole = assembler.add(header, payload)
+            except chunks.ChunkError:
+                return attachment, payload
+        return None if whole is None else (messages.encode(whole[0]), whole[1])
 
     def close(self) -> None:
         self._sub.undeclare()

@@ -23,7 +23,7 @@ import msgspec
 import numpy as np
 import zenoh
 
-from teleview.common import keys, messages
+from teleview.common import chunks, keys, messages
 from teleview.common.clock import ClockOffsetEstimator
 from teleview.common.geometry import euler_from_quat
 from teleview.common.priority import run_as_bulk
@@ -119,6 +119,7 @@ class GroundService:
         self._queues = {"ptz": _FrameQueue(limit), "omni": _FrameQueue(limit)}
         self.reception = {"ptz": ReceptionStats(), "omni": ReceptionStats()}
         self.attitude_reception = ReceptionStats()
+        self._assemblers = {"ptz": chunks.Assembler(), "omni": chunks.Assembler()}
         self._frames: dict[str, Frame | None] = {"ptz": None, "omni": None}
         self._frame_headers: dict[str, messages.FrameHeader | None] = {"ptz": None, "omni": None}
         self._jpegs: dict[str, bytes] = {}
@@ -200,10 +201,21 @@ class GroundService:
         except messages.MessageError as exc:
             self.rejected[f"{camera}_{exc.reason}"] += 1
             return
+        if header.camera != camera:
+            self.rejected[f"{camera}_malformed"] += 1
+            return
+        try:
+            whole = self._assemblers[camera].add(header, payload)
+        except chunks.ChunkError as exc:
+            self.rejected[f"{camera}_{exc.reason}"] += 1
+            return
+        if whole is None:
+            return  # more pieces to come
+        header, payload = whole
         if (
-            header.camera != camera
-            or header.width <= 0
+            header.width <= 0
             or header.height <= 0
+            or len(payload) > MAX_FRAME_BYTES
             or not payload.startswith(b"\xff\xd8")
         ):
             self.rejected[f"{camera}_malformed"] += 1
@@ -216,7 +228,7 @@ class GroundService:
             self.rejected[f"{camera}_out_of_order"] += 1  # late: a newer frame is already on display
             return
         self.received[camera] += 1
-        self.reception[camera].add(time.time_ns(), capture, len(payload))
+        self.reception[camera].add(time.time_ns(), capture, len(payload), header.seq)
         self._queues[camera].put(_Received(header, capture, payload))
         if self.rerun is not None:
             self.rerun.frame(camera, payload, capture)
@@ -470,10 +482,10 @@ class GroundService:
         return messages.Health(
             service="ground",
             stamp_ns=now,
-            cameras={  # how each stream arrived over the last second
-                name: msgspec.structs.asdict(r)
+            cameras={  # how each stream arrived over the last second, and its p95 age over 30 s
+                name: {**msgspec.structs.asdict(r), "age_p95_ms_30s": stats.age_p95_ms(now) or 0.0}
                 for name, stats in arrivals.items()
-                if (r := stats.report(now))
+                if (r := stats.report(now)) is not None
             },
             gimbal={
                 "attitude_samples": len(self.history),
@@ -487,6 +499,7 @@ class GroundService:
                 **{f"rejected_{k}": v for k, v in self.rejected.items()},
                 **{f"error_{k}": v for k, v in self.errors.items()},
                 **{f"dropped_{k}": q.dropped for k, q in self._queues.items()},
+                **{f"incomplete_{k}": a.incomplete for k, a in self._assemblers.items()},
             },
         )
 

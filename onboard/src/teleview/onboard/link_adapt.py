@@ -2,11 +2,13 @@
 
 Twice a second the ground reports how each stream reached it over the last second: frames per second and
 their age on arrival (median, p95, least). The attitude stream is the probe: its samples are tiny and
-steady, so the amount by which their median age exceeds the lowest median of the last half minute is the
-time they now spend queued behind video somewhere on the way (a slow radio, a proxy, socket buffers); the
-median, not a percentile near the edge, so that a link's jitter does not read as queueing. Queueing
-above :data:`QUEUE_HIGH_S`, or frames lost (fewer received than sent), steps every camera down a
-:data:`LADDER` of settings together; a few reports in a row below :data:`QUEUE_LOW_S` step them back up.
+steady, so the amount by which their median and p95 age exceed the lowest of the last half minute is the
+time they now spend queued behind video somewhere on the way (a slow radio, a proxy, socket buffers);
+each is compared with its own best, so that a link's steady jitter does not read as queueing. Queueing
+above :data:`QUEUE_HIGH_S`, or frames lost (gaps in a camera's frame numbers), steps every camera down a
+:data:`LADDER` of settings together (two reports in a row, so one late burst of a busy host does not);
+a few reports in a row below :data:`QUEUE_LOW_S` step them back up, though not to a level that congested
+the link in the last :data:`RETRY_AFTER_S`.
 After a step down the controller waits for the queue it built to drain before judging again, so one burst
 does not send it to the bottom. It starts at :data:`START_LEVEL` when the first report comes, a rate any
 useful link carries, and climbs from there.
@@ -21,7 +23,7 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-from teleview.common.messages import LinkFeedback
+from teleview.common.messages import CameraFeedback, LinkFeedback
 
 
 @dataclass(frozen=True)
@@ -47,9 +49,12 @@ LADDER = (
     Setting(30, 0.2, 1.0),
 )
 GOOD_REPORTS_TO_CLIMB = 4
+BAD_REPORTS_TO_DROP = 2
 START_LEVEL = 4
-QUEUE_HIGH_S = 0.030
-QUEUE_LOW_S = 0.010
+QUEUE_HIGH_S = 0.020
+QUEUE_LOW_S = 0.008
+RETRY_AFTER_S = 20.0  # a level that congested the link is not tried again sooner
+OMNI_RATE_SHARE = 0.5  # on a constrained link the omni camera, which only fills, runs at half the rate
 BASE_WINDOW_S = 30.0
 SEVERE_QUEUE_S = 0.5
 MIN_HOLD_S = 1.0
@@ -83,9 +88,10 @@ class LinkAdapter:
         self.engaged = False  # no report yet: the configured settings
         self.changes = 0
         self.queue_s = 0.0
-        self._good = 0
+        self._good = self._bad = 0
         self._hold_until = 0.0
-        self._medians: deque[tuple[float, float]] = deque()  # (when, attitude median age s)
+        self._ages: deque[tuple[float, float, float]] = deque()  # (when, attitude p50, p95 age s)
+        self._congested_at: dict[int, float] = {}  # level -> when it last congested the link
         self._lock = threading.Lock()
 
     def applied(self, camera: str) -> Applied:
@@ -98,8 +104,8 @@ class LinkAdapter:
             level, min(base.quality, step.quality), base.scale * step.scale, min(base.fps, step.max_fps)
         )
 
-    def update(self, report: LinkFeedback, sent_fps: dict[str, float], now: float | None = None) -> int:
-        """Judge one report against what was sent; the level to encode at from now."""
+    def update(self, report: LinkFeedback, now: float | None = None) -> int:
+        """Judge one report; the level to encode at from now."""
         now = time.monotonic() if now is None else now
         attitude = report.cameras.get("attitude")
         with self._lock:
@@ -107,37 +113,46 @@ class LinkAdapter:
                 self.engaged = True
                 self._step(START_LEVEL, now, 0.0)
                 return self.level
-            queue = 0.0 if attitude is None else self._queueing(attitude.age_p50_ms / 1000, now)
+            queue = 0.0 if attitude is None else self._queueing(attitude, now)
             self.queue_s = queue
-            lossy = any(
-                sent_fps.get(name, 0.0) > 2 and cam.fps < 0.8 * sent_fps[name]
-                for name, cam in report.cameras.items()
-                if name in self.cameras
-            )
+            lossy = any(cam.lost > 0 for name, cam in report.cameras.items() if name in self.cameras)
             if now < self._hold_until:
                 return self.level
             if queue > SEVERE_QUEUE_S:
                 self._step(min(len(LADDER) - 1, self.level + 2), now, queue)
             elif queue > QUEUE_HIGH_S or lossy:
-                self._step(min(len(LADDER) - 1, self.level + 1), now, queue)
+                self._bad += 1
+                self._good = 0
+                if self._bad >= BAD_REPORTS_TO_DROP:
+                    self._step(min(len(LADDER) - 1, self.level + 1), now, queue)
             elif queue < QUEUE_LOW_S:
                 self._good += 1
-                if self._good >= GOOD_REPORTS_TO_CLIMB and self.level > 0:
-                    self._step(self.level - 1, now, 0.0)
+                self._bad = 0
+                up = self.level - 1
+                recently_failed = now - self._congested_at.get(up, -RETRY_AFTER_S) < RETRY_AFTER_S
+                if self._good >= GOOD_REPORTS_TO_CLIMB and self.level > 0 and not recently_failed:
+                    self._step(up, now, 0.0)
             else:
-                self._good = 0
+                self._good = self._bad = 0
             return self.level
 
-    def _queueing(self, median_s: float, now: float) -> float:
-        self._medians.append((now, median_s))
-        while self._medians[0][0] < now - BASE_WINDOW_S:
-            self._medians.popleft()
-        return max(0.0, median_s - min(m for _, m in self._medians))
+    def _queueing(self, attitude: CameraFeedback, now: float) -> float:
+        """How much later attitude now arrives than the link's best of the last half minute, by median
+        and by p95 (each against its own best, so that steady jitter does not count)."""
+        self._ages.append((now, attitude.age_p50_ms / 1000, attitude.age_p95_ms / 1000))
+        while self._ages[0][0] < now - BASE_WINDOW_S:
+            self._ages.popleft()
+        best_p50 = min(a[1] for a in self._ages)
+        best_p95 = min(a[2] for a in self._ages)
+        # The p95 of a jittery link is noisier than its median: it counts at half weight.
+        return max(0.0, attitude.age_p50_ms / 1000 - best_p50, (attitude.age_p95_ms / 1000 - best_p95) / 2)
 
     def _step(self, level: int, now: float, queue_s: float) -> None:
+        if level > self.level and self.engaged and queue_s > 0:
+            self._congested_at[self.level] = now
         if level != self.level:
             self.changes += 1
         self.level = level
-        self._good = 0
+        self._good = self._bad = 0
         # What was queued at the old settings drains at the link's rate: wait for it.
         self._hold_until = now + max(MIN_HOLD_S, 2 * queue_s)

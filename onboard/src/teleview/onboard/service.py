@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import zenoh
 
-from teleview.common import keys, messages
+from teleview.common import chunks, keys, messages
 from teleview.common.devices import OnboardConfig, SimCamera
 from teleview.common.geometry import IDENTITY_QUAT, Quat
 from teleview.common.rig import RigConfig
@@ -33,6 +33,9 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("teleview.onboard")
 WATCHDOG_PERIOD_S = 0.01
+#: On a constrained link a frame's pieces go out over this share of its frame interval.
+PACING_SHARE = 0.5
+MAX_PIECE_SPACING_S = 0.02
 
 
 class CommandRejected(ValueError):
@@ -175,7 +178,19 @@ class OnboardService:
             focal_mm=frame.focal_mm,
             drops=frame.drops,
         )
-        self._pub[frame.camera].put(frame.jpeg, attachment=messages.encode(header))
+        pub = self._pub[frame.camera]
+        link = self.link
+        if link is None or not link.engaged or link.level == 0:
+            pub.put(frame.jpeg, attachment=messages.encode(header))
+            return
+        # A constrained link: the frame in pieces, spread over part of its interval, so that attitude
+        # and commands pass between them rather than queue behind a whole frame (teleview.common.chunks).
+        pieces = chunks.split(header, frame.jpeg)
+        spacing = PACING_SHARE / link.applied(frame.camera).max_fps / len(pieces)
+        for i, (piece_header, piece) in enumerate(pieces):
+            if i and self._stop.wait(min(spacing, MAX_PIECE_SPACING_S)):  # the pacing rate; ends on stop
+                return
+            pub.put(piece, attachment=messages.encode(piece_header))
 
     def _attitude_message(self, key: str, reading: AttitudeReading) -> bytes:
         q = reading.q
@@ -246,7 +261,7 @@ class OnboardService:
         if self.link is None:
             return
         before = self.link.level
-        level = self.link.update(report, {n: float(st.stats()["fps"]) for n, st in self.streams.items()})
+        level = self.link.update(report)
         if level != before:
             ptz = self.link.applied("ptz")
             log.info(
