@@ -11,10 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from playwright.sync_api import Page, sync_playwright
 
 from teleview.common import keys, messages
 from teleview.common.netem import PROFILES, Link, ToxiproxyServer
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, proxied_link
+from teleview.common.testing import CHROMIUM, CHROMIUM_ARGS, LOOPBACK, Probe, Process, free_port, proxied_link
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
@@ -39,6 +40,7 @@ class Radio:
     commands: Link
     viewer: Probe  # on the ground station's side of the radio
     operator: Probe  # sends commands to the drone over the radio
+    page: Page  # the operator page, served by `teleview operator` on the ground station
 
     def set_up(self, up: bool) -> None:
         self.video.set_enabled(up)
@@ -64,21 +66,30 @@ def radio(toxiproxy: ToxiproxyServer) -> Iterator[Radio]:
             "320x180",
         ]
     )
+    http = free_port()
+    web = Process(["operator", "--connect", f"tcp/{LOOPBACK}:{ground_port}", "--http", f"{LOOPBACK}:{http}"])
     viewer = operator = None
     try:
         onboard.wait_for("onboard uav1: up", 60)
         ground.wait_for("ground uav1: up", 60)
+        web.wait_for("operator: serving", 60)
         viewer = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
         viewer.watch(COMPOSITE)
         operator = Probe([commands.endpoint])
         operator.watch(ATTITUDE)
-        yield Radio(onboard, ground, video, commands, viewer, operator)
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page()
+            page.goto(f"http://{LOOPBACK}:{http}/")
+            page.wait_for_function("window.televiewStats.framesPainted > 5", timeout=60_000)
+            yield Radio(onboard, ground, video, commands, viewer, operator, page)
+            browser.close()
     finally:
         for probe in (viewer, operator):
             if probe is not None:
                 probe.close()
-        assert ground.stop(30) == 0
-        assert onboard.stop(30) == 0
+        codes = {"operator": web.stop(30), "ground": ground.stop(30), "onboard": onboard.stop(30)}
+        assert codes == {"operator": 0, "ground": 0, "onboard": 0}
 
 
 def header(attachment: bytes | None) -> messages.CompositeHeader:
@@ -138,6 +149,10 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
             "the composite to say it is stale",
         )
         stale_after = next(t for t, _, a in r.viewer.since(COMPOSITE, down) if header(a).stale) - down
+        r.page.wait_for_function(
+            "window.televiewStats.stale && document.getElementById('hud').textContent.includes('STALE')",
+            timeout=5_000,
+        )
         r.viewer.wait_until(lambda: time.monotonic() - down >= outage_s, outage_s + 1, "the outage to last")
         up, up_ns = time.monotonic(), time.time_ns()
         r.set_up(True)
