@@ -13,7 +13,7 @@ import cv2
 import msgspec
 import numpy as np
 
-from teleview.common import keys, messages
+from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, ToxiproxyServer
 from teleview.common.testing import LOOPBACK, Probe, Process, free_port, proxied_link
 
@@ -197,12 +197,18 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
         drone.watch(keys.gimbal_attitude(V))
         drone.watch(keys.camera(V, "ptz"))
         probe.wait_count(COMPOSITE, 30, 60)
-        drone.wait_count(keys.camera(V, "ptz"), 3, 30)
+        drone.wait_count(keys.camera(V, "ptz"), 60, 30)
         real = [
             messages.decode(b, messages.AttitudeSample) for _, b, _ in drone.since(keys.gimbal_attitude(V), 0)
         ]
-        _, jpeg, frame_att = drone.since(keys.camera(V, "ptz"), 0)[-3]
-        old_frame = messages.decode(frame_att or b"", messages.FrameHeader)
+        # Frames may come in pieces on this link (teleview.common.chunks): put them together as the ground
+        # does, and send an old one back whole.
+        assembler, frames = chunks.Assembler(), []
+        for _, piece, att in drone.since(keys.camera(V, "ptz"), 0):
+            whole = assembler.add(messages.decode(att or b"", messages.FrameHeader), piece)
+            if whole is not None:
+                frames.append(whole)
+        old_frame, jpeg = frames[-3]
         s = probe.session
         for sample in real[-5:]:  # repeated: the ground has had each of these already
             s.put(keys.gimbal_attitude(V), messages.encode(sample))

@@ -130,9 +130,10 @@ def test_a_gimbal_step_through_a_late_link(late_link: LateLink, latency_s: float
     )
     refs = {}
     for key in (COMPOSITE, DELAYED):
-        recent = viewer.since(key, time.monotonic() - 0.5)
+        # The delayed view changes at the camera's rate, which the link controller may have lowered.
+        recent = viewer.since(key, time.monotonic() - 2.0)
         ref = grey(recent[-1][1])
-        floor = max(float(np.mean(np.abs(grey(j) - ref))) for _, j, _ in recent[:-1])
+        floor = max((float(np.mean(np.abs(grey(j) - ref))) for _, j, _ in recent[:-1]), default=0.0)
         refs[key] = (header(recent[-1][2]).yaw_deg, recent[-1][1], floor)
     att_yaw = yaw_deg(drone.since(ATTITUDE, 0)[-1][1])
     commanded = time.monotonic()
