@@ -48,7 +48,7 @@ LADDER = (
     Setting(30, 0.25, 2.0),
     Setting(30, 0.2, 1.0),
 )
-GOOD_REPORTS_TO_CLIMB = 4
+GOOD_REPORTS_TO_CLIMB = 2
 BAD_REPORTS_TO_DROP = 2
 START_LEVEL = 4
 QUEUE_HIGH_S = 0.020
@@ -100,9 +100,8 @@ class LinkAdapter:
 
     def _at(self, camera: str, level: int) -> Applied:
         base, step = self.cameras[camera], LADDER[level]
-        return Applied(
-            level, min(base.quality, step.quality), base.scale * step.scale, min(base.fps, step.max_fps)
-        )
+        fps = min(base.fps, step.max_fps * (OMNI_RATE_SHARE if camera == "omni" and level > 0 else 1.0))
+        return Applied(level, min(base.quality, step.quality), base.scale * step.scale, fps)
 
     def update(self, report: LinkFeedback, now: float | None = None) -> int:
         """Judge one report; the level to encode at from now."""
@@ -111,7 +110,7 @@ class LinkAdapter:
         with self._lock:
             if not self.engaged:
                 self.engaged = True
-                self._step(START_LEVEL, now, 0.0)
+                self._step(START_LEVEL, now, 0.0, congested=False)
                 return self.level
             queue = 0.0 if attitude is None else self._queueing(attitude, now)
             self.queue_s = queue
@@ -119,19 +118,19 @@ class LinkAdapter:
             if now < self._hold_until:
                 return self.level
             if queue > SEVERE_QUEUE_S:
-                self._step(min(len(LADDER) - 1, self.level + 2), now, queue)
+                self._step(min(len(LADDER) - 1, self.level + 2), now, queue, congested=True)
             elif queue > QUEUE_HIGH_S or lossy:
                 self._bad += 1
                 self._good = 0
                 if self._bad >= BAD_REPORTS_TO_DROP:
-                    self._step(min(len(LADDER) - 1, self.level + 1), now, queue)
+                    self._step(min(len(LADDER) - 1, self.level + 1), now, queue, congested=True)
             elif queue < QUEUE_LOW_S:
                 self._good += 1
                 self._bad = 0
                 up = self.level - 1
                 recently_failed = now - self._congested_at.get(up, -RETRY_AFTER_S) < RETRY_AFTER_S
                 if self._good >= GOOD_REPORTS_TO_CLIMB and self.level > 0 and not recently_failed:
-                    self._step(up, now, 0.0)
+                    self._step(up, now, 0.0, congested=False)
             else:
                 self._good = self._bad = 0
             return self.level
@@ -147,8 +146,8 @@ class LinkAdapter:
         # The p95 of a jittery link is noisier than its median: it counts at half weight.
         return max(0.0, attitude.age_p50_ms / 1000 - best_p50, (attitude.age_p95_ms / 1000 - best_p95) / 2)
 
-    def _step(self, level: int, now: float, queue_s: float) -> None:
-        if level > self.level and self.engaged and queue_s > 0:
+    def _step(self, level: int, now: float, queue_s: float, *, congested: bool) -> None:
+        if congested:
             self._congested_at[self.level] = now
         if level != self.level:
             self.changes += 1
