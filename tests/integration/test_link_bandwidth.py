@@ -15,7 +15,7 @@ from teleview.common.testing import LOOPBACK, Probe, Process, free_port, proxied
 
 V = "uav1"
 HEALTH = keys.health(V, "ground")
-SETTLE_S = 20.0  # the controller finds the link's rate from a conservative start
+SETTLE_S = 30.0  # the controller finds the link's rate from a conservative start
 MEASURE_S = 60.0
 WINDOW_S = 30.0  # the ground's health carries each stream's p95 age over the last 30 s
 

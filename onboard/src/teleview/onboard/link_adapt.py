@@ -129,7 +129,9 @@ class LinkAdapter:
                 self._bad = 0
                 up = self.level - 1
                 recently_failed = now - self._congested_at.get(up, -RETRY_AFTER_S) < RETRY_AFTER_S
-                if self._good >= GOOD_REPORTS_TO_CLIMB and self.level > 0 and not recently_failed:
+                # Quick on a link that never congested; careful on one that has.
+                needed = GOOD_REPORTS_TO_CLIMB * (2 if self._congested_at else 1)
+                if self._good >= needed and self.level > 0 and not recently_failed:
                     self._step(up, now, 0.0, congested=False)
             else:
                 self._good = self._bad = 0
