@@ -30,6 +30,12 @@ def register(groups: Groups) -> None:
     p.add_argument("--delay", type=float, metavar="S", help="hold simulated frames back by S seconds (Δcomp)")
     p.add_argument("--ptz-fps", type=float, metavar="FPS", help="frame rate of a simulated PTZ camera")
     p.add_argument("--omni-fps", type=float, metavar="FPS", help="frame rate of a simulated omni camera")
+    p.add_argument(
+        "--adapt-to-link",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="fit JPEG quality, size and rate to the ground's reports (default: the config's, on)",
+    )
 
     g = groups.command(
         None, "sim-gimbal", "a simulated gimbal device speaking MAVLink 2 over UDP", run_sim_gimbal
@@ -101,6 +107,8 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
             if not 0 < fps <= 240:
                 raise SystemExit(f"teleview: error: --{name}-fps must be within 0..240, got {fps}")
             onboard = msgspec.structs.replace(onboard, **{name: msgspec.structs.replace(cam, fps=fps)})
+    if getattr(args, "adapt_to_link", None) is not None:
+        onboard = msgspec.structs.replace(onboard, adapt_to_link=args.adapt_to_link)
     vehicle = getattr(args, "vehicle", None) or rig.vehicle
     return msgspec.structs.replace(rig, onboard=onboard, vehicle=vehicle)
 

@@ -46,6 +46,9 @@ class Demo:
                     str(ptz_fps),
                     "--omni-fps",
                     str(omni_fps),
+                    # One machine, loopback: no radio to fit the video to, and a busy CPU's delays
+                    # would read as a congested link.
+                    "--no-adapt-to-link",
                 ],
             ),
             (
