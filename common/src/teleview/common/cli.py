@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "teleview.onboard.commands",
     "teleview.ground.commands",
     "teleview.operator.commands",
+    "teleview.ground.servo.commands",
     "teleview.common.commands",
 )
 
