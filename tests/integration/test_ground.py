@@ -215,21 +215,35 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
         a, b = real[-3], real[-2]  # between two it has: late, out of order
         between = messages.AttitudeSample(capture_ns=(a.capture_ns + b.capture_ns) // 2, q=a.q, rate=a.rate)
         s.put(keys.gimbal_attitude(V), messages.encode(between))
-        s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(old_frame))  # older than on display
+        # Older than on display: once the composite shows a frame captured well after it.
+        probe.wait_until(
+            lambda: (
+                messages.decode(
+                    probe.since(COMPOSITE, 0)[-1][2] or b"", messages.CompositeHeader
+                ).ptz_capture_ns
+                > old_frame.capture_ns + 100_000_000
+            ),
+            10,
+            "the ground to show a newer frame",
+        )
+        s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(old_frame))
 
         def health() -> dict[str, float | int | str]:
             got = probe.since(GROUND_HEALTH, 0.0) if probe else []
             h = messages.decode(got[-1][1], messages.Health) if got else None
             return {} if h is None else h.commands | h.gimbal
 
-        probe.wait_until(
-            lambda: (
-                int(health().get("history_rejected_duplicate", 0)) >= 5
-                and int(health().get("rejected_ptz_out_of_order", 0)) >= 1
-            ),
-            10,
-            "the repeated samples and the old frame to be counted",
-        )
+        def counted() -> bool:
+            h = health()
+            return (
+                int(h.get("rejected_attitude_duplicate", 0)) >= 5
+                and int(h.get("rejected_ptz_out_of_order", 0)) >= 1
+            )
+
+        try:
+            probe.wait_until(counted, 10, "the repeated samples and the old frame to be counted")
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}: {health()}") from exc
         shown = [
             messages.decode(att or b"", messages.CompositeHeader).ptz_capture_ns
             for _, _, att in probe.since(COMPOSITE, 0)

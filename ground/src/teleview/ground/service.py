@@ -45,6 +45,8 @@ CLOCK_TIMEOUT_S = 5.0
 FEEDBACK_PERIOD_S = 0.5
 #: How far ahead of the ground clock a capture stamp may be before it is refused as a bad stamp.
 FUTURE_TOLERANCE_NS = 2_000_000_000
+#: Attitude samples remembered to recognise a repeat (a few seconds at 100 Hz).
+RECENT_ATTITUDE = 512
 STALE_AFTER_S = 2.0
 
 
@@ -119,6 +121,8 @@ class GroundService:
         self._queues = {"ptz": _FrameQueue(limit), "omni": _FrameQueue(limit)}
         self.reception = {"ptz": ReceptionStats(), "omni": ReceptionStats()}
         self.attitude_reception = ReceptionStats()
+        self._recent_attitude: set[tuple[int, int]] = set()
+        self._recent_order: deque[tuple[int, int]] = deque()
         self._assemblers = {"ptz": chunks.Assembler(), "omni": chunks.Assembler()}
         self._frames: dict[str, Frame | None] = {"ptz": None, "omni": None}
         self._frame_headers: dict[str, messages.FrameHeader | None] = {"ptz": None, "omni": None}
@@ -249,6 +253,16 @@ class GroundService:
         msg = self._attitude(sample, "attitude")
         if msg is None:
             return
+        # A repeat is the same sample from the sender (its number and stamp), whatever the clock offset
+        # estimate has become since the first copy came: compare before mapping to the ground clock.
+        identity = (msg.seq, msg.capture_ns)
+        if identity in self._recent_attitude:
+            self.rejected["attitude_duplicate"] += 1
+            return
+        self._recent_attitude.add(identity)
+        self._recent_order.append(identity)
+        if len(self._recent_order) > RECENT_ATTITUDE:
+            self._recent_attitude.discard(self._recent_order.popleft())
         capture = self._to_ground(msg.capture_ns)
         if self._from_the_future(capture):
             self.rejected["attitude_future"] += 1  # it would push every real sample out of the history
