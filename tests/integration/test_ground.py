@@ -59,7 +59,9 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             camera="ptz", capture_ns=time.time_ns() + hour_ns, publish_ns=0, width=192, height=108
         )
         s = probe.session
-        for _ in range(3):
+        for i in range(3):
+            # Three distinct bad samples (a repeat of one would be counted as a repeat).
+            nan, inf_rate, ahead = (msgspec.structs.replace(m, seq=i + 1) for m in (nan, inf_rate, ahead))
             s.put(keys.camera(V, "ptz"), b"\x00not a jpeg")  # no header at all
             s.put(keys.camera(V, "ptz"), jpeg, attachment=b"\xc1garbage")
             s.put(keys.camera(V, "ptz"), jpeg, attachment=future)
