@@ -43,3 +43,21 @@ def clock(vehicle: str) -> str:
 def health(vehicle: str, service: str) -> str:
     """``teleview/{v}/health/{service}``: the service's liveliness token and its periodic stats."""
     return f"teleview/{check_id(vehicle)}/health/{service}"
+
+
+def stereo(cell: str) -> str:
+    """``teleview/{c}/stereo/jpeg``: the side-by-side stereo pair."""
+    return f"teleview/{check_id(cell)}/stereo/jpeg"
+
+
+def servo_pose(cell: str) -> str:
+    """The TCP pose vision measured (late by the vision dead time)."""
+    return f"teleview/{check_id(cell)}/servo/pose"
+
+
+def servo_state(cell: str) -> str:
+    return f"teleview/{check_id(cell)}/servo/state"
+
+
+def servo_cmd(cell: str) -> str:
+    return f"teleview/{check_id(cell)}/servo/cmd"

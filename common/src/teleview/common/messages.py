@@ -130,6 +130,33 @@ class ClockReply(Message, kw_only=True):
     replied_ns: int
 
 
+class ServoPose(Message, kw_only=True):
+    """A TCP pose [x, y, z, rx, ry, rz] (m, axis-angle rad), as vision measured it at ``capture_ns``."""
+
+    capture_ns: int
+    pose: tuple[float, float, float, float, float, float]
+
+
+class ServoCommand(Message, kw_only=True):
+    """``stop`` (with who and why), or ``start`` (towards ``goal`` when given)."""
+
+    action: Literal["stop", "start"]
+    source: str = ""
+    reason: str = ""
+    goal: tuple[float, float, float, float, float, float] | None = None
+
+
+class ServoState(Message, kw_only=True):
+    """The servo loop, at 10 Hz: the arm's TCP pose, the distance to the goal, and why it stopped."""
+
+    stamp_ns: int
+    tcp: tuple[float, float, float, float, float, float]
+    goal: tuple[float, float, float, float, float, float]
+    error_mm: float
+    error_deg: float
+    stopped: str | None = None
+
+
 class Health(Message, kw_only=True):
     """Periodic statistics of one service; the sections are free-form maps of numbers and strings."""
 

@@ -10,6 +10,7 @@ from teleview.common.cli import Groups
 
 
 def register(groups: Groups) -> None:
+    register_service(groups)
     e = groups.command(
         "eval",
         "servo",
@@ -122,4 +123,112 @@ def run_stereo_disparity(args: argparse.Namespace) -> int:
         f"disparity {disp.shape[1]}x{disp.shape[0]}: {valid.mean() * 100:.1f} % valid, "
         f"median {float(np.nanmedian(disp)) if valid.any() else float('nan'):.2f} px -> {args.out}"
     )
+    return 0
+
+
+def _six_floats(text: str) -> tuple[float, ...]:
+    """``x,y,z,rx,ry,rz`` in metres and degrees (rotation vector components)."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected six numbers x,y,z,rx,ry,rz, got {text!r}") from None
+    if len(values) != 6:
+        raise argparse.ArgumentTypeError(f"expected six numbers x,y,z,rx,ry,rz, got {len(values)}")
+    import math
+
+    return (*values[:3], *(math.radians(v) for v in values[3:]))
+
+
+def register_service(groups: Groups) -> None:
+    from teleview.common.cli import add_network_arguments
+
+    s = groups.command(
+        None, "servo", "the servo loop as a Zenoh service (vision pose in, TCP speed out)", run_servo
+    )
+    add_network_arguments(s)
+    s.add_argument("--cell", default="cell1", help="cell id in the key expressions")
+    s.add_argument(
+        "--robot", default="sim", metavar="sim|ur:HOST", help="the arm: simulated, or a UR via ur_rtde"
+    )
+    s.add_argument(
+        "--goal",
+        type=_six_floats,
+        default="0.3,0.1,0.4,0,0,0",
+        metavar="X,Y,Z,RX,RY,RZ",
+        help="desired TCP pose: metres, degrees",
+    )
+    s.add_argument(
+        "--start",
+        type=_six_floats,
+        default="0.4,0.1,0.4,0,0,15",
+        metavar="X,Y,Z,RX,RY,RZ",
+        help="the simulated arm's initial TCP pose: metres, degrees",
+    )
+    s.add_argument("--controller", choices=("smith", "p"), default="smith")
+    s.add_argument("--lam", type=float, default=2.0, help="λ, the set-point time constant, s")
+    s.add_argument("--t-d", type=float, default=2.5, help="the vision dead time the tuning assumes, s")
+    s.add_argument("--t-m", type=float, help="the predictor model's dead time, s (default: --t-d)")
+    s.add_argument(
+        "--vision-timeout", type=float, default=0.5, help="stop when no pose came for this long, s"
+    )
+    v = groups.command(
+        None, "servo-sim-vision", "the simulated cell's vision: the arm's pose, t_d late", run_sim_vision
+    )
+    add_network_arguments(v)
+    v.add_argument("--cell", default="cell1")
+    v.add_argument("--delay", type=float, default=2.5, help="vision dead time, s")
+
+
+def run_servo(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from teleview.common.cli import block_until, wait_for_signal
+    from teleview.common.logs import setup_logging
+    from teleview.ground.servo.loop import ServoConfig
+    from teleview.ground.servo.robot.base import Robot
+    from teleview.ground.servo.robot.sim import SimRobot
+    from teleview.ground.servo.robot.ur_rtde import UrRtdeRobot
+    from teleview.ground.servo.service import ServoService
+
+    setup_logging(verbose=args.verbose)
+    config = ServoConfig(
+        controller=args.controller,
+        lam=args.lam,
+        t_d=args.t_d,
+        t_m=args.t_d if args.t_m is None else args.t_m,
+        vision_timeout_s=args.vision_timeout,
+    )
+    robot: Robot
+    if args.robot == "sim":
+        robot = SimRobot(np.array(args.start), dt=1.0 / config.control_hz)
+    elif args.robot.startswith("ur:") and len(args.robot) > 3:
+        robot = UrRtdeRobot(args.robot[3:], control_period_s=1.0 / config.control_hz)
+    else:
+        print(f"teleview servo: error: --robot {args.robot!r}: sim or ur:HOST", file=sys.stderr)
+        return 2
+    stop = wait_for_signal()
+    service = ServoService(
+        args.cell, robot, np.array(args.goal), config, connect=args.connect, listen=args.listen
+    )
+    service.start()
+    try:
+        block_until(stop)
+    finally:
+        service.close()
+    return 0
+
+
+def run_sim_vision(args: argparse.Namespace) -> int:
+    from teleview.common.cli import block_until, wait_for_signal
+    from teleview.common.logs import setup_logging
+    from teleview.ground.servo.service import SimVision
+
+    setup_logging(verbose=args.verbose)
+    stop = wait_for_signal()
+    vision = SimVision(args.cell, delay_s=args.delay, connect=args.connect)
+    vision.start()
+    try:
+        block_until(stop)
+    finally:
+        vision.close()
     return 0
