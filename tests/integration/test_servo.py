@@ -4,6 +4,7 @@ command stops it with its reason; when vision goes silent the watchdog stops the
 
 from __future__ import annotations
 
+import socket
 import time
 
 from teleview.common import keys, messages
@@ -69,3 +70,33 @@ def test_servo_over_zenoh_converges_stops_on_command_and_on_a_silent_vision() ->
             probe.close()
         vision.stop(30)
         assert servo.stop(30) == 0
+
+
+def test_demo_runs_the_servo_cell_beside_the_display() -> None:
+    zport = free_port()
+    demo = Process(
+        [
+            "demo",
+            "--servo",
+            "--http",
+            f"{LOOPBACK}:{free_port()}",
+            "--zenoh-port",
+            str(zport),
+            "--gimbal-port",
+            str(free_port(socket.SOCK_DGRAM)),
+            "--size",
+            "320x180",
+        ]
+    )
+    try:
+        demo.wait_for("servo cell1: up", 60)
+        demo.wait_for("vision is in; servoing", 30)
+        probe = Probe([f"tcp/{LOOPBACK}:{zport + 2}"])
+        try:
+            probe.watch(STATE)
+            probe.wait_count(STATE, 5, 10)
+            assert state(probe).stopped is None
+        finally:
+            probe.close()
+    finally:
+        assert demo.stop(30) == 0

@@ -37,6 +37,11 @@ def register(groups: Groups) -> None:
         "--ptz-fps", type=float, default=25.0, metavar="FPS", help="simulated PTZ camera rate (1920x1080)"
     )
     d.add_argument("--omni-fps", type=float, default=10.0, metavar="FPS", help="simulated omni camera rate")
+    d.add_argument(
+        "--servo",
+        action="store_true",
+        help="also run the simulated servo cell (teleview servo + its simulated vision, 2.5 s dead time)",
+    )
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -94,6 +99,7 @@ def run_demo(args: argparse.Namespace) -> int:
         size=args.size,
         ptz_fps=args.ptz_fps,
         omni_fps=args.omni_fps,
+        servo=args.servo,
     )
     stop = wait_for_signal()
     code = demo.start()

@@ -25,6 +25,7 @@ class Demo:
         size: str,
         ptz_fps: float = 25.0,
         omni_fps: float = 10.0,
+        servo: bool = False,
     ) -> None:
         onboard_ep = f"tcp/{LOOP}:{zenoh_port}"
         ground_ep = f"tcp/{LOOP}:{zenoh_port + 1}"
@@ -82,6 +83,14 @@ class Demo:
                 ],
             ),
         ]
+        if servo:
+            # The robot cell: the servo loop with the simulated arm, and the simulated vision feeding it
+            # the arm's pose 2.5 s late, on a Zenoh port of their own.
+            servo_ep = f"tcp/{LOOP}:{zenoh_port + 2}"
+            self.specs += [
+                ("servo", ["servo", "--listen", servo_ep]),
+                ("servo-sim-vision", ["servo-sim-vision", "--connect", servo_ep]),
+            ]
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def _spawn(self, args: Sequence[str]) -> subprocess.Popen[bytes]:
