@@ -5,6 +5,8 @@ and another object of a different colour is not taken for it."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -90,3 +92,34 @@ def test_the_teaching_stage_round_trips_through_yaml(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="needs intensity"):
         (tmp_path / "bad.yaml").write_text("t_color: 0.1\n")
         Recogniser.load(tmp_path / "bad.yaml")
+
+
+def test_teach_command_stores_the_target_and_names_bad_input(tmp_path: Path) -> None:
+    cv2.imwrite(str(tmp_path / "scene.png"), scene())
+    run = [sys.executable, "-m", "teleview.common.cli", "servo", "teach", str(tmp_path / "scene.png")]
+    out = subprocess.run(
+        [
+            *run,
+            "--at",
+            "380,260",
+            "--out",
+            str(tmp_path / "t.yaml"),
+            "--points",
+            "0,0,0.4;0.02,0,0.4;0,0.02,0.4",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    assert "taught: intensity" in out.stdout
+    rec = Recogniser.load(tmp_path / "t.yaml")
+    assert rec.find(scene(30, 0)) is not None
+    bad = subprocess.run(
+        [*run, "--at", "5,5", "--out", str(tmp_path / "x.yaml")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert bad.returncode == 2 and "no segment closed by edges contains 5,5" in bad.stderr

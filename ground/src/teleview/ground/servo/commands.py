@@ -171,6 +171,20 @@ def register_service(groups: Groups) -> None:
     s.add_argument(
         "--vision-timeout", type=float, default=0.5, help="stop when no pose came for this long, s"
     )
+    sub = s.add_subparsers(title="commands", metavar="COMMAND", required=False)
+    t = sub.add_parser(
+        "teach",
+        help="the teaching stage: store the target's descriptors from an image",
+        description="Store the reference colour intensity and distribution (seed eq. 2.1, 2.3) of the "
+        "segment under --at, and the desired pose points if given, as YAML.",
+    )
+    t.set_defaults(run=run_teach)
+    t.add_argument("image", metavar="IMAGE", help="an image of the target in the desired pose")
+    t.add_argument("--at", required=True, metavar="X,Y", help="a pixel on the target")
+    t.add_argument("--out", required=True, metavar="TEACH.yaml")
+    t.add_argument("--points", metavar="X,Y,Z;X,Y,Z;X,Y,Z", help="the desired pose points, metres")
+    t.add_argument("--t-color", type=float, default=0.15, help="classifier threshold (2.2)")
+    t.add_argument("--t-sigma", type=float, default=0.65, help="online-correction threshold (2.4)")
     v = groups.command(
         None, "servo-sim-vision", "the simulated cell's vision: the arm's pose, t_d late", run_sim_vision
     )
@@ -231,4 +245,53 @@ def run_sim_vision(args: argparse.Namespace) -> int:
         block_until(stop)
     finally:
         vision.close()
+    return 0
+
+
+def run_teach(args: argparse.Namespace) -> int:
+    import cv2
+    import numpy as np
+
+    from teleview.ground.servo.perception import Descriptor, Recogniser, segments
+
+    def fail(message: str) -> int:
+        print(f"teleview servo teach: error: {message}", file=sys.stderr)
+        return 2
+
+    try:
+        x, y = (int(v) for v in args.at.split(","))
+    except ValueError:
+        return fail(f"--at {args.at!r}: expected X,Y pixel coordinates")
+    points = None
+    if args.points:
+        try:
+            points = [[float(v) for v in p.split(",")] for p in args.points.split(";")]
+        except ValueError:
+            return fail(f"--points {args.points!r}: expected three X,Y,Z separated by ';'")
+        if len(points) != 3 or any(len(p) != 3 for p in points):
+            return fail("--points: three points of three coordinates")
+    if not Path(args.image).is_file():
+        return fail(f"{args.image} does not exist")
+    image = cv2.imread(args.image, cv2.IMREAD_COLOR)
+    if image is None:
+        return fail(f"{args.image} is not an image OpenCV can read")
+    img = np.asarray(image, np.uint8)
+    if not (0 <= x < img.shape[1] and 0 <= y < img.shape[0]):
+        return fail(f"--at {x},{y} is outside the {img.shape[1]}x{img.shape[0]} image")
+    mask = next((m for m in segments(img) if m[y, x]), None)
+    if mask is None:
+        return fail(f"no segment closed by edges contains {x},{y}")
+    rec = Recogniser(Descriptor.of(img, mask), args.t_color, args.t_sigma)
+    extra: dict[str, object] = {"pixels": int(mask.sum())}
+    if points is not None:
+        extra["desired_points"] = points
+    try:
+        rec.save(args.out, **extra)
+    except OSError as exc:
+        return fail(f"cannot write {args.out}: {exc.strerror or exc}")
+    print(
+        f"taught: intensity {rec.reference.intensity:.1f}, "
+        f"sigma {[round(v, 2) for v in rec.reference.sigma]}, "
+        f"{int(mask.sum())} px -> {args.out}"
+    )
     return 0
