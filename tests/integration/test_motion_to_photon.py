@@ -41,7 +41,11 @@ class LateLink:
 @pytest.fixture(scope="module")
 def late_link(toxiproxy: ToxiproxyServer) -> Iterator[LateLink]:
     onboard_port, ground_port = free_port(), free_port()
-    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", "--ptz-fps", "15"])
+    # The latency changes between cases; the link controller would read each step as queueing and lower
+    # the video (see teleview.onboard.link_adapt), which is not what this test measures.
+    onboard = Process(
+        ["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", "--ptz-fps", "15", "--no-adapt-to-link"]
+    )
     link = proxied_link(toxiproxy, "late-radio", onboard_port)
     ground = Process(
         [
@@ -99,7 +103,8 @@ def first_moved(
             image = h.publish_ns
         if meta and image:
             break
-    assert meta and image, "the view never showed the step"
+    diffs = [round(float(np.mean(np.abs(grey(j) - ref))), 1) for _, j, _ in samples[::10]]
+    assert meta and image, f"the view never showed the step (floor {floor:.1f}, differences {diffs})"
     return meta, image
 
 
@@ -130,10 +135,12 @@ def test_a_gimbal_step_through_a_late_link(late_link: LateLink, latency_s: float
     )
     refs = {}
     for key in (COMPOSITE, DELAYED):
-        # The delayed view changes at the camera's rate, which the link controller may have lowered.
+        # The delayed view changes at the camera's rate; its picture may still be catching up on a frame
+        # or two after the yaw settled, so the noise floor is a percentile, not the largest difference.
         recent = viewer.since(key, time.monotonic() - 2.0)
         ref = grey(recent[-1][1])
-        floor = max((float(np.mean(np.abs(grey(j) - ref))) for _, j, _ in recent[:-1]), default=0.0)
+        diffs = [float(np.mean(np.abs(grey(j) - ref))) for _, j, _ in recent[:-1]]
+        floor = float(np.percentile(diffs, 75)) if diffs else 0.0
         refs[key] = (header(recent[-1][2]).yaw_deg, recent[-1][1], floor)
     att_yaw = yaw_deg(drone.since(ATTITUDE, 0)[-1][1])
     commanded = time.monotonic()
