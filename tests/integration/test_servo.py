@@ -32,6 +32,7 @@ def test_servo_over_zenoh_converges_stops_on_command_and_on_a_silent_vision() ->
         start = state(probe)
         assert start.error_mm > 99 and start.error_deg > 14.9
         servo.wait_for("vision is in", 10)
+        engaged = time.monotonic()
         probe.wait_until(
             lambda: state(probe).error_mm < 2.0 and state(probe).error_deg < 0.5,
             40,
@@ -44,7 +45,8 @@ def test_servo_over_zenoh_converges_stops_on_command_and_on_a_silent_vision() ->
         overshoot = max(0.0, goal_x - min(xs)) / (start.tcp[0] - goal_x) * 100
         final = state(probe)
         print(
-            f"servo over Zenoh: {final.error_mm:.2f} mm, {final.error_deg:.3f}°, overshoot {overshoot:.1f} %"
+            f"Smith over Zenoh: within 2 mm after {settle - engaged:.1f} s, then {final.error_mm:.2f} mm, "
+            f"{final.error_deg:.3f}°, overshoot {overshoot:.1f} %"
         )
         assert final.error_mm < 2.0 and final.error_deg < 0.5 and overshoot <= 5.0 and final.stopped is None
         # Vision goes silent: the watchdog stops the arm.
@@ -100,3 +102,30 @@ def test_demo_runs_the_servo_cell_beside_the_display() -> None:
             probe.close()
     finally:
         assert demo.stop(30) == 0
+
+
+def test_the_p_loop_over_zenoh_beside_it() -> None:
+    """The baseline under the same dead time: its figures, for the comparison (it converges, slower)."""
+    port = free_port()
+    servo = Process(["servo", "--listen", f"tcp/{LOOPBACK}:{port}", "--controller", "p"])
+    vision = Process(["servo-sim-vision", "--connect", f"tcp/{LOOPBACK}:{port}", "--delay", "2.5"])
+    probe = None
+    try:
+        servo.wait_for("servo cell1: up", 60)
+        probe = Probe([f"tcp/{LOOPBACK}:{port}"])
+        probe.watch(STATE)
+        probe.wait_count(STATE, 1, 10)
+        servo.wait_for("vision is in", 10)
+        engaged = time.monotonic()
+        probe.wait_until(lambda: state(probe).error_mm < 2.0, 60, "the P loop to come within 2 mm")
+        took = time.monotonic() - engaged
+        start = messages.decode(probe.since(STATE, 0)[0][1], messages.ServoState)
+        xs = [messages.decode(b, messages.ServoState).tcp[0] for _, b, _ in probe.since(STATE, 0)]
+        overshoot = max(0.0, start.goal[0] - min(xs)) / (start.tcp[0] - start.goal[0]) * 100
+        print(f"P over Zenoh: within 2 mm after {took:.1f} s, overshoot so far {overshoot:.1f} %")
+        assert state(probe).stopped is None
+    finally:
+        if probe is not None:
+            probe.close()
+        vision.stop(30)
+        assert servo.stop(30) == 0
