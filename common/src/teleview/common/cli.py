@@ -100,6 +100,12 @@ def block_until(stop: threading.Event) -> None:
         pass
 
 
+def command_error(command: str, message: str) -> int:
+    """Print ``teleview COMMAND: error: MESSAGE`` to stderr; the exit status for bad input (2)."""
+    print(f"teleview {command}: error: {message}", file=sys.stderr)
+    return 2
+
+
 def size_argument(text: str) -> tuple[int, int]:
     """Parse ``WIDTHxHEIGHT``."""
     try:

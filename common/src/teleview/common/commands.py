@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from teleview.common.cli import Groups, block_until, wait_for_signal
+from teleview.common.cli import Groups, block_until, command_error, wait_for_signal
 
 if TYPE_CHECKING:
     from teleview.common.netem import Link, Profile
@@ -68,8 +68,7 @@ def _profile(args: argparse.Namespace) -> Profile:
 
 
 def _fail(message: str) -> int:
-    print(f"teleview netem: error: {message}", file=sys.stderr)
-    return 2
+    return command_error("netem", message)
 
 
 def run_proxy(args: argparse.Namespace) -> int:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from teleview.common.cli import Groups
+from teleview.common.cli import Groups, command_error
 
 
 def register(groups: Groups) -> None:
@@ -63,11 +63,7 @@ def run_eval_servo(args: argparse.Namespace) -> int:
     try:
         rows, written = evaluate(out_dir=out_dir, progress=progress)
     except OSError as exc:
-        print(
-            f"teleview eval servo: error: cannot write plots to {out_dir}: {exc.strerror or exc}",
-            file=sys.stderr,
-        )
-        return 2
+        return command_error("eval servo", f"cannot write plots to {out_dir}: {exc.strerror or exc}")
     finally:
         bar.close()
     print(table(rows))
@@ -77,11 +73,7 @@ def run_eval_servo(args: argparse.Namespace) -> int:
         try:
             write_json(rows, Path(args.json))
         except OSError as exc:
-            print(
-                f"teleview eval servo: error: cannot write {args.json}: {exc.strerror or exc}",
-                file=sys.stderr,
-            )
-            return 2
+            return command_error("eval servo", f"cannot write {args.json}: {exc.strerror or exc}")
         print(f"figures: {args.json}")
     return 0
 
@@ -93,8 +85,7 @@ def run_stereo_disparity(args: argparse.Namespace) -> int:
     from teleview.ground.servo.stereo import Calibration, Rectifier, StereoError, disparity
 
     def fail(message: str) -> int:
-        print(f"teleview stereo disparity: error: {message}", file=sys.stderr)
-        return 2
+        return command_error("stereo disparity", message)
 
     try:
         ranges = tuple((int(lo), int(n)) for lo, n in (r.split(":") for r in args.ranges))
@@ -218,8 +209,7 @@ def run_servo(args: argparse.Namespace) -> int:
     elif args.robot.startswith("ur:") and len(args.robot) > 3:
         robot = UrRtdeRobot(args.robot[3:], control_period_s=1.0 / config.control_hz)
     else:
-        print(f"teleview servo: error: --robot {args.robot!r}: sim or ur:HOST", file=sys.stderr)
-        return 2
+        return command_error("servo", f"--robot {args.robot!r}: sim or ur:HOST")
     stop = wait_for_signal()
     service = ServoService(
         args.cell, robot, np.array(args.goal), config, connect=args.connect, listen=args.listen
@@ -255,8 +245,7 @@ def run_teach(args: argparse.Namespace) -> int:
     from teleview.ground.servo.perception import Descriptor, Recogniser, segments
 
     def fail(message: str) -> int:
-        print(f"teleview servo teach: error: {message}", file=sys.stderr)
-        return 2
+        return command_error("servo teach", message)
 
     try:
         x, y = (int(v) for v in args.at.split(","))
