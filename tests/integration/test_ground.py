@@ -15,7 +15,7 @@ import numpy as np
 
 from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, ToxiproxyServer
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, proxied_link
+from teleview.common.testing import LOOPBACK, Probe, Process, free_port, onboard_and_ground
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
@@ -173,88 +173,73 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
     """Over the wifi-bad profile (80±40 ms), attitude samples repeated or arriving out of order go into the
     history (duplicates counted), and a frame older than the one on display is dropped and counted: the
     composite's PTZ content never goes back in time."""
-    onboard_port, ground_port = free_port(), free_port()
-    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", "--ptz-fps", "15"])
-    link = proxied_link(toxiproxy, "jitter", onboard_port)
-    link.apply(PROFILES["wifi-bad"])
-    ground = Process(
-        [
-            "ground",
-            "--connect",
-            link.endpoint,
-            "--listen",
-            f"tcp/{LOOPBACK}:{ground_port}",
-            "--size",
-            "320x180",
-        ]
-    )
-    probe = drone = None
-    try:
-        onboard.wait_for("onboard uav1: up", 60)
-        ground.wait_for("ground uav1: up", 60)
-        probe = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
-        drone = Probe([f"tcp/{LOOPBACK}:{onboard_port}"])
-        for key in (COMPOSITE, GROUND_HEALTH):
-            probe.watch(key)
-        drone.watch(keys.gimbal_attitude(V))
-        drone.watch(keys.camera(V, "ptz"))
-        probe.wait_count(COMPOSITE, 30, 60)
-        drone.wait_count(keys.camera(V, "ptz"), 60, 30)
-        real = [
-            messages.decode(b, messages.AttitudeSample) for _, b, _ in drone.since(keys.gimbal_attitude(V), 0)
-        ]
-        # Frames may come in pieces on this link (teleview.common.chunks): put them together as the ground
-        # does, and send an old one back whole.
-        assembler, frames = chunks.Assembler(), []
-        for _, piece, att in drone.since(keys.camera(V, "ptz"), 0):
-            whole = assembler.add(messages.decode(att or b"", messages.FrameHeader), piece)
-            if whole is not None:
-                frames.append(whole)
-        old_frame, jpeg = frames[-3]
-        s = probe.session
-        for sample in real[-5:]:  # repeated: the ground has had each of these already
-            s.put(keys.gimbal_attitude(V), messages.encode(sample))
-        a, b = real[-3], real[-2]  # between two it has: late, out of order
-        between = messages.AttitudeSample(capture_ns=(a.capture_ns + b.capture_ns) // 2, q=a.q, rate=a.rate)
-        s.put(keys.gimbal_attitude(V), messages.encode(between))
-        # Older than on display: once the composite shows a frame captured well after it.
-        probe.wait_until(
-            lambda: (
-                messages.decode(
-                    probe.since(COMPOSITE, 0)[-1][2] or b"", messages.CompositeHeader
-                ).ptz_capture_ns
-                > old_frame.capture_ns + 100_000_000
-            ),
-            10,
-            "the ground to show a newer frame",
-        )
-        s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(old_frame))
-
-        def health() -> dict[str, float | int | str]:
-            got = probe.since(GROUND_HEALTH, 0.0) if probe else []
-            h = messages.decode(got[-1][1], messages.Health) if got else None
-            return {} if h is None else h.commands | h.gimbal
-
-        def counted() -> bool:
-            h = health()
-            return (
-                int(h.get("rejected_attitude_duplicate", 0)) >= 5
-                and int(h.get("rejected_ptz_out_of_order", 0)) >= 1
-            )
-
+    with onboard_and_ground(
+        toxiproxy, "jitter", PROFILES["wifi-bad"], onboard_args=["--ptz-fps", "15"]
+    ) as cell:
+        probe = Probe([cell.ground_endpoint])
+        drone = Probe([cell.onboard_endpoint])
         try:
-            probe.wait_until(counted, 10, "the repeated samples and the old frame to be counted")
-        except AssertionError as exc:
-            raise AssertionError(f"{exc}: {health()}") from exc
-        shown = [
-            messages.decode(att or b"", messages.CompositeHeader).ptz_capture_ns
-            for _, _, att in probe.since(COMPOSITE, 0)
-        ]
-        assert shown == sorted(shown), "the composite's PTZ frame went back in time"
-        assert int(health().get("history_rejected_too_old", 0)) == 0
-    finally:
-        for p in (probe, drone):
-            if p is not None:
-                p.close()
-        codes = {"ground": ground.stop(), "onboard": onboard.stop()}
-        assert codes == {"ground": 0, "onboard": 0}
+            for key in (COMPOSITE, GROUND_HEALTH):
+                probe.watch(key)
+            drone.watch(keys.gimbal_attitude(V))
+            drone.watch(keys.camera(V, "ptz"))
+            probe.wait_count(COMPOSITE, 30, 60)
+            drone.wait_count(keys.camera(V, "ptz"), 60, 30)
+            real = [
+                messages.decode(b, messages.AttitudeSample)
+                for _, b, _ in drone.since(keys.gimbal_attitude(V), 0)
+            ]
+            # Frames may come in pieces on this link (teleview.common.chunks): put them together as the ground
+            # does, and send an old one back whole.
+            assembler, frames = chunks.Assembler(), []
+            for _, piece, att in drone.since(keys.camera(V, "ptz"), 0):
+                whole = assembler.add(messages.decode(att or b"", messages.FrameHeader), piece)
+                if whole is not None:
+                    frames.append(whole)
+            old_frame, jpeg = frames[-3]
+            s = probe.session
+            for sample in real[-5:]:  # repeated: the ground has had each of these already
+                s.put(keys.gimbal_attitude(V), messages.encode(sample))
+            a, b = real[-3], real[-2]  # between two it has: late, out of order
+            between = messages.AttitudeSample(
+                capture_ns=(a.capture_ns + b.capture_ns) // 2, q=a.q, rate=a.rate
+            )
+            s.put(keys.gimbal_attitude(V), messages.encode(between))
+            # Older than on display: once the composite shows a frame captured well after it.
+            probe.wait_until(
+                lambda: (
+                    messages.decode(
+                        probe.since(COMPOSITE, 0)[-1][2] or b"", messages.CompositeHeader
+                    ).ptz_capture_ns
+                    > old_frame.capture_ns + 100_000_000
+                ),
+                10,
+                "the ground to show a newer frame",
+            )
+            s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(old_frame))
+
+            def health() -> dict[str, float | int | str]:
+                got = probe.since(GROUND_HEALTH, 0.0) if probe else []
+                h = messages.decode(got[-1][1], messages.Health) if got else None
+                return {} if h is None else h.commands | h.gimbal
+
+            def counted() -> bool:
+                h = health()
+                return (
+                    int(h.get("rejected_attitude_duplicate", 0)) >= 5
+                    and int(h.get("rejected_ptz_out_of_order", 0)) >= 1
+                )
+
+            try:
+                probe.wait_until(counted, 10, "the repeated samples and the old frame to be counted")
+            except AssertionError as exc:
+                raise AssertionError(f"{exc}: {health()}") from exc
+            shown = [
+                messages.decode(att or b"", messages.CompositeHeader).ptz_capture_ns
+                for _, _, att in probe.since(COMPOSITE, 0)
+            ]
+            assert shown == sorted(shown), "the composite's PTZ frame went back in time"
+            assert int(health().get("history_rejected_too_old", 0)) == 0
+        finally:
+            probe.close()
+            drone.close()

@@ -11,7 +11,7 @@ import pytest
 
 from teleview.common import keys, messages
 from teleview.common.netem import PROFILES, ToxiproxyServer
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, proxied_link
+from teleview.common.testing import Probe, onboard_and_ground
 
 V = "uav1"
 HEALTH = keys.health(V, "ground")
@@ -23,50 +23,33 @@ WINDOW_S = 30.0  # the ground's health carries each stream's p95 age over the la
 def run(toxiproxy: ToxiproxyServer, measure_s: float) -> None:
     link_profile = PROFILES["wifi-bad"]
     worst_latency_ms = link_profile.latency_ms + link_profile.jitter_ms  # one way, at the jitter's top
-    onboard_port, ground_port = free_port(), free_port()
-    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}"])  # PTZ 30, omni 15 fps
-    link = proxied_link(toxiproxy, "radio-1mbs", onboard_port)
-    link.apply(link_profile)
-    ground = Process(
-        [
-            "ground",
-            "--connect",
-            link.endpoint,
-            "--listen",
-            f"tcp/{LOOPBACK}:{ground_port}",
-            "--size",
-            "320x180",
-        ]
-    )
-    probe = None
-    try:
-        onboard.wait_for("onboard uav1: up", 60)
-        ground.wait_for("ground uav1: up", 60)
-        probe = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
-        probe.watch(HEALTH)
-        started = time.monotonic()
-        probe.wait_until(
-            lambda: time.monotonic() - started >= SETTLE_S, SETTLE_S + 5, "the controller to settle"
-        )
-        measured_from = time.monotonic()
-        windows: list[dict[str, dict[str, float | int | str]]] = []
-        while len(windows) < measure_s / WINDOW_S:
-            due = measured_from + WINDOW_S * (len(windows) + 1)
-            probe.wait_until(lambda due=due: time.monotonic() >= due, WINDOW_S + 5, "the next 30 s window")
-            windows.append(messages.decode(probe.since(HEALTH, 0)[-1][1], messages.Health).cameras)
-        fps = [
-            float(messages.decode(b, messages.Health).cameras.get("ptz", {}).get("fps", 0))
-            for _, b, _ in probe.since(HEALTH, measured_from)
-        ]
-    finally:
-        if probe is not None:
+    # PTZ 30, omni 15 fps: the onboard service's defaults.
+    with onboard_and_ground(toxiproxy, "radio-1mbs", link_profile) as cell:
+        probe = Probe([cell.ground_endpoint])
+        try:
+            probe.watch(HEALTH)
+            started = time.monotonic()
+            probe.wait_until(
+                lambda: time.monotonic() - started >= SETTLE_S, SETTLE_S + 5, "the controller to settle"
+            )
+            measured_from = time.monotonic()
+            windows: list[dict[str, dict[str, float | int | str]]] = []
+            while len(windows) < measure_s / WINDOW_S:
+                due = measured_from + WINDOW_S * (len(windows) + 1)
+                probe.wait_until(
+                    lambda due=due: time.monotonic() >= due, WINDOW_S + 5, "the next 30 s window"
+                )
+                windows.append(messages.decode(probe.since(HEALTH, 0)[-1][1], messages.Health).cameras)
+            fps = [
+                float(messages.decode(b, messages.Health).cameras.get("ptz", {}).get("fps", 0))
+                for _, b, _ in probe.since(HEALTH, measured_from)
+            ]
+        finally:
             probe.close()
-        assert ground.stop(30) == 0
-        assert onboard.stop(30) == 0
     ptz_fps = statistics.median(fps)
     assert ptz_fps >= 1.0, f"video starved: {fps}"
     interval_ms = 1000 / ptz_fps
-    levels = [line for line in onboard.lines if "link level" in line]
+    levels = [line for line in cell.onboard.lines if "link level" in line]
     print(
         f"1 MB/s, {worst_latency_ms:.0f} ms worst one-way latency: PTZ at {ptz_fps:.1f} fps; "
         f"p95 age per 30 s, ms: ptz {[w['ptz']['age_p95_ms_30s'] for w in windows]}, omni "

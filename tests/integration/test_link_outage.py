@@ -15,7 +15,16 @@ from playwright.sync_api import Page, sync_playwright
 
 from teleview.common import keys, messages
 from teleview.common.netem import PROFILES, Link, ToxiproxyServer
-from teleview.common.testing import CHROMIUM, CHROMIUM_ARGS, LOOPBACK, Probe, Process, free_port, proxied_link
+from teleview.common.testing import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    LOOPBACK,
+    Probe,
+    Process,
+    free_port,
+    onboard_and_ground,
+    proxied_link,
+)
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
@@ -49,47 +58,31 @@ class Radio:
 
 @pytest.fixture
 def radio(toxiproxy: ToxiproxyServer) -> Iterator[Radio]:
-    onboard_port, ground_port = free_port(), free_port()
-    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", "--ptz-fps", "15"])
-    video = proxied_link(toxiproxy, "radio-video", onboard_port)
-    commands = proxied_link(toxiproxy, "radio-commands", onboard_port)
-    for link in (video, commands):
-        link.apply(PROFILES["wifi-good"])
-    ground = Process(
-        [
-            "ground",
-            "--connect",
-            video.endpoint,
-            "--listen",
-            f"tcp/{LOOPBACK}:{ground_port}",
-            "--size",
-            "320x180",
-        ]
-    )
-    http = free_port()
-    web = Process(["operator", "--connect", f"tcp/{LOOPBACK}:{ground_port}", "--http", f"{LOOPBACK}:{http}"])
-    viewer = operator = None
-    try:
-        onboard.wait_for("onboard uav1: up", 60)
-        ground.wait_for("ground uav1: up", 60)
-        web.wait_for("operator: serving", 60)
-        viewer = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
-        viewer.watch(COMPOSITE)
-        operator = Probe([commands.endpoint])
-        operator.watch(ATTITUDE)
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            page = browser.new_page()
-            page.goto(f"http://{LOOPBACK}:{http}/")
-            page.wait_for_function("window.televiewStats.framesPainted > 5", timeout=60_000)
-            yield Radio(onboard, ground, video, commands, viewer, operator, page)
-            browser.close()
-    finally:
-        for probe in (viewer, operator):
-            if probe is not None:
-                probe.close()
-        codes = {"operator": web.stop(30), "ground": ground.stop(30), "onboard": onboard.stop(30)}
-        assert codes == {"operator": 0, "ground": 0, "onboard": 0}
+    wifi = PROFILES["wifi-good"]
+    with onboard_and_ground(toxiproxy, "radio-video", wifi, onboard_args=["--ptz-fps", "15"]) as cell:
+        commands = proxied_link(toxiproxy, "radio-commands", cell.onboard_port)
+        commands.apply(wifi)
+        http = free_port()
+        web = Process(["operator", "--connect", cell.ground_endpoint, "--http", f"{LOOPBACK}:{http}"])
+        viewer = operator = None
+        try:
+            web.wait_for("operator: serving", 60)
+            viewer = Probe([cell.ground_endpoint])
+            viewer.watch(COMPOSITE)
+            operator = Probe([commands.endpoint])
+            operator.watch(ATTITUDE)
+            with sync_playwright() as pw:
+                browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+                page = browser.new_page()
+                page.goto(f"http://{LOOPBACK}:{http}/")
+                page.wait_for_function("window.televiewStats.framesPainted > 5", timeout=60_000)
+                yield Radio(cell.onboard, cell.ground, cell.link, commands, viewer, operator, page)
+                browser.close()
+        finally:
+            for probe in (viewer, operator):
+                if probe is not None:
+                    probe.close()
+            assert web.stop(30) == 0
 
 
 def header(attachment: bytes | None) -> messages.CompositeHeader:

@@ -21,7 +21,7 @@ import pytest
 from teleview.common import keys, messages
 from teleview.common.geometry import euler_from_quat
 from teleview.common.netem import Link, ToxiproxyServer, profile
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, proxied_link
+from teleview.common.testing import Probe, onboard_and_ground
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
@@ -40,41 +40,21 @@ class LateLink:
 
 @pytest.fixture(scope="module")
 def late_link(toxiproxy: ToxiproxyServer) -> Iterator[LateLink]:
-    onboard_port, ground_port = free_port(), free_port()
     # The latency changes between cases; the link controller would read each step as queueing and lower
     # the video (see teleview.onboard.link_adapt), which is not what this test measures.
-    onboard = Process(
-        ["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", "--ptz-fps", "15", "--no-adapt-to-link"]
-    )
-    link = proxied_link(toxiproxy, "late-radio", onboard_port)
-    ground = Process(
-        [
-            "ground",
-            "--connect",
-            link.endpoint,
-            "--listen",
-            f"tcp/{LOOPBACK}:{ground_port}",
-            "--size",
-            "320x180",
-        ]
-    )
-    viewer = drone = None
-    try:
-        onboard.wait_for("onboard uav1: up", 60)
-        ground.wait_for("ground uav1: up", 60)
-        viewer = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
-        viewer.watch(COMPOSITE)
-        viewer.watch(DELAYED)
-        drone = Probe([f"tcp/{LOOPBACK}:{onboard_port}"])
-        drone.watch(ATTITUDE)
-        viewer.wait_count(COMPOSITE, 30, 60)
-        yield LateLink(link, viewer, drone)
-    finally:
-        for probe in (viewer, drone):
-            if probe is not None:
-                probe.close()
-        assert ground.stop(30) == 0
-        assert onboard.stop(30) == 0
+    args = ["--ptz-fps", "15", "--no-adapt-to-link"]
+    with onboard_and_ground(toxiproxy, "late-radio", onboard_args=args) as cell:
+        viewer = Probe([cell.ground_endpoint])
+        drone = Probe([cell.onboard_endpoint])
+        try:
+            viewer.watch(COMPOSITE)
+            viewer.watch(DELAYED)
+            drone.watch(ATTITUDE)
+            viewer.wait_count(COMPOSITE, 30, 60)
+            yield LateLink(cell.link, viewer, drone)
+        finally:
+            viewer.close()
+            drone.close()
 
 
 def header(attachment: bytes | None) -> messages.CompositeHeader:

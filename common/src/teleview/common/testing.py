@@ -6,6 +6,7 @@ on a thread so a test can wait for a line (an event with a timeout, never a slee
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -15,11 +16,12 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar
 
 if TYPE_CHECKING:
-    from teleview.common.netem import Link, ToxiproxyServer
+    from teleview.common.netem import Link, Profile, ToxiproxyServer
 
 LOOPBACK = "127.0.0.1"
 
@@ -255,3 +257,53 @@ def toxiproxy_server() -> Iterator[ToxiproxyServer]:
 def proxied_link(server: ToxiproxyServer, name: str, upstream_port: int) -> Link:
     """A proxy ``name`` on a free loopback port in front of ``upstream_port``: connect to ``.endpoint``."""
     return server.api.link(name, f"{LOOPBACK}:{free_port()}", f"{LOOPBACK}:{upstream_port}")
+
+
+@dataclass
+class LinkedServices:
+    """``teleview onboard`` and ``teleview ground`` as processes, the ground reaching the onboard service
+    through a Toxiproxy link; probes connect to ``onboard_endpoint`` (beside the drone) or
+    ``ground_endpoint`` (the ground station's side)."""
+
+    onboard: Process
+    ground: Process
+    link: Link
+    onboard_port: int
+    ground_port: int
+
+    @property
+    def onboard_endpoint(self) -> str:
+        return f"tcp/{LOOPBACK}:{self.onboard_port}"
+
+    @property
+    def ground_endpoint(self) -> str:
+        return f"tcp/{LOOPBACK}:{self.ground_port}"
+
+
+@contextlib.contextmanager
+def onboard_and_ground(
+    server: ToxiproxyServer,
+    name: str,
+    profile: Profile | None = None,
+    *,
+    onboard_args: Sequence[str] = (),
+    ground_size: str = "320x180",
+) -> Iterator[LinkedServices]:
+    """Start both with ``profile`` on the link between them, wait until both are up, and stop both
+    (each must exit cleanly) when the block ends."""
+    onboard_port, ground_port = free_port(), free_port()
+    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", *onboard_args])
+    link = proxied_link(server, name, onboard_port)
+    if profile is not None:
+        link.apply(profile)
+    ground_endpoint = f"tcp/{LOOPBACK}:{ground_port}"
+    ground = Process(
+        ["ground", "--connect", link.endpoint, "--listen", ground_endpoint, "--size", ground_size]
+    )
+    try:
+        onboard.wait_for("onboard uav1: up", 60)
+        ground.wait_for("ground uav1: up", 60)
+        yield LinkedServices(onboard, ground, link, onboard_port, ground_port)
+    finally:
+        codes = {"ground": ground.stop(30), "onboard": onboard.stop(30)}  # both stopped before judging
+        assert codes == {"ground": 0, "onboard": 0}, codes
