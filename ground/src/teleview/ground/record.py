@@ -165,6 +165,12 @@ def recorded_bytes(data: bytes) -> tuple[bytes, bytes | None]:
     return payload, unb64(message.get("teleview_attachment"))
 
 
+def _replay_publisher(session: zenoh.Session, key: str) -> zenoh.Publisher:
+    """A recording is replayed whole: a slow subscriber holds the replay back rather than losing messages
+    (the live frames' DROP is for a link that must stay current, not for a file)."""
+    return session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+
+
 def replay(
     path: str | Path,
     session: zenoh.Session,
@@ -191,7 +197,7 @@ def replay(
     with p.open("rb") as fh:
         summary = make_reader(fh).get_summary()
         for channel in [] if summary is None else summary.channels.values():
-            pub = publishers[channel.topic] = session.declare_publisher(channel.topic)
+            pub = publishers[channel.topic] = _replay_publisher(session, channel.topic)
             listeners.append(pub.declare_matching_listener(on_matching))
     matched.wait(wait_for_subscribers_s)
     first: int | None = None
@@ -208,7 +214,7 @@ def replay(
                 break
             payload, attachment = recorded_bytes(message.data)
             if channel.topic not in publishers:
-                publishers[channel.topic] = session.declare_publisher(channel.topic)
+                publishers[channel.topic] = _replay_publisher(session, channel.topic)
             publishers[channel.topic].put(payload, attachment=attachment)
             counts[channel.topic] += 1
     for listener in listeners:
