@@ -1,11 +1,20 @@
-"""``teleview servo`` over Zenoh with the simulated arm and the simulated vision publishing the arm's pose
-2.5 s late: from 100 mm and 15° off, the Smith loop converges (< 2 mm, < 0.5°, overshoot ≤ 5 %); a stop
-command stops it with its reason; when vision goes silent the watchdog stops the arm."""
+"""``teleview servo`` over Zenoh with the simulated arm, 2.5 s of vision dead time, from 100 mm and 15° off
+the goal:
+
+- from images: the simulated stereo camera eye-in-hand on the arm publishes side-by-side pairs 2.5 s late,
+  in dimmer light than the target was taught in; the servo's image front end measures the pose. The Smith
+  loop converges (< 2 mm, < 0.5°, overshoot ≤ 5 %), the P loop beside it; when the pairs stop, the
+  vision watchdog stops the arm within its timeout + 100 ms + one control period;
+- from poses another service measured (``--vision pose``): the same, and a stop command with its reason.
+"""
 
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 from teleview.common import keys, messages
 from teleview.common.testing import LOOPBACK, Probe, Process, free_port
@@ -18,9 +27,141 @@ def state(probe: Probe) -> messages.ServoState:
     return messages.decode(probe.since(STATE, 0)[-1][1], messages.ServoState)
 
 
-def test_servo_over_zenoh_converges_stops_on_command_and_on_a_silent_vision() -> None:
+def teleview(*args: str) -> str:
+    done = subprocess.run(
+        [sys.executable, "-m", "teleview.common.cli", *args],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def taught_at_the_goal(tmp: Path) -> Path:
+    """The teaching stage as a user runs it: a pair of the simulated cell at the goal, then teach."""
+    pair, teach = tmp / "pair.png", tmp / "teach.yaml"
+    teleview("stereo", "snapshot", "--pose", "0.3,0.1,0.4,0,0,0", "--out", str(pair))
+    out = teleview(
+        "servo",
+        "teach",
+        str(pair),
+        "--side-by-side",
+        "--at",
+        "640,480",
+        "--tcp",
+        "0.3,0.1,0.4,0,0,0",
+        "--out",
+        str(teach),
+    )
+    assert "points from 1 pair(s)" in out
+    return teach
+
+
+def overshoot_pct(probe: Probe) -> float:
+    states = [messages.decode(b, messages.ServoState) for _, b, _ in probe.since(STATE, 0)]
+    start, goal_x = states[0].tcp[0], states[0].goal[0]
+    return max(0.0, goal_x - min(s.tcp[0] for s in states)) / (start - goal_x) * 100
+
+
+def run_from_images(tmp: Path, controller: str) -> tuple[Process, Process, Probe, float]:
+    """The servo and the simulated stereo camera (light at 0.6 of the teaching's), until vision is in."""
     port = free_port()
-    servo = Process(["servo", "--listen", f"tcp/{LOOPBACK}:{port}", "--vision-timeout", "0.5"])
+    servo = Process(
+        [
+            "servo",
+            "--listen",
+            f"tcp/{LOOPBACK}:{port}",
+            "--teach",
+            str(taught_at_the_goal(tmp)),
+            "--controller",
+            controller,
+            "--vision-timeout",
+            "0.5",
+        ]
+    )
+    camera = Process(
+        ["stereo", "source", "--connect", f"tcp/{LOOPBACK}:{port}", "--delay", "2.5", "--brightness", "0.6"]
+    )
+    servo.wait_for("servo cell1: up", 60)
+    camera.wait_for("stereo source cell1: up", 60)
+    probe = Probe([f"tcp/{LOOPBACK}:{port}"])
+    probe.watch(STATE)
+    probe.watch(keys.servo_pose(CELL))
+    probe.wait_count(STATE, 1, 10)
+    start = state(probe)
+    assert start.error_mm > 99 and start.error_deg > 14.9
+    servo.wait_for("vision is in", 15)
+    return servo, camera, probe, time.monotonic()
+
+
+def settled_at(probe: Probe, hold_s: float = 3.0) -> float | None:
+    """When the arm came within 2 mm and 0.5° of the goal for good: the first state after the last one
+    outside, once it has stayed in for ``hold_s``."""
+    samples = [(t, messages.decode(b, messages.ServoState)) for t, b, _ in probe.since(STATE, 0)]
+    outside = [t for t, s in samples if not (s.error_mm < 2.0 and s.error_deg < 0.5)]
+    inside = [t for t, _ in samples if not outside or t > outside[-1]]
+    if not inside or samples[-1][0] - inside[0] < hold_s:
+        return None
+    return inside[0]
+
+
+def test_the_smith_loop_from_stereo_images(tmp_path: Path) -> None:
+    servo, camera, probe, engaged = run_from_images(tmp_path, "smith")
+    try:
+        servo.wait_for("online correction \\(the light changed\\)", 5)
+        probe.wait_until(lambda: settled_at(probe) is not None, 40, "the Smith loop to settle")
+        settle = settled_at(probe) or 0.0
+        final, overshoot = state(probe), overshoot_pct(probe)
+        rate = probe.count(keys.servo_pose(CELL)) / (time.monotonic() - engaged)
+        print(
+            f"Smith from images: within 2 mm and 0.5° for good {settle - engaged:.1f} s after vision came "
+            f"in; 3 s later "
+            f"{final.error_mm:.2f} mm, {final.error_deg:.3f}°, overshoot {overshoot:.1f} %; "
+            f"{rate:.1f} poses/s from the pairs, each {final.vision_age_ms:.0f} ms old when taken"
+        )
+        assert final.error_mm < 2.0 and final.error_deg < 0.5 and overshoot <= 5.0
+        assert final.stopped is None and final.vision_error is None
+        assert final.vision_age_ms is not None and 2500 <= final.vision_age_ms < 2800
+        # The camera stops: no valid pose any more, and the watchdog stops the arm.
+        assert camera.stop(30) == 0
+        silent = time.monotonic()
+        probe.wait_until(lambda: state(probe).stopped is not None, 5, "the vision watchdog")
+        took = time.monotonic() - silent
+        stopped = state(probe).stopped or ""
+        print(f"vision watchdog: the arm stopped {took:.2f} s after the last pair was published")
+        # timeout + 100 ms + one control period (20 ms) + the state's period (100 ms) to see it
+        assert stopped.startswith("vision watchdog") and took < 0.5 + 0.1 + 0.02 + 0.1
+        servo.wait_for("servo: stop \\(vision watchdog", 1)
+    finally:
+        probe.close()
+        camera.stop(30)
+        assert servo.stop(30) == 0
+
+
+def test_the_p_loop_from_stereo_images_beside_it(tmp_path: Path) -> None:
+    """The baseline under the same dead time and images: its figures, for the comparison."""
+    servo, camera, probe, engaged = run_from_images(tmp_path, "p")
+    try:
+        probe.wait_until(lambda: settled_at(probe) is not None, 60, "the P loop to settle")
+        took = (settled_at(probe) or 0.0) - engaged
+        print(
+            f"P from images: within 2 mm and 0.5° for good {took:.1f} s after vision came in, "
+            f"overshoot so far {overshoot_pct(probe):.1f} %"
+        )
+        assert state(probe).stopped is None
+    finally:
+        probe.close()
+        camera.stop(30)
+        assert servo.stop(30) == 0
+
+
+def test_servo_on_poses_converges_stops_on_command_and_on_a_silent_vision() -> None:
+    port = free_port()
+    servo = Process(
+        ["servo", "--vision", "pose", "--listen", f"tcp/{LOOPBACK}:{port}", "--vision-timeout", "0.5"]
+    )
     vision = Process(["servo-sim-vision", "--connect", f"tcp/{LOOPBACK}:{port}", "--delay", "2.5"])
     probe = None
     try:
@@ -74,12 +215,14 @@ def test_servo_over_zenoh_converges_stops_on_command_and_on_a_silent_vision() ->
         assert servo.stop(30) == 0
 
 
-def test_demo_runs_the_servo_cell_beside_the_display() -> None:
+def test_demo_runs_the_servo_cell_beside_the_display(tmp_path: Path) -> None:
     zport = free_port()
     demo = Process(
         [
             "demo",
             "--servo",
+            "--servo-dir",
+            str(tmp_path),
             "--http",
             f"{LOOPBACK}:{free_port()}",
             "--zenoh-port",
@@ -92,7 +235,9 @@ def test_demo_runs_the_servo_cell_beside_the_display() -> None:
     )
     try:
         demo.wait_for("servo cell1: up", 60)
+        demo.wait_for("stereo source cell1: up", 60)
         demo.wait_for("vision is in; servoing", 30)
+        assert (tmp_path / "teach.yaml").is_file()
         probe = Probe([f"tcp/{LOOPBACK}:{zport + 2}"])
         try:
             probe.watch(STATE)
@@ -102,30 +247,3 @@ def test_demo_runs_the_servo_cell_beside_the_display() -> None:
             probe.close()
     finally:
         assert demo.stop(30) == 0
-
-
-def test_the_p_loop_over_zenoh_beside_it() -> None:
-    """The baseline under the same dead time: its figures, for the comparison (it converges, slower)."""
-    port = free_port()
-    servo = Process(["servo", "--listen", f"tcp/{LOOPBACK}:{port}", "--controller", "p"])
-    vision = Process(["servo-sim-vision", "--connect", f"tcp/{LOOPBACK}:{port}", "--delay", "2.5"])
-    probe = None
-    try:
-        servo.wait_for("servo cell1: up", 60)
-        probe = Probe([f"tcp/{LOOPBACK}:{port}"])
-        probe.watch(STATE)
-        probe.wait_count(STATE, 1, 10)
-        servo.wait_for("vision is in", 10)
-        engaged = time.monotonic()
-        probe.wait_until(lambda: state(probe).error_mm < 2.0, 60, "the P loop to come within 2 mm")
-        took = time.monotonic() - engaged
-        start = messages.decode(probe.since(STATE, 0)[0][1], messages.ServoState)
-        xs = [messages.decode(b, messages.ServoState).tcp[0] for _, b, _ in probe.since(STATE, 0)]
-        overshoot = max(0.0, start.goal[0] - min(xs)) / (start.tcp[0] - start.goal[0]) * 100
-        print(f"P over Zenoh: within 2 mm after {took:.1f} s, overshoot so far {overshoot:.1f} %")
-        assert state(probe).stopped is None
-    finally:
-        if probe is not None:
-            probe.close()
-        vision.stop(30)
-        assert servo.stop(30) == 0

@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "teleview.ground.commands",
     "teleview.operator.commands",
     "teleview.ground.servo.commands",
+    "teleview.ground.servo.stereo_commands",
     "teleview.common.commands",
 )
 

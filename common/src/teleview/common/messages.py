@@ -155,6 +155,8 @@ class ServoState(Message, kw_only=True):
     error_mm: float
     error_deg: float
     stopped: str | None = None
+    vision_error: str | None = None  # why the newest image gave no pose (None: it gave one)
+    vision_age_ms: float | None = None  # the newest pose's age when the loop took it: the dead time
 
 
 class Health(Message, kw_only=True):

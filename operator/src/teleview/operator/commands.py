@@ -40,7 +40,14 @@ def register(groups: Groups) -> None:
     d.add_argument(
         "--servo",
         action="store_true",
-        help="also run the simulated servo cell (teleview servo + its simulated vision, 2.5 s dead time)",
+        help="also run the simulated servo cell: teach from a pair at the goal (into out/demo-servo/), then "
+        "teleview servo on the simulated stereo camera, 2.5 s dead time",
+    )
+    d.add_argument(
+        "--servo-dir",
+        default="out/demo-servo",
+        metavar="DIR",
+        help="with --servo: where the teaching pair and teach file go",
     )
 
 
@@ -100,6 +107,7 @@ def run_demo(args: argparse.Namespace) -> int:
         ptz_fps=args.ptz_fps,
         omni_fps=args.omni_fps,
         servo=args.servo,
+        servo_dir=args.servo_dir,
     )
     stop = wait_for_signal()
     code = demo.start()

@@ -26,6 +26,7 @@ class Demo:
         ptz_fps: float = 25.0,
         omni_fps: float = 10.0,
         servo: bool = False,
+        servo_dir: str = "out/demo-servo",
     ) -> None:
         onboard_ep = f"tcp/{LOOP}:{zenoh_port}"
         ground_ep = f"tcp/{LOOP}:{zenoh_port + 1}"
@@ -83,14 +84,24 @@ class Demo:
                 ],
             ),
         ]
+        # Commands run to the end before the services start.
+        self.setup: list[list[str]] = []
         if servo:
-            # The robot cell: the servo loop with the simulated arm, and the simulated vision feeding it
-            # the arm's pose 2.5 s late, on a Zenoh port of their own.
+            # The robot cell, on a Zenoh port of its own: first the teaching stage on a pair of the
+            # simulated cell at the goal, then the servo loop with the simulated arm measuring its pose from
+            # the simulated stereo camera's pairs, which reach it 2.5 s late.
             servo_ep = f"tcp/{LOOP}:{zenoh_port + 2}"
-            self.specs += [
-                ("servo", ["servo", "--listen", servo_ep]),
-                ("servo-sim-vision", ["servo-sim-vision", "--connect", servo_ep]),
+            pair, teach = os.path.join(servo_dir, "goal-pair.png"), os.path.join(servo_dir, "teach.yaml")
+            goal = "0.3,0.1,0.4,0,0,0"
+            self.setup += [
+                ["stereo", "snapshot", "--pose", goal, "--out", pair],
+                ["servo", "teach", pair, "--side-by-side", "--at", "640,480", "--tcp", goal, "--out", teach],
             ]
+            self.specs += [
+                ("servo", ["servo", "--listen", servo_ep, "--teach", teach]),
+                ("stereo-source", ["stereo", "source", "--connect", servo_ep, "--delay", "2.5"]),
+            ]
+        self.servo_dir = servo_dir
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def _spawn(self, args: Sequence[str]) -> subprocess.Popen[bytes]:
@@ -101,6 +112,13 @@ class Demo:
         )
 
     def start(self) -> int:
+        if self.setup:
+            os.makedirs(self.servo_dir, exist_ok=True)
+        for args in self.setup:
+            done = subprocess.run([sys.executable, "-m", "teleview.common.cli", *args], check=False)
+            if done.returncode != 0:
+                print(f"teleview demo: {' '.join(args[:2])} failed ({done.returncode})", file=sys.stderr)
+                return done.returncode
         for name, args in self.specs:
             self.procs[name] = self._spawn(args)
         return 0

@@ -1,12 +1,25 @@
-"""The servo component's subcommands: ``eval servo`` and ``stereo disparity``."""
+"""The servo component's subcommands: ``servo`` (and ``servo teach``), ``servo-sim-vision`` and
+``eval servo``."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from teleview.common.cli import Groups, command_error
+from teleview.ground.servo.cli_args import (
+    add_mount_argument,
+    add_pair_arguments,
+    mount_matrix,
+    pair_geometry,
+    pose_argument,
+)
+
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
 
 
 def register(groups: Groups) -> None:
@@ -22,30 +35,6 @@ def register(groups: Groups) -> None:
     e.add_argument("--no-plots", action="store_true", help="do not write plots")
     e.add_argument("--json", metavar="FILE", help="also write every run's figures as JSON to FILE")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
-
-    d = groups.command(
-        "stereo",
-        "disparity",
-        "disparity of a stereo pair by block matching over two ranges combined (seed 001, eq. 3.13)",
-        run_stereo_disparity,
-        group_help="stereo tools for the servo camera pair",
-    )
-    d.add_argument("left", metavar="LEFT", help="left image")
-    d.add_argument("right", metavar="RIGHT", help="right image")
-    d.add_argument(
-        "--out", required=True, metavar="DISP.npy", help="disparity, float32 pixels, NaN where invalid"
-    )
-    d.add_argument(
-        "--calib", metavar="FILE", help="calibration YAML (k1, d1, k2, d2, r, t, size); none: rectified"
-    )
-    d.add_argument(
-        "--ranges",
-        nargs="+",
-        default=["0:128", "64:192"],
-        metavar="MIN:COUNT",
-        help="disparity search ranges, the first preferred (COUNT a multiple of 16)",
-    )
-    d.add_argument("--block", type=int, default=15, help="block size, odd, >= 5")
 
 
 def run_eval_servo(args: argparse.Namespace) -> int:
@@ -78,63 +67,14 @@ def run_eval_servo(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_stereo_disparity(args: argparse.Namespace) -> int:
-    import cv2
-    import numpy as np
-
-    from teleview.ground.servo.stereo import Calibration, Rectifier, StereoError, disparity
-
-    def fail(message: str) -> int:
-        return command_error("stereo disparity", message)
-
-    try:
-        ranges = tuple((int(lo), int(n)) for lo, n in (r.split(":") for r in args.ranges))
-    except ValueError:
-        return fail(f"--ranges {' '.join(args.ranges)}: expected MIN:COUNT pairs such as 0:128")
-    images = []
-    for path in (args.left, args.right):
-        if not Path(path).is_file():
-            return fail(f"{path} does not exist")
-        img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            return fail(f"{path} is not an image OpenCV can read")
-        images.append(np.asarray(img, np.uint8))
-    try:
-        left, right = images
-        if args.calib:
-            left, right = Rectifier(Calibration.load(args.calib))(left, right)
-        disp = disparity(left, right, ranges=ranges, block=args.block)
-        np.save(args.out, disp)
-    except StereoError as exc:
-        return fail(str(exc))
-    except OSError as exc:
-        return fail(f"cannot write {args.out}: {exc.strerror or exc}")
-    valid = np.isfinite(disp)
-    print(
-        f"disparity {disp.shape[1]}x{disp.shape[0]}: {valid.mean() * 100:.1f} % valid, "
-        f"median {float(np.nanmedian(disp)) if valid.any() else float('nan'):.2f} px -> {args.out}"
-    )
-    return 0
-
-
-def _six_floats(text: str) -> tuple[float, ...]:
-    """``x,y,z,rx,ry,rz`` in metres and degrees (rotation vector components)."""
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected six numbers x,y,z,rx,ry,rz, got {text!r}") from None
-    if len(values) != 6:
-        raise argparse.ArgumentTypeError(f"expected six numbers x,y,z,rx,ry,rz, got {len(values)}")
-    import math
-
-    return (*values[:3], *(math.radians(v) for v in values[3:]))
-
-
 def register_service(groups: Groups) -> None:
     from teleview.common.cli import add_network_arguments
 
     s = groups.command(
-        None, "servo", "the servo loop as a Zenoh service (vision pose in, TCP speed out)", run_servo
+        None,
+        "servo",
+        "the servo loop as a Zenoh service (stereo pairs or vision poses in, TCP speed out)",
+        run_servo,
     )
     add_network_arguments(s)
     s.add_argument("--cell", default="cell1", help="cell id in the key expressions")
@@ -142,15 +82,27 @@ def register_service(groups: Groups) -> None:
         "--robot", default="sim", metavar="sim|ur:HOST", help="the arm: simulated, or a UR via ur_rtde"
     )
     s.add_argument(
+        "--vision",
+        choices=("stereo", "pose"),
+        default="stereo",
+        help="stereo: measure the pose here from the pairs on stereo/jpeg (needs --teach); pose: take the "
+        "poses another service publishes on servo/pose",
+    )
+    s.add_argument(
+        "--teach", metavar="TEACH.yaml", help="what `teleview servo teach` stored (--vision stereo)"
+    )
+    add_pair_arguments(s)
+    add_mount_argument(s)
+    s.add_argument(
         "--goal",
-        type=_six_floats,
-        default="0.3,0.1,0.4,0,0,0",
+        type=pose_argument,
         metavar="X,Y,Z,RX,RY,RZ",
-        help="desired TCP pose: metres, degrees",
+        help="desired TCP pose: metres, degrees (default: the teach file's desired_tcp, else "
+        "0.3,0.1,0.4,0,0,0)",
     )
     s.add_argument(
         "--start",
-        type=_six_floats,
+        type=pose_argument,
         default="0.4,0.1,0.4,0,0,15",
         metavar="X,Y,Z,RX,RY,RZ",
         help="the simulated arm's initial TCP pose: metres, degrees",
@@ -165,15 +117,31 @@ def register_service(groups: Groups) -> None:
     sub = s.add_subparsers(title="commands", metavar="COMMAND", required=False)
     t = sub.add_parser(
         "teach",
-        help="the teaching stage: store the target's descriptors from an image",
+        help="the teaching stage: store the target's descriptors and desired points from a view",
         description="Store the reference colour intensity and distribution (seed eq. 2.1, 2.3) of the "
-        "segment under --at, and the desired pose points if given, as YAML.",
+        "segment under --at in the left image and, from a stereo pair, the desired points (the three "
+        "feature points of teleview.ground.servo.features), as YAML for `teleview servo --teach`.",
     )
     t.set_defaults(run=run_teach)
-    t.add_argument("image", metavar="IMAGE", help="an image of the target in the desired pose")
-    t.add_argument("--at", required=True, metavar="X,Y", help="a pixel on the target")
+    t.add_argument(
+        "images",
+        nargs="+",
+        metavar="IMAGE",
+        help="the target in the desired pose: a left image, or side-by-side pairs with --side-by-side "
+        "(several pairs of the same view: their points are averaged)",
+    )
+    t.add_argument("--side-by-side", action="store_true", help="each IMAGE holds both halves of a pair")
+    t.add_argument("--right", metavar="RIGHT", help="the right image of a pair given as two files")
+    t.add_argument("--at", required=True, metavar="X,Y", help="a pixel on the target, in the left image")
     t.add_argument("--out", required=True, metavar="TEACH.yaml")
-    t.add_argument("--points", metavar="X,Y,Z;X,Y,Z;X,Y,Z", help="the desired pose points, metres")
+    t.add_argument(
+        "--tcp",
+        type=pose_argument,
+        metavar="X,Y,Z,RX,RY,RZ",
+        help="the TCP pose the view was taken at (m, degrees): becomes the servo's goal",
+    )
+    t.add_argument("--points", metavar="X,Y,Z;X,Y,Z;X,Y,Z", help="desired points, metres (a single image)")
+    add_pair_arguments(t)
     t.add_argument("--t-color", type=float, default=0.15, help="classifier threshold (2.2)")
     t.add_argument("--t-sigma", type=float, default=0.65, help="online-correction threshold (2.4)")
     v = groups.command(
@@ -182,6 +150,9 @@ def register_service(groups: Groups) -> None:
     add_network_arguments(v)
     v.add_argument("--cell", default="cell1")
     v.add_argument("--delay", type=float, default=2.5, help="vision dead time, s")
+
+
+DEFAULT_GOAL = (0.3, 0.1, 0.4, 0.0, 0.0, 0.0)
 
 
 def run_servo(args: argparse.Namespace) -> int:
@@ -194,6 +165,11 @@ def run_servo(args: argparse.Namespace) -> int:
     from teleview.ground.servo.robot.sim import SimRobot
     from teleview.ground.servo.robot.ur_rtde import UrRtdeRobot
     from teleview.ground.servo.service import ServoService
+    from teleview.ground.servo.stereo import StereoError
+    from teleview.ground.servo.vision import StereoVision, Taught, TeachError
+
+    def fail(message: str) -> int:
+        return command_error("servo", message)
 
     setup_logging(verbose=args.verbose)
     config = ServoConfig(
@@ -203,16 +179,32 @@ def run_servo(args: argparse.Namespace) -> int:
         t_m=args.t_d if args.t_m is None else args.t_m,
         vision_timeout_s=args.vision_timeout,
     )
+    vision = None
+    goal = np.array(args.goal if args.goal is not None else DEFAULT_GOAL)
+    if args.vision == "stereo":
+        if not args.teach:
+            return fail("--vision stereo needs --teach TEACH.yaml (from `teleview servo teach`)")
+        try:
+            taught = Taught.load(args.teach)
+            if args.goal is None and taught.desired_tcp is not None:
+                goal = taught.desired_tcp
+            # The pair's size is known once the first arrives; an ideal pair's centre is taken from the
+            # teach file's image size.
+            vision = StereoVision(
+                taught, pair_geometry(args, taught.image_size), mount=mount_matrix(args), desired_tcp=goal
+            )
+        except (TeachError, StereoError) as exc:
+            return fail(str(exc))
     robot: Robot
     if args.robot == "sim":
         robot = SimRobot(np.array(args.start), dt=1.0 / config.control_hz)
     elif args.robot.startswith("ur:") and len(args.robot) > 3:
         robot = UrRtdeRobot(args.robot[3:], control_period_s=1.0 / config.control_hz)
     else:
-        return command_error("servo", f"--robot {args.robot!r}: sim or ur:HOST")
+        return fail(f"--robot {args.robot!r}: sim or ur:HOST")
     stop = wait_for_signal()
     service = ServoService(
-        args.cell, robot, np.array(args.goal), config, connect=args.connect, listen=args.listen
+        args.cell, robot, goal, config, connect=args.connect, listen=args.listen, vision=vision
     )
     service.start()
     try:
@@ -238,11 +230,25 @@ def run_sim_vision(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_teach(args: argparse.Namespace) -> int:
+def _read_image(path: str) -> NDArray[np.uint8]:
+    """A colour image; :class:`ValueError` naming the file if it cannot be read."""
     import cv2
     import numpy as np
 
-    from teleview.ground.servo.perception import Descriptor, Recogniser, segments
+    if not Path(path).is_file():
+        raise ValueError(f"{path} does not exist")
+    image = cv2.imread(path, cv2.IMREAD_COLOR)
+    if image is None:
+        raise ValueError(f"{path} is not an image OpenCV can read")
+    return np.asarray(image, np.uint8)
+
+
+def run_teach(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from teleview.ground.servo.camera.base import StereoCameraError, split
+    from teleview.ground.servo.stereo import StereoError
+    from teleview.ground.servo.vision import teach
 
     def fail(message: str) -> int:
         return command_error("servo teach", message)
@@ -259,28 +265,49 @@ def run_teach(args: argparse.Namespace) -> int:
             return fail(f"--points {args.points!r}: expected three X,Y,Z separated by ';'")
         if len(points) != 3 or any(len(p) != 3 for p in points):
             return fail("--points: three points of three coordinates")
-    if not Path(args.image).is_file():
-        return fail(f"{args.image} does not exist")
-    image = cv2.imread(args.image, cv2.IMREAD_COLOR)
-    if image is None:
-        return fail(f"{args.image} is not an image OpenCV can read")
-    img = np.asarray(image, np.uint8)
-    if not (0 <= x < img.shape[1] and 0 <= y < img.shape[0]):
-        return fail(f"--at {x},{y} is outside the {img.shape[1]}x{img.shape[0]} image")
-    mask = next((m for m in segments(img) if m[y, x]), None)
-    if mask is None:
-        return fail(f"no segment closed by edges contains {x},{y}")
-    rec = Recogniser(Descriptor.of(img, mask), args.t_color, args.t_sigma)
-    extra: dict[str, object] = {"pixels": int(mask.sum())}
-    if points is not None:
+    if args.right and (args.side_by_side or len(args.images) > 1):
+        return fail("--right goes with one left IMAGE, not with --side-by-side or several images")
+    if len(args.images) > 1 and not args.side_by_side:
+        return fail("several images are several pairs: give --side-by-side")
+    try:
+        pairs: list[tuple[NDArray[np.uint8], NDArray[np.uint8] | None]] = []
+        for path in args.images:
+            image = _read_image(path)
+            if args.side_by_side:
+                pairs.append(split(image))
+            else:
+                pairs.append((image, _read_image(args.right) if args.right else None))
+        left0 = pairs[0][0]
+        stereo = pairs[0][1] is not None
+        geometry = pair_geometry(args, (left0.shape[1], left0.shape[0])) if stereo else None
+        taught = [
+            teach(left, right, (x, y), geometry, t_color=args.t_color, t_sigma=args.t_sigma)
+            for left, right in pairs
+        ]
+    except (ValueError, StereoCameraError, StereoError) as exc:
+        return fail(str(exc))
+    rec, mask, _ = taught[0]
+    extra: dict[str, object] = {
+        "pixels": int(mask.sum()),
+        "image_size": [int(left0.shape[1]), int(left0.shape[0])],
+    }
+    if stereo:
+        found = np.mean([p for _, _, p in taught if p is not None], axis=0)
+        extra["desired_points"] = np.round(found, 7).tolist()
+        if points is not None:
+            return fail("--points goes with a single image: a pair gives its own points")
+    elif points is not None:
         extra["desired_points"] = points
+    if args.tcp is not None:
+        extra["desired_tcp"] = [round(v, 7) for v in args.tcp]
     try:
         rec.save(args.out, **extra)
     except OSError as exc:
         return fail(f"cannot write {args.out}: {exc.strerror or exc}")
     print(
         f"taught: intensity {rec.reference.intensity:.1f}, "
-        f"sigma {[round(v, 2) for v in rec.reference.sigma]}, "
-        f"{int(mask.sum())} px -> {args.out}"
+        f"sigma {[round(v, 2) for v in rec.reference.sigma]}, {int(mask.sum())} px"
+        + (f", points from {len(taught)} pair(s)" if stereo else "")
+        + f" -> {args.out}"
     )
     return 0

@@ -1,6 +1,8 @@
 """``teleview servo``: the servo loop as a Zenoh service.
 
-It takes the vision pose on ``teleview/{c}/servo/pose`` (the TCP pose vision measured, t_d late), runs one
+Its vision is either the stereo pairs on ``teleview/{c}/stereo/jpeg``, measured here by the image front end
+(:mod:`vision`; each pose it finds is also published on ``teleview/{c}/servo/pose``), or poses another
+service measured, on ``teleview/{c}/servo/pose`` (the TCP pose vision measured, t_d late). It runs one
 controller per axis at the control rate on its own thread, drives the arm, publishes
 ``teleview/{c}/servo/state`` at 10 Hz, and obeys ``stop``/``start`` on ``teleview/{c}/servo/cmd``. Every stop
 (command, vision watchdog, workspace, protective stop) is logged with its reason and published in the state.
@@ -14,13 +16,17 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+import cv2
 import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
 from teleview.common.session import COMMANDS, HOUSEKEEPING, close_session, open_session, publisher
+from teleview.ground.servo.camera.base import StereoCameraError, split
+from teleview.ground.servo.delay_line import DelayLine
 from teleview.ground.servo.loop import ServoConfig, ServoLoop
 from teleview.ground.servo.robot.base import F64, Robot
+from teleview.ground.servo.vision import StereoVision
 
 log = logging.getLogger("teleview.servo")
 STATE_PERIOD_S = 0.1
@@ -41,8 +47,15 @@ class ServoService:
         *,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
+        vision: StereoVision | None = None,
     ) -> None:
         self.cell = keys.check_id(cell)
+        self.vision = vision
+        self._pair: tuple[bytes, int] | None = None  # the newest stereo JPEG and its capture time
+        self._pair_ready = threading.Condition()
+        self.poses = 0
+        self.vision_age_ms: float | None = None
+        self.vision_error: str | None = None
         self.robot, self.config = robot, config
         self.goal = np.asarray(goal, np.float64)
         self.loop = ServoLoop(robot, self.goal, config)
@@ -59,11 +72,15 @@ class ServoService:
         self.robot.connect()
         self.session = s = open_session(connect=self._connect, listen=self._listen)
         self._pub_state = publisher(s, keys.servo_state(self.cell), HOUSEKEEPING)
-        self._declared += [
-            s.declare_subscriber(keys.servo_pose(self.cell), self._on_pose),
-            s.declare_subscriber(keys.servo_cmd(self.cell), self._on_cmd),
-        ]
-        for target, name in ((self._control_loop, "servo-control"), (self._state_loop, "servo-state")):
+        self._declared.append(s.declare_subscriber(keys.servo_cmd(self.cell), self._on_cmd))
+        loops = [(self._control_loop, "servo-control"), (self._state_loop, "servo-state")]
+        if self.vision is None:
+            self._declared.append(s.declare_subscriber(keys.servo_pose(self.cell), self._on_pose))
+        else:
+            self._pub_pose = publisher(s, keys.servo_pose(self.cell), COMMANDS)
+            self._declared.append(s.declare_subscriber(keys.stereo(self.cell), self._on_pair))
+            loops.append((self._vision_loop, "servo-vision"))
+        for target, name in loops:
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
             self._threads.append(thread)
@@ -75,7 +92,12 @@ class ServoService:
         except messages.MessageError:
             self.rejected += 1
             return
+        self._take_pose(np.array(msg.pose), msg.capture_ns)
+
+    def _take_pose(self, pose: F64, capture_ns: int) -> None:
         now = time.monotonic()
+        self.poses += 1
+        self.vision_age_ms = (time.time_ns() - capture_ns) / 1e6
         with self._lock:
             if not self.engaged and self.loop.stopped is None:
                 # Vision's first pose: the loop starts from the arm at rest where it is.
@@ -84,7 +106,62 @@ class ServoService:
                 log.info(
                     "servo %s: vision is in; servoing towards %s", self.cell, np.round(self.goal, 4).tolist()
                 )
-            self.loop.on_pose(np.array(msg.pose), now)
+            self.loop.on_pose(pose, now)
+
+    def _on_pair(self, sample: zenoh.Sample) -> None:
+        attachment = sample.attachment
+        try:
+            if attachment is None:
+                raise messages.MessageError("no_header", "a stereo frame without its header")
+            header = messages.decode(attachment.to_bytes(), messages.FrameHeader)
+        except messages.MessageError:
+            self.rejected += 1
+            return
+        with self._pair_ready:
+            self._pair = (sample.payload.to_bytes(), header.capture_ns)  # the newest only: vision keeps up
+            self._pair_ready.notify()
+
+    def _vision_loop(self) -> None:
+        assert self.vision is not None
+        while not self._stop.is_set():
+            with self._pair_ready:
+                if self._pair is None:
+                    self._pair_ready.wait(0.5)  # until a pair comes (or stop)
+                    continue
+                jpeg, capture_ns = self._pair
+                self._pair = None
+            image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+            try:
+                if image is None:
+                    raise StereoCameraError("the stereo JPEG does not decode")
+                left, right = split(np.asarray(image, np.uint8))
+            except StereoCameraError as exc:
+                self.rejected += 1
+                self._vision_failed(str(exc))
+                continue
+            corrections = self.vision.recogniser.corrections
+            found = self.vision.measure(left, right)
+            if self.vision.recogniser.corrections != corrections:
+                log.info(
+                    "servo %s: online correction (the light changed): reference intensity now %.1f",
+                    self.cell,
+                    self.vision.recogniser.reference.intensity,
+                )
+            if found.pose is None:
+                self._vision_failed(found.reason or "no pose")
+                continue
+            if self.vision_error is not None:
+                log.info("servo %s: vision has the target again", self.cell)
+                self.vision_error = None
+            self._pub_pose.put(
+                messages.encode(messages.ServoPose(capture_ns=capture_ns, pose=_six(found.pose)))
+            )
+            self._take_pose(found.pose, capture_ns)
+
+    def _vision_failed(self, reason: str) -> None:
+        if reason != self.vision_error:
+            log.warning("servo %s: no pose from this pair: %s", self.cell, reason)
+        self.vision_error = reason
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         try:
@@ -126,6 +203,8 @@ class ServoService:
             error_mm=float(np.linalg.norm(tcp[:3] - goal[:3]) * 1000),
             error_deg=float(np.degrees(np.linalg.norm(tcp[3:] - goal[3:]))),
             stopped=stopped,
+            vision_error=self.vision_error,
+            vision_age_ms=self.vision_age_ms,
         )
 
     def _state_loop(self) -> None:
@@ -134,6 +213,8 @@ class ServoService:
 
     def close(self) -> None:
         self._stop.set()
+        with self._pair_ready:
+            self._pair_ready.notify_all()
         for thread in self._threads:
             thread.join(2.0)
         self.robot.close()
@@ -150,19 +231,15 @@ class SimVision:
     def __init__(self, cell: str, *, delay_s: float, connect: Sequence[str] = ()) -> None:
         self.cell, self.delay_s = cell, delay_s
         self._connect = list(connect)
-        self._cond = threading.Condition()
-        self._in_flight: list[tuple[float, messages.ServoPose]] = []
-        self._stop = threading.Event()
         self.session: zenoh.Session | None = None
         self._declared: list[Any] = []
-        self._thread: threading.Thread | None = None
+        self._line: DelayLine[messages.ServoPose] | None = None
 
     def start(self) -> None:
         self.session = s = open_session(connect=self._connect)
-        self._pub = publisher(s, keys.servo_pose(self.cell), COMMANDS)
+        pub = publisher(s, keys.servo_pose(self.cell), COMMANDS)
+        self._line = DelayLine(self.delay_s, lambda pose: pub.put(messages.encode(pose)), name="sim-vision")
         self._declared.append(s.declare_subscriber(keys.servo_state(self.cell), self._on_state))
-        self._thread = threading.Thread(target=self._run, name="sim-vision", daemon=True)
-        self._thread.start()
         log.info("sim vision %s: up (dead time %.2f s)", self.cell, self.delay_s)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
@@ -170,29 +247,10 @@ class SimVision:
             state = messages.decode(sample.payload.to_bytes(), messages.ServoState)
         except messages.MessageError:
             return
-        age_s = (time.time_ns() - state.stamp_ns) / 1e9
-        due = time.monotonic() + self.delay_s - age_s
-        with self._cond:
-            self._in_flight.append((due, messages.ServoPose(capture_ns=state.stamp_ns, pose=state.tcp)))
-            self._cond.notify()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            with self._cond:
-                now = time.monotonic()
-                due = [p for t, p in self._in_flight if t <= now]
-                self._in_flight = [(t, p) for t, p in self._in_flight if t > now]
-                if not due:
-                    wait = min((t for t, _ in self._in_flight), default=now + 0.2) - now
-                    self._cond.wait(max(0.0, min(wait, 0.2)))  # until the next is due, or a new one
-                    continue
-            for pose in due:
-                self._pub.put(messages.encode(pose))
+        if self._line is not None:
+            self._line.put(messages.ServoPose(capture_ns=state.stamp_ns, pose=state.tcp), state.stamp_ns)
 
     def close(self) -> None:
-        self._stop.set()
-        with self._cond:
-            self._cond.notify()
-        if self._thread is not None:
-            self._thread.join(2.0)
+        if self._line is not None:
+            self._line.close()
         close_session(self.session, self._declared)

@@ -66,6 +66,25 @@ class Calibration:
         return float(np.linalg.norm(self.t))
 
 
+@dataclass(frozen=True)
+class Intrinsics:
+    """A rectified pair's geometry: focal length and principal point (pixels) of both, and the baseline."""
+
+    focal_px: float
+    cx: float
+    cy: float
+    baseline_m: float
+
+    @classmethod
+    def ideal(cls, size: tuple[int, int], *, focal_px: float, baseline_m: float) -> Intrinsics:
+        """A pair that needs no rectification, principal point at the image centre."""
+        if focal_px <= 0 or baseline_m <= 0:
+            raise StereoError(
+                f"focal length and baseline must be positive, got {focal_px} px, {baseline_m} m"
+            )
+        return cls(focal_px, (size[0] - 1) / 2, (size[1] - 1) / 2, baseline_m)
+
+
 class Rectifier:
     """Maps a raw pair to a rectified one (rows aligned), and gives the rectified focal length."""
 
@@ -87,6 +106,7 @@ class Rectifier:
         self.focal_px = float(p1[0, 0])
         self.baseline_m = cal.baseline_m
         self.size = cal.size
+        self.intrinsics = Intrinsics(self.focal_px, float(p1[0, 2]), float(p1[1, 2]), cal.baseline_m)
 
     def __call__(
         self, left: NDArray[np.uint8], right: NDArray[np.uint8]

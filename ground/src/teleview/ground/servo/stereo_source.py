@@ -1,0 +1,131 @@
+"""``teleview stereo source``: a stereo camera as a Zenoh service, publishing each pair as one side-by-side
+JPEG on ``teleview/{c}/stereo/jpeg`` (the :class:`~teleview.common.messages.FrameHeader` in the attachment,
+``camera="stereo"``, width = both halves), optionally ``delay_s`` late (a vision dead time to test against).
+
+The simulated camera renders the arm's pose from the servo state; a V4L2 camera captures at its own rate.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import cv2
+import numpy as np
+import zenoh
+
+from teleview.common import keys, messages
+from teleview.common.session import FRAMES, close_session, open_session, publisher
+from teleview.ground.servo.camera.base import StereoCamera, StereoCameraError, side_by_side
+from teleview.ground.servo.camera.sim import SimStereoCamera
+from teleview.ground.servo.delay_line import DelayLine
+
+log = logging.getLogger("teleview.stereo")
+Encoded = tuple[bytes, messages.FrameHeader]
+
+
+class StereoSource:
+    def __init__(
+        self,
+        cell: str,
+        camera: StereoCamera,
+        *,
+        delay_s: float = 0.0,
+        quality: int = 90,
+        connect: Sequence[str] = (),
+        listen: Sequence[str] = (),
+    ) -> None:
+        if not 1 <= quality <= 100:
+            raise ValueError(f"JPEG quality must be 1-100, got {quality}")
+        self.cell = keys.check_id(cell)
+        self.camera, self.delay_s, self.quality = camera, delay_s, quality
+        self._connect, self._listen = list(connect), list(listen)
+        self._stop = threading.Event()
+        self._declared: list[Any] = []
+        self._thread: threading.Thread | None = None
+        self._line: DelayLine[Encoded] | None = None
+        self.session: zenoh.Session | None = None
+        self.captured = self.published = 0
+        self.failure: str | None = None
+
+    def start(self) -> None:
+        self.camera.connect()
+        self.session = s = open_session(connect=self._connect, listen=self._listen)
+        pub = publisher(s, keys.stereo(self.cell), FRAMES)
+
+        def emit(item: Encoded) -> None:
+            jpeg, header = item
+            header.publish_ns = time.time_ns()
+            pub.put(jpeg, attachment=messages.encode(header))
+            self.published += 1
+
+        self._line = DelayLine(self.delay_s, emit, name="stereo-delay")
+        if isinstance(self.camera, SimStereoCamera):
+            self._declared.append(s.declare_subscriber(keys.servo_state(self.cell), self._on_state))
+        self._thread = threading.Thread(target=self._capture_loop, name="stereo-capture", daemon=True)
+        self._thread.start()
+        log.info(
+            "stereo source %s: up (%s, dead time %.2f s, listen %s, connect %s)",
+            self.cell,
+            type(self.camera).__name__,
+            self.delay_s,
+            self._listen or "-",
+            self._connect or "-",
+        )
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        try:
+            state = messages.decode(sample.payload.to_bytes(), messages.ServoState)
+        except messages.MessageError:
+            return
+        assert isinstance(self.camera, SimStereoCamera)
+        self.camera.arm_at(np.array(state.tcp), state.stamp_ns)
+
+    def _capture_loop(self) -> None:
+        seq = 0
+        while not self._stop.is_set():
+            try:
+                pair = self.camera.read()
+            except StereoCameraError as exc:
+                self.failure = str(exc)
+                log.error("stereo source %s: %s", self.cell, exc)
+                return
+            if pair is None:
+                return
+            image = side_by_side(pair.left, pair.right)
+            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+            if not ok:
+                log.warning("stereo source %s: JPEG encoding failed; pair dropped", self.cell)
+                continue
+            seq += 1
+            self.captured += 1
+            header = messages.FrameHeader(
+                seq=seq,
+                camera="stereo",
+                capture_ns=pair.capture_ns,
+                publish_ns=0,
+                width=image.shape[1],
+                height=image.shape[0],
+            )
+            assert self._line is not None
+            self._line.put((jpeg.tobytes(), header), pair.capture_ns)
+
+    def close(self) -> None:
+        self._stop.set()
+        self.camera.stop()
+        if self._thread is not None:
+            self._thread.join(5.0)
+        if self._line is not None:
+            self._line.close()
+        self.camera.disconnect()
+        close_session(self.session, self._declared)
+        self.session = None
+        log.info(
+            "stereo source %s: stopped (%d pairs captured, %d published)",
+            self.cell,
+            self.captured,
+            self.published,
+        )

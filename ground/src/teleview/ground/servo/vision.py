@@ -1,0 +1,162 @@
+"""The image front end of the servo loop: a stereo pair in, the TCP pose it implies out.
+
+Per pair (seed 001, chapters 2-3): the target's mask in the left image (edge segmentation, colour
+descriptor, online correction; :mod:`perception`), disparity over the mask's neighbourhood only (two
+ranges combined, 3.13), three feature points by :mod:`features`' rule, the transform T_c that brings
+them onto the taught ones (Kabsch, 3.15-3.19), and from it the TCP pose:
+
+    T_TCP = T_desired · M · T_c · M⁻¹
+
+where M is the left camera's pose on the TCP (3.20-3.21) and T_desired the TCP pose at which the
+desired points were taught. T_c = I (the taught view) gives T_desired whatever M is, so an error in the
+mount only changes how the loop approaches the goal, not where it ends.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+
+from teleview.ground.servo.features import FeatureError, three_points
+from teleview.ground.servo.perception import Descriptor, Image, Mask, Recogniser, segments
+from teleview.ground.servo.pose import PoseError, kabsch
+from teleview.ground.servo.sim_cell import pose_matrix, pose_vector
+from teleview.ground.servo.stereo import Intrinsics, Rectifier, StereoError, disparity
+
+F64 = NDArray[np.float64]
+RANGES = ((0, 128), (64, 192))
+BLOCK = 15
+
+
+class TeachError(ValueError):
+    """A teach file or a teaching view that cannot be used; the message says which and why."""
+
+
+@dataclass(frozen=True)
+class Taught:
+    """What the teaching stage stored: the reference descriptors, the desired points (left camera frame,
+    m) and the TCP pose they were taught at (UR vector), when known."""
+
+    recogniser: Recogniser
+    desired_points: F64 | None
+    desired_tcp: F64 | None
+    image_size: tuple[int, int] = (1280, 960)  # the left image's, width and height
+
+    @classmethod
+    def load(cls, path: str | Path) -> Taught:
+        p = Path(path)
+        try:
+            raw = yaml.safe_load(p.read_text())
+        except OSError as exc:
+            raise TeachError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+        except yaml.YAMLError as exc:
+            raise TeachError(f"{p}: not YAML: {exc}") from exc
+        try:
+            rec = Recogniser.load(p)
+        except ValueError as exc:
+            raise TeachError(str(exc)) from exc
+        points = raw.get("desired_points")
+        tcp = raw.get("desired_tcp")
+        try:
+            pts = None if points is None else np.array(points, np.float64).reshape(3, 3)
+            goal = None if tcp is None else np.array(tcp, np.float64).reshape(6)
+            w, h = (int(v) for v in raw.get("image_size", (1280, 960)))
+        except (TypeError, ValueError) as exc:
+            raise TeachError(
+                f"{p}: desired_points must be three [x, y, z], desired_tcp six numbers, "
+                f"image_size [width, height]: {exc}"
+            ) from exc
+        return cls(rec, pts, goal, (w, h))
+
+
+def target_disparity(left: Image, right: Image, mask: Mask) -> np.ndarray:
+    """Disparity (pixels, NaN where none) over the mask's bounding box only, as a full-size image: the
+    crop reaches left by the largest disparity searched, so every target pixel can be matched."""
+    h, w = mask.shape
+    ys, xs = np.nonzero(mask)
+    reach = max(lo + n for lo, n in RANGES) + BLOCK
+    x0, x1 = max(0, int(xs.min()) - reach), min(w, int(xs.max()) + BLOCK + 1)
+    y0, y1 = max(0, int(ys.min()) - BLOCK), min(h, int(ys.max()) + BLOCK + 1)
+    out = np.full((h, w), np.nan, np.float32)
+    out[y0:y1, x0:x1] = disparity(left[y0:y1, x0:x1], right[y0:y1, x0:x1], ranges=RANGES, block=BLOCK)
+    return out
+
+
+@dataclass(frozen=True)
+class Measurement:
+    pose: F64 | None  # the TCP pose implied (UR vector), or None
+    reason: str | None  # why there is no pose
+    points: F64 | None = None  # the three feature points found, left camera frame
+
+
+class StereoVision:
+    """Measures the TCP pose from pairs; one instance per loop (the recogniser follows the light)."""
+
+    def __init__(
+        self,
+        taught: Taught,
+        camera: Intrinsics | Rectifier,
+        *,
+        mount: F64,
+        desired_tcp: F64,
+    ) -> None:
+        if taught.desired_points is None:
+            raise TeachError("the teach file has no desired_points: teach from a stereo pair")
+        self.recogniser = taught.recogniser
+        self.desired_points = taught.desired_points
+        self.camera = camera
+        self.mount = np.asarray(mount, np.float64)
+        self.desired = pose_matrix(np.asarray(desired_tcp, np.float64))
+
+    def measure(self, left: Image, right: Image) -> Measurement:
+        if isinstance(self.camera, Rectifier):
+            left, right = self.camera(left, right)
+            cam = self.camera.intrinsics
+        else:
+            cam = self.camera
+        mask = self.recogniser.find(left)
+        if mask is None:
+            return Measurement(None, "target not found")
+        try:
+            found = three_points(left, right, mask, target_disparity(left, right, mask), cam)
+            r, t = kabsch(found.points, self.desired_points)
+        except (FeatureError, PoseError, StereoError) as exc:
+            return Measurement(None, str(exc))
+        t_c = np.eye(4)
+        t_c[:3, :3], t_c[:3, 3] = r, t
+        tcp = self.desired @ self.mount @ t_c @ np.linalg.inv(self.mount)
+        return Measurement(pose_vector(tcp), None, found.points)
+
+
+def teach(
+    left: Image,
+    right: Image | None,
+    at: tuple[int, int],
+    camera: Intrinsics | Rectifier | None,
+    *,
+    t_color: float = 0.15,
+    t_sigma: float = 0.65,
+) -> tuple[Recogniser, Mask, F64 | None]:
+    """The teaching stage on one view: the segment under pixel ``at`` becomes the reference; with a right
+    image (and the pair's geometry) its three feature points become the desired points."""
+    if isinstance(camera, Rectifier) and right is not None:
+        left, right = camera(left, right)
+    x, y = at
+    if not (0 <= x < left.shape[1] and 0 <= y < left.shape[0]):
+        raise TeachError(f"pixel {x},{y} is outside the {left.shape[1]}x{left.shape[0]} image")
+    mask = next((m for m in segments(left) if m[y, x]), None)
+    if mask is None:
+        raise TeachError(f"no segment closed by edges contains pixel {x},{y}")
+    rec = Recogniser(Descriptor.of(left, mask), t_color, t_sigma)
+    if right is None or camera is None:
+        return rec, mask, None
+    cam = camera.intrinsics if isinstance(camera, Rectifier) else camera
+    try:
+        found = three_points(left, right, mask, target_disparity(left, right, mask), cam)
+    except (FeatureError, StereoError) as exc:
+        raise TeachError(f"the taught target gives no feature points: {exc}") from exc
+    return rec, mask, found.points

@@ -1,0 +1,88 @@
+"""The stereo camera interface and its drivers: side-by-side pairs, the simulated eye-in-hand pair on the
+arm's reported pose, the V4L2 driver's errors (no device exists here), and the delay line."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from teleview.ground.servo.camera.base import StereoCameraError, side_by_side, split
+from teleview.ground.servo.camera.sim import SimStereoCamera
+from teleview.ground.servo.camera.v4l2 import V4l2StereoCamera
+from teleview.ground.servo.delay_line import DelayLine
+from teleview.ground.servo.sim_cell import SimCell
+
+
+def test_side_by_side_round_trips_and_refuses_odd_shapes() -> None:
+    left = np.zeros((4, 6, 3), np.uint8)
+    right = np.full((4, 6, 3), 9, np.uint8)
+    back = split(side_by_side(left, right))
+    assert np.array_equal(back[0], left) and np.array_equal(back[1], right)
+    with pytest.raises(StereoCameraError, match="even width"):
+        split(np.zeros((4, 7, 3), np.uint8))
+    with pytest.raises(StereoCameraError, match="the halves differ"):
+        side_by_side(left, right[:, :5])
+
+
+def test_the_sim_camera_renders_the_pose_the_arm_reported_with_its_time() -> None:
+    cell = SimCell(size=(320, 240), focal_px=400.0, noise=0.0)
+    camera = SimStereoCamera(cell)
+    camera.connect()
+    pose = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])
+    camera.arm_at(pose, 123_456_789)
+    pair = camera.read()
+    assert pair is not None and pair.capture_ns == 123_456_789
+    expected = cell.render(pose)
+    assert np.array_equal(pair.left, expected[0]) and np.array_equal(pair.right, expected[1])
+    assert not np.array_equal(pair.left, pair.right)  # two viewpoints, a baseline apart
+    # Brightness is the scene's light.
+    cell.brightness = 0.5
+    camera.arm_at(pose, 2)
+    dim = camera.read()
+    assert dim is not None and abs(dim.left.mean() - pair.left.mean() * 0.5) < 1.0
+
+
+def test_stop_ends_a_blocked_read() -> None:
+    camera = SimStereoCamera(SimCell(size=(64, 48), focal_px=80.0))
+    got: list[object] = []
+    reader = threading.Thread(target=lambda: got.append(camera.read()))
+    reader.start()
+    camera.stop()
+    reader.join(2.0)
+    assert not reader.is_alive() and got == [None]
+
+
+def test_v4l2_names_the_missing_device() -> None:
+    camera = V4l2StereoCamera("/dev/video-teleview-missing-left", "/dev/video-teleview-missing-right")
+    with pytest.raises(StereoCameraError, match="/dev/video-teleview-missing-left does not exist"):
+        camera.connect()
+    assert camera.read() is None  # nothing opened, nothing read
+    camera.disconnect()
+
+
+def test_the_delay_line_emits_in_order_no_earlier_than_due() -> None:
+    out: list[tuple[int, int]] = []
+    done = threading.Event()
+
+    def emit(item: int) -> None:
+        out.append((item, time.time_ns()))
+        if len(out) == 3:
+            done.set()
+
+    line: DelayLine[int] = DelayLine(0.2, emit)
+    try:
+        now = time.time_ns()
+        stamps = [now, now + 10_000_000, now + 20_000_000]
+        for i, stamp in enumerate(stamps):
+            line.put(i, stamp)
+        assert done.wait(3.0)
+        assert [i for i, _ in out] == [0, 1, 2]
+        assert all(at >= stamp + 200_000_000 for (_, at), stamp in zip(out, stamps, strict=True))
+        assert out[-1][1] - stamps[-1] < 1_000_000_000  # and not much later
+    finally:
+        line.close()
+    with pytest.raises(ValueError, match="cannot be negative"):
+        DelayLine(-1.0, emit)

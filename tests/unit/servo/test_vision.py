@@ -1,0 +1,149 @@
+"""The image front end on the simulated cell: from a stereo pair to the TCP pose, against the pose the arm
+really had; the three-point rule, the teaching stage, and the reasons given when no pose follows."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from teleview.ground.servo.features import FeatureError, three_points
+from teleview.ground.servo.pose import rotation_angle_deg
+from teleview.ground.servo.sim_cell import SimCell, pose_matrix, pose_vector
+from teleview.ground.servo.stereo import Intrinsics
+from teleview.ground.servo.vision import StereoVision, Taught, TeachError, target_disparity, teach
+
+GOAL = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])
+CENTRE = (640, 480)  # the target, seen from the goal
+
+
+@pytest.fixture(scope="module")
+def cell() -> SimCell:
+    return SimCell()
+
+
+def geometry(cell: SimCell) -> Intrinsics:
+    return Intrinsics.ideal(cell.size, focal_px=cell.focal_px, baseline_m=cell.baseline_m)
+
+
+def vision_for(cell: SimCell) -> StereoVision:
+    cell.brightness = 1.0
+    rec, _, points = teach(*cell.render(GOAL), CENTRE, geometry(cell))
+    return StereoVision(Taught(rec, points, GOAL), geometry(cell), mount=cell.mount, desired_tcp=GOAL)
+
+
+def errors(measured: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
+    """Position error (mm) and rotation error (degrees) of a measured TCP pose."""
+    rot = pose_matrix(measured)[:3, :3] @ pose_matrix(truth)[:3, :3].T
+    return float(np.linalg.norm(measured[:3] - truth[:3]) * 1000), rotation_angle_deg(rot)
+
+
+POSES = {
+    "the servo test's start: 100 mm, 15 deg": [0.4, 0.1, 0.4, 0, 0, np.radians(15)],
+    "tilted 6 deg about x and y, nearer": [0.32, 0.12, 0.35, 0.1, -0.1, 0.2],
+    "100 mm further": [0.3, 0.1, 0.3, 0, 0, 0],
+    "tilted 8.6 deg about x": [0.3, 0.1, 0.3, 0.15, 0, 0],
+    "at the goal": list(GOAL),
+}
+
+
+@pytest.mark.parametrize("name", list(POSES))
+@pytest.mark.parametrize("light", [1.0, 0.5, 1.6])
+def test_the_pose_from_a_pair_is_the_arm_pose(cell: SimCell, name: str, light: float) -> None:
+    vision = vision_for(cell)
+    cell.brightness = light
+    truth = np.array(POSES[name])
+    found = vision.measure(*cell.render(truth))
+    assert found.pose is not None, found.reason
+    mm, deg = errors(found.pose, truth)
+    print(f"{name}, light x{light}: {mm:.2f} mm, {deg:.3f} deg off the arm's pose")
+    # Tilt comes from a fraction of a pixel of disparity across a 60 mm target at 400 mm with B = 30 mm;
+    # its error moves the implied TCP by the 400 mm lever.
+    assert mm < 3.0 and deg < 0.4
+    assert (vision.recogniser.corrections > 0) == (light != 1.0)  # the light changed: online correction
+
+
+def test_the_taught_view_gives_the_goal_and_repeats(cell: SimCell) -> None:
+    vision = vision_for(cell)
+    poses = [vision.measure(*cell.render(GOAL)).pose for _ in range(5)]
+    assert all(p is not None for p in poses)
+    worst = max(errors(p, GOAL) for p in poses if p is not None)
+    print(f"at the goal, five pairs: worst {worst[0]:.2f} mm, {worst[1]:.3f} deg")
+    assert worst[0] < 1.0 and worst[1] < 0.15
+
+
+def test_the_rule_picks_the_same_physical_points(cell: SimCell) -> None:
+    """Points from two views, mapped into the base frame by the cameras' true poses, coincide."""
+    cell.brightness = 1.0
+    mask_rec, _, _ = teach(*cell.render(GOAL), CENTRE, geometry(cell))
+    in_base = []
+    for pose in (GOAL, np.array(POSES["tilted 6 deg about x and y, nearer"])):
+        left, right = cell.render(pose)
+        mask = mask_rec.find(left)
+        assert mask is not None
+        found = three_points(left, right, mask, target_disparity(left, right, mask), geometry(cell))
+        cam = cell.camera_poses(pose)[0]
+        in_base.append(found.points @ cam[:3, :3].T + cam[:3, 3])
+        assert abs(found.area_m2 * 1e6 - 60 * 36) < 150  # the outline on the target, less the edge band
+    gap_mm = np.linalg.norm(in_base[0] - in_base[1], axis=1) * 1000
+    print(f"the same points from two views: {np.round(gap_mm, 2)} mm apart")
+    assert np.all(gap_mm < 1.0)
+    centre = in_base[0][0]
+    assert np.allclose(centre[:2], cell.target_xy, atol=0.001) and abs(centre[2] - cell.panel_z) < 0.002
+
+
+def test_no_pose_says_why(cell: SimCell) -> None:
+    vision = vision_for(cell)
+    cell.brightness = 0.05  # the lens covered
+    covered = vision.measure(*cell.render(GOAL))
+    assert covered.pose is None and covered.reason == "target not found"
+    cell.brightness = 1.0
+    away = vision.measure(*cell.render(np.array([0.6, 0.1, 0.4, 0, 0, 0])))  # target out of view
+    assert away.pose is None and away.reason == "target not found"
+
+
+def test_a_target_without_a_long_axis_is_refused() -> None:
+    square = SimCell(target_mm=(40.0, 40.0), noise=0.0)
+    left, right = square.render(GOAL)
+    _, mask, _ = teach(left, None, CENTRE, None)
+    with pytest.raises(FeatureError, match="no long axis"):
+        three_points(left, right, mask, target_disparity(left, right, mask), geometry(square))
+    with pytest.raises(TeachError, match="no feature points: the target has no long axis"):
+        teach(left, right, CENTRE, geometry(square))
+
+
+def test_teaching_errors_name_the_input(cell: SimCell) -> None:
+    left, right = cell.render(GOAL)
+    with pytest.raises(TeachError, match="outside the 1280x960 image"):
+        teach(left, right, (2000, 10), geometry(cell))
+    with pytest.raises(TeachError, match="no segment closed by edges contains pixel 5,5"):
+        teach(left, right, (5, 5), geometry(cell))
+    with pytest.raises(TeachError, match="no desired_points"):
+        rec, _, _ = teach(left, None, CENTRE, None)
+        StereoVision(Taught(rec, None, None), geometry(cell), mount=cell.mount, desired_tcp=GOAL)
+
+
+def test_a_teach_file_round_trips_and_bad_ones_are_named(cell: SimCell, tmp_path: Path) -> None:
+    rec, _, points = teach(*cell.render(GOAL), CENTRE, geometry(cell))
+    assert points is not None
+    path = tmp_path / "teach.yaml"
+    rec.save(path, desired_points=points.tolist(), desired_tcp=GOAL.tolist(), image_size=[1280, 960])
+    taught = Taught.load(path)
+    assert np.allclose(taught.desired_points, points) and np.allclose(taught.desired_tcp, GOAL)
+    assert taught.image_size == (1280, 960)
+    body = yaml.safe_load(path.read_text())
+    body["desired_points"] = [[0, 0], [1, 2]]
+    path.write_text(yaml.safe_dump(body))
+    with pytest.raises(TeachError, match=r"teach.yaml: desired_points must be three \[x, y, z\]"):
+        Taught.load(path)
+    with pytest.raises(TeachError, match=r"missing\.yaml: cannot read"):
+        Taught.load(path.parent / "missing.yaml")
+
+
+def test_pose_vectors_and_matrices_are_inverse() -> None:
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        v = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-2, 2, 3)])
+        assert np.allclose(pose_vector(pose_matrix(v)), v, atol=1e-9)
