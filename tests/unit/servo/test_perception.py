@@ -122,4 +122,4 @@ def test_teach_command_stores_the_target_and_names_bad_input(tmp_path: Path) -> 
         timeout=60,
         check=False,
     )
-    assert bad.returncode == 2 and "no segment closed by edges contains 5,5" in bad.stderr
+    assert bad.returncode == 2 and "no segment closed by edges contains pixel 5,5" in bad.stderr
