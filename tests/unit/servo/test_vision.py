@@ -147,3 +147,45 @@ def test_pose_vectors_and_matrices_are_inverse() -> None:
     for _ in range(20):
         v = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-2, 2, 3)])
         assert np.allclose(pose_vector(pose_matrix(v)), v, atol=1e-9)
+
+
+def looking_at_the_target(cell: SimCell, about: str, deg: float, distance_m: float = 0.4) -> np.ndarray:
+    """The TCP pose that puts the left camera ``distance_m`` from the target's centre, looking at it,
+    turned ``deg`` about the base x or y axis (an orbit: the target stays in view)."""
+    axis = {"x": [1.0, 0.0, 0.0], "y": [0.0, 1.0, 0.0]}[about]
+    turn = pose_matrix(np.array([0, 0, 0, *(np.radians(deg) * np.array(axis))]))[:3, :3]
+    target = np.array([*cell.target_xy, cell.panel_z])
+    camera = np.eye(4)
+    camera[:3, :3] = turn
+    camera[:3, 3] = target - distance_m * turn[:, 2]
+    return pose_vector(camera @ np.linalg.inv(cell.mount))
+
+
+@pytest.mark.parametrize(("about", "deg"), [("x", 55), ("x", -55), ("y", 55), ("y", -55)])
+def test_the_target_is_recognised_on_the_cell_over_rotations(cell: SimCell, about: str, deg: float) -> None:
+    """Table 6.1's range, on the simulated cell: the arm orbits the target by ±55° about x and y."""
+    vision = vision_for(cell)
+    left, _ = cell.render(looking_at_the_target(cell, about, deg))
+    mask = vision.recogniser.find(left)
+    assert mask is not None
+    ys, xs = np.nonzero(mask)
+    # Foreshortened to cos 55° = 0.57 of its area, and still centred where the camera looks.
+    assert abs(xs.mean() - CENTRE[0]) < 30 and abs(ys.mean() - CENTRE[1]) < 30
+    assert 0.4 < mask.sum() / 33400 < 0.75
+
+
+def test_five_mm_steps_at_400_mm_on_the_cell(cell: SimCell) -> None:
+    """The seed's depth experiment on the eye-in-hand pair: the arm steps 5 mm at a time from 400 mm."""
+    vision = vision_for(cell)
+    depths = []
+    for i in range(5):
+        tcp = GOAL - np.array([0, 0, 0.005 * i, 0, 0, 0])
+        left, right = cell.render(tcp)
+        mask = vision.recogniser.find(left)
+        assert mask is not None
+        found = three_points(left, right, mask, target_disparity(left, right, mask), geometry(cell))
+        depths.append(found.plane.distance_m)
+    steps = np.diff(depths)
+    error_mm = float(np.mean(np.abs(steps - 0.005)) * 1000)
+    print(f"on the cell: steps {np.round(steps * 1000, 3)} mm, mean error {error_mm:.3f} mm")
+    assert error_mm <= 1.0

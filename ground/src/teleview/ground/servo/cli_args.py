@@ -50,7 +50,7 @@ def add_mount_argument(parser: argparse.ArgumentParser) -> None:
         type=pose_argument,
         default="0,0,0.05,0,0,0",
         metavar="X,Y,Z,RX,RY,RZ",
-        help="the left camera's pose on the TCP (m, degrees; OpenCV axes, z along the view); "
+        help="the (rectified) left camera's pose on the TCP (m, degrees; OpenCV axes, z along the view); "
         "default: the simulated cell's, 50 mm along the tool axis",
     )
 
