@@ -46,7 +46,7 @@ test-slow: install browser toxiproxy
 test: lint typecheck pytest
 
 demo: install
-	$(BIN)/teleview demo
+	$(BIN)/teleview demo --servo
 
 clean:
 	rm -rf $(VENV) .tools .mypy_cache .pytest_cache .ruff_cache

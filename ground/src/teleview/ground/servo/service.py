@@ -30,6 +30,7 @@ from teleview.ground.servo.vision import StereoVision
 
 log = logging.getLogger("teleview.servo")
 STATE_PERIOD_S = 0.1
+PROGRESS_PERIOD_S = 5.0  # how often the log says how far the arm is from the goal
 
 
 def _six(v: F64) -> tuple[float, float, float, float, float, float]:
@@ -208,8 +209,23 @@ class ServoService:
         )
 
     def _state_loop(self) -> None:
+        ticks = 0
         while not self._stop.wait(STATE_PERIOD_S):  # the state period
-            self._pub_state.put(messages.encode(self.state()))
+            state = self.state()
+            self._pub_state.put(messages.encode(state))
+            ticks += 1
+            if (
+                ticks % round(PROGRESS_PERIOD_S / STATE_PERIOD_S) == 0
+                and self.engaged
+                and state.stopped is None
+            ):
+                log.info(
+                    "servo %s: %.2f mm, %.3f° from the goal%s",
+                    self.cell,
+                    state.error_mm,
+                    state.error_deg,
+                    f"; vision: {state.vision_error}" if state.vision_error else "",
+                )
 
     def close(self) -> None:
         self._stop.set()
