@@ -10,8 +10,8 @@ import pytest
 import yaml
 
 from teleview.ground.servo.features import FeatureError, three_points
-from teleview.ground.servo.pose import rotation_angle_deg
-from teleview.ground.servo.sim_cell import SimCell, pose_matrix, pose_vector
+from teleview.ground.servo.pose import pose_matrix, pose_vector, rotation_angle_deg
+from teleview.ground.servo.sim_cell import SimCell
 from teleview.ground.servo.stereo import Intrinsics
 from teleview.ground.servo.vision import StereoVision, Taught, TeachError, target_disparity, teach
 

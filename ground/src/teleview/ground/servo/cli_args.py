@@ -67,6 +67,6 @@ def pair_geometry(args: argparse.Namespace, size: tuple[int, int]) -> Intrinsics
 def mount_matrix(args: argparse.Namespace) -> NDArray[np.float64]:
     import numpy as np
 
-    from teleview.ground.servo.sim_cell import pose_matrix
+    from teleview.ground.servo.pose import pose_matrix
 
     return pose_matrix(np.array(args.camera_mount))

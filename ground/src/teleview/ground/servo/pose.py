@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -50,6 +51,21 @@ def homogeneous(r: F64, t: F64) -> F64:
 def in_tcp(t_c: F64, t_tcp_c: F64) -> F64:
     """T_TCP = T^c_TCP · T_c (3.20); ``t_tcp_c`` is the camera's pose on the flange (3.21: often [I | t])."""
     return np.asarray(t_tcp_c, np.float64) @ np.asarray(t_c, np.float64)
+
+
+def pose_matrix(pose: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The 4x4 transform of a UR pose vector [x, y, z, rx, ry, rz] (m, axis-angle rad)."""
+    p = np.asarray(pose, np.float64)
+    out = np.eye(4)
+    out[:3, :3] = cv2.Rodrigues(p[3:].reshape(3, 1))[0]
+    out[:3, 3] = p[:3]
+    return out
+
+
+def pose_vector(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The UR pose vector of a 4x4 transform."""
+    rv = cv2.Rodrigues(np.asarray(t[:3, :3], np.float64))[0].ravel()
+    return np.concatenate([t[:3, 3], rv])
 
 
 def rotation_angle_deg(r: F64) -> float:

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from teleview.ground.servo.optics import FOCAL_PX
+from teleview.ground.servo.pose import pose_matrix
 
 
 def texture(size: int = 1024, seed: int = 5) -> NDArray[np.uint8]:
@@ -50,21 +51,6 @@ def render_pair(
             )
         )
     return images[0], images[1]
-
-
-def pose_matrix(pose: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The 4x4 transform of a UR pose vector [x, y, z, rx, ry, rz] (m, axis-angle rad)."""
-    p = np.asarray(pose, np.float64)
-    out = np.eye(4)
-    out[:3, :3] = cv2.Rodrigues(p[3:].reshape(3, 1))[0]
-    out[:3, 3] = p[:3]
-    return out
-
-
-def pose_vector(t: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The UR pose vector of a 4x4 transform."""
-    rv = cv2.Rodrigues(np.asarray(t[:3, :3], np.float64))[0].ravel()
-    return np.concatenate([t[:3, 3], rv])
 
 
 @dataclass

@@ -23,8 +23,7 @@ from numpy.typing import NDArray
 
 from teleview.ground.servo.features import FeatureError, three_points
 from teleview.ground.servo.perception import Descriptor, Image, Mask, Recogniser, segments
-from teleview.ground.servo.pose import PoseError, kabsch
-from teleview.ground.servo.sim_cell import pose_matrix, pose_vector
+from teleview.ground.servo.pose import PoseError, kabsch, pose_matrix, pose_vector
 from teleview.ground.servo.stereo import Intrinsics, Rectifier, StereoError, disparity
 
 F64 = NDArray[np.float64]
