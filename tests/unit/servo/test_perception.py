@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+from teleview.common.config import ConfigError
 from teleview.ground.servo.perception import Descriptor, Recogniser, segments
 
 SIZE = (640, 480)
@@ -86,11 +87,13 @@ def test_bright_and_dark_light_need_the_online_correction(light: float) -> None:
 
 def test_the_teaching_stage_round_trips_through_yaml(tmp_path: Path) -> None:
     r = taught()
-    r.save(tmp_path / "teach.yaml", desired_points=[[0.0, 0.0, 0.4]])
+    r.save(tmp_path / "teach.yaml", desired_points=[[0.0, 0.0, 0.4], [0.02, 0.0, 0.4], [0.0, 0.02, 0.4]])
     back = Recogniser.load(tmp_path / "teach.yaml")
     assert back.reference == r.reference
-    with pytest.raises(ValueError, match="needs intensity"):
-        (tmp_path / "bad.yaml").write_text("t_color: 0.1\n")
+    (tmp_path / "bad.yaml").write_text("t_color: 0.1\n")
+    with pytest.raises(
+        ConfigError, match=r"bad\.yaml: \(top level\): Object missing required field `intensity`"
+    ):
         Recogniser.load(tmp_path / "bad.yaml")
 
 

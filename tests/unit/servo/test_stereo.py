@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
+from teleview.common.config import ConfigError
 from teleview.ground.servo.sim_cell import FOCAL_PX, render_pair, texture
 from teleview.ground.servo.stereo import (
     Calibration,
-    StereoError,
     combine,
     depth_m,
     depth_resolution_m,
@@ -98,6 +98,11 @@ def test_stereo_disparity_tool_writes_float32_with_nan(tmp_path: Path) -> None:
         timeout=60,
     )
     assert bad.returncode == 2 and "nope.png" in bad.stderr
-    with pytest.raises(StereoError, match="needs k1"):
-        (tmp_path / "bad.yaml").write_text("k1: 3\n")
+    (tmp_path / "bad.yaml").write_text("k1: 3\n")
+    with pytest.raises(ConfigError, match=r"bad\.yaml: k1: Expected `array`, got `int`"):
+        Calibration.load(tmp_path / "bad.yaml")
+    (tmp_path / "bad.yaml").write_text(
+        "k1: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\nk2: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n"
+    )
+    with pytest.raises(ConfigError, match=r"bad\.yaml: \(top level\): Object missing required field `t`"):
         Calibration.load(tmp_path / "bad.yaml")

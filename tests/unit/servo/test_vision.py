@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from teleview.common.config import ConfigError
 from teleview.ground.servo.features import FeatureError, three_points
 from teleview.ground.servo.pose import pose_matrix, pose_vector, rotation_angle_deg
 from teleview.ground.servo.sim_cell import SimCell
@@ -136,9 +137,9 @@ def test_a_teach_file_round_trips_and_bad_ones_are_named(cell: SimCell, tmp_path
     body = yaml.safe_load(path.read_text())
     body["desired_points"] = [[0, 0], [1, 2]]
     path.write_text(yaml.safe_dump(body))
-    with pytest.raises(TeachError, match=r"teach.yaml: desired_points must be three \[x, y, z\]"):
+    with pytest.raises(ConfigError, match=r"teach\.yaml: desired_points: Expected `array` of length 3"):
         Taught.load(path)
-    with pytest.raises(TeachError, match=r"missing\.yaml: cannot read"):
+    with pytest.raises(ConfigError, match=r"missing\.yaml: cannot read"):
         Taught.load(path.parent / "missing.yaml")
 
 

@@ -159,6 +159,7 @@ def run_servo(args: argparse.Namespace) -> int:
     import numpy as np
 
     from teleview.common.cli import block_until, wait_for_signal
+    from teleview.common.config import ConfigError
     from teleview.common.logs import setup_logging
     from teleview.ground.servo.loop import ServoConfig
     from teleview.ground.servo.robot.base import Robot
@@ -193,7 +194,7 @@ def run_servo(args: argparse.Namespace) -> int:
             vision = StereoVision(
                 taught, pair_geometry(args, taught.image_size), mount=mount_matrix(args), desired_tcp=goal
             )
-        except (TeachError, StereoError) as exc:
+        except (ConfigError, TeachError, StereoError) as exc:
             return fail(str(exc))
     robot: Robot
     if args.robot == "sim":

@@ -11,9 +11,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
+import msgspec
 import numpy as np
 import yaml
 from numpy.typing import NDArray
+
+from teleview.common.config import load_yaml
 
 Image = NDArray[np.uint8]
 Mask = NDArray[np.bool_]
@@ -119,10 +122,26 @@ class Recogniser:
 
     @classmethod
     def load(cls, path: str | Path) -> Recogniser:
-        raw = yaml.safe_load(Path(path).read_text())
-        try:
-            r, g, b = (float(s) for s in raw["sigma"])
-            ref = Descriptor(float(raw["intensity"]), (r, g, b))
-            return cls(ref, float(raw.get("t_color", 0.15)), float(raw.get("t_sigma", 0.65)))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ValueError(f"{path}: needs intensity and sigma [r, g, b]: {exc}") from exc
+        """The recogniser a teach file describes; :class:`ConfigError` naming the file and key."""
+        return cls.of(load_yaml(path, TeachFile))
+
+    @classmethod
+    def of(cls, taught: TeachFile) -> Recogniser:
+        return cls(Descriptor(taught.intensity, taught.sigma), taught.t_color, taught.t_sigma)
+
+
+Triple = tuple[float, float, float]
+
+
+class TeachFile(msgspec.Struct, kw_only=True):
+    """What ``teleview servo teach`` writes: the reference descriptors and thresholds, and from a stereo
+    pair the desired points (left camera frame, m), the TCP pose they were taught at and the image size."""
+
+    intensity: float
+    sigma: Triple
+    t_color: float = 0.15
+    t_sigma: float = 0.65
+    pixels: int | None = None
+    image_size: tuple[int, int] = (1280, 960)
+    desired_points: tuple[Triple, Triple, Triple] | None = None
+    desired_tcp: tuple[float, float, float, float, float, float] | None = None

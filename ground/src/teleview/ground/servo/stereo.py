@@ -10,9 +10,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
+import msgspec
 import numpy as np
-import yaml
 from numpy.typing import NDArray
+
+from teleview.common.config import load_yaml
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -20,6 +22,23 @@ F64 = NDArray[np.float64]
 
 class StereoError(ValueError):
     """Images or a calibration that cannot be used; the message names the file or the problem."""
+
+
+Row = tuple[float, float, float]
+Matrix = tuple[Row, Row, Row]
+
+
+class CalibrationFile(msgspec.Struct, kw_only=True):
+    """A stereo calibration as YAML: k1, k2 as 3x3 rows, distortion as OpenCV's coefficients, the right
+    camera's rotation and translation (m) in the left's, the image size [width, height]."""
+
+    k1: Matrix
+    k2: Matrix
+    t: Row
+    size: tuple[int, int]
+    d1: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    d2: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    r: Matrix = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
 
 
 @dataclass(frozen=True)
@@ -36,30 +55,17 @@ class Calibration:
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
-        p = Path(path)
-        try:
-            raw = yaml.safe_load(p.read_text())
-        except OSError as exc:
-            raise StereoError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-        except yaml.YAMLError as exc:
-            raise StereoError(f"{p}: not YAML: {exc}") from exc
-        try:
-            cal = cls(
-                k1=np.array(raw["k1"], np.float64).reshape(3, 3),
-                d1=np.array(raw.get("d1", [0, 0, 0, 0, 0]), np.float64).ravel(),
-                k2=np.array(raw["k2"], np.float64).reshape(3, 3),
-                d2=np.array(raw.get("d2", [0, 0, 0, 0, 0]), np.float64).ravel(),
-                r=np.array(raw.get("r", np.eye(3).tolist()), np.float64).reshape(3, 3),
-                t=np.array(raw["t"], np.float64).ravel(),
-                size=(int(raw["size"][0]), int(raw["size"][1])),
-            )
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            raise StereoError(
-                f"{p}: needs k1, k2 (3x3), t (3), size [w, h]; optional d1, d2, r: {exc}"
-            ) from exc
-        if cal.t.shape != (3,):
-            raise StereoError(f"{p}: t must have 3 values")
-        return cal
+        """A calibration file; :class:`~teleview.common.config.ConfigError` naming the file and key."""
+        raw = load_yaml(path, CalibrationFile)
+        return cls(
+            k1=np.array(raw.k1, np.float64),
+            d1=np.array(raw.d1, np.float64),
+            k2=np.array(raw.k2, np.float64),
+            d2=np.array(raw.d2, np.float64),
+            r=np.array(raw.r, np.float64),
+            t=np.array(raw.t, np.float64),
+            size=raw.size,
+        )
 
     @property
     def baseline_m(self) -> float:

@@ -160,6 +160,7 @@ def run_stereo_disparity(args: argparse.Namespace) -> int:
     import cv2
     import numpy as np
 
+    from teleview.common.config import ConfigError
     from teleview.ground.servo.stereo import Calibration, Rectifier, StereoError, disparity
 
     def fail(message: str) -> int:
@@ -183,7 +184,7 @@ def run_stereo_disparity(args: argparse.Namespace) -> int:
             left, right = Rectifier(Calibration.load(args.calib))(left, right)
         disp = disparity(left, right, ranges=ranges, block=args.block)
         np.save(args.out, disp)
-    except StereoError as exc:
+    except (StereoError, ConfigError) as exc:
         return fail(str(exc))
     except OSError as exc:
         return fail(f"cannot write {args.out}: {exc.strerror or exc}")

@@ -18,11 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 
+from teleview.common.config import load_yaml
 from teleview.ground.servo.features import FeatureError, three_points
-from teleview.ground.servo.perception import Descriptor, Image, Mask, Recogniser, segments
+from teleview.ground.servo.perception import Descriptor, Image, Mask, Recogniser, TeachFile, segments
 from teleview.ground.servo.pose import PoseError, kabsch, pose_matrix, pose_vector
 from teleview.ground.servo.stereo import Intrinsics, Rectifier, StereoError, disparity
 
@@ -47,29 +47,11 @@ class Taught:
 
     @classmethod
     def load(cls, path: str | Path) -> Taught:
-        p = Path(path)
-        try:
-            raw = yaml.safe_load(p.read_text())
-        except OSError as exc:
-            raise TeachError(f"{p}: cannot read: {exc.strerror or exc}") from exc
-        except yaml.YAMLError as exc:
-            raise TeachError(f"{p}: not YAML: {exc}") from exc
-        try:
-            rec = Recogniser.load(p)
-        except ValueError as exc:
-            raise TeachError(str(exc)) from exc
-        points = raw.get("desired_points")
-        tcp = raw.get("desired_tcp")
-        try:
-            pts = None if points is None else np.array(points, np.float64).reshape(3, 3)
-            goal = None if tcp is None else np.array(tcp, np.float64).reshape(6)
-            w, h = (int(v) for v in raw.get("image_size", (1280, 960)))
-        except (TypeError, ValueError) as exc:
-            raise TeachError(
-                f"{p}: desired_points must be three [x, y, z], desired_tcp six numbers, "
-                f"image_size [width, height]: {exc}"
-            ) from exc
-        return cls(rec, pts, goal, (w, h))
+        """A teach file; :class:`~teleview.common.config.ConfigError` naming the file and key."""
+        raw = load_yaml(path, TeachFile)
+        points = None if raw.desired_points is None else np.array(raw.desired_points, np.float64)
+        goal = None if raw.desired_tcp is None else np.array(raw.desired_tcp, np.float64)
+        return cls(Recogniser.of(raw), points, goal, raw.image_size)
 
 
 def target_disparity(left: Image, right: Image, mask: Mask) -> np.ndarray:
