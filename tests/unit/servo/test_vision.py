@@ -103,6 +103,9 @@ def test_no_pose_says_why(cell: SimCell) -> None:
     cell.brightness = 1.0
     away = vision.measure(*cell.render(np.array([0.6, 0.1, 0.4, 0, 0, 0])))  # target out of view
     assert away.pose is None and away.reason == "target not found"
+    small = SimCell(size=(640, 480), focal_px=800.0)
+    other = vision.measure(*small.render(GOAL))
+    assert other.pose is None and other.reason == "the pair is 640x480 per camera, taught at 1280x960"
 
 
 def test_a_target_without_a_long_axis_is_refused() -> None:

@@ -92,10 +92,21 @@ class StereoVision:
         self.camera = camera
         self.mount = np.asarray(mount, np.float64)
         self.desired = pose_matrix(np.asarray(desired_tcp, np.float64))
+        self.size = taught.image_size
 
     def measure(self, left: Image, right: Image) -> Measurement:
+        """The TCP pose this pair implies, or why there is none (the reason is short and stable, for logs
+        and the servo state)."""
+        w, h = left.shape[1], left.shape[0]
+        if (w, h) != self.size:
+            return Measurement(
+                None, f"the pair is {w}x{h} per camera, taught at {self.size[0]}x{self.size[1]}"
+            )
         if isinstance(self.camera, Rectifier):
-            left, right = self.camera(left, right)
+            try:
+                left, right = self.camera(left, right)
+            except StereoError as exc:
+                return Measurement(None, str(exc))
             cam = self.camera.intrinsics
         else:
             cam = self.camera
