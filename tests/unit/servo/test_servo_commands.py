@@ -118,3 +118,15 @@ def test_bad_input_is_named(tmp_path: Path) -> None:
         done = teleview(*args)
         assert done.returncode == 2 and message in done.stderr, (args, done.stderr)
     assert not out.exists()
+
+
+def test_bench_servo_vision_prints_time_and_error() -> None:
+    done = teleview("bench", "servo-vision", "--pairs", "4")
+    assert done.returncode == 0, done.stderr
+    assert "4 of 4 pairs gave a pose" in done.stdout
+    rows = {line[:22].strip(): line[22:].split() for line in done.stdout.splitlines()[2:]}
+    assert set(rows) == {"JPEG decode, ms", "measure, ms", "position error, mm", "rotation error, deg"}
+    assert float(rows["position error, mm"][1]) < 4.0 and float(rows["rotation error, deg"][1]) < 0.4
+    assert "pairs" in done.stderr  # the progress bar
+    bad = teleview("bench", "servo-vision", "--pairs", "0")
+    assert bad.returncode == 2 and "--pairs must be at least 1" in bad.stderr

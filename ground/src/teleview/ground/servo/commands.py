@@ -35,6 +35,14 @@ def register(groups: Groups) -> None:
     e.add_argument("--no-plots", action="store_true", help="do not write plots")
     e.add_argument("--json", metavar="FILE", help="also write every run's figures as JSON to FILE")
     e.add_argument("--no-progress", action="store_true", help="no progress bar")
+    b = groups.command(
+        "bench",
+        "servo-vision",
+        "the servo's image front end per stereo pair on the simulated cell: time and pose error",
+        run_bench_vision,
+    )
+    b.add_argument("--pairs", type=int, default=50, help="how many pairs (random poses near the goal)")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def run_eval_servo(args: argparse.Namespace) -> int:
@@ -64,6 +72,23 @@ def run_eval_servo(args: argparse.Namespace) -> int:
         except OSError as exc:
             return command_error("eval servo", f"cannot write {args.json}: {exc.strerror or exc}")
         print(f"figures: {args.json}")
+    return 0
+
+
+def run_bench_vision(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from teleview.ground.servo.bench_vision import bench
+
+    if args.pairs < 1:
+        return command_error("bench servo-vision", f"--pairs must be at least 1, got {args.pairs}")
+    with tqdm(total=args.pairs, desc="pairs", disable=args.no_progress, file=sys.stderr) as bar:
+
+        def progress(done: int) -> None:
+            bar.update(done - bar.n)
+
+        figures = bench(args.pairs, progress=progress)
+    print(figures.table())
     return 0
 
 

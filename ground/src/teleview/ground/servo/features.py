@@ -83,6 +83,8 @@ def disparity_plane(
         residual = d - a @ coef
         rms = float(np.std(residual[keep]))
         keep = np.abs(residual) < 3 * max(rms, 1e-3)
+    if keep.sum() < 0.6 * len(d):
+        raise FeatureError(f"the target's disparities do not lie on one plane ({keep.sum()} of {len(d)} do)")
     return np.asarray(coef, np.float64), rms, int(keep.sum())
 
 
@@ -91,25 +93,37 @@ def refine(left: Image, right: Image, mask: Mask, coef: F64, cam: Intrinsics, *,
     a fraction of a pixel across it; so (a, b, c) are refined on the intensities themselves: Gauss-Newton
     on Σ (R(u - d(u, v), v) - L(u, v))² over the mask (eroded off its edge), d affine as above."""
     grey_l = cv2.GaussianBlur(cv2.cvtColor(left, cv2.COLOR_BGR2GRAY).astype(np.float32), (3, 3), 0)
-    grey_r = cv2.GaussianBlur(cv2.cvtColor(right, cv2.COLOR_BGR2GRAY).astype(np.float32), (3, 3), 0)
-    grad_r = cv2.Sobel(grey_r, cv2.CV_32F, 1, 0, ksize=3) / 8
+    grey_r = np.asarray(
+        cv2.GaussianBlur(cv2.cvtColor(right, cv2.COLOR_BGR2GRAY).astype(np.float32), (3, 3), 0), np.float32
+    )
+    grad_r = np.asarray(cv2.Sobel(grey_r, cv2.CV_32F, 1, 0, ksize=3) / 8, np.float32)
     inner = cv2.erode(mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
     ys, xs = np.nonzero(inner)
     if len(xs) < 200:
         return coef
     a = _design(xs, ys, cam)
     observed = grey_l[ys, xs].astype(np.float64)
-    row = ys.astype(np.float32).reshape(1, -1)
     c = np.asarray(coef, np.float64).copy()
     for _ in range(iterations):
-        col = (xs - a @ c).astype(np.float32).reshape(1, -1)
-        seen = cv2.remap(grey_r, col, row, cv2.INTER_LINEAR).ravel().astype(np.float64)
-        slope = cv2.remap(grad_r, col, row, cv2.INTER_LINEAR).ravel().astype(np.float64)
+        col = np.asarray(xs - a @ c, np.float64)
+        seen, slope = _sample(grey_r, col, ys), _sample(grad_r, col, ys)
         step = np.linalg.lstsq(-slope[:, None] * a, observed - seen, rcond=None)[0]
         c += step
         if abs(step[2]) < 1e-4:
             break
     return c
+
+
+def _sample(image: NDArray[np.float32], xs: F64, ys: NDArray[np.intp]) -> F64:
+    """``image`` at the points (xs, ys), bilinearly. cv2.remap takes maps of at most 32767 columns, so the
+    points go in as rows of 1024."""
+    n = len(xs)
+    rows = -(-n // 1024)
+    map_x = np.zeros(rows * 1024, np.float32)
+    map_y = np.zeros(rows * 1024, np.float32)
+    map_x[:n], map_y[:n] = xs, ys
+    out = cv2.remap(image, map_x.reshape(rows, 1024), map_y.reshape(rows, 1024), cv2.INTER_LINEAR)
+    return np.asarray(out.ravel()[:n], np.float64)
 
 
 def plane_of(coef: F64, cam: Intrinsics) -> F64:

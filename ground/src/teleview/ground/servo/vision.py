@@ -27,7 +27,11 @@ from teleview.ground.servo.pose import PoseError, kabsch, pose_matrix, pose_vect
 from teleview.ground.servo.stereo import Intrinsics, Rectifier, StereoError, disparity
 
 F64 = NDArray[np.float64]
-RANGES = ((0, 128), (64, 192))
+# Block matching's two disparity ranges (3.13): 64-191 px first (250-750 mm with the seed's 30 mm baseline
+# and 1600 px focal length: the working distance, 400 mm = 120 px, in its middle), then 128-255 px
+# (190-375 mm) for what the first missed. A range boundary inside the working distance would let wrong
+# matches of the first range stand where the second had the right ones.
+RANGES = ((64, 128), (128, 128))
 BLOCK = 15
 
 
