@@ -220,10 +220,12 @@ class ServoService:
                 and state.stopped is None
             ):
                 log.info(
-                    "servo %s: %.2f mm, %.3f° from the goal%s",
+                    "servo %s: %.2f mm, %.3f° from the goal; poses %s ms old (the model's t_m: %.0f ms)%s",
                     self.cell,
                     state.error_mm,
                     state.error_deg,
+                    "-" if state.vision_age_ms is None else f"{state.vision_age_ms:.0f}",
+                    self.config.t_m * 1000,
                     f"; vision: {state.vision_error}" if state.vision_error else "",
                 )
 
