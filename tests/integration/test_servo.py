@@ -96,6 +96,16 @@ def run_from_images(tmp: Path, controller: str) -> tuple[Process, Process, Probe
     return servo, camera, probe, time.monotonic()
 
 
+def wait_settled(probe: Probe, servo: Process, timeout: float, what: str) -> float:
+    """:func:`settled_at`, waited for; on a timeout the servo's last lines and state say what happened."""
+    try:
+        probe.wait_until(lambda: settled_at(probe) is not None, timeout, what)
+    except AssertionError as exc:
+        tail = "\n".join(servo.lines[-15:])
+        raise AssertionError(f"{exc}; last state {state(probe)}; the servo's last lines:\n{tail}") from None
+    return settled_at(probe) or 0.0
+
+
 def settled_at(probe: Probe, hold_s: float = 3.0) -> float | None:
     """When the arm came within 2 mm and 0.5° of the goal for good: the first state after the last one
     outside, once it has stayed in for ``hold_s``."""
@@ -111,8 +121,7 @@ def test_the_smith_loop_from_stereo_images(tmp_path: Path) -> None:
     servo, camera, probe, engaged = run_from_images(tmp_path, "smith")
     try:
         servo.wait_for("online correction \\(the light changed\\)", 5)
-        probe.wait_until(lambda: settled_at(probe) is not None, 40, "the Smith loop to settle")
-        settle = settled_at(probe) or 0.0
+        settle = wait_settled(probe, servo, 40, "the Smith loop to settle")
         final, overshoot = state(probe), overshoot_pct(probe)
         rate = probe.count(keys.servo_pose(CELL)) / (time.monotonic() - engaged)
         print(
@@ -145,8 +154,7 @@ def test_the_p_loop_from_stereo_images_beside_it(tmp_path: Path) -> None:
     """The baseline under the same dead time and images: its figures, for the comparison."""
     servo, camera, probe, engaged = run_from_images(tmp_path, "p")
     try:
-        probe.wait_until(lambda: settled_at(probe) is not None, 60, "the P loop to settle")
-        took = (settled_at(probe) or 0.0) - engaged
+        took = wait_settled(probe, servo, 60, "the P loop to settle") - engaged
         print(
             f"P from images: within 2 mm and 0.5° for good {took:.1f} s after vision came in, "
             f"overshoot so far {overshoot_pct(probe):.1f} %"
@@ -243,7 +251,7 @@ def test_demo_runs_the_servo_cell_beside_the_display(tmp_path: Path) -> None:
         try:
             probe.watch(STATE)
             probe.wait_count(STATE, 5, 10)
-            assert state(probe).stopped is None
+            assert state(probe).stopped is None, "\n".join(demo.lines[-20:])
         finally:
             probe.close()
     finally:

@@ -10,11 +10,19 @@ import pytest
 import yaml
 
 from teleview.common.config import ConfigError
-from teleview.ground.servo.features import FeatureError, three_points
+from teleview.ground.servo.features import FeatureError
 from teleview.ground.servo.pose import pose_matrix, pose_vector, rotation_angle_deg
 from teleview.ground.servo.sim_cell import SimCell
 from teleview.ground.servo.stereo import Intrinsics
-from teleview.ground.servo.vision import StereoVision, Taught, TeachError, target_disparity, teach
+from teleview.ground.servo.vision import (
+    JumpGate,
+    StereoVision,
+    Taught,
+    TeachError,
+    disparity_ranges,
+    locate,
+    teach,
+)
 
 GOAL = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])
 CENTRE = (640, 480)  # the target, seen from the goal
@@ -86,7 +94,7 @@ def test_the_rule_picks_the_same_physical_points(cell: SimCell) -> None:
         left, right = cell.render(pose)
         mask = mask_rec.find(left)
         assert mask is not None
-        found = three_points(left, right, mask, target_disparity(left, right, mask), geometry(cell))
+        found = locate(left, right, mask, geometry(cell))
         cam = cell.camera_poses(pose)[0]
         in_base.append(found.points @ cam[:3, :3].T + cam[:3, 3])
         assert abs(found.area_m2 * 1e6 - 60 * 36) < 150  # the outline on the target, less the edge band
@@ -115,7 +123,7 @@ def test_a_target_without_a_long_axis_is_refused() -> None:
     left, right = square.render(GOAL)
     _, mask, _ = teach(left, None, CENTRE, None)
     with pytest.raises(FeatureError, match="no long axis"):
-        three_points(left, right, mask, target_disparity(left, right, mask), geometry(square))
+        locate(left, right, mask, geometry(square))
     with pytest.raises(TeachError, match="no feature points: the target has no long axis"):
         teach(left, right, CENTRE, geometry(square))
 
@@ -189,9 +197,44 @@ def test_five_mm_steps_at_400_mm_on_the_cell(cell: SimCell) -> None:
         left, right = cell.render(tcp)
         mask = vision.recogniser.find(left)
         assert mask is not None
-        found = three_points(left, right, mask, target_disparity(left, right, mask), geometry(cell))
+        found = locate(left, right, mask, geometry(cell))
         depths.append(found.plane.distance_m)
     steps = np.diff(depths)
     error_mm = float(np.mean(np.abs(steps - 0.005)) * 1000)
     print(f"on the cell: steps {np.round(steps * 1000, 3)} mm, mean error {error_mm:.3f} mm")
     assert error_mm <= 1.0
+
+
+def test_the_disparity_ranges_follow_the_pair_and_a_wrong_geometry_is_named() -> None:
+    seed = Intrinsics.ideal((1280, 960), focal_px=1600.0, baseline_m=0.03)
+    binned = Intrinsics.ideal((640, 480), focal_px=800.0, baseline_m=0.03)
+    assert disparity_ranges(seed) == ((64, 128), (128, 128))  # 250-750 mm, then 190-375 mm
+    assert disparity_ranges(binned) == ((32, 64), (64, 64))
+    # The 2x2-binned camera measures as well, with its own ranges ...
+    cell = SimCell(size=(640, 480), focal_px=800.0)
+    rec, _, points = teach(*cell.render(GOAL), (320, 240), binned)
+    vision = StereoVision(Taught(rec, points, GOAL, (640, 480)), binned, mount=cell.mount, desired_tcp=GOAL)
+    start = np.array(POSES["the servo test's start: 100 mm, 15 deg"])
+    found = vision.measure(*cell.render(start))
+    assert found.pose is not None, found.reason
+    mm, deg = errors(found.pose, start)
+    print(f"binned 640x480: {mm:.2f} mm, {deg:.3f} deg off")
+    assert mm < 4.0 and deg < 0.4
+    # ... and told it is the full-resolution camera, the target is outside the ranges: said so, not guessed.
+    wrong = Intrinsics.ideal((640, 480), focal_px=1600.0, baseline_m=0.03)
+    with pytest.raises(TeachError, match="is it within the disparity ranges"):
+        teach(*cell.render(GOAL), (320, 240), wrong)
+
+
+def test_the_jump_gate_refuses_what_the_arm_cannot_do_and_follows_a_real_move() -> None:
+    gate = JumpGate(speed_m_s=0.05, angular_rad_s=0.3)
+    second = 1_000_000_000
+    assert gate.admit(GOAL, 0) is None
+    near = GOAL + np.array([0.005, 0, 0, 0, 0, 0])
+    assert gate.admit(near, second // 10) is None  # 5 mm in 0.1 s: within 2 x 5 mm + 10 mm
+    wild = GOAL + np.array([0.2, 0, 0, 0, 0, 0])
+    why = gate.admit(wild, 2 * second // 10)
+    assert why is not None and why.startswith("the pose jumped 195 mm")
+    assert gate.admit(wild + np.array([0.001, 0, 0, 0, 0, 0]), 3 * second // 10) is None  # it stays: taken
+    turned = wild + np.array([0, 0, 0, 0, 0, np.radians(20)])
+    assert "20.0°" in (gate.admit(turned, 4 * second // 10) or "")

@@ -92,14 +92,28 @@ class Demo:
             # the simulated stereo camera's pairs, which reach it 2.5 s late.
             servo_ep = f"tcp/{LOOP}:{zenoh_port + 2}"
             pair, teach = os.path.join(servo_dir, "goal-pair.png"), os.path.join(servo_dir, "teach.yaml")
-            goal = "0.3,0.1,0.4,0,0,0"
+            # The camera 2x2 binned (640x480, 800 px focal length): the display's processes share the cores.
+            goal, camera = "0.3,0.1,0.4,0,0,0", ["--size", "640x480", "--focal-px", "800"]
             self.setup += [
-                ["stereo", "snapshot", "--pose", goal, "--out", pair],
-                ["servo", "teach", pair, "--side-by-side", "--at", "640,480", "--tcp", goal, "--out", teach],
+                ["stereo", "snapshot", "--pose", goal, *camera, "--out", pair],
+                [
+                    "servo",
+                    "teach",
+                    pair,
+                    "--side-by-side",
+                    "--at",
+                    "320,240",
+                    "--focal-px",
+                    "800",
+                    "--tcp",
+                    goal,
+                    "--out",
+                    teach,
+                ],
             ]
             self.specs += [
-                ("servo", ["servo", "--listen", servo_ep, "--teach", teach]),
-                ("stereo-source", ["stereo", "source", "--connect", servo_ep, "--delay", "2.5"]),
+                ("servo", ["servo", "--listen", servo_ep, "--teach", teach, "--focal-px", "800"]),
+                ("stereo-source", ["stereo", "source", "--connect", servo_ep, "--delay", "2.5", *camera]),
             ]
         self.servo_dir = servo_dir
         self.procs: dict[str, subprocess.Popen[bytes]] = {}

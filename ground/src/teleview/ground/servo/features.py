@@ -31,6 +31,7 @@ from teleview.ground.servo.stereo import Intrinsics
 
 F64 = NDArray[np.float64]
 Mask = NDArray[np.bool_]
+MAX_PLANE_RMS_PX = 1.0  # block matching on a textured plane: about 0.15 px; guesses: tens of pixels
 
 
 class FeatureError(ValueError):
@@ -76,6 +77,11 @@ def disparity_plane(
     ys, xs = np.nonzero(mask & np.isfinite(disparity_px))
     if len(xs) < min_points:
         raise FeatureError(f"only {len(xs)} target pixels with a disparity (need {min_points})")
+    matched = len(xs) / max(1, int(mask.sum()))
+    if matched < 0.5:
+        # A textured target matches nearly everywhere within the search range; a few scattered matches
+        # are block matching's guesses outside it.
+        raise FeatureError(f"only {matched:.0%} of the target matched: is it within the disparity ranges?")
     a, d = _design(xs, ys, cam), disparity_px[ys, xs].astype(np.float64)
     keep = np.ones(len(d), bool)
     for _ in range(3):
@@ -83,8 +89,10 @@ def disparity_plane(
         residual = d - a @ coef
         rms = float(np.std(residual[keep]))
         keep = np.abs(residual) < 3 * max(rms, 1e-3)
-    if keep.sum() < 0.6 * len(d):
-        raise FeatureError(f"the target's disparities do not lie on one plane ({keep.sum()} of {len(d)} do)")
+    if keep.sum() < 0.6 * len(d) or rms > MAX_PLANE_RMS_PX:
+        raise FeatureError(
+            f"the target's disparities do not lie on one plane ({keep.sum()} of {len(d)}, rms {rms:.2f} px)"
+        )
     return np.asarray(coef, np.float64), rms, int(keep.sum())
 
 

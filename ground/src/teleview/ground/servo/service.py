@@ -26,7 +26,7 @@ from teleview.ground.servo.camera.base import StereoCameraError, split
 from teleview.ground.servo.delay_line import DelayLine
 from teleview.ground.servo.loop import ServoConfig, ServoLoop
 from teleview.ground.servo.robot.base import F64, Robot
-from teleview.ground.servo.vision import StereoVision
+from teleview.ground.servo.vision import JumpGate, StereoVision
 
 log = logging.getLogger("teleview.servo")
 STATE_PERIOD_S = 0.1
@@ -52,6 +52,7 @@ class ServoService:
     ) -> None:
         self.cell = keys.check_id(cell)
         self.vision = vision
+        self._gate = JumpGate(robot.limits.speed, robot.limits.angular_speed)
         self._pair: tuple[bytes, int] | None = None  # the newest stereo JPEG and its capture time
         self._pair_ready = threading.Condition()
         self.poses = 0
@@ -142,14 +143,15 @@ class ServoService:
                 continue
             corrections = self.vision.recogniser.corrections
             found = self.vision.measure(left, right)
+            jump = None if found.pose is None else self._gate.admit(found.pose, capture_ns)
             if self.vision.recogniser.corrections != corrections:
                 log.info(
                     "servo %s: online correction (the light changed): reference intensity now %.1f",
                     self.cell,
                     self.vision.recogniser.reference.intensity,
                 )
-            if found.pose is None:
-                self._vision_failed(found.reason or "no pose")
+            if found.pose is None or jump is not None:
+                self._vision_failed(jump or found.reason or "no pose")
                 continue
             if self.vision_error is not None:
                 log.info("servo %s: vision has the target again", self.cell)

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from teleview.common.cli import Groups, add_network_arguments, command_error, size_argument
 from teleview.ground.servo.cli_args import pose_argument
+from teleview.ground.servo.optics import FOCAL_PX
 
 if TYPE_CHECKING:
     from teleview.ground.servo.sim_cell import SimCell
@@ -83,12 +84,21 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--size", type=size_argument, default="1280x960", help="sim: each camera's image, WIDTHxHEIGHT"
     )
+    parser.add_argument(
+        "--focal-px",
+        type=float,
+        default=FOCAL_PX,
+        help=f"sim: focal length in pixels (default {FOCAL_PX:.0f}: 6 mm lens, 3.75 µm pixels; 2x2 binned: "
+        f"{FOCAL_PX / 2:.0f} at 640x480)",
+    )
 
 
 def _sim_cell(args: argparse.Namespace) -> SimCell:
     from teleview.ground.servo.sim_cell import SimCell
 
-    return SimCell(size=args.size, baseline_m=args.baseline, brightness=args.brightness)
+    return SimCell(
+        size=args.size, focal_px=args.focal_px, baseline_m=args.baseline, brightness=args.brightness
+    )
 
 
 def run_stereo_source(args: argparse.Namespace) -> int:

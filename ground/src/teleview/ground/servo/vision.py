@@ -14,6 +14,7 @@ mount only changes how the loop approaches the goal, not where it ends.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,17 +22,26 @@ import numpy as np
 from numpy.typing import NDArray
 
 from teleview.common.config import load_yaml
-from teleview.ground.servo.features import FeatureError, three_points
+from teleview.ground.servo.features import FeatureError, TargetPoints, three_points
 from teleview.ground.servo.perception import Descriptor, Image, Mask, Recogniser, TeachFile, segments
 from teleview.ground.servo.pose import PoseError, kabsch, pose_matrix, pose_vector
 from teleview.ground.servo.stereo import Intrinsics, Rectifier, StereoError, disparity
 
 F64 = NDArray[np.float64]
-# Block matching's two disparity ranges (3.13): 64-191 px first (250-750 mm with the seed's 30 mm baseline
-# and 1600 px focal length: the working distance, 400 mm = 120 px, in its middle), then 128-255 px
-# (190-375 mm) for what the first missed. A range boundary inside the working distance would let wrong
-# matches of the first range stand where the second had the right ones.
-RANGES = ((64, 128), (128, 128))
+# Block matching's two disparity ranges (3.13), from the pair's geometry: the first covers the working
+# distance, 250-750 mm (64-191 px with the seed's 30 mm baseline and 1600 px: 400 mm = 120 px in its
+# middle), the second the nearer half of it and beyond (128-255 px: 190-375 mm) for what the first
+# missed. A range boundary inside the working distance would let the first range's wrong matches stand.
+WORKING_M = (0.25, 0.75)
+
+
+def disparity_ranges(cam: Intrinsics) -> tuple[tuple[int, int], tuple[int, int]]:
+    fb = cam.focal_px * cam.baseline_m
+    lo = int(fb / WORKING_M[1])
+    count = 16 * math.ceil((fb / WORKING_M[0] - lo) / 16)
+    return (lo, count), (lo + count // 2, count)
+
+
 BLOCK = 15
 
 
@@ -58,17 +68,25 @@ class Taught:
         return cls(Recogniser.of(raw), points, goal, raw.image_size)
 
 
-def target_disparity(left: Image, right: Image, mask: Mask) -> np.ndarray:
+def target_disparity(
+    left: Image, right: Image, mask: Mask, ranges: tuple[tuple[int, int], ...]
+) -> NDArray[np.float32]:
     """Disparity (pixels, NaN where none) over the mask's bounding box only, as a full-size image: the
     crop reaches left by the largest disparity searched, so every target pixel can be matched."""
     h, w = mask.shape
     ys, xs = np.nonzero(mask)
-    reach = max(lo + n for lo, n in RANGES) + BLOCK
+    reach = max(lo + n for lo, n in ranges) + BLOCK
     x0, x1 = max(0, int(xs.min()) - reach), min(w, int(xs.max()) + BLOCK + 1)
     y0, y1 = max(0, int(ys.min()) - BLOCK), min(h, int(ys.max()) + BLOCK + 1)
     out = np.full((h, w), np.nan, np.float32)
-    out[y0:y1, x0:x1] = disparity(left[y0:y1, x0:x1], right[y0:y1, x0:x1], ranges=RANGES, block=BLOCK)
+    out[y0:y1, x0:x1] = disparity(left[y0:y1, x0:x1], right[y0:y1, x0:x1], ranges=ranges, block=BLOCK)
     return out
+
+
+def locate(left: Image, right: Image, mask: Mask, cam: Intrinsics) -> TargetPoints:
+    """The three feature points of the target under ``mask`` in a rectified pair."""
+    disp = target_disparity(left, right, mask, disparity_ranges(cam))
+    return three_points(left, right, mask, disp, cam)
 
 
 @dataclass(frozen=True)
@@ -118,7 +136,7 @@ class StereoVision:
         if mask is None:
             return Measurement(None, "target not found")
         try:
-            found = three_points(left, right, mask, target_disparity(left, right, mask), cam)
+            found = locate(left, right, mask, cam)
             r, t = kabsch(found.points, self.desired_points)
         except (FeatureError, PoseError, StereoError) as exc:
             return Measurement(None, str(exc))
@@ -152,7 +170,36 @@ def teach(
         return rec, mask, None
     cam = camera.intrinsics if isinstance(camera, Rectifier) else camera
     try:
-        found = three_points(left, right, mask, target_disparity(left, right, mask), cam)
+        found = locate(left, right, mask, cam)
     except (FeatureError, StereoError) as exc:
         raise TeachError(f"the taught target gives no feature points: {exc}") from exc
     return rec, mask, found.points
+
+
+class JumpGate:
+    """Refuses a pose that moved further from the previous pair's than the arm can move in the time
+    between their captures (twice its speed limits, plus 10 mm and 2° for noise): one bad measurement
+    must not become a TCP command. Two pairs in a row that agree are taken, so a target that really
+    moved is followed one pair later."""
+
+    def __init__(self, speed_m_s: float, angular_rad_s: float) -> None:
+        self.speed, self.angular = speed_m_s, angular_rad_s
+        self._last: tuple[F64, int] | None = None
+
+    def admit(self, pose: F64, capture_ns: int) -> str | None:
+        """None if ``pose`` may be used, else why not."""
+        last, self._last = self._last, (np.asarray(pose, np.float64), capture_ns)
+        if last is None:
+            return None
+        dt = max(0.0, (capture_ns - last[1]) / 1e9)
+        moved_mm = float(np.linalg.norm(pose[:3] - last[0][:3]) * 1000)
+        rot = pose_matrix(pose)[:3, :3] @ pose_matrix(last[0])[:3, :3].T
+        turned = float(np.arccos(np.clip((np.trace(rot) - 1) / 2, -1.0, 1.0)))
+        reach_mm = 2 * self.speed * dt * 1000 + 10
+        reach_rad = 2 * self.angular * dt + np.radians(2)
+        if moved_mm > reach_mm or turned > reach_rad:
+            return (
+                f"the pose jumped {moved_mm:.0f} mm / {np.degrees(turned):.1f}° in {dt:.2f} s: "
+                "more than the arm can move"
+            )
+        return None
