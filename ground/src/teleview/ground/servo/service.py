@@ -142,7 +142,14 @@ class ServoService:
                 self._vision_failed(str(exc))
                 continue
             corrections = self.vision.recogniser.corrections
-            found = self.vision.measure(left, right)
+            try:
+                found = self.vision.measure(left, right)
+            except (cv2.error, np.linalg.LinAlgError) as exc:
+                # A pair OpenCV or the SVD cannot take must not end the vision thread: the watchdog
+                # would stop the arm for good. It is a pair without a pose, and says why.
+                log.exception("servo %s: measuring a pair failed", self.cell)
+                self._vision_failed(f"measurement failed: {type(exc).__name__}")
+                continue
             jump = None if found.pose is None else self._gate.admit(found.pose, capture_ns)
             if self.vision.recogniser.corrections != corrections:
                 log.info(
