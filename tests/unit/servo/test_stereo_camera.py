@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -86,3 +88,53 @@ def test_the_delay_line_emits_in_order_no_earlier_than_due() -> None:
         line.close()
     with pytest.raises(ValueError, match="cannot be negative"):
         DelayLine(-1.0, emit)
+
+
+def write_video(path: Path, frames: list[np.ndarray]) -> None:
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"MJPG"), 10.0, (w, h))
+    assert writer.isOpened()
+    for frame in frames:
+        writer.write(frame)
+    writer.release()
+
+
+def frames_of(cell: SimCell, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    return [cell.render(np.array([0.3 + 0.01 * i, 0.1, 0.4, 0.0, 0.0, 0.0])) for i in range(n)]
+
+
+def read_files(path: str) -> cv2.VideoCapture:
+    return cv2.VideoCapture(path)
+
+
+def test_the_v4l2_driver_splits_one_device_and_pairs_two(tmp_path: Path) -> None:
+    """The driver's grab/retrieve path on OpenCV's file reader (no V4L2 device exists here)."""
+    cell = SimCell(size=(320, 240), focal_px=400.0, noise=0.0)
+    pairs = frames_of(cell, 3)
+    write_video(tmp_path / "sbs.avi", [side_by_side(left, right) for left, right in pairs])
+    write_video(tmp_path / "left.avi", [left for left, _ in pairs])
+    write_video(tmp_path / "right.avi", [right for _, right in pairs])
+    for camera in (
+        V4l2StereoCamera(str(tmp_path / "sbs.avi"), width=320, height=240, capture=read_files),
+        V4l2StereoCamera(
+            str(tmp_path / "left.avi"), str(tmp_path / "right.avi"), width=320, height=240, capture=read_files
+        ),
+    ):
+        camera.connect()
+        try:
+            for left, right in pairs:
+                pair = camera.read()
+                assert pair is not None and pair.left.shape == (240, 320, 3)
+                assert np.abs(pair.left.astype(int) - left).mean() < 3  # MJPG is lossy
+                assert np.abs(pair.right.astype(int) - right).mean() < 3
+                assert abs(pair.capture_ns - time.time_ns()) < 1_000_000_000
+            with pytest.raises(StereoCameraError, match="stopped delivering frames"):
+                camera.read()
+        finally:
+            camera.disconnect()
+    write_video(tmp_path / "small.avi", [left[:120, :160] for left, _ in pairs])
+    mismatched = V4l2StereoCamera(str(tmp_path / "left.avi"), str(tmp_path / "small.avi"), capture=read_files)
+    mismatched.connect()
+    with pytest.raises(StereoCameraError, match="the halves must match"):
+        mismatched.read()
+    mismatched.disconnect()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 
 import cv2
 import numpy as np
@@ -15,12 +16,26 @@ import numpy as np
 from teleview.ground.servo.camera.base import StereoCamera, StereoCameraError, StereoPair, split
 
 
+def open_v4l2(device: str) -> cv2.VideoCapture:
+    return cv2.VideoCapture(device, cv2.CAP_V4L2)
+
+
 class V4l2StereoCamera(StereoCamera):
+    """``capture`` opens one device; tests hand in OpenCV's own file reader, the rest is the same path."""
+
     def __init__(
-        self, left: str, right: str | None = None, *, width: int = 1280, height: int = 960, fps: float = 10.0
+        self,
+        left: str,
+        right: str | None = None,
+        *,
+        width: int = 1280,
+        height: int = 960,
+        fps: float = 10.0,
+        capture: Callable[[str], cv2.VideoCapture] = open_v4l2,
     ) -> None:
         self.devices = [left] if right is None else [left, right]
         self.width, self.height, self.fps = width, height, fps
+        self._open = capture
         self._caps: list[cv2.VideoCapture] = []
         self._stopped = False
 
@@ -29,7 +44,7 @@ class V4l2StereoCamera(StereoCamera):
             if device.startswith("/dev/") and not os.path.exists(device):
                 self.disconnect()
                 raise StereoCameraError(f"V4L2 device {device} does not exist")
-            cap = cv2.VideoCapture(device, cv2.CAP_V4L2)
+            cap = self._open(device)
             if not cap.isOpened():
                 cap.release()
                 self.disconnect()
