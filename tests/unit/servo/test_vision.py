@@ -13,7 +13,7 @@ from teleview.common.config import ConfigError
 from teleview.ground.servo.features import FeatureError
 from teleview.ground.servo.pose import pose_matrix, pose_vector, rotation_angle_deg
 from teleview.ground.servo.sim_cell import SimCell
-from teleview.ground.servo.stereo import Intrinsics
+from teleview.ground.servo.stereo import Calibration, Intrinsics, Rectifier
 from teleview.ground.servo.vision import (
     JumpGate,
     StereoVision,
@@ -238,3 +238,21 @@ def test_the_jump_gate_refuses_what_the_arm_cannot_do_and_follows_a_real_move() 
     assert gate.admit(wild + np.array([0.001, 0, 0, 0, 0, 0]), 3 * second // 10) is None  # it stays: taken
     turned = wild + np.array([0, 0, 0, 0, 0, np.radians(20)])
     assert "20.0°" in (gate.admit(turned, 4 * second // 10) or "")
+
+
+def test_a_calibrated_pair_is_rectified_before_measuring(cell: SimCell) -> None:
+    """With a calibration (here the simulated pair's own: rectified already, right camera 30 mm along x)
+    the pairs go through the rectifier and its focal length and principal point."""
+    k = np.array([[cell.focal_px, 0, 639.5], [0, cell.focal_px, 479.5], [0, 0, 1.0]])
+    zero = np.zeros(5)
+    cal = Calibration(k1=k, d1=zero, k2=k, d2=zero, r=np.eye(3), t=np.array([-0.03, 0, 0]), size=cell.size)
+    rectifier = Rectifier(cal)
+    assert rectifier.intrinsics == Intrinsics(cell.focal_px, 639.5, 479.5, 0.03)
+    cell.brightness = 1.0
+    rec, _, points = teach(*cell.render(GOAL), CENTRE, rectifier)
+    vision = StereoVision(Taught(rec, points, GOAL), rectifier, mount=cell.mount, desired_tcp=GOAL)
+    start = np.array(POSES["the servo test's start: 100 mm, 15 deg"])
+    found = vision.measure(*cell.render(start))
+    assert found.pose is not None, found.reason
+    mm, deg = errors(found.pose, start)
+    assert mm < 1.0 and deg < 0.1
