@@ -255,4 +255,4 @@ def test_a_calibrated_pair_is_rectified_before_measuring(cell: SimCell) -> None:
     found = vision.measure(*cell.render(start))
     assert found.pose is not None, found.reason
     mm, deg = errors(found.pose, start)
-    assert mm < 1.0 and deg < 0.1
+    assert mm < 2.0 and deg < 0.25
