@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from teleview.ground.servo.camera.base import StereoCameraError, side_by_side, split
+from teleview.ground.servo.camera.base import StereoCameraError, make_stereo_camera, side_by_side, split
 from teleview.ground.servo.camera.sim import SimStereoCamera
 from teleview.ground.servo.camera.v4l2 import V4l2StereoCamera
 from teleview.ground.servo.delay_line import DelayLine
@@ -138,3 +138,14 @@ def test_the_v4l2_driver_splits_one_device_and_pairs_two(tmp_path: Path) -> None
     with pytest.raises(StereoCameraError, match="the halves must match"):
         mismatched.read()
     mismatched.disconnect()
+
+
+def test_the_factory_picks_the_driver_the_spec_names() -> None:
+    assert isinstance(make_stereo_camera("sim"), SimStereoCamera)
+    one = make_stereo_camera("v4l2:/dev/video4", size=(640, 480))
+    assert isinstance(one, V4l2StereoCamera) and one.devices == ["/dev/video4"] and one.width == 640
+    two = make_stereo_camera("v4l2:/dev/video4,/dev/video6")
+    assert isinstance(two, V4l2StereoCamera) and two.devices == ["/dev/video4", "/dev/video6"]
+    for bad in ("usb", "v4l2:", "v4l2:a,", "v4l2:a,b,c"):
+        with pytest.raises(StereoCameraError):
+            make_stereo_camera(bad)

@@ -104,29 +104,15 @@ def _sim_cell(args: argparse.Namespace) -> SimCell:
 def run_stereo_source(args: argparse.Namespace) -> int:
     from teleview.common.cli import block_until, wait_for_signal
     from teleview.common.logs import setup_logging
-    from teleview.ground.servo.camera.base import StereoCamera, StereoCameraError
-    from teleview.ground.servo.camera.sim import SimStereoCamera
-    from teleview.ground.servo.camera.v4l2 import V4l2StereoCamera
+    from teleview.ground.servo.camera.base import StereoCameraError, make_stereo_camera
     from teleview.ground.servo.stereo_source import StereoSource
 
     setup_logging(verbose=args.verbose)
-    camera: StereoCamera
-    if args.camera == "sim":
-        try:
-            cell = _sim_cell(args)
-        except ValueError as exc:
-            return command_error("stereo source", str(exc))
-        camera = SimStereoCamera(cell)
-    elif args.camera.startswith("v4l2:") and len(args.camera) > 5:
-        devices = args.camera[5:].split(",")
-        if len(devices) > 2:
-            return command_error("stereo source", f"--camera {args.camera}: one or two devices")
-        width, height = args.size
-        camera = V4l2StereoCamera(
-            devices[0], devices[1] if len(devices) == 2 else None, width=width, height=height, fps=args.fps
-        )
-    else:
-        return command_error("stereo source", f"--camera {args.camera!r}: sim, v4l2:DEV or v4l2:LEFT,RIGHT")
+    try:
+        cell = _sim_cell(args) if args.camera == "sim" else None
+        camera = make_stereo_camera(args.camera, sim_cell=cell, size=args.size, fps=args.fps)
+    except (ValueError, StereoCameraError) as exc:
+        return command_error("stereo source", f"--camera: {exc}")
     if args.delay < 0 or not 1 <= args.quality <= 100:
         return command_error("stereo source", "--delay must be >= 0 and --quality 1-100")
     stop = wait_for_signal()
