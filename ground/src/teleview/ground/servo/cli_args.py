@@ -33,14 +33,12 @@ def add_pair_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="calibration YAML (k1, d1, k2, d2, r, t, size); none: a rectified pair",
     )
-    parser.add_argument(
-        "--baseline", type=float, default=0.03, help="without --calib: the baseline, m (default 0.03)"
-    )
+    parser.add_argument("--baseline", type=float, default=0.03, help="without --calib: the baseline, m")
     parser.add_argument(
         "--focal-px",
         type=float,
         default=FOCAL_PX,
-        help=f"without --calib: focal length in pixels (default {FOCAL_PX:.0f}: 6 mm lens, 3.75 µm pixels)",
+        help=f"without --calib: focal length in pixels ({FOCAL_PX:.0f}: 6 mm lens, 3.75 µm pixels)",
     )
 
 
@@ -51,7 +49,7 @@ def add_mount_argument(parser: argparse.ArgumentParser) -> None:
         default="0,0,0.05,0,0,0",
         metavar="X,Y,Z,RX,RY,RZ",
         help="the (rectified) left camera's pose on the TCP (m, degrees; OpenCV axes, z along the view); "
-        "default: the simulated cell's, 50 mm along the tool axis",
+        "the default is the simulated cell's, 50 mm along the tool axis",
     )
 
 

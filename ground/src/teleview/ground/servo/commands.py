@@ -122,7 +122,7 @@ def register_service(groups: Groups) -> None:
         "--goal",
         type=pose_argument,
         metavar="X,Y,Z,RX,RY,RZ",
-        help="desired TCP pose: metres, degrees (default: the teach file's desired_tcp, else "
+        help="desired TCP pose: metres, degrees (if not given: the teach file's desired_tcp, else "
         "0.3,0.1,0.4,0,0,0)",
     )
     s.add_argument(

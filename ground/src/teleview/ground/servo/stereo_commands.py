@@ -88,7 +88,7 @@ def add_scene_arguments(parser: argparse.ArgumentParser) -> None:
         "--focal-px",
         type=float,
         default=FOCAL_PX,
-        help=f"sim: focal length in pixels (default {FOCAL_PX:.0f}: 6 mm lens, 3.75 µm pixels; 2x2 binned: "
+        help=f"sim: focal length in pixels ({FOCAL_PX:.0f}: 6 mm lens, 3.75 µm pixels; 2x2 binned: "
         f"{FOCAL_PX / 2:.0f} at 640x480)",
     )
 
