@@ -20,6 +20,15 @@ MEASURE_S = 60.0
 WINDOW_S = 30.0  # the ground's health carries each stream's p95 age over the last 30 s
 
 
+def last_with_video(probe: Probe, since: float) -> dict[str, dict[str, float | int | str]]:
+    """The newest ground health (from ``since`` on) that reports PTZ and attitude: at 1-2 fps a second
+    can pass without a PTZ frame, and a health report lists only the streams that arrived in its second."""
+    reports = [messages.decode(b, messages.Health).cameras for _, b, _ in probe.since(HEALTH, since)]
+    with_video = [r for r in reports if "ptz" in r and "attitude" in r]
+    assert with_video, f"no PTZ frame reached the ground in 5 s: {reports[-3:]}"
+    return with_video[-1]
+
+
 def run(toxiproxy: ToxiproxyServer, measure_s: float) -> None:
     link_profile = PROFILES["wifi-bad"]
     worst_latency_ms = link_profile.latency_ms + link_profile.jitter_ms  # one way, at the jitter's top
@@ -39,7 +48,7 @@ def run(toxiproxy: ToxiproxyServer, measure_s: float) -> None:
                 probe.wait_until(
                     lambda due=due: time.monotonic() >= due, WINDOW_S + 5, "the next 30 s window"
                 )
-                windows.append(messages.decode(probe.since(HEALTH, 0)[-1][1], messages.Health).cameras)
+                windows.append(last_with_video(probe, due - 5))
             fps = [
                 float(messages.decode(b, messages.Health).cameras.get("ptz", {}).get("fps", 0))
                 for _, b, _ in probe.since(HEALTH, measured_from)

@@ -21,6 +21,10 @@ from teleview.common.testing import LOOPBACK, Probe, Process, free_port
 
 CELL = "cell1"
 STATE = keys.servo_state(CELL)
+# The image path measures each pair in ~60 ms on a shared 2-core machine that also runs the camera
+# simulator; a 1 s timeout rides out a scheduling stall there. The watchdog's own bound is checked
+# against whatever the timeout is.
+IMAGE_VISION_TIMEOUT_S = 1.0
 
 
 def state(probe: Probe) -> messages.ServoState:
@@ -78,7 +82,7 @@ def run_from_images(tmp: Path, controller: str) -> tuple[Process, Process, Probe
             "--controller",
             controller,
             "--vision-timeout",
-            "0.5",
+            str(IMAGE_VISION_TIMEOUT_S),
         ]
     )
     camera = Process(
@@ -140,10 +144,17 @@ def test_the_smith_loop_from_stereo_images(tmp_path: Path) -> None:
         probe.wait_until(lambda: state(probe).stopped is not None, 5, "the vision watchdog")
         took = time.monotonic() - silent
         stopped = state(probe).stopped or ""
-        print(f"vision watchdog: the arm stopped {took:.2f} s after the last pair was published")
+        print(
+            f"vision watchdog ({IMAGE_VISION_TIMEOUT_S} s): the arm stopped {took:.2f} s after the last pair "
+            "was published"
+        )
         # timeout + 100 ms + one control period (20 ms) + the state's period (100 ms) to see it
-        assert stopped.startswith("vision watchdog") and took < 0.5 + 0.1 + 0.02 + 0.1
+        assert stopped.startswith("vision watchdog") and took < IMAGE_VISION_TIMEOUT_S + 0.1 + 0.02 + 0.1
         servo.wait_for("servo: stop \\(vision watchdog", 1)
+        counts = servo.wait_for(
+            "stopped; so far ([0-9]+) pairs received, ([0-9]+) measured, ([0-9]+) poses", 2
+        )
+        assert int(counts[1]) >= int(counts[2]) >= int(counts[3]) > 50
     finally:
         probe.close()
         camera.stop(30)

@@ -112,7 +112,20 @@ class Demo:
                 ],
             ]
             self.specs += [
-                ("servo", ["servo", "--listen", servo_ep, "--teach", teach, "--focal-px", "800"]),
+                (
+                    "servo",
+                    [
+                        "servo",
+                        "--listen",
+                        servo_ep,
+                        "--teach",
+                        teach,
+                        "--focal-px",
+                        "800",
+                        "--vision-timeout",
+                        "1",
+                    ],
+                ),
                 ("stereo-source", ["stereo", "source", "--connect", servo_ep, "--delay", "2.5", *camera]),
             ]
         self.servo_dir = servo_dir

@@ -55,7 +55,7 @@ class ServoService:
         self._gate = JumpGate(robot.limits.speed, robot.limits.angular_speed)
         self._pair: tuple[bytes, int] | None = None  # the newest stereo JPEG and its capture time
         self._pair_ready = threading.Condition()
-        self.poses = 0
+        self.poses = self.pairs_received = self.pairs_measured = 0
         self.vision_age_ms: float | None = None
         self.vision_error: str | None = None
         self.robot, self.config = robot, config
@@ -121,6 +121,7 @@ class ServoService:
             return
         with self._pair_ready:
             self._pair = (sample.payload.to_bytes(), header.capture_ns)  # the newest only: vision keeps up
+            self.pairs_received += 1
             self._pair_ready.notify()
 
     def _vision_loop(self) -> None:
@@ -142,6 +143,7 @@ class ServoService:
                 self._vision_failed(str(exc))
                 continue
             corrections = self.vision.recogniser.corrections
+            self.pairs_measured += 1
             try:
                 found = self.vision.measure(left, right)
             except (cv2.error, np.linalg.LinAlgError) as exc:
@@ -218,11 +220,20 @@ class ServoService:
         )
 
     def _state_loop(self) -> None:
-        ticks = 0
+        ticks, stopped = 0, None
         while not self._stop.wait(STATE_PERIOD_S):  # the state period
             state = self.state()
             self._pub_state.put(messages.encode(state))
             ticks += 1
+            if state.stopped is not None and stopped is None:
+                log.info(
+                    "servo %s: stopped; so far %d pairs received, %d measured, %d poses taken",
+                    self.cell,
+                    self.pairs_received,
+                    self.pairs_measured,
+                    self.poses,
+                )
+            stopped = state.stopped
             if (
                 ticks % round(PROGRESS_PERIOD_S / STATE_PERIOD_S) == 0
                 and self.engaged
