@@ -31,7 +31,7 @@ from teleview.ground.servo.stereo import Intrinsics
 
 F64 = NDArray[np.float64]
 Mask = NDArray[np.bool_]
-MAX_PLANE_RMS_PX = 1.0  # block matching on a textured plane: about 0.15 px; guesses: tens of pixels
+MAX_PLANE_RMS_PX = 3.0  # block matching on a textured plane: 0.15 px, 1-2 px in dim light; guesses: tens
 
 
 class FeatureError(ValueError):

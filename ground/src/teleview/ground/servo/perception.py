@@ -20,6 +20,10 @@ from teleview.common.config import load_yaml
 
 Image = NDArray[np.uint8]
 Mask = NDArray[np.bool_]
+NOMINAL_GREY = 110.0  # the scene's median grey level the Canny thresholds are given for
+# Spreads (2.3) are compared relative to at least this many grey levels: a channel that barely varies on
+# the target (3-4 levels) is changed that much by sensor noise and JPEG alone.
+SIGMA_FLOOR = 8.0
 
 
 @dataclass(frozen=True)
@@ -43,12 +47,17 @@ class Descriptor:
 
 def segments(image: Image, *, min_area: int = 400, canny: tuple[int, int] = (40, 120)) -> list[Mask]:
     """Regions closed by edges, largest first: Canny on each colour channel (a colour boundary may have no
-    contrast in grey), a dilation to close small gaps, then the connected
-    regions between the edges that do not touch the image border (the background does), each filled to
-    its outer contour (a pattern inside the target stays part of it)."""
+    contrast in grey) with thresholds that follow the light, a dilation to close small gaps, then the
+    connected regions between the edges that do not touch the image border (the background does), each
+    filled to its outer contour (a pattern inside the target stays part of it)."""
     grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     blurred = cv2.GaussianBlur(image, (5, 5), 0)
-    per_channel = [np.asarray(cv2.Canny(channel, *canny), np.uint8) for channel in cv2.split(blurred)]
+    # Gradients scale with the light: in a scene dimmer than NOMINAL_GREY (its median grey level) the
+    # thresholds come down with it, so a dim scene's edges close as a bright one's do. Not up: in bright
+    # light colours saturate and their boundaries lose contrast instead of gaining it.
+    light = float(np.clip(np.median(grey) / NOMINAL_GREY, 0.25, 1.0))
+    low, high = canny[0] * light, canny[1] * light
+    per_channel = [np.asarray(cv2.Canny(channel, low, high), np.uint8) for channel in cv2.split(blurred)]
     edges = np.asarray(cv2.dilate(np.maximum.reduce(per_channel), np.ones((3, 3), np.uint8)), np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats((edges == 0).astype(np.uint8), connectivity=4)
     h, w = grey.shape
@@ -86,13 +95,13 @@ class Recogniser:
         return abs(self.reference.intensity - d.intensity) / self.reference.intensity < self.t_color
 
     def by_distribution(self, d: Descriptor) -> bool:
-        """D (2.4): every channel's spread within ``t_sigma`` of the reference's, relatively; channels that
-        saturated in this light are left out (at least one must remain)."""
+        """D (2.4): every channel's spread within ``t_sigma`` of the reference's, relatively (to at least
+        SIGMA_FLOOR); channels that saturated in this light are left out (at least one must remain)."""
         ref, got = np.array(self.reference.sigma), np.array(d.sigma)
         usable = ~(np.array(d.saturated) | np.array(self.reference.saturated))
         if not usable.any():
             return False
-        rel = np.abs(ref - got)[usable] / np.maximum(ref[usable], 1e-6)
+        rel = np.abs(ref - got)[usable] / np.maximum(ref[usable], SIGMA_FLOOR)
         return bool(np.all(rel < self.t_sigma))
 
     def find(self, image: Image) -> Mask | None:
