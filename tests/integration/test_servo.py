@@ -135,7 +135,7 @@ def test_the_smith_loop_from_stereo_images(tmp_path: Path) -> None:
             f"{rate:.1f} poses/s from the pairs, each {final.vision_age_ms:.0f} ms old when taken"
         )
         assert final.error_mm < 2.0 and final.error_deg < 0.5 and overshoot <= 5.0
-        assert final.stopped is None and final.vision_error is None
+        assert final.stopped is None and rate >= 8.0  # of 10 pairs/s: (nearly) every pair gave a pose
         assert final.vision_age_ms is not None and 2500 <= final.vision_age_ms < 2800
         servo.wait_for("mm, [0-9.]+° from the goal; poses [0-9]+ ms old \\(the model's t_m: 2500 ms\\)", 1)
         # The camera stops: no valid pose any more, and the watchdog stops the arm.

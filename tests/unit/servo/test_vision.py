@@ -5,11 +5,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import yaml
 
 from teleview.common.config import ConfigError
+from teleview.ground.servo.camera.base import side_by_side, split
 from teleview.ground.servo.features import FeatureError
 from teleview.ground.servo.pose import pose_matrix, pose_vector, rotation_angle_deg
 from teleview.ground.servo.sim_cell import SimCell
@@ -256,3 +258,25 @@ def test_a_calibrated_pair_is_rectified_before_measuring(cell: SimCell) -> None:
     assert found.pose is not None, found.reason
     mm, deg = errors(found.pose, start)
     assert mm < 2.0 and deg < 0.25
+
+
+@pytest.mark.parametrize("light", [0.45, 0.6, 1.6])
+def test_through_jpeg_in_dim_and_bright_light(cell: SimCell, light: float) -> None:
+    """As the pairs travel (JPEG, quality 90): JPEG's chroma error and a dim scene's weak edges once made
+    the target vanish (the spread of a flat channel, the outline's left edge)."""
+    vision = vision_for(cell)
+    cell.brightness = light
+    rng = np.random.default_rng(3)
+    found, worst = 0, (0.0, 0.0)
+    for _ in range(15):
+        truth = GOAL + np.concatenate([rng.uniform(-0.05, 0.05, 3), np.radians(rng.uniform(-5, 5, 3))])
+        ok, jpeg = cv2.imencode(".jpg", side_by_side(*cell.render(truth)), [cv2.IMWRITE_JPEG_QUALITY, 90])
+        assert ok
+        got = vision.measure(*split(np.asarray(cv2.imdecode(jpeg, cv2.IMREAD_COLOR), np.uint8)))
+        if got.pose is not None:
+            found += 1
+            worst = max(worst, errors(got.pose, truth))
+    print(
+        f"JPEG, light x{light}: {found} of 15 pairs gave a pose; worst {worst[0]:.2f} mm, {worst[1]:.3f} deg"
+    )
+    assert found >= 13 and worst[0] < 5.0 and worst[1] < 0.6
