@@ -189,6 +189,14 @@ class Press:
         self.key_ns = int(key_ms * 1e6)
         self.key = time.monotonic() - (time.time_ns() - self.key_ns) / 1e9  # the same instant, monotonic
         self.composite = first_change(p.since(COMPOSITE, pressed), self.comp_ref, self.comp_yaw, comp_floor)
+        if self.composite is None:
+            # Not shown by the time the key was released (a stalled ground, or a picture change still
+            # under the noise floor): ten more composites, then look again. The answer's time is its
+            # publish stamp, so looking later does not flatter it.
+            p.wait_count(COMPOSITE, p.count(COMPOSITE) + 10, 5.0)
+            self.composite = first_change(
+                p.since(COMPOSITE, pressed), self.comp_ref, self.comp_yaw, comp_floor
+            )
         self.delayed = first_change(p.since(DELAYED, pressed), self.del_ref, self.del_yaw, del_floor)
         assert self.composite is not None, "the composite never showed the key"
         self.stages = self._stages(p, att_ref)
