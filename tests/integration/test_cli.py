@@ -3,23 +3,18 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-TELEVIEW = [sys.executable, "-m", "teleview.common.cli"]
+from teleview.common.testing import run_teleview
 
 
 def run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.run(
-        [*TELEVIEW, *args], capture_output=True, text=True, timeout=timeout, env=env, check=False
-    )
+    return run_teleview(*args, timeout=timeout)
 
 
 def test_help_lists_the_subcommands() -> None:

@@ -11,13 +11,11 @@ the goal:
 from __future__ import annotations
 
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 from teleview.common import keys, messages
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
 
 CELL = "cell1"
 STATE = keys.servo_state(CELL)
@@ -32,13 +30,7 @@ def state(probe: Probe) -> messages.ServoState:
 
 
 def teleview(*args: str) -> str:
-    done = subprocess.run(
-        [sys.executable, "-m", "teleview.common.cli", *args],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    done = run_teleview(*args)
     assert done.returncode == 0, done.stderr
     return done.stdout
 

@@ -3,27 +3,19 @@ side-by-side pair, several, or two files), and the errors that name the bad inpu
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import yaml
 
+from teleview.common.testing import run_teleview
 from teleview.ground.servo.vision import Taught
 
 GOAL = "0.3,0.1,0.4,0,0,0"
 
 
-def teleview(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "teleview.common.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+teleview = run_teleview
 
 
 def test_snapshot_then_teach_from_pairs(tmp_path: Path) -> None:

@@ -13,7 +13,7 @@ import yaml
 from teleview.common.config import ConfigError
 from teleview.ground.servo.camera.base import side_by_side, split
 from teleview.ground.servo.features import FeatureError
-from teleview.ground.servo.pose import pose_matrix, pose_vector, rotation_angle_deg
+from teleview.ground.servo.pose import pose_distance, pose_matrix, pose_vector
 from teleview.ground.servo.sim_cell import SimCell
 from teleview.ground.servo.stereo import Calibration, Intrinsics, Rectifier
 from teleview.ground.servo.vision import (
@@ -47,8 +47,7 @@ def vision_for(cell: SimCell) -> StereoVision:
 
 def errors(measured: np.ndarray, truth: np.ndarray) -> tuple[float, float]:
     """Position error (mm) and rotation error (degrees) of a measured TCP pose."""
-    rot = pose_matrix(measured)[:3, :3] @ pose_matrix(truth)[:3, :3].T
-    return float(np.linalg.norm(measured[:3] - truth[:3]) * 1000), rotation_angle_deg(rot)
+    return pose_distance(measured, truth)
 
 
 POSES = {

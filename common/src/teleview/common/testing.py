@@ -33,6 +33,18 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
+def run_teleview(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """A ``teleview`` subcommand run to its end as a real process: exit status, stdout and stderr."""
+    return subprocess.run(
+        [sys.executable, "-m", "teleview.common.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        check=False,
+    )
+
+
 class Process:
     """A ``teleview`` subcommand as a real process, its stderr collected line by line."""
 

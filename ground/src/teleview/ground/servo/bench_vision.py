@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from teleview.ground.servo.camera.base import side_by_side, split
-from teleview.ground.servo.pose import pose_matrix, rotation_angle_deg
+from teleview.ground.servo.pose import pose_distance
 from teleview.ground.servo.sim_cell import SimCell
 from teleview.ground.servo.stereo import Intrinsics
 from teleview.ground.servo.vision import StereoVision, Taught, teach
@@ -69,9 +69,9 @@ def bench(pairs: int, *, seed: int = 1, progress: Callable[[int], None] | None =
         decode.append((t1 - t0) * 1000)
         measure.append((t2 - t1) * 1000)
         if found.pose is not None:
-            err_mm.append(float(np.linalg.norm(found.pose[:3] - truth[:3]) * 1000))
-            rot = pose_matrix(found.pose)[:3, :3] @ pose_matrix(truth)[:3, :3].T
-            err_deg.append(rotation_angle_deg(rot))
+            mm, deg = pose_distance(found.pose, truth)
+            err_mm.append(mm)
+            err_deg.append(deg)
         if progress is not None:
             progress(i + 1)
     return Figures(pairs, len(err_mm), _stats(decode), _stats(measure), _stats(err_mm), _stats(err_deg))

@@ -73,6 +73,13 @@ def rotation_angle_deg(r: F64) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(r) - 1) / 2, -1.0, 1.0))))
 
 
+def pose_distance(a: F64, b: F64) -> tuple[float, float]:
+    """How far apart two UR pose vectors are: millimetres between the positions, degrees between the
+    orientations."""
+    rot = pose_matrix(a)[:3, :3] @ pose_matrix(b)[:3, :3].T
+    return float(np.linalg.norm(np.asarray(a)[:3] - np.asarray(b)[:3]) * 1000), rotation_angle_deg(rot)
+
+
 @dataclass(frozen=True)
 class NoiseStats:
     """How far poses from noisy points land from the truth, over many trials."""

@@ -113,10 +113,10 @@ class ServoService:
     def _on_pair(self, sample: zenoh.Sample) -> None:
         attachment = sample.attachment
         try:
-            if attachment is None:
-                raise messages.MessageError("no_header", "a stereo frame without its header")
-            header = messages.decode(attachment.to_bytes(), messages.FrameHeader)
-        except messages.MessageError:
+            header = messages.decode(
+                b"" if attachment is None else attachment.to_bytes(), messages.FrameHeader
+            )
+        except messages.MessageError:  # no header, or not one
             self.rejected += 1
             return
         with self._pair_ready:

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from teleview.common.config import load_yaml
 from teleview.ground.servo.features import FeatureError, TargetPoints, three_points
 from teleview.ground.servo.perception import Descriptor, Image, Mask, Recogniser, TeachFile, segments
-from teleview.ground.servo.pose import PoseError, kabsch, pose_matrix, pose_vector
+from teleview.ground.servo.pose import PoseError, kabsch, pose_distance, pose_matrix, pose_vector
 from teleview.ground.servo.stereo import Intrinsics, Rectifier, StereoError, disparity
 
 F64 = NDArray[np.float64]
@@ -192,14 +192,12 @@ class JumpGate:
         if last is None:
             return None
         dt = max(0.0, (capture_ns - last[1]) / 1e9)
-        moved_mm = float(np.linalg.norm(pose[:3] - last[0][:3]) * 1000)
-        rot = pose_matrix(pose)[:3, :3] @ pose_matrix(last[0])[:3, :3].T
-        turned = float(np.arccos(np.clip((np.trace(rot) - 1) / 2, -1.0, 1.0)))
+        moved_mm, turned_deg = pose_distance(pose, last[0])
         reach_mm = 2 * self.speed * dt * 1000 + 10
-        reach_rad = 2 * self.angular * dt + np.radians(2)
-        if moved_mm > reach_mm or turned > reach_rad:
+        reach_deg = np.degrees(2 * self.angular * dt) + 2
+        if moved_mm > reach_mm or turned_deg > reach_deg:
             return (
-                f"the pose jumped {moved_mm:.0f} mm / {np.degrees(turned):.1f}° in {dt:.2f} s: "
+                f"the pose jumped {moved_mm:.0f} mm / {turned_deg:.1f}° in {dt:.2f} s: "
                 "more than the arm can move"
             )
         return None
