@@ -56,6 +56,15 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
     try:
         demo.wait_for(r"onboard uav1: up", 60)
         demo.wait_for(r"ground uav1: up", 60)
+        # Every stream flowing before the ten seconds start: the first omni frame (3008x1504) can take
+        # seconds to render on a loaded machine, and a recording without it would miss a key.
+        probe = Probe([f"tcp/{LOOPBACK}:{zport}"])
+        try:
+            for key in (f"teleview/{V}/cam/omni/jpeg", f"teleview/{V}/cam/ptz/jpeg"):
+                probe.watch(key)
+                probe.wait_count(key, 1, 60)
+        finally:
+            probe.close()
         rec = Process(
             [
                 "record",
