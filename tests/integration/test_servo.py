@@ -3,8 +3,10 @@ the goal:
 
 - from images: the simulated stereo camera eye-in-hand on the arm publishes side-by-side pairs 2.5 s late,
   in dimmer light than the target was taught in; the servo's image front end measures the pose. The Smith
-  loop converges (< 2 mm, < 0.5°, overshoot ≤ 5 %), the P loop beside it; when the pairs stop, the
-  vision watchdog stops the arm within its timeout + 100 ms + one control period;
+  loop, its model delayed by each pose's measured age (capture to command: 2.5 s and what the machine
+  took on top), converges (< 2 mm, < 0.5°, overshoot ≤ 5 %, also on a busy machine), the P loop beside
+  it; when the pairs stop, the vision watchdog stops the arm within its timeout + 100 ms + one control
+  period;
 - from poses another service measured (``--vision pose``): the same, and a stop command with its reason.
 """
 
@@ -124,12 +126,23 @@ def test_the_smith_loop_from_stereo_images(tmp_path: Path) -> None:
             f"Smith from images: within 2 mm and 0.5° for good {settle - engaged:.1f} s after vision came "
             f"in; 3 s later "
             f"{final.error_mm:.2f} mm, {final.error_deg:.3f}°, overshoot {overshoot:.1f} %; "
-            f"{rate:.1f} poses/s from the pairs, each {final.vision_age_ms:.0f} ms old when taken"
+            f"{rate:.1f} poses/s from the pairs, each {final.vision_age_ms:.0f} ms old when taken (the "
+            f"model's dead time {final.model_dead_time_ms:.0f} ms)"
         )
         assert final.error_mm < 2.0 and final.error_deg < 0.5 and overshoot <= 5.0
         assert final.stopped is None and rate >= 8.0  # of 10 pairs/s: (nearly) every pair gave a pose
-        assert final.vision_age_ms is not None and 2500 <= final.vision_age_ms < 2800
-        servo.wait_for("mm, [0-9.]+° from the goal; poses [0-9]+ ms old \\(the model's t_m: 2500 ms\\)", 1)
+        # The pairs are 2.5 s late plus what rendering, encoding, transfer and perception took; the model's
+        # dead time is the age of the pose applied, which grows while it is held until the next one comes
+        # (a pose arrived but not yet applied: the one before, a pair's period younger).
+        age, model = final.vision_age_ms, final.model_dead_time_ms
+        held_ms = IMAGE_VISION_TIMEOUT_S * 1000
+        assert age is not None and model is not None and 2500 <= age < 2500 + held_ms
+        assert age - 150 <= model <= age + held_ms
+        line = servo.wait_for(
+            "mm, [0-9.]+° from the goal; poses ([0-9]+) ms old \\(the model's t_m: ([0-9]+) ms, measured\\)",
+            6,
+        )
+        assert int(line[1]) - 150 <= int(line[2]) <= int(line[1]) + held_ms
         # The camera stops: no valid pose any more, and the watchdog stops the arm.
         assert camera.stop(30) == 0
         silent = time.monotonic()

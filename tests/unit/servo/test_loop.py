@@ -1,5 +1,6 @@
 """The servo loop on the simulated arm, with 2.5 s of vision dead time: from 100 mm and 15° off the
 desired pose the Smith loop converges (< 2 mm, < 0.5°, overshoot ≤ 5 %), the P loop's figures beside it;
+with poses older than the nominal dead time the measured model keeps the overshoot within 5 %;
 the vision watchdog, the workspace box and a protective stop each stop the arm with their reason."""
 
 from __future__ import annotations
@@ -19,23 +20,35 @@ START = DESIRED + np.array([0.1, 0.0, 0.0, 0.0, 0.0, math.radians(15)])
 VISION_HZ, DEAD_TIME = 10.0, 2.5
 
 
-def run(controller: str, seconds: float = 60.0) -> tuple[ServoLoop, SimRobot, np.ndarray]:
-    config = ServoConfig(controller=controller)
+def run(
+    controller: str,
+    seconds: float = 60.0,
+    *,
+    dead_time: float = DEAD_TIME,
+    jitter: float = 0.0,
+    t_m: float | None = None,
+) -> tuple[ServoLoop, SimRobot, np.ndarray]:
+    """The loop on the simulated arm, its poses ``dead_time`` late (plus up to ``jitter``, uniformly)."""
+    config = ServoConfig(controller=controller, t_m=t_m)
     dt = 1.0 / config.control_hz
     robot = SimRobot(START, limits=Limits(speed=0.05, angular_speed=0.3, acceleration=0.25), dt=dt)
     loop = ServoLoop(robot, DESIRED, config)
     loop.start(START, 0.0)
-    # Poses on their way through the vision pipeline, which ran before the loop started (arm at rest).
-    in_flight: deque[tuple[float, np.ndarray]] = deque(
-        (t + DEAD_TIME, START.copy()) for t in np.arange(-DEAD_TIME, 0, 1 / VISION_HZ)
+    rng = np.random.default_rng(1)
+    # Poses on their way through the vision pipeline, which ran before the loop started (arm at rest):
+    # (when it arrives, when it was captured, the pose).
+    in_flight: deque[tuple[float, float, np.ndarray]] = deque(
+        (t + dead_time, t, START.copy()) for t in np.arange(-dead_time, 0, 1 / VISION_HZ)
     )
     trace = []
     for k in range(round(seconds * config.control_hz)):
         now = k * dt
         if k % round(config.control_hz / VISION_HZ) == 0:
-            in_flight.append((now + DEAD_TIME, robot.tcp_pose()))
+            late = dead_time + jitter * rng.random()
+            in_flight.append((max(now + late, in_flight[-1][0]), now, robot.tcp_pose()))
         while in_flight and in_flight[0][0] <= now:
-            loop.on_pose(in_flight.popleft()[1], now)
+            _, captured, pose = in_flight.popleft()
+            loop.on_pose(pose, now, captured_at=captured)
         loop.step(now)
         trace.append(robot.tcp_pose())
     return loop, robot, np.array(trace)
@@ -70,12 +83,42 @@ def test_the_smith_loop_converges_through_the_dead_time_and_the_p_loop_is_beside
     assert loop.stops == [] and robot.peak_acceleration <= 0.25 + 1e-9
 
 
+def test_a_dead_time_longer_than_the_nominal_one_is_followed_when_measured() -> None:
+    """Poses 2.8-2.9 s old (a busy machine) against the nominal 2.5 s: the model delayed by each pose's
+    measured age keeps the overshoot small; the fixed 2.5 s model overshoots."""
+    auto_loop, _, auto = run("smith", dead_time=2.8, jitter=0.1)
+    fixed_loop, _, fixed = run("smith", dead_time=2.8, jitter=0.1, t_m=2.5)
+    auto_over, fixed_over = figures(auto)[2], figures(fixed)[2]
+    print(
+        f"poses 2.8-2.9 s old: overshoot {auto_over:.1f} % (measured t_m), {fixed_over:.1f} % (t_m = 2.5 s)"
+    )
+    assert figures(auto)[:2] < (2.0, 0.5) and auto_over <= 5.0
+    assert fixed_over > 2 * auto_over and fixed_over > 5.0
+    # The model's dead time is the applied pose's age: from its capture to the last step (20 ms periods).
+    assert auto_loop.dead_time_s is not None and 2.8 <= auto_loop.dead_time_s < 3.0 + 0.02
+    assert fixed_loop.dead_time_s == 2.5
+
+
+def test_a_capture_time_the_clock_cannot_have_is_taken_as_t_d_old(caplog: pytest.LogCaptureFixture) -> None:
+    loop = ServoLoop(SimRobot(START), DESIRED, ServoConfig())
+    loop.start(START, 100.0)
+    for now, captured in ((100.1, 97.4), (100.2, 100.5), (100.3, 80.0)):  # 2.7 s; the future; 20.3 s
+        loop.on_pose(START, now, captured_at=captured)
+        loop.step(now)
+    assert loop.measured_at == pytest.approx(100.3 - loop.config.t_d)
+    assert loop.dead_time_s == pytest.approx(loop.config.t_d)
+    warnings = [r.getMessage() for r in caplog.records if "cannot be" in r.getMessage()]
+    assert warnings == [
+        "servo: a pose -300 ms old cannot be (clocks out of step?); taken as t_d = 2.50 s old"
+    ]
+
+
 def test_the_vision_watchdog_stops_within_one_period() -> None:
     config = ServoConfig(vision_timeout_s=0.1)
     robot = SimRobot(START, dt=1 / config.control_hz)
     loop = ServoLoop(robot, DESIRED, config)
     loop.start(START, 0.0)
-    loop.on_pose(START, 0.0)
+    loop.on_pose(START, 0.0, captured_at=-2.5)
     period = 1 / config.control_hz
     k = 0
     while loop.stopped is None:

@@ -157,6 +157,9 @@ class ServoState(Message, kw_only=True):
     stopped: str | None = None
     vision_error: str | None = None  # why the newest image gave no pose (None: it gave one)
     vision_age_ms: float | None = None  # the newest pose's age when the loop took it: the dead time
+    # The dead time the Smith predictor's model used at its last step: the applied pose's age then
+    # (measured), or the fixed t_m; None for the P controller
+    model_dead_time_ms: float | None = None
 
 
 class Health(Message, kw_only=True):

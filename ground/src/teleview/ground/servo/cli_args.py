@@ -26,6 +26,19 @@ def pose_argument(text: str) -> tuple[float, ...]:
     return (*values[:3], *(math.radians(v) for v in values[3:]))
 
 
+def dead_time_argument(text: str) -> float | None:
+    """``auto`` (None: each pose's measured age) or a fixed dead time in seconds."""
+    if text == "auto":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected auto or seconds, got {text!r}") from None
+    if not 0 <= value < math.inf:
+        raise argparse.ArgumentTypeError(f"a dead time cannot be {value} s")
+    return value
+
+
 def add_pair_arguments(parser: argparse.ArgumentParser) -> None:
     """The stereo pair's geometry: a calibration, or an ideal rectified pair."""
     parser.add_argument(

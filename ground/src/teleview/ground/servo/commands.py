@@ -12,6 +12,7 @@ from teleview.common.cli import Groups, command_error
 from teleview.ground.servo.cli_args import (
     add_mount_argument,
     add_pair_arguments,
+    dead_time_argument,
     mount_matrix,
     pair_geometry,
     pose_argument,
@@ -135,7 +136,14 @@ def register_service(groups: Groups) -> None:
     s.add_argument("--controller", choices=("smith", "p"), default="smith")
     s.add_argument("--lam", type=float, default=2.0, help="λ, the set-point time constant, s")
     s.add_argument("--t-d", type=float, default=2.5, help="the vision dead time the tuning assumes, s")
-    s.add_argument("--t-m", type=float, help="the predictor model's dead time, s (default: --t-d)")
+    s.add_argument(
+        "--dead-time",
+        type=dead_time_argument,
+        default="auto",
+        metavar="auto|SECONDS",
+        help="the predictor model's dead time t_m: auto, each pose's measured age (its pair's capture to "
+        "the command), or a fixed one",
+    )
     s.add_argument(
         "--vision-timeout", type=float, default=0.5, help="stop when no pose came for this long, s"
     )
@@ -202,7 +210,7 @@ def run_servo(args: argparse.Namespace) -> int:
         controller=args.controller,
         lam=args.lam,
         t_d=args.t_d,
-        t_m=args.t_d if args.t_m is None else args.t_m,
+        t_m=args.dead_time,
         vision_timeout_s=args.vision_timeout,
     )
     vision = None

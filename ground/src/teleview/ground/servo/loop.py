@@ -4,7 +4,10 @@ limits (in the robot driver), a workspace box, a vision watchdog, and a stop com
 with its reason.
 
 Axes are the UR pose vector [x, y, z, rx, ry, rz]; the plant of each is an integrator (velocity command
-to position) seen through the vision dead time, so each axis is the seed's G = e^(-t_d s)/s.
+to position) seen through the vision dead time, so each axis is the seed's G = e^(-t_d s)/s. The
+predictor's model dead time is by default the measured age of the pose being applied (its capture time,
+on the loop's clock), since the real dead time is whatever encoding, transfer and perception took on
+top of the camera's delay; a fixed t_m is the alternative.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from teleview.ground.servo.control import CascadeSmith, PController, tune
 from teleview.ground.servo.robot.base import F64, ProtectiveStop, Robot
 
 log = logging.getLogger("teleview.servo")
+MAX_POSE_AGE_S = 10.0  # older than this, a pose's capture time is a clock that is off
 
 
 @dataclass(frozen=True)
@@ -26,7 +30,7 @@ class ServoConfig:
     controller: str = "smith"  # or "p"
     lam: float = 2.0  # slow enough that a 100 mm step stays under the 0.05 m/s TCP limit
     t_d: float = 2.5  # the vision dead time the tuning assumes
-    t_m: float = 2.5  # the dead time the predictor's model uses
+    t_m: float | None = None  # the predictor model's dead time; None: each pose's measured age
     k_c2: float | None = None  # default 1/(2 t_d)
     k_p: float = 0.18
     vision_timeout_s: float = 0.5
@@ -46,7 +50,7 @@ class ServoLoop:
         if c.controller == "smith":
             gains = tune(c.lam, c.t_d, k_c2=c.k_c2)
             self.axes: list[CascadeSmith | PController] = [
-                CascadeSmith(gains, dt=dt, t_m=c.t_m) for _ in range(6)
+                CascadeSmith(gains, dt=dt, t_m=c.t_m, horizon_s=MAX_POSE_AGE_S) for _ in range(6)
             ]
         elif c.controller == "p":
             self.axes = [PController(c.k_p) for _ in range(6)]
@@ -54,6 +58,8 @@ class ServoLoop:
             raise ValueError(f"controller {c.controller!r}: 'smith' or 'p'")
         self.desired = np.asarray(self.desired, np.float64)
         self.measured: F64 | None = None
+        self.measured_at: float | None = None  # the capture time of ``measured``, on the loop's clock
+        self._implausible: str | None = None
         self.origin = np.zeros(6)
         self.last_pose_at: float | None = None
         self.stopped: str | None = None
@@ -67,14 +73,33 @@ class ServoLoop:
             axis.reset(0.0)
         self.origin = np.asarray(pose, np.float64).copy()
         self.measured = np.asarray(pose, np.float64).copy()
-        self.last_pose_at = now
+        self.measured_at = self.last_pose_at = now
         self.stopped = None
 
-    def on_pose(self, pose: F64, now: float) -> None:
-        """A pose from vision (the TCP pose it implies, t_d late); NaN or wrong shapes are not poses."""
+    @property
+    def dead_time_s(self) -> float | None:
+        """The model dead time the last step used (the applied pose's age, or the fixed t_m); None for P."""
+        axis = self.axes[0]
+        return axis.dead_time_s if isinstance(axis, CascadeSmith) else None
+
+    def on_pose(self, pose: F64, now: float, *, captured_at: float) -> None:
+        """A pose from vision (the TCP pose it implies, t_d late), captured at ``captured_at`` on the clock
+        of ``now``; NaN or wrong shapes are not poses. A capture time in the future or more than
+        MAX_POSE_AGE_S back is a clock that is off, not an age: the pose is taken as t_d old, and logged."""
         p = np.asarray(pose, np.float64)
         if p.shape == (6,) and np.all(np.isfinite(p)):
-            self.measured = p
+            age = now - captured_at
+            implausible = None if 0.0 <= age <= MAX_POSE_AGE_S else f"{age * 1000:.0f} ms"
+            if implausible is not None:
+                if self._implausible is None:
+                    log.warning(
+                        "servo: a pose %s old cannot be (clocks out of step?); taken as t_d = %.2f s old",
+                        implausible,
+                        self.config.t_d,
+                    )
+                captured_at = now - self.config.t_d
+            self._implausible = implausible
+            self.measured, self.measured_at = p, captured_at
             self.last_pose_at = now
 
     def stop(self, reason: str, now: float) -> None:
@@ -88,7 +113,7 @@ class ServoLoop:
         """One control period: the velocity commanded, or None when stopped."""
         if self.stopped is not None:
             return None
-        if self.measured is None or self.last_pose_at is None:
+        if self.measured is None or self.measured_at is None or self.last_pose_at is None:
             self.stop("no pose from vision yet", now)
             return None
         if now - self.last_pose_at > self.config.vision_timeout_s:
@@ -100,7 +125,12 @@ class ServoLoop:
             self.stop(f"workspace: TCP at {np.round(tcp[:3], 3).tolist()} outside the box", now)
             return None
         r, y = self.desired - self.origin, self.measured - self.origin
-        v = np.array([a.step(float(ri), float(yi)) for a, ri, yi in zip(self.axes, r, y, strict=True)])
+        v = np.array(
+            [
+                a.step(float(ri), float(yi), now=now, measured_at=self.measured_at)
+                for a, ri, yi in zip(self.axes, r, y, strict=True)
+            ]
+        )
         try:
             self.robot.speed(v)
         except ProtectiveStop as exc:

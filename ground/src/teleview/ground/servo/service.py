@@ -38,6 +38,10 @@ def _six(v: F64) -> tuple[float, float, float, float, float, float]:
     return a, b, c, d, e, f
 
 
+def _ms(value: float | None) -> str:
+    return "-" if value is None else f"{value:.0f}"
+
+
 class ServoService:
     def __init__(
         self,
@@ -97,9 +101,12 @@ class ServoService:
         self._take_pose(np.array(msg.pose), msg.capture_ns)
 
     def _take_pose(self, pose: F64, capture_ns: int) -> None:
+        # The capture stamp is the host clock's; the loop runs on the monotonic clock, so the capture time
+        # is mapped by the age (the stereo source stamps on this host's clock, or one kept in step with it).
         now = time.monotonic()
         self.poses += 1
-        self.vision_age_ms = (time.time_ns() - capture_ns) / 1e6
+        age_s = (time.time_ns() - capture_ns) / 1e9
+        self.vision_age_ms = age_s * 1000
         with self._lock:
             if not self.engaged and self.loop.stopped is None:
                 # Vision's first pose: the loop starts from the arm at rest where it is.
@@ -108,7 +115,7 @@ class ServoService:
                 log.info(
                     "servo %s: vision is in; servoing towards %s", self.cell, np.round(self.goal, 4).tolist()
                 )
-            self.loop.on_pose(pose, now)
+            self.loop.on_pose(pose, now, captured_at=now - age_s)
 
     def _on_pair(self, sample: zenoh.Sample) -> None:
         attachment = sample.attachment
@@ -208,6 +215,7 @@ class ServoService:
     def state(self) -> messages.ServoState:
         with self._lock:
             tcp, goal, stopped = self.robot.tcp_pose(), self.goal.copy(), self.loop.stopped
+            dead_time = self.loop.dead_time_s
         return messages.ServoState(
             stamp_ns=time.time_ns(),
             tcp=_six(tcp),
@@ -217,6 +225,7 @@ class ServoService:
             stopped=stopped,
             vision_error=self.vision_error,
             vision_age_ms=self.vision_age_ms,
+            model_dead_time_ms=None if dead_time is None else dead_time * 1000,
         )
 
     def _state_loop(self) -> None:
@@ -240,12 +249,15 @@ class ServoService:
                 and state.stopped is None
             ):
                 log.info(
-                    "servo %s: %.2f mm, %.3f° from the goal; poses %s ms old (the model's t_m: %.0f ms)%s",
+                    "servo %s: %.2f mm, %.3f° from the goal; poses %s ms old (the model's t_m: %s)%s",
                     self.cell,
                     state.error_mm,
                     state.error_deg,
-                    "-" if state.vision_age_ms is None else f"{state.vision_age_ms:.0f}",
-                    self.config.t_m * 1000,
+                    _ms(state.vision_age_ms),
+                    "-"
+                    if self.config.controller != "smith"
+                    else f"{_ms(state.model_dead_time_ms)} ms, "
+                    + ("measured" if self.config.t_m is None else "fixed"),
                     f"; vision: {state.vision_error}" if state.vision_error else "",
                 )
 

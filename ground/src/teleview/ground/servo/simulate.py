@@ -34,7 +34,8 @@ def simulate(
     disturbance: float = 0.1,
 ) -> Response:
     """Plant x' = v + d, measured y(t) = x(t - t_d); set-point ``step`` from ``step_at``, a load disturbance
-    ``disturbance`` at the plant input from ``disturbance_at``."""
+    ``disturbance`` at the plant input from ``disturbance_at``. A Smith predictor with the measured dead
+    time is told each measurement's capture time, t - t_d."""
     n, nd = round(duration / dt), round(t_d / dt)
     controller.reset(0.0)
     x = 0.0
@@ -44,7 +45,7 @@ def simulate(
     y = np.zeros(n)
     for k in range(n):
         y[k] = line[0] if nd else x
-        v = controller.step(float(r[k]), float(y[k]))
+        v = controller.step(float(r[k]), float(y[k]), now=float(t[k]), measured_at=(k - nd) * dt)
         d = disturbance if disturbance_at is not None and t[k] >= disturbance_at else 0.0
         if nd:
             line.append(x)
