@@ -11,7 +11,7 @@ from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
-SCHEMA: tuple[int, int] = (1, 0)
+SCHEMA: tuple[int, int] = (1, 1)
 MAX_MESSAGE_BYTES = 64 * 1024
 Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
 
@@ -98,6 +98,17 @@ class CompositeHeader(Message, kw_only=True):
     pitch_deg: float = 0.0
     width: int
     height: int
+    # Where the content's age went, stage by stage (ms; see :data:`STAGES`), for the PTZ and omni frames.
+    ptz_stages_ms: dict[str, float] = {}
+    omni_stages_ms: dict[str, float] = {}
+    render_hz: float = 0.0  # the rate the display loop runs at now (it slows down when the CPU is short)
+
+
+#: The stages a camera frame goes through from capture to a published composite, in order; their sum is the
+#: content's age when the composite is published. ``onboard``: capture, encode and any onboard hold;
+#: ``link``: publish to arrival; ``held``: arrival until the decoder takes it (the display delay, or a busy
+#: decoder); ``decode``; ``to_compose``: decoded until a composite starts; ``compose``: composing, encoding.
+STAGES = ("onboard", "link", "held", "decode", "to_compose", "compose")
 
 
 class CameraFeedback(msgspec.Struct, kw_only=True):
@@ -170,6 +181,7 @@ class Health(Message, kw_only=True):
     cameras: dict[str, dict[str, float | int | str]] = {}
     gimbal: dict[str, float | int | str] = {}
     commands: dict[str, float | int | str] = {}
+    stages: dict[str, dict[str, float]] = {}  # per stream, p50/p95 of each stage over the last seconds
 
 
 M = TypeVar("M", bound=Message)

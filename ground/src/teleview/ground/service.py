@@ -26,12 +26,13 @@ import zenoh
 from teleview.common import chunks, keys, messages
 from teleview.common.clock import ClockOffsetEstimator
 from teleview.common.geometry import euler_from_quat
-from teleview.common.priority import run_as_bulk
 from teleview.common.rig import RigConfig
 from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.ground.composite import Compositor, Frame, FrameError
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.link_report import ReceptionStats
+from teleview.ground.pacing import RenderPacer
+from teleview.ground.stages import FrameTimes, StageStats
 
 if TYPE_CHECKING:
     from teleview.ground.rerun_log import RerunLogger
@@ -55,6 +56,8 @@ class _Received:
     header: messages.FrameHeader
     capture_ns: int  # ground clock
     jpeg: bytes
+    publish_ns: int = 0  # onboard publication, ground clock
+    arrival_ns: int = 0
 
 
 class _FrameQueue:
@@ -108,6 +111,8 @@ class GroundService:
         self._connect, self._listen = list(connect), list(listen)
         self.delay_ns = int(delay_s * 1e9)
         self.rate_hz = rate_hz
+        self.pacer = RenderPacer(rate_hz)
+        self.stage_stats = StageStats()
         self.size = size
         self.render_on_attitude = on_attitude
         self.jpeg_quality = jpeg_quality
@@ -126,6 +131,7 @@ class GroundService:
         self._assemblers = {"ptz": chunks.Assembler(), "omni": chunks.Assembler()}
         self._frames: dict[str, Frame | None] = {"ptz": None, "omni": None}
         self._frame_headers: dict[str, messages.FrameHeader | None] = {"ptz": None, "omni": None}
+        self._times: dict[str, FrameTimes | None] = {"ptz": None, "omni": None}
         self._jpegs: dict[str, bytes] = {}
         self._lock = threading.Lock()
         self._wake = threading.Condition()
@@ -192,6 +198,7 @@ class GroundService:
         return self.clock.to_local(onboard_ns)
 
     def _on_frame(self, camera: str, sample: zenoh.Sample) -> None:
+        arrival = time.time_ns()
         payload = sample.payload.to_bytes()
         attachment = sample.attachment
         if len(payload) > MAX_FRAME_BYTES:
@@ -233,7 +240,9 @@ class GroundService:
             return
         self.received[camera] += 1
         self.reception[camera].add(time.time_ns(), capture, len(payload), header.seq)
-        self._queues[camera].put(_Received(header, capture, payload))
+        self._queues[camera].put(
+            _Received(header, capture, payload, self._to_ground(header.publish_ns), arrival)
+        )
         if self.rerun is not None:
             self.rerun.frame(camera, payload, capture)
         with self._wake:
@@ -318,7 +327,9 @@ class GroundService:
 
     # -- decoding --------------------------------------------------------------------------------------
     def _decode_loop(self) -> None:
-        run_as_bulk()  # decoding yields the CPU to the render thread, which answers attitude at once
+        # Decoding runs at the render thread's priority: the composite is only as fresh as its frames, and
+        # a decoder that yields to a display loop that is always runnable never gets the CPU (the omni
+        # fill once arrived 20 s late that way). The render loop keeps its own share (RenderPacer).
         while not self._stop.is_set():
             with self._wake:
                 self._wake.wait(0.02)  # new frames wake us; the timeout releases held (delayed) frames
@@ -335,6 +346,7 @@ class GroundService:
         return shown is not None and capture_ns <= shown.capture_ns
 
     def _decode(self, camera: str, item: _Received) -> None:
+        taken = time.time_ns()
         with self._lock:
             previous, previous_jpeg = self._frames[camera], self._jpegs.get(camera)
         if previous is not None and item.capture_ns <= previous.capture_ns:
@@ -346,6 +358,7 @@ class GroundService:
             with self._lock:
                 self._frames[camera] = Frame(previous.image, item.capture_ns, item.header.focal_mm)
                 self._frame_headers[camera] = item.header
+                self._times[camera] = self._frame_times(item, taken, taken)
             return
         flags = cv2.IMREAD_COLOR
         if camera == "omni" and self._omni_reduction() == 2:
@@ -361,12 +374,18 @@ class GroundService:
             self.rejected[f"{camera}_undecodable"] += 1
             return
         frame = Frame(np.asarray(image, np.uint8), item.capture_ns, item.header.focal_mm)
+        times = self._frame_times(item, taken, time.time_ns())
         with self._lock:
             self._frames[camera] = frame
             self._frame_headers[camera] = item.header
+            self._times[camera] = times
             self._jpegs[camera] = item.jpeg
         with self._wake:
             self._wake.notify_all()
+
+    @staticmethod
+    def _frame_times(item: _Received, taken_ns: int, decoded_ns: int) -> FrameTimes:
+        return FrameTimes(item.capture_ns, item.publish_ns, item.arrival_ns, taken_ns, decoded_ns)
 
     def _omni_reduction(self) -> int:
         """2 when the output's angular resolution is at most half the omni's, else 1."""
@@ -378,16 +397,16 @@ class GroundService:
 
     # -- display ---------------------------------------------------------------------------------------
     def _render_loop(self) -> None:
-        """Composites at the display rate. With ``render_on_attitude`` a new attitude sample is shown at once
-        rather than at the next tick, as long as that keeps within the display rate (the clock re-phases)."""
-        period_ns = int(1e9 / self.rate_hz)
-        min_gap_ns = period_ns * 3 // 4
+        """Composites at the display rate, slowed by the pacer when composing costs more than its share of
+        the machine. With ``render_on_attitude`` a new attitude sample is shown at once rather than at the
+        next tick, as long as that keeps within the pace (the clock re-phases)."""
         next_ns = last_ns = time.monotonic_ns()
         last_ptz: Frame | None = None
         while not self._stop.is_set():
             with self._wake:
                 while not self._stop.is_set():
                     now = time.monotonic_ns()
+                    min_gap_ns = self.pacer.interval_ns * 3 // 4
                     early = self.render_on_attitude and self._new_attitude and now - last_ns >= min_gap_ns
                     if now >= next_ns or early:
                         break
@@ -400,16 +419,19 @@ class GroundService:
                 self._new_attitude = False
                 seq, arrival, _ = self._last_attitude
             last_ns = time.monotonic_ns()
-            next_ns = last_ns + period_ns
             with self._lock:
                 ptz, omni = self._frames["ptz"], self._frames["omni"]
+                times = dict(self._times)
             if ptz is None or len(self.history) == 0:
+                next_ns = last_ns + self.pacer.period_ns
                 continue
-            self._render("composite", ptz, omni, seq, arrival)
+            self._render("composite", ptz, omni, seq, arrival, times=times)
             # The delayed view changes only with a new PTZ frame, and is made only while someone watches it.
             if ptz is not last_ptz and self._watched(self._pub_delayed):
-                self._render("delayed", ptz, omni, seq, arrival)
+                self._render("delayed", ptz, omni, seq, arrival, times=times)
                 last_ptz = ptz
+            self.pacer.record(time.monotonic_ns() - last_ns)
+            next_ns = last_ns + self.pacer.interval_ns
 
     @staticmethod
     def _watched(pub: zenoh.Publisher) -> bool:
@@ -418,7 +440,14 @@ class GroundService:
         return bool(getattr(status, "matching", status))
 
     def _render(
-        self, view: Literal["composite", "delayed"], ptz: Frame, omni: Frame | None, seq: int, arrival: int
+        self,
+        view: Literal["composite", "delayed"],
+        ptz: Frame,
+        omni: Frame | None,
+        seq: int,
+        arrival: int,
+        *,
+        times: dict[str, FrameTimes | None],
     ) -> None:
         display = time.time_ns()
         mode = self.mode if view == "composite" else "delayed"
@@ -445,6 +474,15 @@ class GroundService:
         )
         self._seq += 1
         published = time.time_ns()
+        shown = {"ptz": ptz, "omni": omni}
+        stages = {  # the times of the very frames this composite shows
+            camera: t.stages_ms(display, published)
+            for camera, t in times.items()
+            if t is not None and (f := shown[camera]) is not None and t.capture_ns == f.capture_ns
+        }
+        if view == "composite":
+            for camera, st in stages.items():
+                self.stage_stats.add(camera, st)
         header = messages.CompositeHeader(
             seq=self._seq,
             view=view,
@@ -466,6 +504,9 @@ class GroundService:
             pitch_deg=math.degrees(pitch),
             width=self.size[0],
             height=self.size[1],
+            ptz_stages_ms=stages.get("ptz", {}),
+            omni_stages_ms=stages.get("omni", {}),
+            render_hz=round(self.pacer.rate_hz, 1),
         )
         publisher_ = self._pub_composite if view == "composite" else self._pub_delayed
         publisher_.put(jpeg.tobytes(), attachment=messages.encode(header))
@@ -500,6 +541,14 @@ class GroundService:
                 name: {**msgspec.structs.asdict(r), "age_p95_ms_30s": stats.age_p95_ms(now) or 0.0}
                 for name, stats in arrivals.items()
                 if (r := stats.report(now)) is not None
+            },
+            stages={
+                **self.stage_stats.summary(),
+                "display": {
+                    "rate_hz": round(self.pacer.rate_hz, 1),
+                    "render_ms": round(self.pacer.cost_ms, 2),
+                    "target_hz": self.rate_hz,
+                },
             },
             gimbal={
                 "attitude_samples": len(self.history),
