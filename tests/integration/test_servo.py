@@ -130,7 +130,9 @@ def test_the_smith_loop_from_stereo_images(tmp_path: Path) -> None:
             f"model's dead time {final.model_dead_time_ms:.0f} ms)"
         )
         assert final.error_mm < 2.0 and final.error_deg < 0.5 and overshoot <= 5.0
-        assert final.stopped is None and rate >= 8.0  # of 10 pairs/s: (nearly) every pair gave a pose
+        # Of the 10 pairs/s, the servo measures the newest whenever it is done with one: all of them on an
+        # idle machine, fewer on a busy one. Poses well within the vision timeout, whatever the load:
+        assert final.stopped is None and rate >= 2.0 / IMAGE_VISION_TIMEOUT_S
         # The pairs are 2.5 s late plus what rendering, encoding, transfer and perception took; the model's
         # dead time is the age of the pose applied, which grows while it is held until the next one comes
         # (a pose arrived but not yet applied: the one before, a pair's period younger).
@@ -159,7 +161,9 @@ def test_the_smith_loop_from_stereo_images(tmp_path: Path) -> None:
         counts = servo.wait_for(
             "stopped; so far ([0-9]+) pairs received, ([0-9]+) measured, ([0-9]+) poses", 2
         )
-        assert int(counts[1]) >= int(counts[2]) >= int(counts[3]) > 50
+        received, measured, taken = int(counts[1]), int(counts[2]), int(counts[3])
+        assert received >= measured >= taken > 20
+        assert taken >= 0.9 * measured  # (nearly) every pair measured gave a pose
     finally:
         probe.close()
         camera.stop(30)

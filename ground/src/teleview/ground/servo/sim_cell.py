@@ -81,17 +81,19 @@ class SimCell:
         if self.baseline_m <= 0:
             raise ValueError(f"baseline must be positive, got {self.baseline_m} m")
         self._panel = self._paint_panel()
-        self._noise_bank: list[NDArray[np.int16]] = []
+        # Sensor noise: a few frames of it drawn here and taken in turn (drawing 3.7 M normal samples per
+        # view would cost more than the rendering). Here, not at the first render: that took 0.4 s, on a
+        # busy machine over a second, a gap in the pairs the servo's vision watchdog took for a silence.
+        rng = np.random.default_rng(self.seed)
+        shape = (self.size[1], self.size[0], 3)
+        self._noise_bank = (
+            [np.round(rng.normal(0.0, self.noise, shape)).astype(np.int16) for _ in range(5)]
+            if self.noise > 0
+            else []
+        )
         self._noise_next = 0
 
-    def _noise(self, shape: tuple[int, ...]) -> NDArray[np.int16]:
-        """Sensor noise: a few frames of it drawn once and taken in turn (drawing 3.7 M normal samples
-        per view would cost more than the rendering)."""
-        if not self._noise_bank or self._noise_bank[0].shape != shape:
-            rng = np.random.default_rng(self.seed)
-            self._noise_bank = [
-                np.round(rng.normal(0.0, self.noise, shape)).astype(np.int16) for _ in range(5)
-            ]
+    def _noise(self) -> NDArray[np.int16]:
         self._noise_next = (self._noise_next + 1) % len(self._noise_bank)
         return self._noise_bank[self._noise_next]
 
@@ -153,7 +155,7 @@ class SimCell:
             homography = k @ np.linalg.inv(cam)[:3, :] @ to_base
             view = cv2.warpPerspective(self._panel, homography, (w, h), flags=cv2.INTER_LINEAR)
             lit = cv2.convertScaleAbs(view, alpha=self.brightness)  # saturates at 255
-            if self.noise > 0:
-                lit = cv2.add(lit, self._noise(lit.shape), dtype=cv2.CV_8U)
+            if self._noise_bank:
+                lit = cv2.add(lit, self._noise(), dtype=cv2.CV_8U)
             out.append(np.asarray(lit, np.uint8))
         return out[0], out[1]
