@@ -106,6 +106,9 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     health_period_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 1.0
     #: Fit JPEG quality, size and rate to the ground's reception reports (``teleview/{v}/link/feedback``).
     adapt_to_link: bool = True
+    #: Niceness added to the camera threads (capture, encode): video yields the CPU to commands and attitude
+    #: on a busy onboard computer. 0 where the video is what the machine is for (the one-machine demo).
+    video_nice: Annotated[int, msgspec.Meta(ge=0, le=19)] = 10
 
 
 def parse_udp_endpoint(text: str) -> tuple[str, int]:

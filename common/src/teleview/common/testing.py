@@ -208,6 +208,22 @@ def _parent(pid: int) -> int:
     return int(stat[stat.rindex(")") + 2 :].split()[1])
 
 
+def descendants(pid: int) -> list[int]:
+    """The processes below ``pid`` (children, their children, ...), as /proc lists them now."""
+    found: list[int] = []
+    todo = [pid]
+    while todo:
+        parent = todo.pop()
+        for task in Path(f"/proc/{parent}/task").glob("*"):
+            try:
+                children = [int(c) for c in task.joinpath("children").read_text().split()]
+            except OSError:
+                continue  # the thread or process ended meanwhile
+            found += children
+            todo += children
+    return found
+
+
 def normal_priority_for_children(name: str) -> int:
     """Set every thread of this process's descendants called ``name`` that runs above normal priority
     back to niceness 0; the number of threads changed.

@@ -31,6 +31,12 @@ def register(groups: Groups) -> None:
     p.add_argument("--ptz-fps", type=float, metavar="FPS", help="frame rate of a simulated PTZ camera")
     p.add_argument("--omni-fps", type=float, metavar="FPS", help="frame rate of a simulated omni camera")
     p.add_argument(
+        "--video-nice",
+        type=int,
+        metavar="N",
+        help="niceness added to the camera threads, 0-19 (default: the config's, 10)",
+    )
+    p.add_argument(
         "--adapt-to-link",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -109,6 +115,10 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
             onboard = msgspec.structs.replace(onboard, **{name: msgspec.structs.replace(cam, fps=fps)})
     if getattr(args, "adapt_to_link", None) is not None:
         onboard = msgspec.structs.replace(onboard, adapt_to_link=args.adapt_to_link)
+    if getattr(args, "video_nice", None) is not None:
+        if not 0 <= args.video_nice <= 19:
+            raise SystemExit(f"teleview: error: --video-nice must be within 0..19, got {args.video_nice}")
+        onboard = msgspec.structs.replace(onboard, video_nice=args.video_nice)
     vehicle = getattr(args, "vehicle", None) or rig.vehicle
     return msgspec.structs.replace(rig, onboard=onboard, vehicle=vehicle)
 
@@ -124,8 +134,13 @@ def run_onboard(args: argparse.Namespace) -> int:
     stop = wait_for_signal()
     try:
         service = OnboardService(rig, connect=args.connect, listen=args.listen)
+    except ValueError as exc:
+        print(f"teleview: error: {exc}", file=sys.stderr)
+        return 2
+    try:
         service.start()
     except (EndpointError, GimbalError, ValueError) as exc:
+        service.close()  # what did start (a session, cameras) ends before the exit
         print(f"teleview: error: {exc}", file=sys.stderr)
         return 2
     try:

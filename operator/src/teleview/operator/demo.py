@@ -51,6 +51,10 @@ class Demo:
                     # One machine, loopback: no radio to fit the video to, and a busy CPU's delays
                     # would read as a congested link.
                     "--no-adapt-to-link",
+                    # ... and the video is what this machine is for: the cameras' threads are not made to
+                    # yield to the display's processes, which need their frames.
+                    "--video-nice",
+                    "0",
                 ],
             ),
             (
