@@ -40,7 +40,7 @@ def test_a_single_slow_composite_does_not_halve_the_rate() -> None:
 
 @pytest.mark.parametrize(("rate", "share"), [(0.5, 0.5), (60.0, 0.0), (60.0, 1.5)])
 def test_bad_settings_are_refused(rate: float, share: float) -> None:
-    with pytest.raises(ValueError, match="rate|share"):
+    with pytest.raises(ValueError, match=r"rate|share"):
         RenderPacer(rate, share=share)
 
 
