@@ -33,6 +33,20 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
         return int(s.getsockname()[1])
 
 
+def free_ports(count: int) -> int:
+    """The first of ``count`` consecutive TCP ports on 127.0.0.1 that were free a moment ago (the demo
+    takes its Zenoh ports in a row)."""
+    while True:
+        first = free_port()
+        with contextlib.ExitStack() as held:
+            try:
+                for port in range(first, first + count):
+                    held.enter_context(socket.socket()).bind((LOOPBACK, port))
+            except OSError:
+                continue
+        return first
+
+
 def run_teleview(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     """A ``teleview`` subcommand run to its end as a real process: exit status, stdout and stderr."""
     return subprocess.run(

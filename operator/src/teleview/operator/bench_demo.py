@@ -30,6 +30,7 @@ from teleview.common.testing import (
     Process,
     descendants,
     free_port,
+    free_ports,
     normal_priority_for_children,
 )
 
@@ -92,22 +93,6 @@ def _pct(values: list[float], q: float) -> float:
     return round(float(np.percentile(np.array(values, np.float64), q)), 1) if values else float("nan")
 
 
-def _free_run(count: int) -> int:
-    """The first of ``count`` consecutive free TCP ports on loopback."""
-    while True:
-        first = free_port()
-        ok = True
-        for port in range(first, first + count):
-            with socket.socket() as s:
-                try:
-                    s.bind((LOOPBACK, port))
-                except OSError:
-                    ok = False
-                    break
-        if ok:
-            return first
-
-
 @dataclass
 class _Run:
     probe: Probe
@@ -129,7 +114,7 @@ def run_bench(
     vehicle: str = "uav1",
     progress: Callable[[str], None] = lambda _line: None,
 ) -> DemoFigures:
-    zenoh_port, http = _free_run(3), free_port()
+    zenoh_port, http = free_ports(3), free_port()
     started = time.monotonic()
     demo = Process(
         [
