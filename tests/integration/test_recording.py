@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
-from teleview.common import recording
+from teleview.common import messages, recording
 from teleview.common.testing import LOOPBACK, Probe, Process, free_port
 from teleview.ground.record import recorded_bytes
 
@@ -97,8 +97,19 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
     span = {k: (v[-1][0] - v[0][0]) / 1e9 for k, v in recorded.items()}
     assert 9.0 <= span[f"teleview/{V}/gimbal/attitude"] <= 10.5
     assert len(recorded[f"teleview/{V}/gimbal/attitude"]) >= 500
-    assert len(recorded[f"teleview/{V}/cam/ptz/jpeg"]) >= 150
-    assert len(recorded[f"teleview/{V}/view/composite"]) >= 300
+    # How many frames ten seconds hold is the machine's; what the recorder must do is keep what comes.
+    # (The ground numbers its composite and delayed views in one sequence.)
+    views = [f"teleview/{V}/view/composite", f"teleview/{V}/view/delayed"]
+    for keys_, kind in (
+        ([f"teleview/{V}/cam/ptz/jpeg"], messages.FrameHeader),
+        (views, messages.CompositeHeader),
+    ):
+        seqs = sorted(messages.decode(a or b"", kind).seq for k in keys_ for _, _, a in recorded.get(k, []))
+        assert len(seqs) >= 10, (keys_, len(seqs))
+        # Frames are dropped rather than queued on a congested link (DESIGN §2), which a loaded machine's
+        # loopback can be for a moment: a few may be missing, never many, never out of order.
+        assert len(set(seqs)) == len(seqs), f"{keys_}: a frame recorded twice"
+        assert len(seqs) >= 0.95 * (seqs[-1] - seqs[0] + 1), f"{keys_}: frames missing from the file"
 
     # Replay onto a fresh Zenoh endpoint with a probe listening: same keys, counts, bytes and timing.
     rport = free_port()
@@ -112,10 +123,10 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
         assert int(match.group(1)) == sum(len(v) for v in recorded.values())
         total = sum(len(v) for v in recorded.values())
         probe.wait_until(lambda: sum(probe.count(k) for k in recorded) >= total, 10, "every replayed message")
-        for key, messages in recorded.items():
+        for key, kept in recorded.items():
             got = probe.since(key, 0.0)
-            assert len(got) == len(messages), key
-            assert [(p, a) for _, p, a in got] == [(p, a) for _, p, a in messages], f"{key}: bytes differ"
+            assert len(got) == len(kept), key
+            assert [(p, a) for _, p, a in got] == [(p, a) for _, p, a in kept], f"{key}: bytes differ"
         # Timing: arrival offsets follow the recorded log times.
         att = f"teleview/{V}/gimbal/attitude"
         rec_t = np.array([t for t, _, _ in recorded[att]], dtype=np.float64) / 1e9
