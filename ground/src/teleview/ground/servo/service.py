@@ -172,10 +172,10 @@ class ServoService:
             if self.vision_error is not None:
                 log.info("servo %s: vision has the target again", self.cell)
                 self.vision_error = None
+            self._take_pose(found.pose, capture_ns)  # first the loop, then whoever listens
             self._pub_pose.put(
                 messages.encode(messages.ServoPose(capture_ns=capture_ns, pose=_six(found.pose)))
             )
-            self._take_pose(found.pose, capture_ns)
 
     def _vision_failed(self, reason: str) -> None:
         if reason != self.vision_error:
