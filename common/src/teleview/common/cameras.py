@@ -162,12 +162,24 @@ class KannalaBrandt:
         )
         return uv, valid
 
+    @property
+    def theta_d_max(self) -> float:
+        """The distorted angle of the field's rim: pixels farther from the centre (normalised) see nothing."""
+        return float(self._distort(np.array([math.radians(self.max_theta_deg)]))[0])
+
+    def field(self, width: int, height: int) -> Mask:
+        """Which pixels of a ``width`` x ``height`` image lie in the lens's field: the validity
+        :meth:`unproject` gives them, without unprojecting."""
+        xd = (np.arange(width, dtype=np.float64)[None, :] - self.cx) / self.fx
+        yd = (np.arange(height, dtype=np.float64)[:, None] - self.cy) / self.fy
+        return np.asarray(np.hypot(xd, yd) <= self.theta_d_max)
+
     def unproject(self, pixels: F64) -> tuple[F64, Mask]:
         """Unit rays through ``pixels`` (..., 2) and whether each lies inside the lens's field."""
         xd = (pixels[..., 0] - self.cx) / self.fx
         yd = (pixels[..., 1] - self.cy) / self.fy
         theta_d = np.hypot(xd, yd)
-        theta_d_max = float(self._distort(np.array([math.radians(self.max_theta_deg)]))[0])
+        theta_d_max = self.theta_d_max
         theta = self._undistort(np.minimum(theta_d, theta_d_max))
         with np.errstate(invalid="ignore", divide="ignore"):
             s = np.where(theta_d > 1e-15, np.sin(theta) / np.where(theta_d > 1e-15, theta_d, 1.0), 1.0)

@@ -24,22 +24,33 @@ def grid_points(width: int, height: int, step: int) -> F64:
     return np.stack([gx, gy], axis=-1)
 
 
-def upsample(coarse: F32 | F64, width: int, height: int, box: tuple[int, int, int, int] | None = None) -> F32:
+def upsample(
+    coarse: F32 | F64,
+    width: int,
+    height: int,
+    box: tuple[int, int, int, int] | None = None,
+    *,
+    out: F32 | None = None,
+) -> F32:
     """Bilinear upsampling of one channel on a :func:`grid_points` grid to the output pixels in ``box``.
 
     ``box`` is (x0, y0, x1, y1), end exclusive, of a ``width`` x ``height`` output (default: all of it);
-    grid corners land exactly on the output's corner pixels.
+    grid corners land exactly on the output's corner pixels. ``out`` (float32, the box's size, a view of
+    a larger array if need be) receives the result instead of a new array.
     """
     ny, nx = coarse.shape[:2]
     x0, y0, x1, y1 = box or (0, 0, width, height)
     sx, sy = (nx - 1) / (width - 1), (ny - 1) / (height - 1)
     m = np.array([[sx, 0.0, x0 * sx], [0.0, sy, y0 * sy]])
+    if out is not None and (out.shape != (y1 - y0, x1 - x0) or out.dtype != np.float32):
+        raise ValueError(f"out must be float32 of shape {(y1 - y0, x1 - x0)}, got {out.dtype} {out.shape}")
     # One channel at a time: OpenCV's single-channel float path is many times faster than its 2-channel one.
     return np.asarray(
         cv2.warpAffine(
             np.ascontiguousarray(coarse, dtype=np.float32),
             m,
             (x1 - x0, y1 - y0),
+            dst=out,
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_REPLICATE,
         )

@@ -11,13 +11,21 @@ import functools
 import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, pinhole_rays, pixel_grid
+from teleview.common.cameras import (
+    R_OMNI_BACK,
+    DualFisheye,
+    KannalaBrandt,
+    ZoomPinhole,
+    pinhole_rays,
+    pixel_grid,
+)
 from teleview.common.devices import SimCamera
 from teleview.common.geometry import Mat3, Quat, optical_rotation, quat_to_matrix
 from teleview.common.grid import cell_pixels, grid_points, upsample
@@ -109,11 +117,156 @@ def render_omni(world: World, model: DualFisheye | KannalaBrandt, r_wo: Mat3, ce
     return img
 
 
+#: Texture pixels by which the grid's bilinear map may miss the exact one at a cell's centre; cells that
+#: miss by more (near a pole, across the panorama's seam) are mapped pixel by pixel.
+GRID_TOLERANCE_PX = 0.5
+
+
+@dataclass(frozen=True)
+class _LensTables:
+    """What a fast render needs of one lens that does not depend on the attitude; rays in its own frame."""
+
+    grid_rays: F64  # (ny, nx, 3) at the grid points
+    centre_rays: F64  # (ny - 1, nx - 1, 3) at the cells' centres
+    rim_pixels: F64  # (n, 2) pixels in the field, of the cells its rim crosses
+    rim_rays: F64  # (n, 3) their exact rays
+    field: NDArray[np.uint8]  # 255 in the field, 0 outside
+
+
+@dataclass(frozen=True)
+class _LensGrid:
+    """One lens of an omni camera: its tables and where it sits in the combined image."""
+
+    lens: KannalaBrandt
+    to_omni: Mat3  # rays in the lens's optical frame @ to_omni = rays in {o}
+    x0: int  # the lens's first column in the combined image
+    size: tuple[int, int]  # its columns and the combined image's rows
+    tables: _LensTables
+    rim_pixels: F64  # the tables' rim pixels in the combined image
+
+
+def _cells_any(mask: NDArray[np.bool_], nx: int, ny: int) -> NDArray[np.bool_]:
+    """Per cell of a ``nx`` x ``ny`` grid (:func:`grid_points`) over ``mask``: whether any pixel is set."""
+    height, width = mask.shape
+    col = np.minimum((np.arange(width) * (nx - 1) / (width - 1)).astype(np.int64), nx - 2)
+    row = np.minimum((np.arange(height) * (ny - 1) / (height - 1)).astype(np.int64), ny - 2)
+    starts_x = np.flatnonzero(np.diff(col, prepend=-1))
+    starts_y = np.flatnonzero(np.diff(row, prepend=-1))
+    per_col = np.maximum.reduceat(mask.view(np.uint8), starts_x, axis=1)
+    return np.asarray(np.maximum.reduceat(per_col, starts_y, axis=0) > 0)
+
+
+@functools.lru_cache(maxsize=4)
+def _lens_tables(lens: KannalaBrandt, height: int, step: int) -> _LensTables:
+    size = (lens.width, height)
+    grid = grid_points(*size, step)
+    ny, nx = grid.shape[:2]
+    grid_rays, grid_in = lens.unproject(grid)
+    centre_rays, _ = lens.unproject((grid[:-1, :-1] + grid[1:, 1:]) / 2)
+    # Inside the field rays are smooth in the pixel; at its rim unproject clamps them. The cells with
+    # pixels on both sides of the rim, or a corner outside and a pixel inside, are mapped exactly.
+    inside = lens.field(*size)
+    out = ~grid_in
+    some_out = _cells_any(~inside, nx, ny) | out[:-1, :-1] | out[:-1, 1:] | out[1:, :-1] | out[1:, 1:]
+    rim_pixels = cell_pixels(some_out & _cells_any(inside, nx, ny), *size)
+    rim_pixels = rim_pixels[inside[rim_pixels[:, 1].astype(np.intp), rim_pixels[:, 0].astype(np.intp)]]
+    rim_rays, _ = lens.unproject(rim_pixels)
+    return _LensTables(grid_rays, centre_rays, rim_pixels, rim_rays, inside.astype(np.uint8) * np.uint8(255))
+
+
+def _lens_grid(lens: KannalaBrandt, to_omni: Mat3, x0: int, height: int, step: int) -> _LensGrid:
+    tables = _lens_tables(lens, height, step)
+    rim_pixels = tables.rim_pixels + np.array([x0, 0.0])
+    return _LensGrid(lens, to_omni, x0, (lens.width, height), tables, rim_pixels)
+
+
+@functools.lru_cache(maxsize=4)
+def _omni_grid(model: DualFisheye | KannalaBrandt, step: int) -> tuple[list[_LensGrid], NDArray[np.uint8]]:
+    """Per lens of ``model``: its grid (:class:`_LensGrid`); and the combined image's field mask."""
+    if isinstance(model, KannalaBrandt):
+        grid = _lens_grid(model, np.eye(3), 0, model.height, step)
+        return [grid], grid.tables.field
+    front = _lens_grid(model.front, np.eye(3), 0, model.height, step)
+    back = _lens_grid(model.back, R_OMNI_BACK, model.front.width, model.height, step)
+    return [front, back], np.hstack([front.tables.field, back.tables.field])
+
+
+def _rotate(rays: F64, r: Mat3) -> F64:
+    """``rays @ r.T``: OpenCV's per-element transform, many times quicker than a BLAS product of (N, 3)."""
+    if rays.size == 0:
+        return np.zeros(rays.shape)
+    flat = np.ascontiguousarray(rays, dtype=np.float64).reshape(-1, 1, 3)
+    return np.asarray(cv2.transform(flat, r), dtype=np.float64).reshape(rays.shape)
+
+
+def _unwrap(x: F64, about: F64 | float, width: int) -> F64:
+    """Panorama columns ``x`` moved by whole turns to within half a turn of ``about``."""
+    return np.asarray(about + (x - about + width / 2) % width - width / 2, dtype=np.float64)
+
+
+def _coarse_map(t: _LensTables, r_wl: Mat3, pw: int, ph: int) -> tuple[F64, F64, NDArray[np.bool_]]:
+    """Panorama coordinates at a lens's grid points (``r_wl``: lens to world), and the cells where
+    bilinear upsampling is wrong."""
+    map_x, map_y = panorama_coords(_rotate(t.grid_rays, r_wl), pw, ph)
+    # Longitude relative to the lens's centre, continuous except where it wraps round (BORDER_WRAP).
+    map_x = _unwrap(map_x, map_x[map_x.shape[0] // 2, map_x.shape[1] // 2], pw)
+    corners_x = np.stack([map_x[:-1, :-1], map_x[:-1, 1:], map_x[1:, :-1], map_x[1:, 1:]])
+    corners_y = np.stack([map_y[:-1, :-1], map_y[:-1, 1:], map_y[1:, :-1], map_y[1:, 1:]])
+    mid_x, mid_y = panorama_coords(_rotate(t.centre_rays, r_wl), pw, ph)
+    # Bilinear interpolation at a cell's centre is the mean of its corners; compare with the exact map.
+    miss_x = np.abs(_unwrap(mid_x, corners_x[0], pw) - corners_x.mean(axis=0))
+    miss_y = np.abs(mid_y - corners_y.mean(axis=0))
+    spread = corners_x.max(axis=0) - corners_x.min(axis=0)
+    bad = (spread > pw / 16) | (miss_x > GRID_TOLERANCE_PX) | (miss_y > GRID_TOLERANCE_PX)
+    return map_x, map_y, bad
+
+
+def render_omni_fast(
+    world: World, model: DualFisheye | KannalaBrandt, r_wo: Mat3, centre: F64, *, step: int = 8
+) -> Image:
+    """:func:`render_omni` for live use: texture coordinates on a coarse grid per lens, upsampled, one remap.
+
+    Exact per pixel where the grid would be wrong: in the cells the field's rim crosses (rays are clamped
+    there), and in cells whose centre the grid misses by more than :data:`GRID_TOLERANCE_PX` (near a
+    pole, across the panorama's seam). The two lenses of a dual fisheye have grids of their own, so no
+    cell spans the seam between them. Worlds with an inspection plane take the exact path.
+    """
+    if world.plane is not None:
+        return render_omni(world, model, r_wo, centre)
+    lenses, field = _omni_grid(model, step)
+    pano = world.level(lenses[0].lens.fx)
+    ph, pw = pano.shape[:2]
+    full_x = np.empty((model.height, model.width), np.float32)
+    full_y = np.empty_like(full_x)
+    exact_pixels, exact_rays = [], []
+    for g in lenses:
+        r_wl = r_wo @ g.to_omni.T  # lens frame to world
+        map_x, map_y, bad = _coarse_map(g.tables, r_wl, pw, ph)
+        columns = slice(g.x0, g.x0 + g.size[0])
+        upsample(map_x, *g.size, out=full_x[:, columns])
+        upsample(map_y, *g.size, out=full_y[:, columns])
+        exact_pixels.append(g.rim_pixels)
+        exact_rays.append(_rotate(g.tables.rim_rays, r_wl))
+        if bad.any():
+            pixels = cell_pixels(bad, *g.size)
+            exact_rays.append(_rotate(g.lens.unproject(pixels)[0], r_wl))
+            pixels[:, 0] += g.x0
+            exact_pixels.append(pixels)
+    pixels = np.concatenate(exact_pixels)
+    ex, ey = panorama_coords(np.concatenate(exact_rays), pw, ph)
+    rows, cols = pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)
+    full_x[rows, cols] = ex
+    full_y[rows, cols] = ey
+    img = cv2.remap(pano, full_x, full_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    return as_image(cv2.bitwise_and(img, img, mask=field))
+
+
 @dataclass(frozen=True)
 class SimSources:
-    """What the simulated cameras see: the world, the rig, and the live gimbal, zoom and body state."""
+    """What the simulated cameras see: the world (or one still being made), the rig, and the live gimbal,
+    zoom and body state."""
 
-    world: World
+    world: World | Future[World]
     rig: RigConfig
     gimbal: Callable[[], Quat]
     zoom_mm: Callable[[], float]
@@ -135,17 +288,40 @@ class SimCameraDriver(Camera):
         self.config = config
         self.sources = sources
         self._stop = threading.Event()
+        self._wake = threading.Event()  # the world is ready, or a stop
         self._next = 0.0
         self._omni_cache: tuple[bytes, Image] | None = None
+        if isinstance(sources.world, Future):
+            sources.world.add_done_callback(lambda _world: self._wake.set())
 
     def connect(self) -> None:
         self._stop.clear()
+        self._wake.clear()
+        if not isinstance(self.sources.world, Future) or self.sources.world.done():
+            self._wake.set()
         self._next = time.monotonic()
 
     def stop(self) -> None:
         self._stop.set()
+        self._wake.set()
+
+    def _world(self) -> World | None:
+        """The world to render; waits for one still being made (None if stopped meanwhile)."""
+        source = self.sources.world
+        if isinstance(source, World):
+            return source
+        self._wake.wait()
+        if self._stop.is_set():
+            return None
+        try:
+            return source.result()
+        except Exception as exc:  # whatever stopped the world being made: this camera cannot work
+            raise CameraError(f"sim camera {self.name}: no simulated world ({exc})") from exc
 
     def read(self) -> CapturedFrame | None:
+        world = self._world()
+        if world is None:
+            return None
         period = 1.0 / self.config.fps
         self._next = max(self._next + period, time.monotonic())
         if self._stop.wait(max(0.0, self._next - time.monotonic())):  # paced by the frame clock
@@ -154,7 +330,7 @@ class SimCameraDriver(Camera):
             q = self.sources.gimbal()
             focal = self.sources.zoom_mm()
             capture_ns = time.time_ns()
-            image = render_ptz_fast(self.sources.world, self.sources.rig.ptz.model(), q, focal)
+            image = render_ptz_fast(world, self.sources.rig.ptz.model(), q, focal)
             return CapturedFrame(capture_ns, image.shape[1], image.shape[0], image=image, focal_mm=focal)
         q_wb = self.sources.body()
         capture_ns = time.time_ns()
@@ -162,10 +338,10 @@ class SimCameraDriver(Camera):
         if self._omni_cache is None or self._omni_cache[0] != key:
             rig = self.sources.rig.omni
             r_wb = quat_to_matrix(q_wb)
-            image = render_omni(self.sources.world, rig.camera(), r_wb @ rig.r_bo(), r_wb @ rig.t_bo())
+            image = render_omni_fast(world, rig.camera(), r_wb @ rig.r_bo(), r_wb @ rig.t_bo())
             self._omni_cache = (key, image)
         image = self._omni_cache[1]
         return CapturedFrame(capture_ns, image.shape[1], image.shape[0], image=image)
 
     def disconnect(self) -> None:
-        self._stop.set()
+        self.stop()

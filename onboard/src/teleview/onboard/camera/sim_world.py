@@ -7,7 +7,14 @@ of a steel bridge: girders, stiffeners, bracing, gusset plates with bolts, rust,
 from __future__ import annotations
 
 import functools
+import hashlib
+import inspect
+import logging
 import math
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,8 +23,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from teleview.common.images import Image, as_image
+from teleview.onboard.camera.disk_cache import cached_image
 
 F64 = NDArray[np.float64]
+log = logging.getLogger("teleview.onboard.world")
+
+#: The generator's version, part of the texture cache's key; raise it when the picture it makes changes.
+#: (The key also holds a digest of the generator's source code, so an edit invalidates the cache anyway.)
+TEXTURE_VERSION = 1
+#: The built-in world: an 8192x4096 texture from seed 7.
+DEFAULT_TEXTURE = (8192, 4096, 7)
+#: Reports the texture's progress: the fraction done and the stage that comes next.
+Progress = Callable[[float, str], None]
 
 
 def _smooth_noise(rng: np.random.Generator, width: int, height: int, cells: int) -> NDArray[np.float32]:
@@ -52,12 +69,19 @@ def _draw_gusset(img: Image, rng: np.random.Generator, cx: int, cy: int, size: i
 
 
 def procedural_texture(width: int = 8192, height: int = 4096, seed: int = 7) -> Image:
-    """A deterministic steel-bridge texture (BGR), rich in detail at every scale."""
+    """A deterministic steel-bridge texture (BGR), rich in detail at every scale (made, not cached)."""
     return _procedural_texture(width, height, seed).copy()
 
 
 @functools.lru_cache(maxsize=4)
 def _procedural_texture(width: int, height: int, seed: int) -> Image:
+    return build_texture(width, height, seed)
+
+
+def build_texture(width: int, height: int, seed: int, *, progress: Progress | None = None) -> Image:
+    """Make the steel-bridge texture; ``progress`` hears of each stage. Read-only."""
+    report = progress or (lambda _done, _stage: None)
+    report(0.0, "noise")
     rng = np.random.default_rng(seed)
     base = 128 + 30 * _smooth_noise(rng, width, height, 24) + 14 * _smooth_noise(rng, width, height, 160)
     base += 10 * _smooth_noise(rng, width, height, 1024)  # pitting, fine enough to tell a sharp view
@@ -67,6 +91,7 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
         cv2.merge([cv2.convertScaleAbs(grey, alpha=0.97), grey, cv2.convertScaleAbs(grey, alpha=1.02)])
     )
     unit = max(8, width // 64)
+    report(0.45, "girders and stiffeners")
     # Girders: horizontal bands with flanges; stiffeners: vertical members every few units.
     for gy in range(unit * 2, height - unit, unit * 5):
         h = unit
@@ -81,6 +106,7 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
             cv2.ellipse(
                 img, (sx + w, wy), (max(1, unit // 40), max(2, unit // 20)), 0, 0, 360, (120, 116, 112), -1
             )
+    report(0.47, "bolts and bracing")
     # Bolt rows along every flange.
     pitch, radius = max(4, unit // 5), max(1, unit // 24)
     for gy in range(unit * 2, height - unit, unit * 5):
@@ -98,6 +124,7 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
         cx = int(rng.integers(unit, width - unit))
         cy = int(rng.integers(unit, height - unit))
         _draw_gusset(img, rng, cx, cy, int(rng.integers(unit // 2, unit + unit // 2)))
+    report(0.48, "rust")
     # Rust stains, drawn and blurred at an eighth of the resolution.
     small = (max(8, width // 8), max(8, height // 8))
     rust = np.zeros((small[1], small[0]), np.float32)
@@ -119,6 +146,7 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
         x, y = pts[-1]
         pts.append((x + int(rng.integers(2, 9)), y + int(rng.integers(-6, 7))))
     cv2.polylines(img, [np.array(pts, np.int32)], False, (20, 20, 25), 2, cv2.LINE_AA)
+    report(0.97, "marks and labels")
     # Small stencils: member marks readable only in a sharp view.
     for _ in range(600):
         mark = f"{chr(65 + int(rng.integers(0, 26)))}-{int(rng.integers(1, 99))}"
@@ -143,7 +171,38 @@ def _procedural_texture(width: int, height: int, seed: int) -> Image:
         ink = (230, 230, 235) if rng.uniform() < 0.5 else (25, 25, 30)
         cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, max(scale, 0.4), ink, 2, cv2.LINE_AA)
     img.setflags(write=False)
+    report(1.0, "done")
     return img
+
+
+def texture_key(width: int, height: int, seed: int) -> dict[str, str | int | float]:
+    """What the texture depends on: its parameters, the generator's version and code, OpenCV and NumPy."""
+    code = "".join(inspect.getsource(f) for f in (_smooth_noise, _draw_gusset, build_texture))
+    return {
+        "width": width,
+        "height": height,
+        "seed": seed,
+        "generator": TEXTURE_VERSION,
+        "code": hashlib.sha256(code.encode()).hexdigest()[:16],
+        "opencv": cv2.__version__,
+        "numpy": np.__version__,
+    }
+
+
+def cached_texture(
+    width: int, height: int, seed: int, *, directory: Path | None = None, progress: Progress | None = None
+) -> Image:
+    """The procedural texture from the disk cache (:mod:`~teleview.onboard.camera.disk_cache`), made and
+    cached there on the first run. Read-only."""
+    image = cached_image(
+        f"bridge-{width}x{height}-seed{seed}",
+        texture_key(width, height, seed),
+        lambda: build_texture(width, height, seed, progress=progress),
+        directory=directory,
+        what=f"world texture {width}x{height}",
+    )
+    image.setflags(write=False)
+    return image
 
 
 def load_texture(path: str | Path) -> Image:
@@ -249,8 +308,40 @@ class World:
         return out
 
 
+def _log_progress(done: float, stage: str) -> None:
+    log.info("world texture: %.0f %% made%s", done * 100, "" if done >= 1 else f", next: {stage}")
+
+
+@functools.lru_cache(maxsize=1)
+def _default_texture() -> Image:
+    return cached_texture(*DEFAULT_TEXTURE, progress=_log_progress)
+
+
 def default_world(*, texture: Image | None = None, plane_distance_m: float | None = None) -> World:
     """The built-in scene (or ``texture`` as the world), with an inspection plane if a distance is given."""
-    pano = texture if texture is not None else _procedural_texture(8192, 4096, 7)
+    pano = texture if texture is not None else _default_texture()
     plane = Plane(distance_m=plane_distance_m) if plane_distance_m is not None else None
     return World(panorama=pano, plane=plane)
+
+
+def world_in_background(build: Callable[[], World] = default_world) -> Future[World]:
+    """``build()`` on a thread of its own, so a service starts at once and its cameras wait for the world.
+
+    A cold cache takes seconds (the log shows the progress); a failure is logged and becomes the future's.
+    """
+    future: Future[World] = Future()
+
+    def run() -> None:
+        started = time.monotonic()
+        future.set_running_or_notify_cancel()
+        try:
+            world = build()
+        except Exception as exc:
+            log.exception("simulated world: cannot be made")
+            future.set_exception(exc)
+            return
+        log.info("simulated world: ready after %.2f s", time.monotonic() - started)
+        future.set_result(world)
+
+    threading.Thread(target=run, name="sim-world", daemon=True).start()
+    return future
