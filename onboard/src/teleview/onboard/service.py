@@ -135,10 +135,10 @@ class OnboardService:
         sources: SimSources | None = None
         if any(isinstance(c, SimCamera) for c in (self.config.ptz, self.config.omni)):
             from teleview.onboard.camera.sim import SimSources  # noqa: PLC0415 - only sim cameras need it
-            from teleview.onboard.camera.sim_world import default_world  # noqa: PLC0415
+            from teleview.onboard.camera.sim_world import world_in_background  # noqa: PLC0415
 
             sources = SimSources(
-                world=default_world(),
+                world=world_in_background(),  # the service is up at once; the cameras wait for the world
                 rig=self.rig,
                 gimbal=self._gimbal_q,
                 zoom_mm=lambda: self.zoom_mm,
