@@ -13,6 +13,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 
+from teleview.common import lifeline
 from teleview.common.config import ConfigError
 
 #: Modules whose ``register`` adds subcommands, in the order they appear in ``--help``.
@@ -83,7 +84,8 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def wait_for_signal() -> threading.Event:
-    """An event set by SIGINT or SIGTERM, for services that run until stopped."""
+    """An event set by SIGINT or SIGTERM, for services that run until stopped; also set when the process
+    that started this one (``teleview demo``) is gone (:mod:`teleview.common.lifeline`)."""
     stop = threading.Event()
 
     def handler(signum: int, _frame: object) -> None:
@@ -91,12 +93,16 @@ def wait_for_signal() -> threading.Event:
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    lifeline.watch_parent(stop.set)
     return stop
 
 
 def block_until(stop: threading.Event) -> None:
-    """Return once ``stop`` is set. A signal taken by one of Zenoh's threads does not interrupt a wait in
-    the main thread, so the main thread wakes twice a second to let Python run the pending handler."""
+    """Tell a parent that waits for it that this service is up, then return once ``stop`` is set.
+
+    A signal taken by one of Zenoh's threads does not interrupt a wait in the main thread, so the main
+    thread wakes twice a second to let Python run the pending handler."""
+    lifeline.notify_ready()
     while not stop.wait(0.5):
         pass
 

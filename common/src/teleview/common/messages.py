@@ -182,6 +182,7 @@ class Health(Message, kw_only=True):
     gimbal: dict[str, float | int | str] = {}
     commands: dict[str, float | int | str] = {}
     stages: dict[str, dict[str, float]] = {}  # per stream, p50/p95 of each stage over the last seconds
+    peers: dict[str, float | int | str] = {}  # the --connect endpoints: reached or waited for
 
 
 M = TypeVar("M", bound=Message)

@@ -3,22 +3,61 @@
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import zenoh
 
-ENDPOINT_PREFIXES = ("tcp/", "udp/", "tls/", "quic/", "ws/", "unixsock-stream/")
+from teleview.common.config import ConfigError
+
+PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+#: Where in the Rust source a Zenoh error was raised: noise to whoever reads the message.
+_RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?")
 
 
-class EndpointError(ValueError):
-    """A Zenoh endpoint string that cannot be used."""
+class EndpointError(ConfigError):
+    """A Zenoh endpoint that cannot be used (unparsable, or Zenoh refuses it); the message names it."""
 
 
-def check_endpoint(endpoint: str) -> str:
-    if not endpoint.startswith(ENDPOINT_PREFIXES) or ":" not in endpoint.split("/", 1)[1]:
-        raise EndpointError(f"endpoint {endpoint!r} should look like tcp/127.0.0.1:7447")
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed ``PROTOCOL/HOST:PORT`` (``unixsock-stream/PATH``: ``host`` is the path, ``port`` 0)."""
+
+    protocol: str
+    host: str
+    port: int
+
+
+def parse_endpoint(endpoint: str, *, role: str = "endpoint", port_zero: bool = True) -> Endpoint:
+    """``endpoint`` parsed, or :class:`EndpointError` naming it and what is wrong (``role``: "listen",
+    "connect"). Zenoh's ``?metadata`` and ``#config`` suffixes are allowed and ignored here."""
+
+    def bad(why: str) -> EndpointError:
+        return EndpointError(f"{role} endpoint {endpoint!r}: {why} (expected e.g. tcp/127.0.0.1:7447)")
+
+    locator = endpoint.partition("#")[0].partition("?")[0]
+    protocol, slash, address = locator.partition("/")
+    if not slash or protocol not in PROTOCOLS:
+        raise bad(f"the protocol must be one of {', '.join(PROTOCOLS)}")
+    if protocol == "unixsock-stream":
+        if not address:
+            raise bad("no socket path")
+        return Endpoint(protocol, address, 0)
+    host, colon, port = address.rpartition(":")
+    if not colon or not host:
+        raise bad("no HOST:PORT")
+    if host.startswith("[") != host.endswith("]"):
+        raise bad(f"unbalanced brackets in host {host!r}")
+    if not port.isdigit() or not (0 if port_zero else 1) <= int(port) <= 65535:
+        raise bad(f"port {port!r} is not a number within {0 if port_zero else 1}..65535")
+    return Endpoint(protocol, host.removeprefix("[").removesuffix("]"), int(port))
+
+
+def check_endpoint(endpoint: str, *, role: str = "endpoint") -> str:
+    """``endpoint`` itself if it parses (a listen port may be 0: any free port; a connect port may not)."""
+    parse_endpoint(endpoint, role=role, port_zero=role != "connect")
     return endpoint
 
 
@@ -30,8 +69,8 @@ def session_config(
     cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
-    cfg.insert_json5("connect/endpoints", json.dumps([check_endpoint(e) for e in connect]))
-    cfg.insert_json5("listen/endpoints", json.dumps([check_endpoint(e) for e in listen]))
+    cfg.insert_json5("connect/endpoints", json.dumps([check_endpoint(e, role="connect") for e in connect]))
+    cfg.insert_json5("listen/endpoints", json.dumps([check_endpoint(e, role="listen") for e in listen]))
     # A 3008x1504 JPEG is ~600 KB, ten 64 KB batches: with the defaults (2 batches queued per priority,
     # 50 ms to queue all fragments) a busy sender drops whole frames. Queue more, wait longer, still drop
     # rather than block when the link really is too slow (DESIGN §2: frames DROP).
@@ -56,7 +95,21 @@ def session_config(
 
 
 def open_session(*, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Session:
-    return zenoh.open(session_config(connect=connect, listen=listen))
+    """A session on these endpoints, or :class:`EndpointError` naming the one Zenoh refused (a port in
+    use, an address not of this host, a host name that does not resolve)."""
+    config = session_config(connect=connect, listen=listen)
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        reason = _RUST_LOCATION.sub("", str(exc)).strip()
+        if not any(endpoint in reason for endpoint in [*listen, *connect]):
+            where = "; ".join(
+                f"{role} {', '.join(endpoints)}"
+                for role, endpoints in (("listen", listen), ("connect", connect))
+                if endpoints
+            )
+            reason = f"{reason} ({where or 'no endpoints'})"
+        raise EndpointError(f"Zenoh session: {reason}") from None
 
 
 @dataclass(frozen=True)

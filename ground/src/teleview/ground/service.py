@@ -26,6 +26,7 @@ import zenoh
 from teleview.common import chunks, keys, messages
 from teleview.common.clock import ClockOffsetEstimator
 from teleview.common.geometry import euler_from_quat
+from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
 from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.ground.composite import Compositor, Frame, FrameError
@@ -164,6 +165,8 @@ class GroundService:
             session.declare_subscriber(keys.gimbal_attitude(v), self._on_attitude),
             session.declare_subscriber(keys.body_attitude(v), self._on_body),
         ]
+        self.peers = PeerWatch(session, self._connect, name=f"ground {v}", log=log)
+        self.peers.start()
         for target, name in [
             (self._clock_loop, "clock"),
             (self._decode_loop, "decode"),
@@ -187,6 +190,8 @@ class GroundService:
             self._wake.notify_all()
         for thread in self._threads:
             thread.join(3.0)
+        if self.session is not None:
+            self.peers.close()
         close_session(self.session, self._declared)
         self.session = None
         if self.rerun is not None:  # after the threads that log to it have stopped
@@ -564,6 +569,7 @@ class GroundService:
                 **{f"dropped_{k}": q.dropped for k, q in self._queues.items()},
                 **{f"incomplete_{k}": a.incomplete for k, a in self._assemblers.items()},
             },
+            peers=self.peers.health(),
         )
 
     def _health_loop(self) -> None:

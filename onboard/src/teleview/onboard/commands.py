@@ -153,6 +153,7 @@ def run_onboard(args: argparse.Namespace) -> int:
 def run_sim_gimbal(args: argparse.Namespace) -> int:
     import threading
 
+    from teleview.common import lifeline
     from teleview.common.devices import parse_udp_endpoint
     from teleview.onboard.gimbal.mavlink_link import load_signing_key
     from teleview.onboard.gimbal.sim import GimbalDynamicsConfig
@@ -184,6 +185,7 @@ def run_sim_gimbal(args: argparse.Namespace) -> int:
     print(
         f"sim-gimbal: listening on udp:{host}:{port}{' (signed)' if key else ''}", file=sys.stderr, flush=True
     )
+    lifeline.notify_ready()
     device.run(stop, lambda line: print(line, file=sys.stderr, flush=True))
     return 0
 

@@ -21,6 +21,7 @@ import zenoh
 from teleview.common import chunks, keys, messages
 from teleview.common.devices import OnboardConfig, SimCamera
 from teleview.common.geometry import IDENTITY_QUAT, Quat
+from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
 from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.onboard.camera.base import make_camera
@@ -92,6 +93,7 @@ class OnboardService:
         self._moving = False
         self._cmd_lock = threading.Lock()
         self.watchdog_stops = 0
+        self._up = False
 
     def _next_seq(self, key: str) -> int:
         with self._seq_lock:
@@ -114,6 +116,8 @@ class OnboardService:
             session.declare_subscriber(keys.gimbal_cmd(v), self._on_command),
             session.declare_subscriber(keys.link_feedback(v), self._on_feedback),
         ]
+        self.peers = PeerWatch(session, self._connect, name=f"onboard {v}", log=log)
+        self.peers.start()
         self.gimbal.on_attitude(self._publish_attitude)
         self.gimbal.on_body(self._publish_body)
         self.gimbal.connect()
@@ -122,6 +126,7 @@ class OnboardService:
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
             self._threads.append(thread)
+        self._up = True
         log.info("onboard %s: up (listen %s, connect %s)", v, self._listen or "-", self._connect or "-")
 
     def _start_cameras(self) -> None:
@@ -303,6 +308,7 @@ class OnboardService:
                 "watchdog_stops": self.watchdog_stops,
                 "zoom_mm": self.zoom_mm,
             },
+            peers=self.peers.health(),
         )
 
     def _health_loop(self) -> None:
@@ -312,10 +318,15 @@ class OnboardService:
     def close(self) -> None:
         self._stop.set()
         for stream in self.streams.values():
-            stream.stop()
+            stream.request_stop()  # all cameras at once: each may be in the middle of a frame
         self.gimbal.close()
+        for stream in self.streams.values():
+            stream.join()
         for thread in self._threads:
             thread.join(2.0)
+        if self.session is not None:
+            self.peers.close()
         close_session(self.session, self._declared)
         self.session = None
-        log.info("onboard %s: stopped", self.vehicle)
+        if self._up:  # a start that failed says why instead
+            log.info("onboard %s: stopped", self.vehicle)

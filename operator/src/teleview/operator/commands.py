@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from teleview.common.cli import Groups, add_config_argument, add_network_arguments, wait_for_signal
+from teleview.common.cli import (
+    Groups,
+    add_config_argument,
+    add_network_arguments,
+    command_error,
+    wait_for_signal,
+)
 
 
 def register(groups: Groups) -> None:
@@ -61,9 +67,11 @@ def _host_port(text: str) -> tuple[str, int]:
 def run_operator(args: argparse.Namespace) -> int:
     import asyncio
 
+    from teleview.common import lifeline
     from teleview.common.logs import setup_logging
     from teleview.common.rig import load_rig
-    from teleview.operator.server import OperatorServer
+    from teleview.common.session import EndpointError
+    from teleview.operator.server import OperatorServer, ServeError
 
     setup_logging(verbose=args.verbose)
     rig = load_rig(args.config)
@@ -79,6 +87,7 @@ def run_operator(args: argparse.Namespace) -> int:
             zoom_range_mm=(rig.ptz.focal_min_mm, rig.ptz.focal_max_mm),
         )
         await server.start()
+        lifeline.notify_ready()
         try:
             while not stop.is_set():
                 await asyncio.sleep(0.2)  # wakes to notice the stop signal; the page is served meanwhile
@@ -87,9 +96,8 @@ def run_operator(args: argparse.Namespace) -> int:
 
     try:
         asyncio.run(main())
-    except OSError as exc:
-        print(f"teleview: error: operator: {exc}", file=sys.stderr)
-        return 2
+    except (ServeError, EndpointError) as exc:
+        return command_error("operator", str(exc))
     return 0
 
 
@@ -110,9 +118,11 @@ def run_demo(args: argparse.Namespace) -> int:
         servo_dir=args.servo_dir,
     )
     stop = wait_for_signal()
-    code = demo.start()
+    code = demo.start(stop)
     if code:
         return code
+    if stop.is_set():  # stopped while starting
+        return demo.stop()
     print(f"teleview demo: open http://{host}:{port}/", flush=True)
     print("  arrow keys or WASD steer, +/- zoom, P toggles prediction, Ctrl-C stops", flush=True)
     failed = 0

@@ -8,9 +8,13 @@ import os
 import signal
 import subprocess
 import sys
-from collections.abc import Sequence
+import threading
+
+from teleview.common.lifeline import Lifeline
 
 LOOP = "127.0.0.1"
+#: How long each service may take to come up: a loaded machine takes 5-20 s for some.
+START_TIMEOUT_S = 120.0
 
 
 class Demo:
@@ -133,16 +137,16 @@ class Demo:
                 ("stereo-source", ["stereo", "source", "--connect", servo_ep, "--delay", "2.5", *camera]),
             ]
         self.servo_dir = servo_dir
-        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.lifeline = Lifeline()
+        self._reported: set[str] = set()
 
-    def _spawn(self, args: Sequence[str]) -> subprocess.Popen[bytes]:
-        return subprocess.Popen(
-            [sys.executable, "-m", "teleview.common.cli", *args],
-            start_new_session=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
+    @property
+    def procs(self) -> dict[str, subprocess.Popen[bytes]]:
+        return {name: child.proc for name, child in self.lifeline.children.items()}
 
-    def start(self) -> int:
+    def start(self, stop: threading.Event, timeout: float = START_TIMEOUT_S) -> int:
+        """Run the setup commands, start every service and wait until each says it is up: 0, or (with
+        the reason on stderr, the others stopped) 2 when one exited or was not up within ``timeout``."""
         if self.setup:
             os.makedirs(self.servo_dir, exist_ok=True)
         for args in self.setup:
@@ -150,9 +154,18 @@ class Demo:
             if done.returncode != 0:
                 print(f"teleview demo: {' '.join(args[:2])} failed ({done.returncode})", file=sys.stderr)
                 return done.returncode
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         for name, args in self.specs:
-            self.procs[name] = self._spawn(args)
-        return 0
+            self.lifeline.spawn(name, [sys.executable, "-m", "teleview.common.cli", *args], env=env)
+        failed = self.lifeline.wait_up(stop, timeout)
+        if failed is None:
+            return 0
+        code = failed.proc.poll()
+        why = f"not up after {timeout:g} s" if code is None else f"exited with status {code}"
+        print(f"teleview demo: {failed.name} {why}; stopping the others", file=sys.stderr, flush=True)
+        self._reported.add(failed.name)
+        self.stop()
+        return 2
 
     def dead(self) -> str | None:
         for name, proc in self.procs.items():
@@ -161,18 +174,24 @@ class Demo:
         return None
 
     def stop(self, timeout: float = 10.0) -> int:
-        """Stop every process (SIGINT, then SIGKILL after ``timeout``); 0 if all exited cleanly."""
-        for proc in reversed(list(self.procs.values())):
+        """Stop every process (SIGTERM, then SIGKILL after ``timeout``); 0 if all exited cleanly.
+
+        SIGTERM rather than SIGINT: a child still importing Python ends quietly, without the traceback of
+        a KeyboardInterrupt; once up, it stops the same way."""
+        procs = self.procs
+        for proc in reversed(list(procs.values())):
             if proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGINT)
+                os.killpg(proc.pid, signal.SIGTERM)
         worst = 0
-        for name, proc in self.procs.items():
+        for name, proc in procs.items():
             try:
                 proc.wait(timeout)
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(5)
-            if proc.returncode != 0:
+            if proc.returncode not in (0, -signal.SIGTERM) and name not in self._reported:
                 print(f"teleview demo: {name} exited with {proc.returncode}", file=sys.stderr, flush=True)
+                self._reported.add(name)
                 worst = worst or 1
+        self.lifeline.close()
         return worst

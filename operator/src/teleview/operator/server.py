@@ -13,6 +13,7 @@ import itertools
 import json
 import logging
 import math
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -23,11 +24,16 @@ import zenoh
 from aiohttp import WSMsgType, web
 
 from teleview.common import keys, messages
-from teleview.common.session import COMMANDS, open_session, publisher
+from teleview.common.peers import PeerWatch
+from teleview.common.session import COMMANDS, EndpointError, check_endpoint, open_session, publisher
 
 log = logging.getLogger("teleview.operator")
 MAX_RATE_DEG_S = 60.0
 INPUT_PERIOD_S = 0.05
+
+
+class ServeError(RuntimeError):
+    """The page cannot be served where asked (the port in use, not an address of this host)."""
 
 
 @dataclass
@@ -63,7 +69,7 @@ class OperatorServer:
         self.vehicle = vehicle
         self.zoom_min_mm, self.zoom_max_mm = zoom_range_mm
         self.zoom_mm = zoom_range_mm[0]
-        self.connect = list(connect)
+        self.connect = [check_endpoint(e, role="connect") for e in connect]  # bad input before any start
         self.host, self.port = host, port
         self.viewers: dict[str, Viewer] = {}
         self.controller: str | None = None
@@ -191,8 +197,25 @@ class OperatorServer:
             self.controller = None
 
     async def start(self) -> None:
+        """Serve the page, then join Zenoh; :class:`ServeError` naming the address when it cannot be
+        served (whatever was started is closed again)."""
         self._loop = asyncio.get_running_loop()
-        self.session = session = open_session(connect=self.connect)
+        app = web.Application()
+        app.router.add_get("/", self.index)
+        app.router.add_get("/ws", self.websocket)
+        self.runner = web.AppRunner(app)
+        await self.runner.setup()
+        try:
+            await web.TCPSite(self.runner, self.host, self.port).start()
+        except OSError as exc:
+            await self.close()
+            reason = os.strerror(exc.errno).lower() if exc.errno and exc.errno > 0 else str(exc)
+            raise ServeError(f"cannot serve http://{self.host}:{self.port}/: {reason}") from None
+        try:
+            self.session = session = open_session(connect=self.connect)
+        except EndpointError:
+            await self.close()
+            raise
         self._pub_cmd = publisher(session, keys.gimbal_cmd(self.vehicle), COMMANDS)
         for view in ("composite", "delayed"):
             self._declared.append(
@@ -200,21 +223,22 @@ class OperatorServer:
                     f"teleview/{self.vehicle}/view/{view}", functools.partial(self._on_view, view)
                 )
             )
-        app = web.Application()
-        app.router.add_get("/", self.index)
-        app.router.add_get("/ws", self.websocket)
-        self.runner = web.AppRunner(app)
-        await self.runner.setup()
-        site = web.TCPSite(self.runner, self.host, self.port)
-        await site.start()
+        self.peers = PeerWatch(session, self.connect, name="operator", log=log)
+        self.peers.start()
         log.info("operator: serving http://%s:%d/", self.host, self.port)
 
     async def close(self) -> None:
+        """Stop what :meth:`start` started, however far it got: Zenoh first, so no frame arrives for a
+        loop that is ending, then the viewers and the web server."""
+        for entity in self._declared:
+            entity.undeclare()
+        self._declared.clear()
+        if self.session is not None:
+            self.peers.close()
+            self.session.close()
+            self.session = None
         for viewer in list(self.viewers.values()):
             await viewer.ws.close()
         if self.runner is not None:
             await self.runner.cleanup()
-        for entity in self._declared:
-            entity.undeclare()
-        if self.session is not None:
-            self.session.close()
+            self.runner = None

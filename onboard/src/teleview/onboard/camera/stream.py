@@ -118,6 +118,12 @@ class CameraStream:
             self._threads.append(thread)
 
     def stop(self, timeout: float = 5.0) -> None:
+        self.request_stop()
+        self.join(timeout)
+
+    def request_stop(self) -> None:
+        """Wake every thread of the stream to end, without waiting: a service stopping several streams
+        asks them all first, then :meth:`join` s each, so their ends overlap."""
         self._stop.set()
         camera = self._camera
         if camera is not None:
@@ -125,6 +131,8 @@ class CameraStream:
         self._slot.wake()
         with self._delay_cond:
             self._delay_cond.notify_all()
+
+    def join(self, timeout: float = 5.0) -> None:
         for thread in self._threads:
             thread.join(timeout)
 
