@@ -21,6 +21,7 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
+from teleview.common.peers import PeerWatch
 from teleview.common.session import COMMANDS, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.ground.servo.camera.base import StereoCameraError, split
 from teleview.ground.servo.delay_line import DelayLine
@@ -77,6 +78,8 @@ class ServoService:
     def start(self) -> None:
         self.robot.connect()
         self.session = s = open_session(connect=self._connect, listen=self._listen)
+        self.peers = PeerWatch(s, self._connect, name=f"servo {self.cell}", log=log)
+        self.peers.start()
         self._pub_state = publisher(s, keys.servo_state(self.cell), HOUSEKEEPING)
         self._declared.append(s.declare_subscriber(keys.servo_cmd(self.cell), self._on_cmd))
         loops = [(self._control_loop, "servo-control"), (self._state_loop, "servo-state")]
@@ -268,6 +271,8 @@ class ServoService:
         for thread in self._threads:
             thread.join(2.0)
         self.robot.close()
+        if self.session is not None:
+            self.peers.close()
         close_session(self.session, self._declared)
         self.session = None
         log.info("servo %s: stopped", self.cell)

@@ -18,6 +18,7 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
+from teleview.common.peers import PeerWatch
 from teleview.common.session import FRAMES, close_session, open_session, publisher
 from teleview.ground.servo.camera.base import StereoCamera, StereoCameraError, side_by_side
 from teleview.ground.servo.camera.sim import SimStereoCamera
@@ -54,6 +55,8 @@ class StereoSource:
     def start(self) -> None:
         self.camera.connect()
         self.session = s = open_session(connect=self._connect, listen=self._listen)
+        self.peers = PeerWatch(s, self._connect, name=f"stereo source {self.cell}", log=log)
+        self.peers.start()
         pub = publisher(s, keys.stereo(self.cell), FRAMES)
 
         def emit(item: Encoded) -> None:
@@ -121,6 +124,8 @@ class StereoSource:
         if self._line is not None:
             self._line.close()
         self.camera.disconnect()
+        if self.session is not None:
+            self.peers.close()
         close_session(self.session, self._declared)
         self.session = None
         log.info(
