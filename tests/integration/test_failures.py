@@ -23,7 +23,7 @@ import aiohttp
 import pytest
 
 from teleview.common import keys, messages
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
+from teleview.common.testing import LOOPBACK, Probe, Process, free_port, free_ports, run_teleview
 
 V = "uav1"
 #: Bad input is refused before anything runs; the slowest part is Python's start-up on a loaded machine.
@@ -53,19 +53,6 @@ def taken_port(kind: int = socket.SOCK_STREAM) -> Iterator[int]:
         if kind == socket.SOCK_STREAM:
             s.listen()
         yield int(s.getsockname()[1])
-
-
-def consecutive_free_ports(count: int) -> int:
-    """The first of ``count`` consecutive loopback TCP ports free a moment ago (the demo's Zenoh ports)."""
-    while True:
-        first = free_port()
-        with contextlib.ExitStack() as held:
-            try:
-                for port in range(first, first + count):
-                    held.enter_context(socket.socket()).bind((LOOPBACK, port))
-            except OSError:
-                continue
-        return first
 
 
 def bindable(port: int, kind: int = socket.SOCK_STREAM) -> bool:
@@ -133,16 +120,23 @@ def ground_health(probe: Probe, predicate: str, timeout: float) -> messages.Heal
     key = keys.health(V, "ground")
 
     def newest() -> messages.Health | None:
-        for _, payload, _ in reversed(probe.samples[key]):
-            health = messages.decode(payload, messages.Health)
-            waiting = bool(health.peers.get("waiting_for"))
-            return health if waiting == (predicate == "waiting") else None
-        return None
+        samples = probe.samples[key]  # called with the probe's lock held (wait_until)
+        if not samples:
+            return None
+        health = messages.decode(samples[-1][1], messages.Health)
+        waiting = bool(health.peers.get("waiting_for"))
+        return health if waiting == (predicate == "waiting") else None
 
-    probe.wait_until(lambda: newest() is not None, timeout, f"a ground health message, peer {predicate}")
-    found = newest()
-    assert found is not None
-    return found
+    found: list[messages.Health] = []
+
+    def seen() -> bool:
+        health = newest()
+        if health is not None:
+            found.append(health)
+        return health is not None
+
+    probe.wait_until(seen, timeout, f"a ground health message, peer {predicate}")
+    return found[-1]
 
 
 def test_ground_waits_for_its_peer_says_so_and_takes_it_when_it_comes() -> None:
@@ -249,7 +243,7 @@ def test_operator_ground_and_onboard_stop_at_once_while_they_work() -> None:
 # -- 6. a demo whose child cannot start --------------------------------------------------------------------
 @pytest.mark.parametrize("taken", ["http", "zenoh"])
 def test_demo_whose_child_cannot_start_stops_the_others_and_exits_2(taken: str) -> None:
-    zenoh, gimbal = consecutive_free_ports(3), free_port(socket.SOCK_DGRAM)
+    zenoh, gimbal = free_ports(3), free_port(socket.SOCK_DGRAM)
     with taken_port() as port:
         http = port if taken == "http" else free_port()
         if taken == "zenoh":
@@ -309,7 +303,7 @@ def test_killed_demo_leaves_no_orphans() -> None:
     demo = Process(
         [
             "demo",
-            *("--http", f"{LOOPBACK}:{free_port()}", "--zenoh-port", str(consecutive_free_ports(3))),
+            *("--http", f"{LOOPBACK}:{free_port()}", "--zenoh-port", str(free_ports(3))),
             *("--gimbal-port", str(free_port(socket.SOCK_DGRAM))),
         ]
     )
