@@ -466,7 +466,7 @@ class GroundService:
                 size=self.size,
                 body=self.body if len(self.body) else None,
             )
-        except (HistoryError, FrameError, ValueError) as exc:
+        except (HistoryError, FrameError, ValueError, cv2.error) as exc:  # counted; the loop goes on
             self.errors[type(exc).__name__] += 1
             return
         ok, jpeg = cv2.imencode(".jpg", out.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])

@@ -156,6 +156,7 @@ class OnboardService:
                 cfg,
                 self._publish_frame,
                 delay_s=cfg.delay_s if isinstance(cfg, SimCamera) else 0.0,
+                nice=self.config.video_nice,
             )
             stream.adapter = self.link
             stream.start()

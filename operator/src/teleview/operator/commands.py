@@ -56,6 +56,45 @@ def register(groups: Groups) -> None:
         help="with --servo: where the teaching pair and teach file go",
     )
 
+    b = groups.command(
+        "bench",
+        "demo",
+        "the demo's processes and a headless browser: content age by stage, composites and paints per "
+        "second, CPU per process",
+        run_bench_demo,
+    )
+    b.add_argument("--duration", type=float, default=30.0, metavar="S", help="seconds to measure")
+    b.add_argument("--delay", type=float, default=0.0, metavar="S", help="the demo's display delay")
+    b.add_argument("--size", default="960x540", metavar="WxH", help="composite size")
+    b.add_argument("--no-browser", action="store_true", help="no headless Chromium (no paint figures)")
+    b.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+
+
+def run_bench_demo(args: argparse.Namespace) -> int:
+    import json
+    import os
+    from dataclasses import asdict
+
+    from teleview.operator.bench_demo import format_figures, run_bench
+
+    if not 5 <= args.duration <= 3600:
+        raise SystemExit(f"teleview: error: --duration must be within 5..3600 s, got {args.duration}")
+    if not 0 <= args.delay <= 10:
+        raise SystemExit(f"teleview: error: --delay must be within 0..10 s, got {args.delay}")
+    figures = run_bench(
+        duration_s=args.duration,
+        delay_s=args.delay,
+        size=args.size,
+        browser=not args.no_browser,
+        progress=lambda line: print(f"bench demo: {line}", file=sys.stderr, flush=True),
+    )
+    print(format_figures(figures))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(asdict(figures), fh, indent=2)
+        print(f"wrote {os.path.abspath(args.json)}")
+    return 0
+
 
 def _host_port(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")

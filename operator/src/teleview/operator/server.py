@@ -14,6 +14,7 @@ import json
 import logging
 import math
 import os
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -30,6 +31,11 @@ from teleview.common.session import COMMANDS, EndpointError, check_endpoint, ope
 log = logging.getLogger("teleview.operator")
 MAX_RATE_DEG_S = 60.0
 INPUT_PERIOD_S = 0.05
+#: Frames sent to one page and not yet painted there: a page that paints slower than frames come gets the
+#: newest frame when it is ready for one, instead of a queue in the socket and the browser.
+MAX_IN_FLIGHT = 2
+#: A frame not reported painted within this long counts as lost (a page that never reports, a hidden tab).
+PAINT_TIMEOUT_S = 1.0
 
 
 class ServeError(RuntimeError):
@@ -43,6 +49,15 @@ class Viewer:
     predicting: bool = True
     sending: bool = False
     pending: dict[str, tuple[bytes, bytes]] = field(default_factory=dict)
+    in_flight: dict[int, float] = field(default_factory=dict)  # composite seq -> when it was sent
+    painted: int = 0
+
+    def ready(self, now: float) -> bool:
+        """Whether the page may take a frame: fewer than ``MAX_IN_FLIGHT`` unpainted (stale ones dropped)."""
+        for seq, sent in list(self.in_flight.items()):
+            if now - sent > PAINT_TIMEOUT_S:
+                del self.in_flight[seq]
+        return len(self.in_flight) < MAX_IN_FLIGHT
 
 
 def shape_input(value: float, *, deadzone: float = 0.08, expo: float = 0.5) -> float:
@@ -76,6 +91,8 @@ class OperatorServer:
         self._names = itertools.count(1)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._latest: dict[str, tuple[bytes, bytes]] = {}
+        self._incoming: dict[str, tuple[bytes, bytes]] = {}  # from Zenoh's threads, for the event loop
+        self._incoming_lock = threading.Lock()
         self._declared: list[Any] = []
         self.session: zenoh.Session | None = None
         self.commands_sent = 0
@@ -88,22 +105,38 @@ class OperatorServer:
         if attachment is None or self._loop is None:
             return
         item = (attachment.to_bytes(), sample.payload.to_bytes())
-        self._loop.call_soon_threadsafe(self._deliver, view, item)
+        # Newest wins on the way into the event loop too: a loop that falls behind (a busy CPU) finds the
+        # newest composite of each view when it gets to it, never a queue of callbacks holding old ones.
+        with self._incoming_lock:
+            first = not self._incoming
+            self._incoming[view] = item
+        if first:
+            self._loop.call_soon_threadsafe(self._take_incoming)
+
+    def _take_incoming(self) -> None:
+        with self._incoming_lock:
+            incoming, self._incoming = self._incoming, {}
+        for view, item in incoming.items():
+            self._deliver(view, item)
 
     def _deliver(self, view: str, item: tuple[bytes, bytes]) -> None:
         self._latest[view] = item
         for viewer in self.viewers.values():
             if (view == "composite") == viewer.predicting:
                 viewer.pending[view] = item  # newest wins: a slow browser skips frames, it never queues them
-                if not viewer.sending:
-                    viewer.sending = True
-                    task = asyncio.ensure_future(self._send_pending(viewer))
-                    self._tasks.add(task)
-                    task.add_done_callback(self._tasks.discard)
+                self._kick(viewer)
+
+    def _kick(self, viewer: Viewer) -> None:
+        """Send what is pending for ``viewer`` if it is not being sent already."""
+        if not viewer.sending and viewer.pending:
+            viewer.sending = True
+            task = asyncio.ensure_future(self._send_pending(viewer))
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
 
     async def _send_pending(self, viewer: Viewer) -> None:
         try:
-            while viewer.pending and not viewer.ws.closed:
+            while viewer.pending and not viewer.ws.closed and viewer.ready(time.monotonic()):
                 _, (header_bytes, jpeg) = viewer.pending.popitem()
                 try:
                     header = messages.decode(header_bytes, messages.CompositeHeader)
@@ -114,7 +147,9 @@ class OperatorServer:
                     "view": header.view,
                     "predicting": header.predicting,
                     "contentAgeMs": round(header.content_age_s * 1000, 1),
+                    "seq": header.seq,
                     "displayNs": header.display_ns,
+                    "publishNs": header.publish_ns,
                     "sentNs": time.time_ns(),
                     "stale": header.stale,
                     "yawDeg": round(header.yaw_deg, 3),
@@ -124,6 +159,7 @@ class OperatorServer:
                     "controlHeld": self.controller == viewer.name,
                     "controller": self.controller,
                 }
+                viewer.in_flight[header.seq] = time.monotonic()
                 await viewer.ws.send_str(json.dumps(meta))
                 await viewer.ws.send_bytes(jpeg)
         except (ConnectionResetError, RuntimeError):
@@ -174,7 +210,11 @@ class OperatorServer:
             kind = msg["type"]
         except (ValueError, KeyError, TypeError):
             return
-        if kind == "mode":
+        if kind == "painted":  # the page has a frame on screen and may take the next
+            viewer.in_flight.pop(int(msg.get("seq", -1)), None)
+            viewer.painted += 1
+            self._kick(viewer)
+        elif kind == "mode":
             viewer.predicting = bool(msg.get("predicting", True))
         elif kind == "input":
             if self.controller not in (None, viewer.name):

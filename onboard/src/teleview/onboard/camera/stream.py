@@ -21,7 +21,7 @@ import numpy as np
 
 from teleview.common.devices import CameraConfig
 from teleview.common.images import Image, as_image
-from teleview.common.priority import run_as_bulk
+from teleview.common.priority import BULK_NICE, run_as_bulk
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
 from teleview.onboard.link_adapt import Applied, LinkAdapter
 
@@ -80,8 +80,10 @@ class CameraStream:
         publish: Callable[[EncodedFrame], None],
         *,
         delay_s: float = 0.0,
+        nice: int = BULK_NICE,
     ) -> None:
         self.name = name
+        self.nice = nice
         self._factory = factory
         self.config = config
         self._publish = publish
@@ -142,7 +144,7 @@ class CameraStream:
             self.state = state
 
     def _capture_loop(self) -> None:
-        run_as_bulk()  # video yields the CPU to commands and attitude
+        run_as_bulk(self.nice)  # video yields the CPU to commands and attitude
         try:
             self._capture()
         finally:
@@ -186,7 +188,7 @@ class CameraStream:
             self.drops += 1
 
     def _encode_loop(self) -> None:
-        run_as_bulk()
+        run_as_bulk(self.nice)
         while not self._stop.is_set():
             frame = self._slot.take(0.2)
             if frame is None:
@@ -262,7 +264,7 @@ class CameraStream:
             self._delay_cond.notify()
 
     def _release_loop(self) -> None:
-        run_as_bulk()
+        run_as_bulk(self.nice)
         delay_ns = int(self.delay_s * 1e9)
         while not self._stop.is_set():
             with self._delay_cond:
