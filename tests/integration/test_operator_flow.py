@@ -76,7 +76,9 @@ async def _scenario() -> None:
             for s in held:
                 await ws.send_str(json.dumps({"type": "painted", "seq": s}))
             after = await _frames(ws, 1.0)
-            assert after == [seq], (held, after, seq)  # then the newest, and only it
+            got = held + after
+            # Then the newest, and only it (unless it already went out as the second in flight).
+            assert got[-1] == seq and len(after) <= 1 and len(set(got)) == len(got), (held, after, seq)
     finally:
         await server.close()
         session.close()
