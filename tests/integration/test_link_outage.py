@@ -1,6 +1,7 @@
 """The radio link between the drone and the ground goes down for 3 s and for 15 s (past Zenoh's 10 s
 lease): the gimbal stops (command watchdog), the composite says it is stale, nothing dies, every service
-comes back on its own within 5 s of the link's return, and resident memory does not grow."""
+comes back on its own within 5 s of the link's return, and resident memory after the outage is within 5 %
+of what it was before, with both streams flowing (nothing the outage queued is held on to)."""
 
 from __future__ import annotations
 
@@ -36,6 +37,31 @@ def rss_mb(proc: Process) -> float:
         if line.startswith("VmRSS:"):
             return int(line.split()[1]) / 1024
     raise AssertionError(f"no VmRSS for {proc.args}")
+
+
+class RssSampler:
+    """Resident memory of some processes, sampled four times a second on a thread of its own: the
+    figures during the outage, which a before/after pair would not show."""
+
+    PERIOD_S = 0.25
+
+    def __init__(self, procs: dict[str, Process]) -> None:
+        self.procs = procs
+        self.samples: list[tuple[float, dict[str, float]]] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.PERIOD_S):  # the sampling period
+            self.samples.append((time.monotonic(), {n: rss_mb(p) for n, p in self.procs.items()}))
+
+    def peak(self, name: str, start: float, end: float) -> float:
+        return max((s[name] for t, s in self.samples if start <= t <= end), default=0.0)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
 
 
 @dataclass
@@ -119,6 +145,13 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
         "live composites before the outage",
     )
     r.operator.wait_count(ATTITUDE, 10, 30)
+    # Both streams flowing: the composite has had an omni frame too (start-up transients are behind us).
+    r.viewer.wait_until(
+        lambda: any(header(a).omni_capture_ns is not None for _, _, a in r.viewer.since(COMPOSITE, 0)),
+        60,
+        "a composite with an omni frame",
+    )
+    rss = RssSampler({"onboard": r.onboard, "ground": r.ground})
     stop = threading.Event()
     stick = threading.Thread(target=steer, args=(r.operator, stop), daemon=True)
     stick.start()
@@ -163,19 +196,25 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
             )
             - up
         )
+        # Settle, then compare memory: what the outage queued must have been let go.
+        r.viewer.wait_until(lambda: time.monotonic() - up >= 3.0, 5, "three seconds of normal running")
+        rss_after = {name: rss_mb(p) for name, p in (("onboard", r.onboard), ("ground", r.ground))}
     finally:
         stop.set()
         stick.join(5)
+        rss.close()
     assert r.onboard.proc.poll() is None and r.ground.proc.poll() is None, "a service died"
-    # Settle, then compare memory: what the outage queued must have been let go.
-    r.viewer.wait_until(lambda: time.monotonic() - up >= 3.0, 5, "three seconds of normal running")
-    rss_after = {name: rss_mb(p) for name, p in (("onboard", r.onboard), ("ground", r.ground))}
+    figures = {
+        name: f"{before:.0f} / {rss.peak(name, down, up):.0f} / {rss_after[name]:.0f}"
+        for name, before in rss_before.items()
+    }
     print(
         f"outage {outage_s:g} s: gimbal stopped after {stopped_after * 1000:.0f} ms, stale after "
         f"{stale_after:.2f} s; back after the link's return: video {video_back:.2f} s, commands "
-        f"{commands_back:.2f} s; RSS MB before/after {rss_before} / {rss_after}"
+        f"{commands_back:.2f} s; RSS MB before / peak during the outage / after: {figures}"
     )
     assert stopped_after <= 0.5 + 0.2 + 0.3  # the 500 ms watchdog, its 200 ms period, scheduling
     assert video_back <= 5.0 and commands_back <= 5.0
     for name, before in rss_before.items():
-        assert rss_after[name] <= before * 1.1 + 10, (name, before, rss_after[name])
+        assert abs(rss_after[name] - before) <= before * 0.05, (name, figures[name])
+        assert rss.peak(name, down, up) <= before * 1.05, (name, figures[name])
