@@ -64,11 +64,21 @@ def test_a_change_of_key_makes_the_texture_again(
     cached_texture(256, 128, 4, directory=tmp_path)  # another seed
     cached_texture(512, 256, 3, directory=tmp_path)  # another size
     assert len(builds) == 3
-    monkeypatch.setattr(sim_world, "TEXTURE_VERSION", sim_world.TEXTURE_VERSION + 1)
+    version = sim_world.TEXTURE_VERSION
+    monkeypatch.setattr(sim_world, "TEXTURE_VERSION", version + 1)
     cached_texture(*SMALL, directory=tmp_path)  # the generator's new version
     assert len(builds) == 4 and len(list(tmp_path.iterdir())) == 4
     cached_texture(*SMALL, directory=tmp_path)
     assert len(builds) == 4
+    # A third version: the oldest file of that name goes, the other sizes and seeds stay.
+    monkeypatch.setattr(sim_world, "TEXTURE_VERSION", version + 2)
+    cached_texture(*SMALL, directory=tmp_path)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert len(names) == 4 and sum(n.startswith("bridge-256x128-seed3-") for n in names) == 2
+    newest = disk_cache.cache_path("bridge-256x128-seed3", texture_key(*SMALL), tmp_path).name
+    monkeypatch.setattr(sim_world, "TEXTURE_VERSION", version)
+    assert disk_cache.cache_path("bridge-256x128-seed3", texture_key(*SMALL), tmp_path).name not in names
+    assert newest in names
 
 
 def test_the_key_follows_the_generators_code(monkeypatch: pytest.MonkeyPatch) -> None:

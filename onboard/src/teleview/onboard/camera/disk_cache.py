@@ -4,6 +4,8 @@ Each image lives in one ``.npz`` file named by a digest of its key (the paramete
 code that makes it), with the key inside to check. The file is a stored zip, so reading it checks each
 member's CRC-32: a truncated or damaged file is noticed, logged and made again. Files are written to a
 temporary name and renamed into place, so a reader never sees half of one and two writers do not mix.
+Of each name the :data:`KEEP` files written last stay, so that an older version's file does not linger
+for ever (and two checkouts of different versions do not take turns making theirs).
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from teleview.common.images import Image, as_image
 log = logging.getLogger("teleview.onboard.cache")
 
 Key = Mapping[str, str | int | float]
+#: Files kept per name: the one just written and the one before it.
+KEEP = 2
 
 
 class CacheError(ValueError):
@@ -105,4 +109,25 @@ def cached_image(
         log.info(
             "%s: made in %.1f s, cached in %.2f s (%s)", what, made - started, time.monotonic() - made, path
         )
+        _prune(path, name)
     return image
+
+
+def _prune(path: Path, name: str) -> None:
+    """Remove the files of ``name`` beside ``path`` (just written) beyond the :data:`KEEP` written last."""
+    others = [p for p in path.parent.glob(f"{name}-*.npz") if p != path]
+    others.sort(key=_written_ns, reverse=True)
+    for old in others[KEEP - 1 :]:
+        try:
+            old.unlink()
+        except OSError as exc:  # another process removed it first, or the directory is read-only
+            log.debug("cache: cannot remove %s: %s", old, exc)
+        else:
+            log.info("cache: removed %s, made for another version", old)
+
+
+def _written_ns(path: Path) -> int:
+    try:
+        return path.stat().st_mtime_ns
+    except OSError:  # gone meanwhile (another process pruned it): the oldest of all
+        return 0
