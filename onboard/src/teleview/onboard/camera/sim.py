@@ -66,6 +66,23 @@ def render_ptz(
     return world.sample(c, rays, px_per_rad=float(k[0, 0]))
 
 
+_buffers = threading.local()
+
+
+def _map_buffers(width: int, height: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """This thread's two full-size float32 maps, made once per size: 16 MB of fresh pages to fault in at
+    every frame cost as much as the remap (a live camera renders one size from one thread)."""
+    cache: dict[tuple[int, int], tuple[NDArray[np.float32], NDArray[np.float32]]]
+    cache = _buffers.__dict__.setdefault("maps", {})
+    if (width, height) not in cache:
+        cache.clear()
+        cache[(width, height)] = (
+            np.empty((height, width), np.float32),
+            np.empty((height, width), np.float32),
+        )
+    return cache[(width, height)]
+
+
 def render_ptz_fast(
     world: World,
     camera: ZoomPinhole,
@@ -97,8 +114,9 @@ def render_ptz_fast(
     near_pole = (map_y < ph * 0.03) | (map_y > ph * 0.97)
     pole_cells = near_pole[:-1, :-1] | near_pole[:-1, 1:] | near_pole[1:, :-1] | near_pole[1:, 1:]
     bad = (corners.max(axis=0) - corners.min(axis=0) > pw / 16) | pole_cells
-    full_x = upsample(map_x, width, height)
-    full_y = upsample(map_y, width, height)
+    buf_x, buf_y = _map_buffers(width, height)
+    full_x = upsample(map_x, width, height, out=buf_x)
+    full_y = upsample(map_y, width, height, out=buf_y)
     if bad.any():
         pixels = cell_pixels(bad, width, height)
         ex, ey = panorama_coords(pinhole_rays(k, pixels) @ r.T, pw, ph)
