@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from teleview.common.messages import STAGES
-from teleview.ground.pacing import RenderPacer
+from teleview.ground.pacing import (
+    LEAST_SHARE_FACTOR,
+    PRESSURE_HIGH,
+    PRESSURE_LOW,
+    CpuPressure,
+    RenderPacer,
+    share_factor,
+)
 from teleview.ground.stages import FrameTimes, StageStats
 
 MS = 1_000_000
@@ -59,3 +68,32 @@ def test_stage_summary_per_stream() -> None:
     summary = stats.summary()["ptz"]
     assert summary["decode_p50_ms"] == pytest.approx(14.5)  # only the last ten are kept
     assert summary["total_p50_ms"] == pytest.approx(14.5 * len(STAGES))
+
+
+def test_the_share_falls_with_the_machines_cpu_pressure(tmp_path: Path) -> None:
+    psi = tmp_path / "cpu"
+    psi.write_text("some avg10=0.00 avg60=0.00 avg300=0.00 total=1000000\nfull avg10=0 total=0\n")
+    pressure = CpuPressure(psi, window_s=1.0)
+    assert pressure.available and pressure.update(now_s=100.0) == 0.0  # the first reading: a baseline
+    psi.write_text("some avg10=50.00 avg60=0.00 avg300=0.00 total=1500000\n")  # 0.5 s stalled in 1 s
+    assert pressure.update(now_s=100.5) == 0.0  # within the window: the last value
+    assert pressure.update(now_s=101.0) == pytest.approx(0.5)
+    pacer = RenderPacer(60.0, share=0.5, pressure=pressure)
+    assert pacer.effective_share == pytest.approx(0.5 * share_factor(0.5))
+    for _ in range(60):
+        pacer.record(10 * MS)
+    assert pacer.interval_ns == pytest.approx(10 * MS / pacer.effective_share, rel=0.01)  # 10 ms / 0.35
+
+
+def test_share_factor_from_low_to_high_pressure() -> None:
+    assert share_factor(0.0) == share_factor(PRESSURE_LOW) == 1.0
+    assert share_factor(PRESSURE_HIGH) == pytest.approx(LEAST_SHARE_FACTOR)
+    assert share_factor(1.0) == pytest.approx(LEAST_SHARE_FACTOR)
+    mid = share_factor((PRESSURE_LOW + PRESSURE_HIGH) / 2)
+    assert LEAST_SHARE_FACTOR < mid < 1.0
+
+
+def test_no_psi_no_change(tmp_path: Path) -> None:
+    pressure = CpuPressure(tmp_path / "missing")
+    assert not pressure.available and pressure.update() == 0.0
+    assert RenderPacer(60.0, share=0.5, pressure=pressure).effective_share == 0.5

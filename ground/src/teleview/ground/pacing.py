@@ -5,22 +5,80 @@ decoders, whose frames it needs; the onboard cameras when they share the machine
 what each composite takes in wall time — which grows when the CPU is contended, not only when composing
 is slow — and keeps the loop busy for at most ``share`` of the time: ``interval = max(period, cost /
 share)``. When the machine frees up, the cost falls and the rate climbs back to the display rate.
+
+The render thread itself seldom waits for the CPU (it is one thread at normal priority); the others do.
+So the share also shrinks with the machine's CPU pressure (Linux PSI, ``/proc/pressure/cpu``: the part of
+the time some runnable thread was waiting for a core): from ``share`` at 20 % pressure to 40 % of it at
+60 % and more. Where PSI is not available the share stays as set.
 """
 
 from __future__ import annotations
 
 import threading
+import time
+from pathlib import Path
 
 #: The part of the wall time the display loop may spend composing; the rest is left to decoding & co.
 RENDER_SHARE = 0.5
 #: Weight of the newest composite's cost in the running estimate.
 COST_ALPHA = 0.2
+PSI_CPU = Path("/proc/pressure/cpu")
+#: CPU pressure below which the share is kept, above which it is at its least.
+PRESSURE_LOW, PRESSURE_HIGH = 0.2, 0.6
+LEAST_SHARE_FACTOR = 0.4
+PRESSURE_WINDOW_S = 1.0
+
+
+class CpuPressure:
+    """The part of the last second in which some thread of this machine waited for a CPU (0..1)."""
+
+    def __init__(self, path: Path = PSI_CPU, *, window_s: float = PRESSURE_WINDOW_S) -> None:
+        self.path = path
+        self.window_s = window_s
+        self._last: tuple[float, int] | None = None  # (monotonic s, stalled µs)
+        self.value = 0.0
+        self.available = self._read() is not None
+
+    def _read(self) -> int | None:
+        try:
+            line = self.path.read_text().splitlines()[0]  # "some avg10=.. avg60=.. avg300=.. total=µs"
+            return int(line.rsplit("total=", 1)[1])
+        except (OSError, IndexError, ValueError):
+            return None
+
+    def update(self, now_s: float | None = None) -> float:
+        """The pressure, read again once a window has passed since the last reading."""
+        now = time.monotonic() if now_s is None else now_s
+        if not self.available or (self._last is not None and now - self._last[0] < self.window_s):
+            return self.value
+        total = self._read()
+        if total is None:
+            return self.value
+        if self._last is not None:
+            self.value = min(1.0, max(0.0, (total - self._last[1]) / 1e6 / (now - self._last[0])))
+        self._last = (now, total)
+        return self.value
+
+
+def share_factor(pressure: float) -> float:
+    """1 up to ``PRESSURE_LOW``, falling linearly to ``LEAST_SHARE_FACTOR`` at ``PRESSURE_HIGH``."""
+    if pressure <= PRESSURE_LOW:
+        return 1.0
+    x = min(1.0, (pressure - PRESSURE_LOW) / (PRESSURE_HIGH - PRESSURE_LOW))
+    return 1.0 - x * (1.0 - LEAST_SHARE_FACTOR)
 
 
 class RenderPacer:
     """When the next composite may start, from the display rate and what composites cost. Thread-safe."""
 
-    def __init__(self, rate_hz: float, *, share: float = RENDER_SHARE, alpha: float = COST_ALPHA) -> None:
+    def __init__(
+        self,
+        rate_hz: float,
+        *,
+        share: float = RENDER_SHARE,
+        alpha: float = COST_ALPHA,
+        pressure: CpuPressure | None = None,
+    ) -> None:
         if not 1 <= rate_hz <= 240:
             raise ValueError(f"display rate must be within 1..240 Hz, got {rate_hz}")
         if not 0 < share <= 1:
@@ -28,6 +86,7 @@ class RenderPacer:
         self.period_ns = int(1e9 / rate_hz)
         self.share = share
         self.alpha = alpha
+        self.pressure = pressure
         self._cost_ns: float | None = None
         self._lock = threading.Lock()
 
@@ -42,12 +101,22 @@ class RenderPacer:
         with self._lock:
             return 0.0 if self._cost_ns is None else self._cost_ns / 1e6
 
+    def update_pressure(self, now_s: float | None = None) -> None:
+        """Read the machine's CPU pressure again if a window has passed (the display loop calls it)."""
+        if self.pressure is not None:
+            self.pressure.update(now_s)
+
+    @property
+    def effective_share(self) -> float:
+        """``share``, less while the machine's CPU is under pressure."""
+        return self.share * (1.0 if self.pressure is None else share_factor(self.pressure.value))
+
     @property
     def interval_ns(self) -> int:
         """The time from one composite's start to the next's."""
         with self._lock:
             cost = self._cost_ns or 0.0
-        return max(self.period_ns, int(cost / self.share))
+        return max(self.period_ns, int(cost / self.effective_share))
 
     @property
     def rate_hz(self) -> float:

@@ -32,7 +32,7 @@ from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_sessio
 from teleview.ground.composite import Compositor, Frame, FrameError
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.link_report import ReceptionStats
-from teleview.ground.pacing import RenderPacer
+from teleview.ground.pacing import CpuPressure, RenderPacer
 from teleview.ground.stages import FrameTimes, StageStats
 
 if TYPE_CHECKING:
@@ -112,7 +112,7 @@ class GroundService:
         self._connect, self._listen = list(connect), list(listen)
         self.delay_ns = int(delay_s * 1e9)
         self.rate_hz = rate_hz
-        self.pacer = RenderPacer(rate_hz)
+        self.pacer = RenderPacer(rate_hz, pressure=CpuPressure())
         self.stage_stats = StageStats()
         self.size = size
         self.render_on_attitude = on_attitude
@@ -436,6 +436,7 @@ class GroundService:
                 self._render("delayed", ptz, omni, seq, arrival, times=times)
                 last_ptz = ptz
             self.pacer.record(time.monotonic_ns() - last_ns)
+            self.pacer.update_pressure()
             next_ns = last_ns + self.pacer.interval_ns
 
     @staticmethod
@@ -552,6 +553,8 @@ class GroundService:
                 "display": {
                     "rate_hz": round(self.pacer.rate_hz, 1),
                     "render_ms": round(self.pacer.cost_ms, 2),
+                    "render_share": round(self.pacer.effective_share, 3),
+                    "cpu_pressure": round(self.pacer.pressure.value, 3) if self.pacer.pressure else -1.0,
                     "target_hz": self.rate_hz,
                 },
             },

@@ -41,6 +41,7 @@ TICKS = os.sysconf("SC_CLK_TCK")
 @dataclass
 class DemoFigures:
     delay_s: float
+    rate_hz: float
     duration_s: float
     first_composite_s: float
     first_omni_s: float
@@ -100,6 +101,7 @@ class _Run:
     demo: Process
     duration_s: float
     delay_s: float
+    rate_hz: float
     progress: Callable[[str], None]
     first_s: float = 0.0
     first_omni_s: float = 0.0
@@ -110,6 +112,7 @@ def run_bench(
     duration_s: float,
     delay_s: float = 0.0,
     size: str = "960x540",
+    rate_hz: float = 30.0,
     browser: bool = True,
     vehicle: str = "uav1",
     progress: Callable[[str], None] = lambda _line: None,
@@ -123,6 +126,8 @@ def run_bench(
             str(delay_s),
             "--size",
             size,
+            "--rate",
+            str(rate_hz),
             "--http",
             f"{LOOPBACK}:{http}",
             "--zenoh-port",
@@ -132,7 +137,7 @@ def run_bench(
         ]
     )
     probe = Probe([f"tcp/{LOOPBACK}:{zenoh_port + 1}"])
-    run = _Run(probe, COMPOSITE.format(v=vehicle), demo, duration_s, delay_s, progress)
+    run = _Run(probe, COMPOSITE.format(v=vehicle), demo, duration_s, delay_s, rate_hz, progress)
     probe.watch(run.key)
     try:
         progress("waiting for the first composites")
@@ -202,6 +207,7 @@ def _measure(run: _Run, page: Any) -> DemoFigures:
         page_ms = _pct([p["pageMs"] for p in paints], 50)
     return DemoFigures(
         delay_s=run.delay_s,
+        rate_hz=run.rate_hz,
         duration_s=round(elapsed, 1),
         first_composite_s=round(run.first_s, 2),
         first_omni_s=round(run.first_omni_s, 2),

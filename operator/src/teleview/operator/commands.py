@@ -39,6 +39,7 @@ def register(groups: Groups) -> None:
         "--gimbal-port", type=int, default=14560, metavar="PORT", help="UDP port of the simulated gimbal"
     )
     d.add_argument("--size", default="960x540", metavar="WxH", help="composite size")
+    d.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="display rate of the ground")
     d.add_argument(
         "--ptz-fps", type=float, default=25.0, metavar="FPS", help="simulated PTZ camera rate (1920x1080)"
     )
@@ -66,6 +67,7 @@ def register(groups: Groups) -> None:
     b.add_argument("--duration", type=float, default=30.0, metavar="S", help="seconds to measure")
     b.add_argument("--delay", type=float, default=0.0, metavar="S", help="the demo's display delay")
     b.add_argument("--size", default="960x540", metavar="WxH", help="composite size")
+    b.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="the demo's display rate")
     b.add_argument("--no-browser", action="store_true", help="no headless Chromium (no paint figures)")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
 
@@ -85,6 +87,7 @@ def run_bench_demo(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         delay_s=args.delay,
         size=args.size,
+        rate_hz=args.rate,
         browser=not args.no_browser,
         progress=lambda line: print(f"bench demo: {line}", file=sys.stderr, flush=True),
     )
@@ -151,6 +154,7 @@ def run_demo(args: argparse.Namespace) -> int:
         zenoh_port=args.zenoh_port,
         gimbal_port=args.gimbal_port,
         size=args.size,
+        rate_hz=args.rate,
         ptz_fps=args.ptz_fps,
         omni_fps=args.omni_fps,
         servo=args.servo,

@@ -27,6 +27,7 @@ class Demo:
         zenoh_port: int,
         gimbal_port: int,
         size: str,
+        rate_hz: float = 30.0,
         ptz_fps: float = 25.0,
         omni_fps: float = 10.0,
         servo: bool = False,
@@ -74,6 +75,11 @@ class Demo:
                     str(delay_s),
                     "--size",
                     size,
+                    # Two cores render the cameras, compose and paint the page here: a 30 Hz display
+                    # leaves the cameras the CPU that keeps the content fresh (a ground station of its own
+                    # composes at 60 Hz).
+                    "--rate",
+                    str(rate_hz),
                 ],
             ),
             # Zenoh peers do not forward for each other: the operator reaches the ground for the composite

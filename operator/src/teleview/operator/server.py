@@ -94,6 +94,7 @@ class OperatorServer:
         self._incoming: dict[str, tuple[bytes, bytes]] = {}  # from Zenoh's threads, for the event loop
         self._incoming_lock = threading.Lock()
         self._declared: list[Any] = []
+        self._delayed_sub: zenoh.Subscriber[None] | None = None
         self.session: zenoh.Session | None = None
         self.commands_sent = 0
         self.runner: web.AppRunner | None = None
@@ -197,6 +198,7 @@ class OperatorServer:
                     await self._on_message(viewer, msg.data)
         finally:
             del self.viewers[viewer.name]
+            self._follow_views()
             if self.controller == viewer.name:
                 self.controller = None
                 self.send_command(0.0, 0.0, None, viewer.name)
@@ -216,6 +218,7 @@ class OperatorServer:
             self._kick(viewer)
         elif kind == "mode":
             viewer.predicting = bool(msg.get("predicting", True))
+            self._follow_views()
         elif kind == "input":
             if self.controller not in (None, viewer.name):
                 await viewer.ws.send_str(
@@ -257,15 +260,25 @@ class OperatorServer:
             await self.close()
             raise
         self._pub_cmd = publisher(session, keys.gimbal_cmd(self.vehicle), COMMANDS)
-        for view in ("composite", "delayed"):
-            self._declared.append(
-                session.declare_subscriber(
-                    f"teleview/{self.vehicle}/view/{view}", functools.partial(self._on_view, view)
-                )
-            )
+        self._declared.append(self._subscribe("composite"))
         self.peers = PeerWatch(session, self.connect, name="operator", log=log)
         self.peers.start()
         log.info("operator: serving http://%s:%d/", self.host, self.port)
+
+    def _subscribe(self, view: str) -> zenoh.Subscriber[None]:
+        assert self.session is not None
+        key = f"teleview/{self.vehicle}/view/{view}"
+        return self.session.declare_subscriber(key, functools.partial(self._on_view, view))
+
+    def _follow_views(self) -> None:
+        """Subscribe to the delayed view only while a page shows it: the ground makes it only for a
+        subscriber, and nobody watching it is work the cameras need the CPU for."""
+        wanted = self.session is not None and any(not v.predicting for v in self.viewers.values())
+        if wanted and self._delayed_sub is None:
+            self._delayed_sub = self._subscribe("delayed")
+        elif not wanted and self._delayed_sub is not None:
+            self._delayed_sub.undeclare()
+            self._delayed_sub = None
 
     async def close(self) -> None:
         """Stop what :meth:`start` started, however far it got: Zenoh first, so no frame arrives for a
@@ -273,6 +286,9 @@ class OperatorServer:
         for entity in self._declared:
             entity.undeclare()
         self._declared.clear()
+        if self._delayed_sub is not None:
+            self._delayed_sub.undeclare()
+            self._delayed_sub = None
         if self.session is not None:
             self.peers.close()
             self.session.close()
