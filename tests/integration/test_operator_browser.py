@@ -168,7 +168,12 @@ class Press:
         _, self.comp_ref, comp_att = p.since(COMPOSITE, 0)[-1]
         _, self.del_ref, del_att = p.since(DELAYED, 0)[-1]
         self.comp_yaw, self.del_yaw = header(comp_att).yaw_deg, header(del_att).yaw_deg
-        comp_floor = noise_floor(p.since(COMPOSITE, 0)[-12:-1], self.comp_ref)
+        # The noise floor over the last 0.3 s, not a count of frames: the display loop slows on a busy
+        # machine, and a dozen composites then reach back to while the last move's frames came in.
+        recent = time.monotonic() - 0.3
+        comp_floor = noise_floor(
+            (p.since(COMPOSITE, recent)[:-1] or p.since(COMPOSITE, 0)[-3:-1]), self.comp_ref
+        )
         del_floor = noise_floor(p.since(DELAYED, 0)[-10:-1], self.del_ref)
         att_ref = messages.decode(p.since(ATTITUDE, 0)[-1][1], messages.AttitudeSample)
         before = page.evaluate("window.televiewStats.lastKeyAtMs")
@@ -199,7 +204,14 @@ class Press:
                 p.since(COMPOSITE, pressed), self.comp_ref, self.comp_yaw, comp_floor
             )
         self.delayed = first_change(p.since(DELAYED, pressed), self.del_ref, self.del_yaw, del_floor)
-        assert self.composite is not None, "the composite never showed the key"
+        assert self.composite is not None, (
+            f"the composite never showed the key (ref yaw {self.comp_yaw:.2f}, floor {comp_floor:.1f}); "
+            "after the press, yaw / picture change: "
+            + ", ".join(
+                f"{header(a).yaw_deg:.2f}/{float(np.mean(np.abs(grey(j) - grey(self.comp_ref)))):.1f}"
+                for _, j, a in p.since(COMPOSITE, pressed)[:40]
+            )
+        )
         self.stages = self._stages(p, att_ref)
 
     def _stages(self, p: Probe, att_ref: messages.AttitudeSample) -> str:
