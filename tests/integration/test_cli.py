@@ -133,4 +133,7 @@ def test_bench_ground_prints_latency_and_rate(tmp_path: Path) -> None:
     assert figures["composites_per_s"] > 20 and figures["viewer_composites_per_s"] > 20
     assert 0 < figures["latency_p50_ms"] <= figures["latency_p95_ms"]
     assert 0 < figures["cpu_percent"] < 200
+    by_stage = figures["cpu_percent_by_stage"]
+    assert {"ingest", "decode", "compose", "encode", "publish", "other"} <= set(by_stage), by_stage
+    assert by_stage["compose"] > 0 and by_stage["decode"] > 0
     assert "latency_p50_ms" in out.stdout

@@ -11,7 +11,7 @@ import resource
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
@@ -34,6 +34,9 @@ class GroundFigures:
     received_omni_fps: float
     dropped_frames: int
     viewer_composites_per_s: float
+    #: CPU of each stage of the service (its threads' own), and the rest of the process (OpenCV's worker
+    #: threads, Zenoh, the interpreter), in % of one core.
+    cpu_percent_by_stage: dict[str, float] = field(default_factory=dict)
 
 
 def _cpu_s() -> float:
@@ -73,7 +76,7 @@ def run_bench(
         ground.latencies_ms.clear()
         start_pub, start_rx = ground.published, dict(ground.received)
         start_view = viewer.count("teleview/uav1/view/composite")
-        t0, cpu0 = time.monotonic(), _cpu_s()
+        t0, cpu0, stages0 = time.monotonic(), _cpu_s(), ground.cpu.totals_ns()
         halves: list[list[float]] = [[], []]
         ticks = int(duration_s * 10)
         for i in tqdm(range(ticks), desc="bench ground", disable=not progress, file=sys.stderr):
@@ -82,6 +85,9 @@ def run_bench(
                 halves[0 if i < ticks // 2 else 1].append(ground.latencies_ms.popleft())
         elapsed = time.monotonic() - t0
         cpu = _cpu_s() - cpu0
+        stages = {k: (v - stages0.get(k, 0)) / 1e9 for k, v in ground.cpu.totals_ns().items()}
+        by_stage = {k: round(100 * v / elapsed, 1) for k, v in sorted(stages.items())}
+        by_stage["other"] = round(100 * (cpu - sum(stages.values())) / elapsed, 1)
         all_lat = np.array(halves[0] + halves[1])
         return GroundFigures(
             duration_s=round(elapsed, 2),
@@ -97,6 +103,7 @@ def run_bench(
             viewer_composites_per_s=round(
                 (viewer.count("teleview/uav1/view/composite") - start_view) / elapsed, 2
             ),
+            cpu_percent_by_stage=by_stage,
         )
     finally:
         if viewer is not None:

@@ -33,7 +33,7 @@ from teleview.ground.composite import Compositor, Frame, FrameError
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.link_report import ReceptionStats
 from teleview.ground.pacing import CpuPressure, RenderPacer
-from teleview.ground.stages import FrameTimes, StageStats
+from teleview.ground.stages import FrameTimes, StageCpu, StageStats
 
 if TYPE_CHECKING:
     from teleview.ground.rerun_log import RerunLogger
@@ -114,6 +114,7 @@ class GroundService:
         self.rate_hz = rate_hz
         self.pacer = RenderPacer(rate_hz, pressure=CpuPressure())
         self.stage_stats = StageStats()
+        self.cpu = StageCpu()  # CPU time per stage: ingest, decode, compose, encode, publish
         self.size = size
         self.render_on_attitude = on_attitude
         self.jpeg_quality = jpeg_quality
@@ -203,6 +204,10 @@ class GroundService:
         return self.clock.to_local(onboard_ns)
 
     def _on_frame(self, camera: str, sample: zenoh.Sample) -> None:
+        with self.cpu.stage("ingest"):
+            self._take_frame(camera, sample)
+
+    def _take_frame(self, camera: str, sample: zenoh.Sample) -> None:
         arrival = time.time_ns()
         payload = sample.payload.to_bytes()
         attachment = sample.attachment
@@ -263,6 +268,10 @@ class GroundService:
         return msg
 
     def _on_attitude(self, sample: zenoh.Sample) -> None:
+        with self.cpu.stage("ingest"):
+            self._take_attitude(sample)
+
+    def _take_attitude(self, sample: zenoh.Sample) -> None:
         arrival = time.time_ns()
         msg = self._attitude(sample, "attitude")
         if msg is None:
@@ -343,7 +352,8 @@ class GroundService:
             for camera, queue in self._queues.items():
                 item = queue.due(now, self.delay_ns)
                 if item is not None:
-                    self._decode(camera, item)
+                    with self.cpu.stage("decode"):
+                        self._decode(camera, item)
 
     def _older_than_shown(self, camera: str, capture_ns: int) -> bool:
         with self._lock:
@@ -430,7 +440,9 @@ class GroundService:
             if ptz is None or len(self.history) == 0:
                 next_ns = last_ns + self.pacer.period_ns
                 continue
-            self._render("composite", ptz, omni, seq, arrival, times=times)
+            # Nobody watching (no subscriber, no rerun): no composite to make, and the CPU stays free.
+            if self._watched(self._pub_composite) or self.rerun is not None:
+                self._render("composite", ptz, omni, seq, arrival, times=times)
             # The delayed view changes only with a new PTZ frame, and is made only while someone watches it.
             if ptz is not last_ptz and self._watched(self._pub_delayed):
                 self._render("delayed", ptz, omni, seq, arrival, times=times)
@@ -458,19 +470,21 @@ class GroundService:
         display = time.time_ns()
         mode = self.mode if view == "composite" else "delayed"
         try:
-            out = self.compositor.compose(
-                mode=mode,
-                ptz=ptz,
-                omni=omni,
-                gimbal=self.history,
-                display_ns=display,
-                size=self.size,
-                body=self.body if len(self.body) else None,
-            )
+            with self.cpu.stage("compose"):
+                out = self.compositor.compose(
+                    mode=mode,
+                    ptz=ptz,
+                    omni=omni,
+                    gimbal=self.history,
+                    display_ns=display,
+                    size=self.size,
+                    body=self.body if len(self.body) else None,
+                )
         except (HistoryError, FrameError, ValueError, cv2.error) as exc:  # counted; the loop goes on
             self.errors[type(exc).__name__] += 1
             return
-        ok, jpeg = cv2.imencode(".jpg", out.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
+        with self.cpu.stage("encode"):
+            ok, jpeg = cv2.imencode(".jpg", out.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         if not ok:
             self.errors["encode"] += 1
             return
@@ -515,7 +529,8 @@ class GroundService:
             render_hz=round(self.pacer.rate_hz, 1),
         )
         publisher_ = self._pub_composite if view == "composite" else self._pub_delayed
-        publisher_.put(jpeg.tobytes(), attachment=messages.encode(header))
+        with self.cpu.stage("publish"):
+            publisher_.put(jpeg.tobytes(), attachment=messages.encode(header))
         if view == "composite":
             self.published += 1
             latency_ms = (published - arrival) / 1e6 if arrival else 0.0
@@ -557,6 +572,7 @@ class GroundService:
                     "cpu_pressure": round(self.pacer.pressure.value, 3) if self.pacer.pressure else -1.0,
                     "target_hz": self.rate_hz,
                 },
+                "cpu_s": {k: round(v / 1e9, 3) for k, v in self.cpu.totals_ns().items()},  # since start
             },
             gimbal={
                 "attitude_samples": len(self.history),

@@ -6,8 +6,11 @@ durations for its header, and :class:`StageStats` keeps the recent ones for the 
 
 from __future__ import annotations
 
+import contextlib
 import threading
+import time
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass
 from itertools import pairwise
 
@@ -67,3 +70,28 @@ class StageStats:
                 figures[f"{name}_p95_ms"] = round(float(np.percentile(values, 95)), 2)
             out[stream] = figures
         return out
+
+
+class StageCpu:
+    """CPU time spent in each stage of the service (the calling thread's CPU clock), summed. Thread-safe.
+
+    OpenCV's own worker threads are not any stage's: a process's CPU beyond the stages' sum is theirs,
+    Zenoh's and the interpreter's."""
+
+    def __init__(self) -> None:
+        self._ns: dict[str, int] = {}
+        self._lock = threading.Lock()
+
+    @contextlib.contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        start = time.thread_time_ns()
+        try:
+            yield
+        finally:
+            spent = time.thread_time_ns() - start
+            with self._lock:
+                self._ns[name] = self._ns.get(name, 0) + spent
+
+    def totals_ns(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._ns)
