@@ -21,7 +21,7 @@ from teleview.common.images import Image
 from teleview.common.rig import RigConfig
 from teleview.onboard.camera import disk_cache, sim_world
 from teleview.onboard.camera.base import CameraError, make_camera
-from teleview.onboard.camera.sim import SimSources, render_omni, render_omni_fast
+from teleview.onboard.camera.sim import SimSources, render_omni, render_omni_fast, render_ptz, render_ptz_fast
 from teleview.onboard.camera.sim_world import Plane, World, cached_texture, texture_key
 
 SMALL = (256, 128, 3)  # width, height, seed: a texture made in a few milliseconds
@@ -250,6 +250,29 @@ def test_fast_omni_render_of_one_lens_and_of_a_plane(world: World) -> None:
     dual = DualFisheye(front=lens, back=lens)
     assert np.array_equal(
         render_omni_fast(plane_world, dual, r, np.zeros(3)), render_omni(plane_world, dual, r, np.zeros(3))
+    )
+
+
+def test_fast_ptz_render_matches_the_exact_one(world: World, rig: RigConfig) -> None:
+    camera = rig.ptz.model()
+    # Level; across the panorama's seam (yaw 180°), rolled and zoomed; nearly straight down and nearly
+    # straight up (a pole in the view); zoomed in all the way.
+    cases = [(0.3, -0.2, 0.0, 5.0), (math.pi, 0.0, 0.0, 5.0), (-3.14, 0.2, 0.1, 12.0)]
+    cases += [(0.5, -math.pi / 2 + 0.01, 0.0, 5.0), (2.0, 1.45, 0.05, 5.0), (1.0, -0.5, 0.0, 50.0)]
+    for yaw, pitch, roll, focal in cases:
+        q = quat_from_euler(yaw, pitch, roll)
+        fast, exact = render_ptz_fast(world, camera, q, focal), render_ptz(world, camera, q, focal)
+        assert fast.shape == exact.shape == (1080, 1920, 3)
+        assert psnr(fast, exact) >= 35, (yaw, pitch, roll, focal, psnr(fast, exact))
+    # Another size than the camera's, and a world with an inspection plane (the exact path).
+    q = quat_from_euler(0.4, -0.3, 0.0)
+    small = render_ptz_fast(world, camera, q, 8.0, size=(333, 187))
+    assert small.shape == (187, 333, 3)
+    assert psnr(small, render_ptz(world, camera, q, 8.0, size=(333, 187))) >= 35
+    plane_world = World(panorama=world.panorama, plane=Plane(distance_m=3.0))
+    assert np.array_equal(
+        render_ptz_fast(plane_world, camera, q, 8.0, size=(320, 180)),
+        render_ptz(plane_world, camera, q, 8.0, size=(320, 180)),
     )
 
 

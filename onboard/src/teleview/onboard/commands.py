@@ -193,7 +193,10 @@ def run_sim_gimbal(args: argparse.Namespace) -> int:
 def run_bench_onboard(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from teleview.common.devices import SimCamera
     from teleview.common.logs import setup_logging
+    from teleview.onboard.bench_render import render_costs
+    from teleview.onboard.camera.sim_world import default_world
     from teleview.onboard.service import OnboardService
 
     if not 2 <= args.duration <= 600:
@@ -233,9 +236,23 @@ def run_bench_onboard(args: argparse.Namespace) -> int:
         }
     finally:
         service.close()
-    print(f"{'camera':<6} {'resolution':>11} {'fps':>7} {'encode ms p50':>14} {'drops':>6}")
+    sim = [name for name in cameras if isinstance(getattr(rig.onboard, name), SimCamera)]
+    if sim:  # what pretending to be each camera costs, beside one warp of its size, measured now
+        costs = render_costs(default_world(), rig, zoom_mm=rig.onboard.zoom_mm)
+        for name in sim:
+            cameras[name].update(costs[name].as_dict())
+    print(
+        f"{'camera':<6} {'resolution':>11} {'fps':>7} {'encode ms p50':>14} {'drops':>6}"
+        f" {'render ms p50':>14} {'warp ms p50':>12} {'render/warp':>12}"
+    )
     for name, f in cameras.items():
-        print(f"{name:<6} {f['resolution']:>11} {f['fps']:7.2f} {f['encode_ms_p50']:14.2f} {f['drops']:6d}")
+        render = (
+            f" {f['render_ms_p50']:14.2f} {f['warp_ms_p50']:12.2f} {f['render_per_warp']:12.2f}"
+            if "render_ms_p50" in f
+            else ""
+        )
+        figures_line = f"{f['fps']:7.2f} {f['encode_ms_p50']:14.2f} {f['drops']:6d}"
+        print(f"{name:<6} {f['resolution']:>11} {figures_line}{render}")
     print(f"attitude {figures['attitude_hz']} Hz")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:

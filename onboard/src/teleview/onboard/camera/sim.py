@@ -68,19 +68,35 @@ def render_ptz(
 
 _buffers = threading.local()
 
+#: Output rows per strip of a fast PTZ render: its maps (float and fixed-point, ~1.3 MB at 1920 wide)
+#: stay in the L2 cache from their upsampling to the remap.
+STRIP_ROWS = 68
 
-def _map_buffers(width: int, height: int) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """This thread's two full-size float32 maps, made once per size: 16 MB of fresh pages to fault in at
-    every frame cost as much as the remap (a live camera renders one size from one thread)."""
-    cache: dict[tuple[int, int], tuple[NDArray[np.float32], NDArray[np.float32]]]
-    cache = _buffers.__dict__.setdefault("maps", {})
-    if (width, height) not in cache:
+
+@dataclass(frozen=True)
+class _StripMaps:
+    """One thread's maps for one strip: float coordinates, then OpenCV's fixed-point pair."""
+
+    x: NDArray[np.float32]
+    y: NDArray[np.float32]
+    xy: NDArray[np.int16]  # (rows, width, 2) integer texel
+    frac: NDArray[np.uint16]  # (rows, width) interpolation table index
+
+
+def _strip_maps(width: int) -> _StripMaps:
+    """This thread's strip maps for ``width``, made once: fresh pages at every frame cost as much as the
+    work (a live camera renders one size from one thread)."""
+    cache: dict[int, _StripMaps] = _buffers.__dict__.setdefault("strips", {})
+    if width not in cache:
         cache.clear()
-        cache[(width, height)] = (
-            np.empty((height, width), np.float32),
-            np.empty((height, width), np.float32),
+        rows = STRIP_ROWS
+        cache[width] = _StripMaps(
+            np.empty((rows, width), np.float32),
+            np.empty((rows, width), np.float32),
+            np.empty((rows, width, 2), np.int16),
+            np.empty((rows, width), np.uint16),
         )
-    return cache[(width, height)]
+    return cache[width]
 
 
 def render_ptz_fast(
@@ -94,8 +110,9 @@ def render_ptz_fast(
 ) -> Image:
     """:func:`render_ptz` for live use: texture coordinates on a coarse grid, upsampled, one remap.
 
-    Cells that straddle the panorama's seam or come near a pole are mapped pixel by pixel. Worlds with an
-    inspection plane take the exact path.
+    Cells that straddle the panorama's seam or come near a pole are mapped pixel by pixel. The image is
+    made in strips of :data:`STRIP_ROWS` rows (upsampled maps, fixed-point maps, remap), so the maps
+    never leave the cache. Worlds with an inspection plane take the exact path.
     """
     if world.plane is not None:
         return render_ptz(world, camera, q_wg, focal_mm, size=size)
@@ -114,16 +131,30 @@ def render_ptz_fast(
     near_pole = (map_y < ph * 0.03) | (map_y > ph * 0.97)
     pole_cells = near_pole[:-1, :-1] | near_pole[:-1, 1:] | near_pole[1:, :-1] | near_pole[1:, 1:]
     bad = (corners.max(axis=0) - corners.min(axis=0) > pw / 16) | pole_cells
-    buf_x, buf_y = _map_buffers(width, height)
-    full_x = upsample(map_x, width, height, out=buf_x)
-    full_y = upsample(map_y, width, height, out=buf_y)
-    if bad.any():
+    coarse_x, coarse_y = map_x.astype(np.float32), map_y.astype(np.float32)
+    rows = cols = np.zeros(0, np.intp)
+    ex = ey = np.zeros(0)
+    if bad.any():  # in row order, so each strip's exact pixels are one slice
         pixels = cell_pixels(bad, width, height)
         ex, ey = panorama_coords(pinhole_rays(k, pixels) @ r.T, pw, ph)
         rows, cols = pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)
-        full_x[rows, cols] = ex
-        full_y[rows, cols] = ey
-    return as_image(cv2.remap(pano, full_x, full_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP))
+    maps = _strip_maps(width)
+    out = np.empty((height, width, 3), np.uint8)  # numpy's allocation: huge pages, few faults
+    for y0 in range(0, height, STRIP_ROWS):
+        y1 = min(height, y0 + STRIP_ROWS)
+        n = y1 - y0
+        sx, sy = maps.x[:n], maps.y[:n]
+        upsample(coarse_x, width, height, (0, y0, width, y1), out=sx)
+        upsample(coarse_y, width, height, (0, y0, width, y1), out=sy)
+        i0, i1 = np.searchsorted(rows, (y0, y1))
+        if i1 > i0:
+            sx[rows[i0:i1] - y0, cols[i0:i1]] = ex[i0:i1]
+            sy[rows[i0:i1] - y0, cols[i0:i1]] = ey[i0:i1]
+        cv2.convertMaps(sx, sy, cv2.CV_16SC2, dstmap1=maps.xy[:n], dstmap2=maps.frac[:n])
+        cv2.remap(
+            pano, maps.xy[:n], maps.frac[:n], cv2.INTER_LINEAR, dst=out[y0:y1], borderMode=cv2.BORDER_WRAP
+        )
+    return as_image(out)
 
 
 def render_omni(world: World, model: DualFisheye | KannalaBrandt, r_wo: Mat3, centre: F64) -> Image:
@@ -295,8 +326,9 @@ class SimCameraDriver(Camera):
     """Renders the simulated rig at ``fps``.
 
     Capture time: the instant the gimbal (PTZ) or body (omni) attitude is sampled for the render, which
-    is what an exposure at that instant would show. The omni image is rendered again only when the body
-    moves; every frame is still encoded and published as a new frame.
+    is what an exposure at that instant would show. Each image is rendered again only when what it
+    depends on changed (the PTZ's attitude and zoom, the body's attitude); otherwise the driver hands over
+    the same image object, whose JPEG the stream reuses. Every frame is still published as a new frame.
     """
 
     def __init__(self, name: str, config: SimCamera, sources: SimSources) -> None:
@@ -309,6 +341,7 @@ class SimCameraDriver(Camera):
         self._wake = threading.Event()  # the world is ready, or a stop
         self._next = 0.0
         self._omni_cache: tuple[bytes, Image] | None = None
+        self._ptz_cache: tuple[bytes, Image] | None = None
         if isinstance(sources.world, Future):
             sources.world.add_done_callback(lambda _world: self._wake.set())
 
@@ -348,7 +381,10 @@ class SimCameraDriver(Camera):
             q = self.sources.gimbal()
             focal = self.sources.zoom_mm()
             capture_ns = time.time_ns()
-            image = render_ptz_fast(world, self.sources.rig.ptz.model(), q, focal)
+            ptz_key = np.append(q, focal).tobytes()
+            if self._ptz_cache is None or self._ptz_cache[0] != ptz_key:
+                self._ptz_cache = (ptz_key, render_ptz_fast(world, self.sources.rig.ptz.model(), q, focal))
+            image = self._ptz_cache[1]
             return CapturedFrame(capture_ns, image.shape[1], image.shape[0], image=image, focal_mm=focal)
         q_wb = self.sources.body()
         capture_ns = time.time_ns()
