@@ -185,6 +185,12 @@ class Probe:
         with self._cond:
             return [s for s in self.samples[key] if s[0] >= t]
 
+    def forget(self, before: float) -> None:
+        """Drop what arrived before ``before`` (monotonic): a long measurement keeps only what it needs."""
+        with self._cond:
+            for samples in self.samples.values():
+                samples[:] = [s for s in samples if s[0] >= before]
+
     def put(self, key: str, payload: bytes) -> None:
         """Publish as a command is published: blocking rather than dropping under congestion."""
         from teleview.common.session import COMMANDS  # noqa: PLC0415

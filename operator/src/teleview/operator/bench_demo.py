@@ -10,7 +10,6 @@ one with omni fill came.
 from __future__ import annotations
 
 import os
-import socket
 import statistics
 import threading
 import time
@@ -19,20 +18,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from teleview.common import messages
-from teleview.common.testing import (
-    CHROMIUM,
-    CHROMIUM_ARGS,
-    LOOPBACK,
-    Probe,
-    Process,
-    descendants,
-    free_port,
-    free_ports,
-    normal_priority_for_children,
-)
+from teleview.common.testing import Probe, Process, descendants
+from teleview.operator.bench_rig import headless_page, pct, start_demo
 
 COMPOSITE = "teleview/{v}/view/composite"
 TICKS = os.sysconf("SC_CLK_TCK")
@@ -90,10 +78,6 @@ def _cpu_by_role(pids: list[int]) -> dict[str, int]:
     return out
 
 
-def _pct(values: list[float], q: float) -> float:
-    return round(float(np.percentile(np.array(values, np.float64), q)), 1) if values else float("nan")
-
-
 @dataclass
 class _Run:
     probe: Probe
@@ -117,26 +101,10 @@ def run_bench(
     vehicle: str = "uav1",
     progress: Callable[[str], None] = lambda _line: None,
 ) -> DemoFigures:
-    zenoh_port, http = free_ports(3), free_port()
     started = time.monotonic()
-    demo = Process(
-        [
-            "demo",
-            "--delay",
-            str(delay_s),
-            "--size",
-            size,
-            "--rate",
-            str(rate_hz),
-            "--http",
-            f"{LOOPBACK}:{http}",
-            "--zenoh-port",
-            str(zenoh_port),
-            "--gimbal-port",
-            str(free_port(socket.SOCK_DGRAM)),
-        ]
-    )
-    probe = Probe([f"tcp/{LOOPBACK}:{zenoh_port + 1}"])
+    live = start_demo(delay_s=delay_s, size=size, rate_hz=rate_hz)
+    demo = live.demo
+    probe = Probe([live.ground_endpoint])
     run = _Run(probe, COMPOSITE.format(v=vehicle), demo, duration_s, delay_s, rate_hz, progress)
     probe.watch(run.key)
     try:
@@ -146,7 +114,7 @@ def run_bench(
             probe.wait_until(lambda: _has_omni(probe, run.key), 120, "a composite with omni fill") - started
         )
         progress(f"first composite after {run.first_s:.1f} s, with omni fill after {run.first_omni_s:.1f} s")
-        return _measure_with_page(run, http) if browser else _measure(run, None)
+        return _measure_with_page(run, live.http_port) if browser else _measure(run, None)
     finally:
         probe.close()
         code = demo.stop(30)
@@ -163,20 +131,8 @@ def _has_omni(probe: Probe, key: str) -> bool:
 
 
 def _measure_with_page(run: _Run, http: int) -> DemoFigures:
-    from playwright.sync_api import sync_playwright  # noqa: PLC0415 - only the browser run needs it
-
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": 1280, "height": 720})
-            page.goto(f"http://{LOOPBACK}:{http}/")
-            page.wait_for_function("window.televiewStats.framesPainted > 5", timeout=60_000)
-            # Chromium as root raises its display threads' priority; an operator's browser would be on
-            # another machine, so here it gets no more than the services it shares the cores with.
-            normal_priority_for_children("chromium")
-            return _measure(run, page)
-        finally:
-            browser.close()
+    with headless_page(http) as page:
+        return _measure(run, page)
 
 
 def _measure(run: _Run, page: Any) -> DemoFigures:
@@ -201,10 +157,10 @@ def _measure(run: _Run, page: Any) -> DemoFigures:
     if page is not None:
         painted = round((page.evaluate("window.televiewStats.framesPainted") - painted0) / elapsed, 1)
         paints = [p for p in page.evaluate("window.televiewStats.paints") if p["view"] == "composite"]
-        paint50 = _pct([p["ageMs"] for p in paints], 50)
-        paint95 = _pct([p["ageMs"] for p in paints], 95)
-        relay = _pct([p["relayMs"] for p in paints], 50)
-        page_ms = _pct([p["pageMs"] for p in paints], 50)
+        paint50 = pct([p["ageMs"] for p in paints], 50)
+        paint95 = pct([p["ageMs"] for p in paints], 95)
+        relay = pct([p["relayMs"] for p in paints], 50)
+        page_ms = pct([p["pageMs"] for p in paints], 50)
     return DemoFigures(
         delay_s=run.delay_s,
         rate_hz=run.rate_hz,
@@ -212,10 +168,10 @@ def _measure(run: _Run, page: Any) -> DemoFigures:
         first_composite_s=round(run.first_s, 2),
         first_omni_s=round(run.first_omni_s, 2),
         composites_per_s=round(len(headers) / elapsed, 1),
-        content_age_p50_ms=_pct(ages, 50),
-        content_age_p95_ms=_pct(ages, 95),
-        stages_p50_ms={s: _pct([r.get(s, 0.0) for r in rows], 50) for s in messages.STAGES},
-        stages_p95_ms={s: _pct([r.get(s, 0.0) for r in rows], 95) for s in messages.STAGES},
+        content_age_p50_ms=pct(ages, 50),
+        content_age_p95_ms=pct(ages, 95),
+        stages_p50_ms={s: pct([r.get(s, 0.0) for r in rows], 50) for s in messages.STAGES},
+        stages_p95_ms={s: pct([r.get(s, 0.0) for r in rows], 95) for s in messages.STAGES},
         render_hz_p50=round(statistics.median([h.render_hz for h in headers]), 1) if headers else 0.0,
         painted_per_s=painted,
         paint_age_p50_ms=paint50,

@@ -56,6 +56,14 @@ def register(groups: Groups) -> None:
         metavar="DIR",
         help="with --servo: where the teaching pair and teach file go",
     )
+    d.add_argument(
+        "--operator-listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="a Zenoh endpoint the operator also listens on, so that a recorder or a benchmark connecting "
+        "there hears its gimbal commands (repeatable)",
+    )
 
     b = groups.command(
         "bench",
@@ -70,6 +78,27 @@ def register(groups: Groups) -> None:
     b.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="the demo's display rate")
     b.add_argument("--no-browser", action="store_true", help="no headless Chromium (no paint figures)")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+
+    m = groups.command(
+        "bench",
+        "motion-to-photon",
+        "the demo's processes and a headless browser: scripted key presses, the time from the page's key "
+        "event to the page painting a view that shows it, by stage, with and without a display delay",
+        run_bench_motion,
+    )
+    m.add_argument("--presses", type=int, default=30, metavar="N", help="key presses per view and delay")
+    m.add_argument(
+        "--delay",
+        type=float,
+        action="append",
+        metavar="S",
+        help="a display delay to run with (repeatable; default: 0 and 1.0); with a delay the delayed view "
+        "is measured as well",
+    )
+    m.add_argument("--hold", type=float, default=0.3, metavar="S", help="how long each key is held")
+    m.add_argument("--size", default="960x540", metavar="WxH", help="composite size")
+    m.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="the demo's display rate")
+    m.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
 
 
 def run_bench_demo(args: argparse.Namespace) -> int:
@@ -99,6 +128,46 @@ def run_bench_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_bench_motion(args: argparse.Namespace) -> int:
+    import json
+    import os
+
+    from teleview.operator.bench_motion import format_runs, run_bench
+
+    delays = args.delay if args.delay is not None else [0.0, 1.0]
+    if not 1 <= args.presses <= 1000:
+        raise SystemExit(f"teleview: error: --presses must be within 1..1000, got {args.presses}")
+    if not all(0 <= d <= 10 for d in delays):
+        raise SystemExit(f"teleview: error: --delay must be within 0..10 s, got {delays}")
+    if not 0.05 <= args.hold <= 2:
+        raise SystemExit(f"teleview: error: --hold must be within 0.05..2 s, got {args.hold}")
+    load_before = os.getloadavg()
+    runs = run_bench(
+        delays_s=delays,
+        presses=args.presses,
+        hold_s=args.hold,
+        size=args.size,
+        rate_hz=args.rate,
+        progress=lambda line: print(f"bench motion-to-photon: {line}", file=sys.stderr, flush=True),
+    )
+    load_after = os.getloadavg()
+    print(format_runs(runs))
+    print(f"load average (1, 5, 15 min): before {load_before}, after {load_after}")
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(
+                {
+                    "runs": [r.as_json() for r in runs],
+                    "load_average": {"before": load_before, "after": load_after},
+                    "cpus": os.cpu_count(),
+                },
+                fh,
+                indent=2,
+            )
+        print(f"wrote {os.path.abspath(args.json)}")
+    return 0
+
+
 def _host_port(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")
     if not host or not port.isdigit():
@@ -124,6 +193,7 @@ def run_operator(args: argparse.Namespace) -> int:
         server = OperatorServer(
             vehicle=args.vehicle or rig.vehicle,
             connect=args.connect,
+            listen=args.listen,
             host=host,
             port=port,
             zoom_range_mm=(rig.ptz.focal_min_mm, rig.ptz.focal_max_mm),
@@ -159,6 +229,7 @@ def run_demo(args: argparse.Namespace) -> int:
         omni_fps=args.omni_fps,
         servo=args.servo,
         servo_dir=args.servo_dir,
+        operator_listen=args.operator_listen,
     )
     stop = wait_for_signal()
     code = demo.start(stop)

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import threading
+from collections.abc import Sequence
 
 from teleview.common.lifeline import Lifeline
 
@@ -32,6 +33,7 @@ class Demo:
         omni_fps: float = 10.0,
         servo: bool = False,
         servo_dir: str = "out/demo-servo",
+        operator_listen: Sequence[str] = (),
     ) -> None:
         onboard_ep = f"tcp/{LOOP}:{zenoh_port}"
         ground_ep = f"tcp/{LOOP}:{zenoh_port + 1}"
@@ -95,6 +97,7 @@ class Demo:
                     onboard_ep,
                     "--http",
                     f"{http[0]}:{http[1]}",
+                    *(arg for endpoint in operator_listen for arg in ("--listen", endpoint)),
                 ],
             ),
         ]

@@ -77,6 +77,7 @@ class OperatorServer:
         *,
         vehicle: str,
         connect: Sequence[str],
+        listen: Sequence[str] = (),
         host: str = "127.0.0.1",
         port: int = 8080,
         zoom_range_mm: tuple[float, float] = (5.0, 50.0),
@@ -85,6 +86,7 @@ class OperatorServer:
         self.zoom_min_mm, self.zoom_max_mm = zoom_range_mm
         self.zoom_mm = zoom_range_mm[0]
         self.connect = [check_endpoint(e, role="connect") for e in connect]  # bad input before any start
+        self.listen = [check_endpoint(e, role="listen") for e in listen]
         self.host, self.port = host, port
         self.viewers: dict[str, Viewer] = {}
         self.controller: str | None = None
@@ -255,7 +257,7 @@ class OperatorServer:
             reason = os.strerror(exc.errno).lower() if exc.errno and exc.errno > 0 else str(exc)
             raise ServeError(f"cannot serve http://{self.host}:{self.port}/: {reason}") from None
         try:
-            self.session = session = open_session(connect=self.connect)
+            self.session = session = open_session(connect=self.connect, listen=self.listen)
         except EndpointError:
             await self.close()
             raise

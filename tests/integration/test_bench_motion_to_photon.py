@@ -1,0 +1,46 @@
+"""``teleview bench motion-to-photon`` as a user runs it, briefly: the demo, headless Chromium, three key
+presses on each view with a 1 s display delay. What is held is the mechanism (every press measured,
+stage by stage, the JSON's shape); how fast is the machine's figure, printed, not asserted. The delayed
+view cannot show a press before the display delay has passed: that is held."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from teleview.common.testing import run_teleview
+from teleview.operator.bench_motion import STAGES
+
+PRESSES = 3
+
+
+def test_bench_motion_to_photon_measures_each_press_by_stage(tmp_path: Path) -> None:
+    path = tmp_path / "m2p.json"
+    out = run_teleview(
+        "bench",
+        "motion-to-photon",
+        "--presses",
+        str(PRESSES),
+        "--delay",
+        "1.0",
+        "--size",
+        "640x360",
+        "--json",
+        str(path),
+        timeout=150,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+    print(out.stdout)
+    assert "bench motion-to-photon: delay 1 s, composite: press 1/3" in out.stderr  # progress lines
+    runs = json.loads(path.read_text())["runs"]
+    assert [(r["delay_s"], r["view"]) for r in runs] == [(1.0, "composite"), (1.0, "delayed")]
+    for run in runs:
+        assert {"delay_s", "view", "presses", "p50_ms", "p95_ms", "max_ms", "stages"} <= run.keys()
+        # A press may miss on a machine that stalls for seconds; most are measured, and each stage of them.
+        assert run["presses"] + run["missed"] == PRESSES and run["presses"] >= PRESSES - 1, run
+        assert set(run["stages"]) == set(STAGES), run["stages"]
+        assert all(v is not None for v in run["stages"].values()), run["stages"]  # every stage seen
+        assert 0 < run["p50_ms"] <= run["p95_ms"] <= run["max_ms"] < 3000, run
+        assert len(run["press_ms"]) == run["presses"]
+    delayed = runs[1]
+    assert min(delayed["press_ms"]) >= 1000, delayed["press_ms"]
