@@ -8,6 +8,7 @@ cached per camera model and size, so a render costs one rotation and one texture
 from __future__ import annotations
 
 import functools
+import math
 import threading
 import time
 from collections.abc import Callable
@@ -139,6 +140,7 @@ def render_ptz_fast(
         ex, ey = panorama_coords(pinhole_rays(k, pixels) @ r.T, pw, ph)
         rows, cols = pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)
     maps = _strip_maps(width)
+    grid_rows = (map_x.shape[0] - 1) / (height - 1)  # grid rows per output row
     out = np.empty((height, width, 3), np.uint8)  # numpy's allocation: huge pages, few faults
     for y0 in range(0, height, STRIP_ROWS):
         y1 = min(height, y0 + STRIP_ROWS)
@@ -151,6 +153,14 @@ def render_ptz_fast(
             sx[rows[i0:i1] - y0, cols[i0:i1]] = ex[i0:i1]
             sy[rows[i0:i1] - y0, cols[i0:i1]] = ey[i0:i1]
         cv2.convertMaps(sx, sy, cv2.CV_16SC2, dstmap1=maps.xy[:n], dstmap2=maps.frac[:n])
+        j0, j1 = math.floor(y0 * grid_rows), math.ceil((y1 - 1) * grid_rows) + 1
+        span = coarse_x[j0:j1]
+        if span.min() < 0 or span.max() >= pw - 1:
+            # Texels beyond the panorama's edge, a whole turn round: in range, the remap's quick path
+            # takes them (its border path, pixel by pixel, costs several times more).
+            xs = maps.xy[:n, :, 0]
+            np.subtract(xs, pw, out=xs, where=xs >= pw)
+            np.add(xs, pw, out=xs, where=xs < 0)
         cv2.remap(
             pano, maps.xy[:n], maps.frac[:n], cv2.INTER_LINEAR, dst=out[y0:y1], borderMode=cv2.BORDER_WRAP
         )
