@@ -100,6 +100,23 @@ def _strip_maps(width: int) -> _StripMaps:
     return cache[width]
 
 
+def _pinhole_panorama_coords(
+    m: Mat3, pixels: F64, width: int, height: int
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """:func:`panorama_coords` of the rays ``m @ (x, y, 1)`` through ``pixels``, in float32 with OpenCV's
+    per-element transform: ten times quicker than the float64 products; off by under 0.1 texel of
+    longitude near a pole, where texels are narrow, and under 0.001 texel elsewhere."""
+    uv1 = np.ones((len(pixels), 1, 3), np.float32)
+    uv1[:, 0, :2] = pixels
+    rays = np.asarray(cv2.transform(uv1, m), np.float32)[:, 0]
+    x, y, z = rays[:, 0], rays[:, 1], rays[:, 2]
+    lon = np.arctan2(y, x)
+    lat = np.arctan2(-z, np.hypot(x, y))
+    map_x = (lon + np.float32(math.pi)) * np.float32(width / (2 * math.pi)) - np.float32(0.5)
+    map_y = (np.float32(math.pi / 2) - lat) * np.float32(height / math.pi) - np.float32(0.5)
+    return map_x, map_y
+
+
 def render_ptz_fast(
     world: World,
     camera: ZoomPinhole,
@@ -134,10 +151,10 @@ def render_ptz_fast(
     bad = (corners.max(axis=0) - corners.min(axis=0) > pw / 16) | pole_cells
     coarse_x, coarse_y = map_x.astype(np.float32), map_y.astype(np.float32)
     rows = cols = np.zeros(0, np.intp)
-    ex = ey = np.zeros(0)
+    ex = ey = np.zeros(0, np.float32)
     if bad.any():  # in row order, so each strip's exact pixels are one slice
         pixels = cell_pixels(bad, width, height)
-        ex, ey = panorama_coords(pinhole_rays(k, pixels) @ r.T, pw, ph)
+        ex, ey = _pinhole_panorama_coords(r @ np.linalg.inv(k), pixels, pw, ph)
         rows, cols = pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)
     maps = _strip_maps(width)
     grid_rows = (map_x.shape[0] - 1) / (height - 1)  # grid rows per output row
