@@ -41,6 +41,8 @@ def test_bench_motion_to_photon_measures_each_press_by_stage(tmp_path: Path) -> 
         assert set(run["stages"]) == set(STAGES), run["stages"]
         assert all(v is not None for v in run["stages"].values()), run["stages"]  # every stage seen
         assert 0 < run["p50_ms"] <= run["p95_ms"] <= run["max_ms"] < 3000, run
-        assert len(run["press_ms"]) == run["presses"]
+        assert len(run["press_ms"]) == len(run["press_stages_ms"]) == run["presses"]
+        for total, stages in zip(run["press_ms"], run["press_stages_ms"], strict=True):
+            assert abs(sum(stages.values()) - total) < 1.0, (total, stages)  # the stages add up
     delayed = runs[1]
     assert min(delayed["press_ms"]) >= 1000, delayed["press_ms"]

@@ -78,6 +78,7 @@ class RunFigures:
     stages: dict[str, float]  # p50 of each stage's length
     stages_p95: dict[str, float]
     press_ms: list[float]
+    press_stages_ms: list[dict[str, float]]
     misses: list[str]
 
     def as_json(self) -> dict[str, object]:
@@ -97,6 +98,7 @@ class RunFigures:
             "stages": {s: clean(v) for s, v in self.stages.items()},
             "stages_p95": {s: clean(v) for s, v in self.stages_p95.items()},
             "press_ms": self.press_ms,
+            "press_stages_ms": self.press_stages_ms,
             "misses": self.misses,
         }
 
@@ -116,6 +118,7 @@ def summarize(delay_s: float, view: View, presses: Sequence[PressTimes]) -> RunF
         stages={s: pct([r[s] for r in rows if s in r], 50) for s in STAGES},
         stages_p95={s: pct([r[s] for r in rows if s in r], 95) for s in STAGES},
         press_ms=[round(t, 1) for t in totals],
+        press_stages_ms=[{s: round(ms, 1) for s, ms in r.items()} for r in rows],
         misses=[f"{p.key}: {p.missed}" for p in presses if p.missed],
     )
 
