@@ -7,6 +7,8 @@ horizontal strips of the grid cells that need it, and the two are blended only w
 
 from __future__ import annotations
 
+import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import cv2
@@ -16,12 +18,11 @@ from numpy.typing import NDArray
 from teleview.common.cameras import DualFisheye, KannalaBrandt
 from teleview.common.geometry import Mat3, Quat
 from teleview.common.grid import cell_box, cell_pixels, grid_points, upsample
-from teleview.common.images import Image, as_image
+from teleview.common.images import Image
 from teleview.ground.predict import (
     Box,
     InspectionPlane,
     apply_homography,
-    box_intersection,
     display_rays,
     edge_distances,
     mixed_cells,
@@ -32,6 +33,7 @@ from teleview.ground.predict import (
 )
 
 F64 = NDArray[np.float64]
+FIXED = True
 OmniModel = DualFisheye | KannalaBrandt
 Fractions = tuple[float, float, float]
 
@@ -68,6 +70,88 @@ class Coarse:
     omni_uv: F64
     omni_ok: NDArray[np.bool_]
     lens: NDArray[np.int8]
+
+
+@dataclass(frozen=True)
+class _Buffers:
+    """Per output size, reused by every composite: the omni maps (float and fixed point) and the seam
+    band's PTZ pixels and weights. Only the parts a composite needs are written."""
+
+    map_x: NDArray[np.float32]
+    map_y: NDArray[np.float32]
+    fixed_xy: NDArray[np.int16]
+    fixed_a: NDArray[np.uint16]
+    ptz: Image
+    w: Image
+    iw: Image
+
+    @staticmethod
+    def new(width: int, height: int) -> _Buffers:
+        def rgb() -> Image:
+            return np.empty((height, width, 3), np.uint8)
+
+        return _Buffers(
+            map_x=np.empty((height, width), np.float32),
+            map_y=np.empty((height, width), np.float32),
+            fixed_xy=np.empty((height, width, 2), np.int16),
+            fixed_a=np.empty((height, width), np.uint16),
+            ptz=rgb(),
+            w=rgb(),
+            iw=rgb(),
+        )
+
+
+@dataclass(frozen=True)
+class _Cells:
+    """The coarse grid's cells: which need the omni, which of those the PTZ also reaches (the seam band),
+    and the PTZ weight at the grid points as 8-bit, 3-channel levels for the blend."""
+
+    need: NDArray[np.bool_]
+    band: NDArray[np.bool_]
+    weight8: Image
+
+    @property
+    def ny(self) -> int:
+        return self.weight8.shape[0]
+
+    @property
+    def nx(self) -> int:
+        return self.weight8.shape[1]
+
+    @staticmethod
+    def of(c: Coarse, need_points: NDArray[np.bool_]) -> _Cells:
+        def any_corner(points: NDArray[np.bool_]) -> NDArray[np.bool_]:
+            return np.asarray(points[:-1, :-1] | points[:-1, 1:] | points[1:, :-1] | points[1:, 1:])
+
+        need = any_corner(need_points)
+        level = np.rint(c.weight * 255.0).astype(np.uint8)
+        return _Cells(need, need & any_corner(c.weight > 0.0), np.repeat(level[..., None], 3, axis=2))
+
+    def runs(
+        self, width: int, height: int, strip_cells: int
+    ) -> Iterator[tuple[tuple[int, int], tuple[int, int], tuple[int, int] | None]]:
+        """Per strip of ``strip_cells`` cell rows: each run of columns that needs the omni, as output rows,
+        columns and the columns of the seam band within it (None if the PTZ reaches none of it)."""
+        ny, nx = self.need.shape
+        xs = _cell_starts(nx, width)
+        ys = _cell_starts(ny, height)
+        for j0 in range(0, ny, strip_cells):
+            j1 = min(j0 + strip_cells, ny)
+            cols = np.asarray(self.need[j0:j1].any(axis=0))
+            if not cols.any():
+                continue
+            band_cols = np.asarray(self.band[j0:j1].any(axis=0))
+            edges = np.flatnonzero(np.diff(np.concatenate([[False], cols, [False]]).astype(np.int8)))
+            for c0, c1 in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
+                hit = np.flatnonzero(band_cols[c0:c1])
+                band = None if hit.size == 0 else (xs[c0 + int(hit[0])], xs[c0 + int(hit[-1]) + 1])
+                yield (ys[j0], ys[j1]), (xs[c0], xs[c1]), band
+
+
+def _cell_starts(cells: int, size: int) -> list[int]:
+    """First output pixel of each of ``cells`` grid cells spanning ``size`` pixels, then ``size``."""
+    step = (size - 1) / cells
+    return [0] + [math.ceil(i * step - 1e-9) for i in range(1, cells)] + [size]
 
 
 @dataclass(frozen=True)
@@ -112,6 +196,11 @@ class PredictiveCompositor:
         self.strip_cells = max(1, strip_cells)
         self.gain = np.ones(3)
         self._gain_measured = False
+        self._buf: dict[tuple[int, int], _Buffers] = {}
+        self._coarse_key: tuple[object, ...] | None = None
+        self._coarse_last: Coarse | None = None
+        self._maps_valid = False
+        self._grid: dict[tuple[int, int], F64] = {}
 
     def reset(self) -> None:
         """Forget the gain estimate (a new scene or camera)."""
@@ -121,14 +210,17 @@ class PredictiveCompositor:
     def coarse(self, view: View, model: OmniModel | None) -> Coarse:
         """PTZ feather weights and the omni map on the coarse grid of output pixels."""
         width, height = view.size
-        grid = grid_points(width, height, self.grid_step)
+        grid = self._grid.get(view.size)
+        if grid is None:
+            grid = self._grid.setdefault(view.size, grid_points(width, height, self.grid_step))
         capture = (view.ptz.shape[1], view.ptz.shape[0])
-        src, front = apply_homography(np.linalg.inv(view.homography), grid)
+        g = view.homography
+        src, front = apply_homography(np.linalg.inv(g), grid)
         edges = edge_distances(src, *capture)
         ptz_in = front & (edges.min(axis=0) > 0)
         # Feather only along frame edges that show in the output, over feather_px output pixels
         # (captured pixels scaled by the zoom ratio).
-        seen = visible_edges(view.homography, capture, view.size)
+        seen = visible_edges(g, capture, view.size)
         if seen.any():
             dist = edges[seen].min(axis=0) * (view.k_out[0, 0] / view.k_cap[0, 0])
             weight = np.where(ptz_in, np.clip(dist / self.feather_px, 0.0, 1.0), 0.0)
@@ -148,68 +240,142 @@ class PredictiveCompositor:
         return Coarse(grid, np.where(ok, weight, ptz_in.astype(np.float64)), uv, ok, lens)
 
     def render(self, view: View, omni: Image | None, model: OmniModel | None) -> tuple[Image, Fractions]:
-        """The composite and the fractions of it from the PTZ, from the omni, and empty."""
+        """The composite and the fractions of it from the PTZ, from the omni, and empty.
+
+        The PTZ is warped straight into the output; the omni is remapped straight into it over the runs
+        of grid cells that need it, through fixed-point maps kept per output size; the two are blended
+        only over the seam band, with 8-bit weights.
+        """
         width, height = view.size
-        c = self.coarse(view, model if omni is not None else None)
+        c = self._coarse_cached(view, model if omni is not None else None)
         fractions = (
             float(np.mean(c.weight >= 0.5)),
             float(np.mean(c.omni_ok & (c.weight < 0.5))),
             float(np.mean(~c.omni_ok & (c.weight <= 0.0))),
         )
-        out = np.zeros((height, width, 3), np.uint8)
+        out = np.empty((height, width, 3), np.uint8)
+        need = c.omni_ok & (c.weight < 1.0)
+        g = view.homography
+        if omni is None or model is None or not need.any():
+            cv2.warpPerspective(view.ptz, g, (width, height), dst=out)  # black beyond the PTZ frame
+            return out, fractions
         ptz_box = cell_box(c.weight > 0.0, width, height)
-        if ptz_box is not None:
+        if ptz_box is not None and c.omni_ok.all():
+            # Every cell outside the PTZ's box takes the omni: warp the box only, straight into the output.
             x0, y0, x1, y1 = ptz_box
             shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-            cv2.warpPerspective(view.ptz, shift @ view.homography, (x1 - x0, y1 - y0), dst=out[y0:y1, x0:x1])
-        need = c.omni_ok & (c.weight < 1.0)
-        if omni is None or model is None or not need.any():
-            return out, fractions
+            cv2.warpPerspective(view.ptz, shift @ g, (x1 - x0, y1 - y0), dst=out[y0:y1, x0:x1])
+        else:
+            cv2.warpPerspective(view.ptz, g, (width, height), dst=out)
         if ptz_box is not None:
             self._match_gain(view, omni, c)
         lut = self._gain_lut()
-        seam = self._seam(view, model, c)
-        for strip, rows in self._strips(height, c.grid.shape[0]):
-            box = cell_box(_only_rows(need, rows), width, height)
-            if box is None:
-                continue
-            box = (box[0], max(box[1], strip[0]), box[2], min(box[3], strip[1]))
-            if box[1] >= box[3]:
-                continue
-            filled = self._fill(view, omni, c, box, seam)
+        buf = self._buffers(width, height)
+        maps = self._maps(view, model, c, need, buf)
+        cells = _Cells.of(c, need)
+        masked = not c.omni_ok.all()
+        for (y0, y1), (x0, x1), band in cells.runs(width, height, self.strip_cells):
+            region = out[y0:y1, x0:x1]
+            if band is not None:
+                bx0, bx1 = band
+                np.copyto(buf.ptz[y0:y1, bx0:bx1], out[y0:y1, bx0:bx1])
+            cv2.remap(
+                omni,
+                maps[0][y0:y1, x0:x1],
+                maps[1][y0:y1, x0:x1],
+                cv2.INTER_LINEAR,
+                dst=region,
+                borderMode=cv2.BORDER_CONSTANT,
+            )
             if lut is not None:
-                cv2.LUT(filled, lut, dst=filled)
-            self._place(out, filled, box, c, _only_rows(c.weight > 0.0, rows))
+                cv2.LUT(region, lut, dst=region)
+            if masked:
+                valid = upsample(c.omni_ok.astype(np.float32), width, height, (x0, y0, x1, y1)) > 0.5
+                cv2.bitwise_and(region, region, dst=region, mask=valid.astype(np.uint8))
+            if band is not None:
+                self._blend(out, buf, cells, (band[0], y0, band[1], y1))
         return out, fractions
 
-    def _strips(self, height: int, ny: int) -> list[tuple[tuple[int, int], slice]]:
-        """Output row ranges of ``strip_cells`` grid-cell rows each, with the grid rows that affect them."""
-        sy = (height - 1) / (ny - 1)
-        strips = []
-        for j0 in range(0, ny - 1, self.strip_cells):
-            j1 = min(j0 + self.strip_cells, ny - 1)
-            y0 = round(j0 * sy)
-            y1 = height if j1 == ny - 1 else round(j1 * sy)
-            strips.append(((y0, y1), slice(max(j0 - 1, 0), min(j1 + 2, ny))))
-        return strips
+    def _coarse_cached(self, view: View, model: OmniModel | None) -> Coarse:
+        """:meth:`coarse`, reused while the geometry it depends on is the same (a still gimbal)."""
+        key = (
+            view.size,
+            view.ptz.shape,
+            model,
+            view.k_out.tobytes(),
+            view.k_cap.tobytes(),
+            view.r_display.tobytes(),
+            view.r_capture.tobytes(),
+            view.r_wo.tobytes(),
+            view.centre_o.tobytes(),
+        )
+        if self._coarse_key != key or self._coarse_last is None:
+            self._coarse_last = self.coarse(view, model)
+            self._coarse_key = key
+            self._maps_valid = False
+        return self._coarse_last
 
-    def _place(self, out: Image, filled: Image, box: Box, c: Coarse, ptz_rows: NDArray[np.bool_]) -> None:
-        """Write the fill into ``out``: blended where the PTZ may contribute, copied elsewhere."""
+    def _buffers(self, width: int, height: int) -> _Buffers:
+        buf = self._buf.get((width, height))
+        if buf is None:
+            self._buf.clear()
+            buf = _Buffers.new(width, height)
+            self._buf[(width, height)] = buf
+            self._maps_valid = False
+        return buf
+
+    def _maps(
+        self, view: View, model: OmniModel, c: Coarse, need: NDArray[np.bool_], buf: _Buffers
+    ) -> tuple[NDArray[np.int16], NDArray[np.uint16]]:
+        """Fixed-point omni maps over the box of the cells that need the omni (kept while the grid holds)."""
+        if self._maps_valid:
+            return buf.fixed_xy, buf.fixed_a
+        width, height = view.size
+        box = cell_box(need, width, height)
+        assert box is not None  # need.any()
+        x0, y0, x1, y1 = box
+        map_x, map_y = buf.map_x[y0:y1, x0:x1], buf.map_y[y0:y1, x0:x1]
+        upsample(c.omni_uv[..., 0], width, height, box, out=map_x)
+        upsample(c.omni_uv[..., 1], width, height, box, out=map_y)
+        seam = self._seam(view, model, c)
+        if seam is not None:
+            px = seam.pixels
+            keep = (px[:, 0] >= x0) & (px[:, 0] < x1) & (px[:, 1] >= y0) & (px[:, 1] < y1)
+            rows, cols = px[keep, 1].astype(np.intp) - y0, px[keep, 0].astype(np.intp) - x0
+            map_x[rows, cols] = seam.uv[keep, 0]
+            map_y[rows, cols] = seam.uv[keep, 1]
+        self._maps_valid = True
+        if not FIXED:
+            return buf.map_x, buf.map_y  # type: ignore[return-value]
+        cv2.convertMaps(
+            map_x,
+            map_y,
+            cv2.CV_16SC2,
+            dstmap1=buf.fixed_xy[y0:y1, x0:x1],
+            dstmap2=buf.fixed_a[y0:y1, x0:x1],
+        )
+        self._maps_valid = True
+        return buf.fixed_xy, buf.fixed_a
+
+    def _blend(self, out: Image, buf: _Buffers, cells: _Cells, box: Box) -> None:
+        """Over ``box`` of the seam band: out = (ptz w + omni (255 - w)) / 255, with 8-bit weights."""
         width, height = out.shape[1], out.shape[0]
         x0, y0, x1, y1 = box
-        ptz_cols = cell_box(ptz_rows, width, height)
-        both = None if ptz_cols is None else box_intersection(box, (ptz_cols[0], y0, ptz_cols[2], y1))
-        if both is None:
-            out[y0:y1, x0:x1] = filled
-            return
-        bx0, _, bx1, _ = both
-        if bx0 > x0:
-            out[y0:y1, x0:bx0] = filled[:, : bx0 - x0]
-        if bx1 < x1:
-            out[y0:y1, bx1:x1] = filled[:, bx1 - x0 :]
-        view = out[y0:y1, bx0:bx1]
-        w = upsample(c.weight, width, height, both)
-        cv2.blendLinear(view, filled[:, bx0 - x0 : bx1 - x0], w, 1.0 - w, dst=view)
+        w, iw, ptz, dst = (b[y0:y1, x0:x1] for b in (buf.w, buf.iw, buf.ptz, out))
+        sx, sy = (cells.nx - 1) / (width - 1), (cells.ny - 1) / (height - 1)
+        m = np.array([[sx, 0.0, x0 * sx], [0.0, sy, y0 * sy]])
+        cv2.warpAffine(
+            cells.weight8,
+            m,
+            (x1 - x0, y1 - y0),
+            dst=w,
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        cv2.bitwise_not(w, dst=iw)
+        cv2.multiply(ptz, w, dst=ptz, scale=1 / 255)
+        cv2.multiply(dst, iw, dst=dst, scale=1 / 255)
+        cv2.add(dst, ptz, dst=dst)
 
     def _seam(self, view: View, model: OmniModel, c: Coarse) -> _Seam | None:
         """Where the lenses meet inside a grid cell a bilinear map is wrong: map those pixels exactly."""
@@ -219,24 +385,6 @@ class PredictiveCompositor:
         pixels = cell_pixels(cells, *view.size)
         uv, _, _ = omni_map(model, pixels, view, self.plane)
         return _Seam(pixels, uv)
-
-    def _fill(self, view: View, omni: Image, c: Coarse, box: Box, seam: _Seam | None) -> Image:
-        """The omni image remapped into output ``box``, black where it sees nothing."""
-        width, height = view.size
-        x0, y0, x1, y1 = box
-        map_x = upsample(c.omni_uv[..., 0], width, height, box)
-        map_y = upsample(c.omni_uv[..., 1], width, height, box)
-        if seam is not None:
-            px = seam.pixels
-            keep = (px[:, 0] >= x0) & (px[:, 0] < x1) & (px[:, 1] >= y0) & (px[:, 1] < y1)
-            rows, cols = px[keep, 1].astype(np.intp) - y0, px[keep, 0].astype(np.intp) - x0
-            map_x[rows, cols] = seam.uv[keep, 0]
-            map_y[rows, cols] = seam.uv[keep, 1]
-        filled = as_image(cv2.remap(omni, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT))
-        if not c.omni_ok.all():
-            valid = upsample(c.omni_ok.astype(np.float32), width, height, box) > 0.5
-            filled = as_image(cv2.bitwise_and(filled, filled, mask=valid.astype(np.uint8)))
-        return filled
 
     def _gain_lut(self) -> Image | None:
         """Per-channel lookup table applying the gain (faster than a multiply on uint8); None if identity."""
@@ -262,13 +410,6 @@ class PredictiveCompositor:
         alpha = self.gain_alpha if self._gain_measured else 1.0
         self.gain = (1 - alpha) * self.gain + alpha * measured
         self._gain_measured = True
-
-
-def _only_rows(mask: NDArray[np.bool_], rows: slice) -> NDArray[np.bool_]:
-    """``mask`` with every grid row outside ``rows`` cleared."""
-    out = np.zeros_like(mask)
-    out[rows] = mask[rows]
-    return out
 
 
 def _sample(image: Image, points: F64) -> F64:

@@ -1,0 +1,99 @@
+"""The ``predictive`` render's fast path (fixed-point maps, buffers kept between composites, the seam
+blend over the band only) against the figures the straightforward render gave on the same inputs."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from teleview.common.geometry import quat_from_euler
+from teleview.common.rig import RigConfig
+from teleview.ground.composite import Compositor, Frame
+from teleview.ground.history import NS, AttitudeHistory
+from teleview.onboard.camera.sim import render_omni, render_ptz
+from teleview.onboard.camera.sim_world import World
+
+SIZE = (640, 360)
+
+#: (start yaw, end yaw, pitch, omni exposure) and the PSNR (dB) against the exact render at the end
+#: attitude that the render gave before the fast path (strips of float maps, float blend over boxes).
+CASES = [
+    (0.0, 30.0, 0.0, 1.0, 38.46),  # the PTZ on the left, omni fill on the right
+    (0.0, 25.0, -8.0, 1.0, 35.88),  # a diagonal move: the omni fill is L-shaped
+    (20.0, 90.0, 0.0, 1.0, 42.64),  # all omni, across the seam of the two lenses
+    (0.0, 30.0, 0.0, 0.8, 38.43),  # a darker omni: the gain at work
+    (10.0, -35.0, 6.0, 0.8, 38.32),
+]
+
+
+def q(yaw_deg: float, pitch_deg: float) -> np.ndarray:
+    return quat_from_euler(math.radians(yaw_deg), math.radians(pitch_deg), 0.0)
+
+
+def turning(start_deg: float, end_deg: float, pitch_deg: float) -> AttitudeHistory:
+    h = AttitudeHistory()
+    for i in range(101):
+        h.add(i * NS // 100, q(start_deg + (end_deg - start_deg) * i / 100, pitch_deg))
+    return h
+
+
+@pytest.fixture(scope="module")
+def omni_image(world: World, rig: RigConfig) -> np.ndarray:
+    return render_omni(world, rig.omni.camera(), rig.omni.r_bo(), rig.omni.t_bo())
+
+
+def compose(
+    comp: Compositor,
+    world: World,
+    rig: RigConfig,
+    omni: np.ndarray,
+    case: tuple[float, float, float, float, float],
+    *,
+    size: tuple[int, int] = SIZE,
+) -> np.ndarray:
+    start, end, pitch, exposure, _ = case
+    ptz = Frame(render_ptz(world, rig.ptz.model(), q(start, pitch), 5.0, size=(960, 540)), 0, 5.0)
+    dimmed = omni if exposure == 1.0 else np.asarray(cv2.convertScaleAbs(omni, alpha=exposure))
+    return comp.compose(
+        mode="predictive",
+        ptz=ptz,
+        omni=Frame(dimmed, 0),
+        gimbal=turning(start, end, pitch),
+        display_ns=NS,
+        size=size,
+    ).image
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_the_fast_render_scores_as_before(
+    world: World, rig: RigConfig, omni_image: np.ndarray, case: tuple[float, float, float, float, float]
+) -> None:
+    image = compose(Compositor(rig), world, rig, omni_image, case)
+    _, end, pitch, _, before_db = case
+    truth = render_ptz(world, rig.ptz.model(), q(end, pitch), 5.0, size=SIZE)
+    assert cv2.PSNR(image, truth) == pytest.approx(before_db, abs=0.1)
+
+
+def test_buffers_kept_between_composites_change_nothing(
+    world: World, rig: RigConfig, omni_image: np.ndarray
+) -> None:
+    """One compositor through every case, two sizes and repeats gives what a fresh one gives each time."""
+    kept = Compositor(rig)
+    for size in (SIZE, (480, 270), SIZE):
+        for case in CASES + CASES[:1]:
+            kept.reset()
+            again = compose(kept, world, rig, omni_image, case, size=size)
+            fresh = compose(Compositor(rig), world, rig, omni_image, case, size=size)
+            assert np.array_equal(again, fresh), (size, case)
+
+
+def test_each_composite_is_a_new_image(world: World, rig: RigConfig, omni_image: np.ndarray) -> None:
+    """A caller may keep a composite: the next one does not overwrite it."""
+    comp = Compositor(rig)
+    first = compose(comp, world, rig, omni_image, CASES[0])
+    kept = first.copy()
+    compose(comp, world, rig, omni_image, CASES[1])
+    assert np.array_equal(first, kept)
