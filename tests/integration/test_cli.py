@@ -120,8 +120,11 @@ def test_bench_onboard_prints_camera_and_attitude_figures(tmp_path: Path) -> Non
     assert figures["cameras"]["ptz"]["resolution"] == "1920x1080"
     for cam in figures["cameras"].values():
         assert cam["fps"] > 0 and cam["encode_ms_p50"] > 0
+        # What each simulated camera's render costs, beside one warp of its size from the same run.
+        assert cam["render_ms_p50"] > 0 and cam["warp_ms_p50"] > 0
+        assert cam["render_per_warp"] == pytest.approx(cam["render_ms_p50"] / cam["warp_ms_p50"], rel=0.02)
     assert figures["attitude_hz"] > 50
-    assert "attitude" in out.stdout and "encode ms" in out.stdout
+    assert "attitude" in out.stdout and "encode ms" in out.stdout and "render/warp" in out.stdout
     assert run("bench", "onboard", "--duration", "0.5").returncode != 0
 
 

@@ -1,7 +1,9 @@
 """What a simulated camera costs per frame: its render beside one ``warpPerspective`` of the same size.
 
-Measured interleaved in one run (the same load on the machine for both), with an attitude that changes at
-every frame as the IMU noise makes it, so no render is answered from the driver's cache.
+Measured interleaved in one run, as CPU time of one thread with OpenCV's threads off: what each costs the
+machine, unaffected by other processes taking the cores meanwhile (wall times on a busy 2-core machine
+scatter by 2x). The attitude changes at every frame as the IMU noise makes it, so no render is answered
+from the driver's cache.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ _TURN = np.array([[1.01, 0.02, 3.0], [-0.01, 0.99, 2.0], [1e-6, 2e-6, 1.0]])
 
 @dataclass(frozen=True)
 class RenderCost:
-    """p50 milliseconds per frame of a camera's render and of one warp of its size, and their ratio."""
+    """p50 CPU milliseconds per frame of a camera's render and of one warp of its size, and their ratio."""
 
     render_ms_p50: float
     warp_ms_p50: float
@@ -52,16 +54,16 @@ def _interleaved(render: Callable[[], object], warp: Callable[[], object], frame
     warp()  # first calls: caches and buffers
     render_s, warp_s = [], []
     for _ in range(frames):
-        started = time.perf_counter()
+        started = time.thread_time()
         render()
-        render_s.append(time.perf_counter() - started)
-        started = time.perf_counter()
+        render_s.append(time.thread_time() - started)
+        started = time.thread_time()
         warp()
-        warp_s.append(time.perf_counter() - started)
+        warp_s.append(time.thread_time() - started)
     return RenderCost(_p50_ms(render_s), _p50_ms(warp_s))
 
 
-def render_costs(world: World, rig: RigConfig, *, zoom_mm: float, frames: int = 30) -> dict[str, RenderCost]:
+def render_costs(world: World, rig: RigConfig, *, zoom_mm: float, frames: int = 40) -> dict[str, RenderCost]:
     """The PTZ's and the omni camera's render cost at the rig's sizes, each beside its warp."""
     rng = np.random.default_rng(0)
     ptz = rig.ptz.model()
@@ -79,11 +81,16 @@ def render_costs(world: World, rig: RigConfig, *, zoom_mm: float, frames: int = 
         return render_omni_fast(world, omni, r_wb @ rig.omni.r_bo(), r_wb @ rig.omni.t_bo())
 
     costs: dict[str, RenderCost] = {}
-    for name, render, (width, height) in (
-        ("ptz", render_ptz, (ptz.width, ptz.height)),
-        ("omni", render_omni, (omni.width, omni.height)),
-    ):
-        picture = rng.integers(0, 256, (height, width, 3), np.uint8)
-        warp = functools.partial(cv2.warpPerspective, picture, _TURN, (width, height))
-        costs[name] = _interleaved(render, warp, frames)
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)  # all the work on the thread whose CPU time is taken
+    try:
+        for name, render, (width, height), n in (
+            ("ptz", render_ptz, (ptz.width, ptz.height), frames),
+            ("omni", render_omni, (omni.width, omni.height), max(5, frames // 4)),  # 10x the PTZ's time
+        ):
+            picture = rng.integers(0, 256, (height, width, 3), np.uint8)
+            warp = functools.partial(cv2.warpPerspective, picture, _TURN, (width, height))
+            costs[name] = _interleaved(render, warp, n)
+    finally:
+        cv2.setNumThreads(threads)
     return costs

@@ -243,7 +243,7 @@ def run_bench_onboard(args: argparse.Namespace) -> int:
             cameras[name].update(costs[name].as_dict())
     print(
         f"{'camera':<6} {'resolution':>11} {'fps':>7} {'encode ms p50':>14} {'drops':>6}"
-        f" {'render ms p50':>14} {'warp ms p50':>12} {'render/warp':>12}"
+        f" {'render cpu ms':>14} {'warp cpu ms':>12} {'render/warp':>12}"
     )
     for name, f in cameras.items():
         render = (
