@@ -84,10 +84,17 @@ def test_buffers_kept_between_composites_change_nothing(
     kept = Compositor(rig)
     for size in (SIZE, (480, 270), SIZE):
         for case in CASES + CASES[:1]:
-            kept.reset()
-            again = compose(kept, world, rig, omni_image, case, size=size)
             fresh = compose(Compositor(rig), world, rig, omni_image, case, size=size)
-            assert np.array_equal(again, fresh), (size, case)
+            kept.reset()
+            assert np.array_equal(compose(kept, world, rig, omni_image, case, size=size), fresh), (size, case)
+            # The same grid again: its maps converted to fixed point once, then reused. The float maps
+            # are rounded to 1/32 pixel a little differently: a few levels on a few per cent of the pixels.
+            repeats = []
+            for _ in range(2):
+                kept.reset()
+                repeats.append(compose(kept, world, rig, omni_image, case, size=size))
+            assert np.array_equal(repeats[0], repeats[1]), (size, case)
+            assert cv2.PSNR(repeats[0], fresh) > 55, (size, case)
 
 
 def test_each_composite_is_a_new_image(world: World, rig: RigConfig, omni_image: np.ndarray) -> None:

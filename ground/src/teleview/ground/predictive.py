@@ -33,7 +33,6 @@ from teleview.ground.predict import (
 )
 
 F64 = NDArray[np.float64]
-FIXED = True
 OmniModel = DualFisheye | KannalaBrandt
 Fractions = tuple[float, float, float]
 
@@ -199,7 +198,8 @@ class PredictiveCompositor:
         self._buf: dict[tuple[int, int], _Buffers] = {}
         self._coarse_key: tuple[object, ...] | None = None
         self._coarse_last: Coarse | None = None
-        self._maps_valid = False
+        self._maps_box: Box | None = None
+        self._maps_fixed = False
         self._grid: dict[tuple[int, int], F64] = {}
 
     def reset(self) -> None:
@@ -312,7 +312,7 @@ class PredictiveCompositor:
         if self._coarse_key != key or self._coarse_last is None:
             self._coarse_last = self.coarse(view, model)
             self._coarse_key = key
-            self._maps_valid = False
+            self._maps_box = None
         return self._coarse_last
 
     def _buffers(self, width: int, height: int) -> _Buffers:
@@ -321,14 +321,29 @@ class PredictiveCompositor:
             self._buf.clear()
             buf = _Buffers.new(width, height)
             self._buf[(width, height)] = buf
-            self._maps_valid = False
+            self._maps_box = None
         return buf
 
     def _maps(
         self, view: View, model: OmniModel, c: Coarse, need: NDArray[np.bool_], buf: _Buffers
-    ) -> tuple[NDArray[np.int16], NDArray[np.uint16]]:
-        """Fixed-point omni maps over the box of the cells that need the omni (kept while the grid holds)."""
-        if self._maps_valid:
+    ) -> tuple[NDArray[np.float32] | NDArray[np.int16], NDArray[np.float32] | NDArray[np.uint16]]:
+        """The omni maps over the box of the cells that need the omni, kept while the grid holds.
+
+        A grid's first composite remaps through the float maps (``cv2.remap`` converts them block by
+        block, cheaper than a separate pass); when the grid is used again they are converted once to
+        fixed point (``CV_16SC2``), which every later composite of that grid reuses.
+        """
+        if self._maps_box is not None:
+            if not self._maps_fixed:
+                x0, y0, x1, y1 = self._maps_box
+                cv2.convertMaps(
+                    buf.map_x[y0:y1, x0:x1],
+                    buf.map_y[y0:y1, x0:x1],
+                    cv2.CV_16SC2,
+                    dstmap1=buf.fixed_xy[y0:y1, x0:x1],
+                    dstmap2=buf.fixed_a[y0:y1, x0:x1],
+                )
+                self._maps_fixed = True
             return buf.fixed_xy, buf.fixed_a
         width, height = view.size
         box = cell_box(need, width, height)
@@ -344,18 +359,9 @@ class PredictiveCompositor:
             rows, cols = px[keep, 1].astype(np.intp) - y0, px[keep, 0].astype(np.intp) - x0
             map_x[rows, cols] = seam.uv[keep, 0]
             map_y[rows, cols] = seam.uv[keep, 1]
-        self._maps_valid = True
-        if not FIXED:
-            return buf.map_x, buf.map_y  # type: ignore[return-value]
-        cv2.convertMaps(
-            map_x,
-            map_y,
-            cv2.CV_16SC2,
-            dstmap1=buf.fixed_xy[y0:y1, x0:x1],
-            dstmap2=buf.fixed_a[y0:y1, x0:x1],
-        )
-        self._maps_valid = True
-        return buf.fixed_xy, buf.fixed_a
+        self._maps_box = box
+        self._maps_fixed = False
+        return buf.map_x, buf.map_y
 
     def _blend(self, out: Image, buf: _Buffers, cells: _Cells, box: Box) -> None:
         """Over ``box`` of the seam band: out = (ptz w + omni (255 - w)) / 255, with 8-bit weights."""
