@@ -36,6 +36,7 @@ from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
 from teleview.onboard.camera.sim_world import World, panorama_coords
 
 F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
 
 
 @functools.lru_cache(maxsize=16)
@@ -100,21 +101,23 @@ def _strip_maps(width: int) -> _StripMaps:
     return cache[width]
 
 
-def _pinhole_panorama_coords(
-    m: Mat3, pixels: F64, width: int, height: int
-) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-    """:func:`panorama_coords` of the rays ``m @ (x, y, 1)`` through ``pixels``, in float32 with OpenCV's
-    per-element transform: ten times quicker than the float64 products; off by under 0.1 texel of
-    longitude near a pole, where texels are narrow, and under 0.001 texel elsewhere."""
-    uv1 = np.ones((len(pixels), 1, 3), np.float32)
-    uv1[:, 0, :2] = pixels
-    rays = np.asarray(cv2.transform(uv1, m), np.float32)[:, 0]
+def _panorama_coords32(rays: NDArray[np.float32], width: int, height: int) -> tuple[F32, F32]:
+    """:func:`panorama_coords` of (N, 3) ``rays`` in float32: several times quicker than in float64; off
+    by under 0.1 texel of longitude near a pole, where texels are narrow, and under 0.001 elsewhere."""
     x, y, z = rays[:, 0], rays[:, 1], rays[:, 2]
     lon = np.arctan2(y, x)
     lat = np.arctan2(-z, np.hypot(x, y))
     map_x = (lon + np.float32(math.pi)) * np.float32(width / (2 * math.pi)) - np.float32(0.5)
     map_y = (np.float32(math.pi / 2) - lat) * np.float32(height / math.pi) - np.float32(0.5)
     return map_x, map_y
+
+
+def _pinhole_panorama_coords(m: Mat3, pixels: F64, width: int, height: int) -> tuple[F32, F32]:
+    """:func:`panorama_coords` of the rays ``m @ (x, y, 1)`` through ``pixels``, with OpenCV's
+    per-element transform in float32: ten times quicker than float64 products (:func:`_panorama_coords32`)."""
+    uv1 = np.ones((len(pixels), 1, 3), np.float32)
+    uv1[:, 0, :2] = pixels
+    return _panorama_coords32(np.asarray(cv2.transform(uv1, m), np.float32)[:, 0], width, height)
 
 
 def render_ptz_fast(
@@ -329,7 +332,7 @@ def render_omni_fast(
             pixels[:, 0] += g.x0
             exact_pixels.append(pixels)
     pixels = np.concatenate(exact_pixels)
-    ex, ey = panorama_coords(np.concatenate(exact_rays), pw, ph)
+    ex, ey = _panorama_coords32(np.concatenate(exact_rays).astype(np.float32), pw, ph)
     rows, cols = pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)
     full_x[rows, cols] = ex
     full_y[rows, cols] = ey
