@@ -70,9 +70,11 @@ def render_ptz(
 
 _buffers = threading.local()
 
-#: Output rows per strip of a fast PTZ render: its maps (float and fixed-point, ~1.3 MB at 1920 wide)
-#: stay in the L2 cache from their upsampling to the remap.
-STRIP_ROWS = 68
+#: Output rows per strip of a fast PTZ render: its maps (float and fixed-point, 0.9 MB at 1920 wide) stay
+#: in the L2 cache from their upsampling to the remap; and at up to 2048 wide a strip is under OpenCV's
+#: 64 K pixel grain, so each call runs on the calling thread: no handoff to a pool thread that a busy
+#: core holds back (on this shared 2-core machine, 68-row strips took 2.0x a warp, 32-row ones 1.6x).
+STRIP_ROWS = 32
 
 
 @dataclass(frozen=True)
