@@ -163,21 +163,23 @@ def render_ptz_fast(
         rows, cols = pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)
     maps = _strip_maps(width)
     grid_rows = (map_x.shape[0] - 1) / (height - 1)  # grid rows per output row
+    starts = list(range(0, height, STRIP_ROWS))
+    exact_at = np.searchsorted(rows, [*starts, height]).tolist()  # each strip's slice of exact pixels
+    row_lo, row_hi = coarse_x.min(axis=1).tolist(), coarse_x.max(axis=1).tolist()
     out = np.empty((height, width, 3), np.uint8)  # numpy's allocation: huge pages, few faults
-    for y0 in range(0, height, STRIP_ROWS):
+    for i, y0 in enumerate(starts):
         y1 = min(height, y0 + STRIP_ROWS)
         n = y1 - y0
         sx, sy = maps.x[:n], maps.y[:n]
         upsample(coarse_x, width, height, (0, y0, width, y1), out=sx)
         upsample(coarse_y, width, height, (0, y0, width, y1), out=sy)
-        i0, i1 = np.searchsorted(rows, (y0, y1))
+        i0, i1 = exact_at[i], exact_at[i + 1]
         if i1 > i0:
             sx[rows[i0:i1] - y0, cols[i0:i1]] = ex[i0:i1]
             sy[rows[i0:i1] - y0, cols[i0:i1]] = ey[i0:i1]
         cv2.convertMaps(sx, sy, cv2.CV_16SC2, dstmap1=maps.xy[:n], dstmap2=maps.frac[:n])
         j0, j1 = math.floor(y0 * grid_rows), math.ceil((y1 - 1) * grid_rows) + 1
-        span = coarse_x[j0:j1]
-        if span.min() < 0 or span.max() >= pw - 1:
+        if min(row_lo[j0:j1]) < 0 or max(row_hi[j0:j1]) >= pw - 1:
             # Texels beyond the panorama's edge, a whole turn round: in range, the remap's quick path
             # takes them (its border path, pixel by pixel, costs several times more).
             xs = maps.xy[:n, :, 0]
