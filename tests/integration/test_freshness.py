@@ -75,8 +75,9 @@ def test_omni_fill_follows_the_first_omni_frame_and_stages_add_up() -> None:
             assert list(h.ptz_stages_ms) == list(messages.STAGES)
             total = sum(h.ptz_stages_ms.values())
             assert abs(total - (h.publish_ns - h.ptz_capture_ns) / 1e6) < 0.1 * len(messages.STAGES)
-            # One host, one clock: no stage runs backwards by more than the clock estimate's error.
-            assert min(h.ptz_stages_ms.values()) > -5.0, h.ptz_stages_ms
+            # One host, one clock: no stage runs backwards by more than the clock-offset estimate's error
+            # (within half the query's round trip: tens of ms on a busy machine in its first seconds).
+            assert min(h.ptz_stages_ms.values()) > -30.0, h.ptz_stages_ms
             assert 1 <= h.render_hz <= 60
         assert any(h.omni_stages_ms for h in headers)
     finally:
