@@ -7,6 +7,7 @@ commands stop; declares a liveliness token and publishes health once a second.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import logging
 import math
@@ -31,12 +32,15 @@ from teleview.onboard.link_adapt import Configured, LinkAdapter
 
 if TYPE_CHECKING:
     from teleview.onboard.camera.sim import SimSources
+    from teleview.onboard.camera.sim_world import World
 
 log = logging.getLogger("teleview.onboard")
 WATCHDOG_PERIOD_S = 0.01
 #: On a constrained link a frame's pieces go out over this share of its frame interval.
 PACING_SHARE = 0.5
 MAX_PIECE_SPACING_S = 0.02
+#: How long a stop waits for the simulated world still being made (a cold cache's build is not waited for).
+WORLD_WAIT_S = 2.0
 
 
 class CommandRejected(ValueError):
@@ -80,6 +84,7 @@ class OnboardService:
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
         self.streams: dict[str, CameraStream] = {}
+        self._world: concurrent.futures.Future[World] | None = None  # the simulated world, being made
         self.link: LinkAdapter | None = None  # fits the video to the ground's reports (config adapt_to_link)
         self.gimbal = make_gimbal(self.config.gimbal)
         self.zoom_mm = self.config.zoom_mm
@@ -142,8 +147,9 @@ class OnboardService:
             from teleview.onboard.camera.sim import SimSources  # noqa: PLC0415 - only sim cameras need it
             from teleview.onboard.camera.sim_world import world_in_background  # noqa: PLC0415
 
+            self._world = world_in_background()
             sources = SimSources(
-                world=world_in_background(),  # the service is up at once; the cameras wait for the world
+                world=self._world,  # the service is up at once; the cameras wait for the world
                 rig=self.rig,
                 gimbal=self._gimbal_q,
                 zoom_mm=lambda: self.zoom_mm,
@@ -327,6 +333,10 @@ class OnboardService:
             thread.join(2.0)
         if self.session is not None:
             self.peers.close()
+        if self._world is not None and not self._world.done():
+            # The world's thread runs OpenCV; a process that exits under it aborts ("terminate called
+            # without an active exception"). Read from the cache it is done in a fraction of a second.
+            concurrent.futures.wait([self._world], timeout=WORLD_WAIT_S)
         close_session(self.session, self._declared)
         self.session = None
         if self._up:  # a start that failed says why instead
