@@ -1,7 +1,8 @@
 """The radio link between the drone and the ground goes down for 3 s and for 15 s (past Zenoh's 10 s
 lease): the gimbal stops (command watchdog), the composite says it is stale, nothing dies, every service
 comes back on its own within 5 s of the link's return, and resident memory after the outage is within 5 %
-of what it was before, with both streams flowing (nothing the outage queued is held on to)."""
+of what it was before (5 MB for the small ground service: see LINK_BUFFERS_MB), with both streams
+flowing (nothing the outage queued is held on to)."""
 
 from __future__ import annotations
 
@@ -30,6 +31,11 @@ from teleview.common.testing import (
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
 ATTITUDE = keys.gimbal_attitude(V)
+#: What a link that comes back may allocate anew beside 5 % of a small process: Zenoh's transmit queues
+#: (16 data batches of 64 KB, two per other priority) and reassembly buffers in both directions, and
+#: the allocator's arenas between two of the services' returns of freed memory (teleview.common.memory).
+#: 15 s of video held on to would be far more: PTZ at 15 fps x ~100 KB and omni at 10 fps x ~600 KB.
+LINK_BUFFERS_MB = 5.0
 
 
 def rss_mb(proc: Process) -> float:
@@ -216,5 +222,6 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
     assert stopped_after <= 0.5 + 0.2 + 0.3  # the 500 ms watchdog, its 200 ms period, scheduling
     assert video_back <= 5.0 and commands_back <= 5.0
     for name, before in rss_before.items():
-        assert abs(rss_after[name] - before) <= before * 0.05, (name, figures[name])
-        assert rss.peak(name, down, up) <= before * 1.05, (name, figures[name])
+        bound = max(before * 0.05, LINK_BUFFERS_MB)
+        assert abs(rss_after[name] - before) <= bound, (name, figures[name])
+        assert rss.peak(name, down, up) <= before + bound, (name, figures[name])

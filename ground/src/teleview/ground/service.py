@@ -26,6 +26,7 @@ import zenoh
 from teleview.common import chunks, keys, messages
 from teleview.common.clock import ClockOffsetEstimator
 from teleview.common.geometry import euler_from_quat
+from teleview.common.memory import MemoryReturner
 from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
 from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
@@ -593,7 +594,9 @@ class GroundService:
 
     def _health_loop(self) -> None:
         ticks = 0
+        memory = MemoryReturner()
         while not self._stop.wait(FEEDBACK_PERIOD_S):  # the feedback period; health every other tick
+            memory.tick()  # what a burst of frames left in the allocator (after an outage) goes back
             now = time.time_ns()
             arrivals = {**self.reception, "attitude": self.attitude_reception}
             cameras = {c: r for c, stats in arrivals.items() if (r := stats.report(now)) is not None}

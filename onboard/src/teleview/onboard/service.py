@@ -22,6 +22,7 @@ import zenoh
 from teleview.common import chunks, keys, messages
 from teleview.common.devices import OnboardConfig, SimCamera
 from teleview.common.geometry import IDENTITY_QUAT, Quat
+from teleview.common.memory import MemoryReturner
 from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
 from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
@@ -319,7 +320,9 @@ class OnboardService:
         )
 
     def _health_loop(self) -> None:
+        memory = MemoryReturner()
         while not self._stop.wait(self.config.health_period_s):  # the health period
+            memory.release()  # what a burst of frames left in the allocator (after an outage) goes back
             self._pub["health"].put(messages.encode(self.health()))
 
     def close(self) -> None:
