@@ -129,6 +129,28 @@ def test_gain_matches_a_darker_omni_to_the_ptz(world: World, rig: RigConfig, omn
     ).meta.gain == (1.0, 1.0, 1.0)
 
 
+def test_gain_is_measured_once_per_pair_of_frames(world: World, rig: RigConfig, omni_frame: Frame) -> None:
+    """The display runs faster than the cameras: more composites of the same two frames leave the gain
+    alone; a new omni frame with another exposure moves it."""
+    comp = Compositor(rig)
+    ptz = ptz_frame(world, rig, 0)
+    dark = Frame(cv2.convertScaleAbs(omni_frame.image, alpha=0.8), 0)
+    first = comp.compose(
+        mode="predictive", ptz=ptz, omni=dark, gimbal=turning(0, 30), display_ns=NS, size=SIZE
+    )
+    assert first.meta.gain == pytest.approx((1.25, 1.25, 1.25), abs=0.04)
+    comp._predictive.gain = np.ones(3)  # were the pair measured again, the gain would move back up
+    again = comp.compose(
+        mode="predictive", ptz=ptz, omni=dark, gimbal=turning(0, 25), display_ns=NS, size=SIZE
+    )
+    assert again.meta.gain == (1.0, 1.0, 1.0)
+    brighter = Frame(cv2.convertScaleAbs(omni_frame.image, alpha=0.9), 1)
+    moved = comp.compose(
+        mode="predictive", ptz=ptz, omni=brighter, gimbal=turning(0, 30), display_ns=NS, size=SIZE
+    )
+    assert moved.meta.gain[0] > 1.02  # measured again: 0.7 x 1.0 + 0.3 x 1.11
+
+
 def test_parallax_through_the_inspection_plane(rig: RigConfig) -> None:
     """With the plane 2 m ahead and the omni 30 cm away, knowing the plane makes the fill line up."""
     plane_world = default_world(plane_distance_m=2.0)

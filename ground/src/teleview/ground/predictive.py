@@ -134,17 +134,24 @@ class _Cells:
         ny, nx = self.need.shape
         xs = _cell_starts(nx, width)
         ys = _cell_starts(ny, height)
-        for j0 in range(0, ny, strip_cells):
-            j1 = min(j0 + strip_cells, ny)
-            cols = np.asarray(self.need[j0:j1].any(axis=0))
-            if not cols.any():
-                continue
-            band_cols = np.asarray(self.band[j0:j1].any(axis=0))
-            edges = np.flatnonzero(np.diff(np.concatenate([[False], cols, [False]]).astype(np.int8)))
-            for c0, c1 in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
-                hit = np.flatnonzero(band_cols[c0:c1])
-                band = None if hit.size == 0 else (xs[c0 + int(hit[0])], xs[c0 + int(hit[-1]) + 1])
-                yield (ys[j0], ys[j1]), (xs[c0], xs[c1]), band
+        strips = -(-ny // strip_cells)
+        pad = ((0, strips * strip_cells - ny), (0, 0))
+
+        def by_strip(cells: NDArray[np.bool_]) -> NDArray[np.bool_]:
+            return np.asarray(np.pad(cells, pad).reshape(strips, strip_cells, nx).any(axis=1))
+
+        cols, band_cols = by_strip(self.need), by_strip(self.band)
+        # Where each strip's runs of needed columns start and end, all strips at once.
+        edges = np.diff(np.pad(cols, ((0, 0), (1, 1))).astype(np.int8), axis=1)
+        starts, ends = np.nonzero(edges == 1), np.nonzero(edges == -1)[1]
+        band_any = np.pad(np.cumsum(band_cols, axis=1), ((0, 0), (1, 0)))  # band cells before each column
+        for s, c0, c1 in zip(starts[0].tolist(), starts[1].tolist(), ends.tolist(), strict=True):
+            rows = (ys[s * strip_cells], ys[min((s + 1) * strip_cells, ny)])
+            band = None
+            if band_any[s, c1] > band_any[s, c0]:
+                hit = np.flatnonzero(band_cols[s, c0:c1])
+                band = (xs[c0 + int(hit[0])], xs[c0 + int(hit[-1]) + 1])
+            yield rows, (xs[c0], xs[c1]), band
 
 
 def _cell_starts(cells: int, size: int) -> list[int]:
@@ -195,6 +202,7 @@ class PredictiveCompositor:
         self.strip_cells = max(1, strip_cells)
         self.gain = np.ones(3)
         self._gain_measured = False
+        self._gain_frames: tuple[Image, Image] | None = None  # the pair the gain was last measured on
         self._buf: dict[tuple[int, int], _Buffers] = {}
         self._coarse_key: tuple[object, ...] | None = None
         self._coarse_last: Coarse | None = None
@@ -206,6 +214,7 @@ class PredictiveCompositor:
         """Forget the gain estimate (a new scene or camera)."""
         self.gain = np.ones(3)
         self._gain_measured = False
+        self._gain_frames = None
 
     def coarse(self, view: View, model: OmniModel | None) -> Coarse:
         """PTZ feather weights and the omni map on the coarse grid of output pixels."""
@@ -402,9 +411,14 @@ class PredictiveCompositor:
     def _match_gain(self, view: View, omni: Image, c: Coarse) -> None:
         """Per-channel gain so the omni fill matches the PTZ exposure where both see the scene.
 
-        Both sources are sampled at the grid points inside the PTZ footprint that the omni also sees.
+        Both sources are sampled at the grid points inside the PTZ footprint that the omni also sees, once
+        per new pair of frames: the display runs faster than the cameras, and another composite of the same
+        two frames would measure the same exposures.
         """
         if self.gain_alpha <= 0:
+            return
+        last = self._gain_frames
+        if last is not None and last[0] is view.ptz and last[1] is omni:
             return
         both = c.omni_ok & (c.weight >= 1.0)
         if np.count_nonzero(both) < 16:
@@ -416,6 +430,7 @@ class PredictiveCompositor:
         alpha = self.gain_alpha if self._gain_measured else 1.0
         self.gain = (1 - alpha) * self.gain + alpha * measured
         self._gain_measured = True
+        self._gain_frames = (view.ptz, omni)
 
 
 def _sample(image: Image, points: F64) -> F64:
