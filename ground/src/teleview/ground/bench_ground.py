@@ -37,6 +37,12 @@ class GroundFigures:
     #: CPU of each stage of the service (its threads' own), and the rest of the process (OpenCV's worker
     #: threads, Zenoh, the interpreter), in % of one core.
     cpu_percent_by_stage: dict[str, float] = field(default_factory=dict)
+    #: What paced the display loop, averaged over the window: a composite's wall-time cost (compose,
+    #: encode, publish), the share of the time the loop may be busy (less under CPU pressure) and the
+    #: machine's CPU pressure. The loop's rate is at most ``share / cost`` (and the display rate).
+    render_cost_ms: float = 0.0
+    render_share: float = 0.0
+    cpu_pressure: float = 0.0
 
 
 def _cpu_s() -> float:
@@ -78,9 +84,13 @@ def run_bench(
         start_view = viewer.count("teleview/uav1/view/composite")
         t0, cpu0, stages0 = time.monotonic(), _cpu_s(), ground.cpu.totals_ns()
         halves: list[list[float]] = [[], []]
+        pacing: list[tuple[float, float, float]] = []
         ticks = int(duration_s * 10)
         for i in tqdm(range(ticks), desc="bench ground", disable=not progress, file=sys.stderr):
             warm.wait(0.1)  # the measurement window itself
+            pacer = ground.pacer
+            pressure = 0.0 if pacer.pressure is None else pacer.pressure.value
+            pacing.append((pacer.cost_ms, pacer.effective_share, pressure))
             while ground.latencies_ms:
                 halves[0 if i < ticks // 2 else 1].append(ground.latencies_ms.popleft())
         elapsed = time.monotonic() - t0
@@ -104,6 +114,9 @@ def run_bench(
                 (viewer.count("teleview/uav1/view/composite") - start_view) / elapsed, 2
             ),
             cpu_percent_by_stage=by_stage,
+            render_cost_ms=round(float(np.mean([p[0] for p in pacing])), 2),
+            render_share=round(float(np.mean([p[1] for p in pacing])), 3),
+            cpu_pressure=round(float(np.mean([p[2] for p in pacing])), 3),
         )
     finally:
         if viewer is not None:
