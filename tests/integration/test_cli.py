@@ -140,5 +140,6 @@ def test_bench_ground_prints_latency_and_rate(tmp_path: Path) -> None:
     assert {"ingest", "decode", "compose", "encode", "publish", "other"} <= set(by_stage), by_stage
     assert by_stage["compose"] > 0 and by_stage["decode"] > 0
     assert figures["render_cost_ms"] > 0 and 0 < figures["render_share"] <= 0.5
+    assert 0 < figures["compose_p50_ms"] <= figures["render_cost_ms"] * 3  # the compositor is part of it
     assert 0 <= figures["cpu_pressure"] <= 1
     assert "latency_p50_ms" in out.stdout and "render_share" in out.stdout

@@ -41,6 +41,8 @@ class GroundFigures:
     #: encode, publish), the share of the time the loop may be busy (less under CPU pressure) and the
     #: machine's CPU pressure. The loop's rate is at most ``share / cost`` (and the display rate).
     render_cost_ms: float = 0.0
+    #: The compositor's own wall time per composite, p50, over the same window: the latency's floor.
+    compose_p50_ms: float = 0.0
     render_share: float = 0.0
     cpu_pressure: float = 0.0
 
@@ -80,6 +82,7 @@ def run_bench(
         if ground.published < 60:
             raise RuntimeError("no composites within 120 s; is teleview onboard running?")
         ground.latencies_ms.clear()
+        ground.compose_ms.clear()
         start_pub, start_rx = ground.published, dict(ground.received)
         start_view = viewer.count("teleview/uav1/view/composite")
         t0, cpu0, stages0 = time.monotonic(), _cpu_s(), ground.cpu.totals_ns()
@@ -115,6 +118,7 @@ def run_bench(
             ),
             cpu_percent_by_stage=by_stage,
             render_cost_ms=round(float(np.mean([p[0] for p in pacing])), 2),
+            compose_p50_ms=round(float(np.percentile(list(ground.compose_ms), 50)), 2),
             render_share=round(float(np.mean([p[1] for p in pacing])), 3),
             cpu_pressure=round(float(np.mean([p[2] for p in pacing])), 3),
         )

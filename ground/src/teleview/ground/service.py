@@ -150,6 +150,7 @@ class GroundService:
         self._new_attitude = False
         self._new_frame = False
         self.latencies_ms: deque[float] = deque(maxlen=4096)
+        self.compose_ms: deque[float] = deque(maxlen=4096)  # the compositor's own wall time per composite
         self.errors: Counter[str] = Counter()
 
     # -- wiring ----------------------------------------------------------------------------------------
@@ -472,6 +473,7 @@ class GroundService:
         mode = self.mode if view == "composite" else "delayed"
         try:
             with self.cpu.stage("compose"):
+                started = time.perf_counter_ns()
                 out = self.compositor.compose(
                     mode=mode,
                     ptz=ptz,
@@ -481,6 +483,8 @@ class GroundService:
                     size=self.size,
                     body=self.body if len(self.body) else None,
                 )
+                if view == "composite":
+                    self.compose_ms.append((time.perf_counter_ns() - started) / 1e6)
         except (HistoryError, FrameError, ValueError, cv2.error) as exc:  # counted; the loop goes on
             self.errors[type(exc).__name__] += 1
             return
