@@ -197,6 +197,21 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
                 if whole is not None:
                     frames.append(whole)
             old_frame, jpeg = frames[-3]
+
+            def health() -> dict[str, float | int | str]:
+                got = probe.since(GROUND_HEALTH, 0.0) if probe else []
+                h = messages.decode(got[-1][1], messages.Health) if got else None
+                return {} if h is None else h.commands | h.gimbal
+
+            def duplicates(h: dict[str, float | int | str]) -> int:
+                # A repeat is caught by its number and stamp, or, once the ground has forgotten those
+                # (it keeps the last RECENT_ATTITUDE), by the history's own check of the mapped stamp; a
+                # loaded full run counted all five there once.
+                return int(h.get("rejected_attitude_duplicate", 0)) + int(
+                    h.get("history_rejected_duplicate", 0)
+                )
+
+            before = duplicates(health())
             s = probe.session
             for sample in real[-5:]:  # repeated: the ground has had each of these already
                 s.put(keys.gimbal_attitude(V), messages.encode(sample))
@@ -218,17 +233,9 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
             )
             s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(old_frame))
 
-            def health() -> dict[str, float | int | str]:
-                got = probe.since(GROUND_HEALTH, 0.0) if probe else []
-                h = messages.decode(got[-1][1], messages.Health) if got else None
-                return {} if h is None else h.commands | h.gimbal
-
             def counted() -> bool:
                 h = health()
-                return (
-                    int(h.get("rejected_attitude_duplicate", 0)) >= 5
-                    and int(h.get("rejected_ptz_out_of_order", 0)) >= 1
-                )
+                return duplicates(h) - before >= 5 and int(h.get("rejected_ptz_out_of_order", 0)) >= 1
 
             try:
                 probe.wait_until(counted, 10, "the repeated samples and the old frame to be counted")
