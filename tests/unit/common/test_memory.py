@@ -9,7 +9,6 @@ import json
 import subprocess
 import sys
 import textwrap
-import time
 
 import pytest
 
@@ -66,13 +65,3 @@ def test_a_burst_freed_on_another_thread_is_given_back() -> None:
     given = run_burst("release")
     assert given["released"]
     assert given["after"] < given["held"] / 3, f"{given['held']:.1f} MB held, {given['after']:.1f} MB after"
-
-
-def test_tick_gives_back_at_most_once_a_period() -> None:
-    returner = MemoryReturner(period_s=1.0)
-    t0 = time.monotonic()  # just after the returner started its clock
-    assert not returner.tick(t0 + 0.5)
-    assert returner.tick(t0 + 1.0)
-    assert not returner.tick(t0 + 1.5)
-    assert returner.tick(t0 + 2.1)
-    assert returner.calls == 2

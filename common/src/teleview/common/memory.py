@@ -7,9 +7,10 @@ one that arrives when a link comes back after an outage, leaves each arena large
 ground across six 15 s outages: resident memory +3.5-4.8 MB once, then flat, all of it in one 64 MB-aligned
 anonymous mapping (a thread arena) and all of it free.
 
-:class:`MemoryReturner` calls ``malloc_trim(0)`` every few seconds, which hands the free pages of every
-arena back; a fixed mmap threshold would do the same per frame, but every decoded frame then faults in
-fresh pages (twice the decode CPU, measured). Elsewhere than glibc it does nothing.
+:class:`MemoryReturner` calls ``malloc_trim(0)``, which hands the free pages of every arena back; the
+services call it once a second from their health loops (0.3-5 ms a call, measured on the ground). A fixed
+mmap threshold would do the same per frame, but every decoded frame then faults in fresh pages (twice the
+decode CPU, measured). Elsewhere than glibc it does nothing.
 """
 
 from __future__ import annotations
@@ -18,14 +19,9 @@ import ctypes
 import ctypes.util
 import logging
 import sys
-import time
 from collections.abc import Callable
 
 log = logging.getLogger(__name__)
-
-#: How often freed memory is handed back: often enough that a burst is gone within a health period,
-#: seldom enough that the call (0.3-5 ms, measured on the ground) is ~0.1 % of a core.
-PERIOD_S = 1.0
 
 
 def _malloc_trim() -> Callable[[int], int] | None:
@@ -45,15 +41,10 @@ def _malloc_trim() -> Callable[[int], int] | None:
 
 
 class MemoryReturner:
-    """Call :meth:`tick` from a loop that runs anyway (a service's health loop); at most every
-    ``period_s`` it gives the allocator's free pages back. ``spent_ms`` is the time the last call took."""
+    """:meth:`release` gives the allocator's free pages back; call it from a loop that runs anyway."""
 
-    def __init__(self, period_s: float = PERIOD_S) -> None:
-        self.period_s = period_s
+    def __init__(self) -> None:
         self._trim = _malloc_trim()
-        self._last = time.monotonic()
-        self.spent_ms = 0.0
-        self.calls = 0
         if self._trim is None:
             log.debug("memory: no malloc_trim here; freed memory stays with the allocator")
 
@@ -61,20 +52,9 @@ class MemoryReturner:
     def available(self) -> bool:
         return self._trim is not None
 
-    def tick(self, now: float | None = None) -> bool:
-        """Give freed memory back if ``period_s`` has passed since the last time; True if it did."""
-        now = time.monotonic() if now is None else now
-        if self._trim is None or now - self._last < self.period_s:
-            return False
-        self._last = now
-        return self.release()
-
     def release(self) -> bool:
         """Give freed memory back now; True if the allocator could do it."""
         if self._trim is None:
             return False
-        start = time.perf_counter()
         self._trim(0)
-        self.spent_ms = (time.perf_counter() - start) * 1000
-        self.calls += 1
         return True

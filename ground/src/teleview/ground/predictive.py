@@ -146,13 +146,10 @@ class _Cells:
         # Where each strip's runs of needed columns start and end, all strips at once.
         edges = np.diff(np.pad(cols, ((0, 0), (1, 1))).astype(np.int8), axis=1)
         starts, ends = np.nonzero(edges == 1), np.nonzero(edges == -1)[1]
-        band_any = np.pad(np.cumsum(band_cols, axis=1), ((0, 0), (1, 0)))  # band cells before each column
         for s, c0, c1 in zip(starts[0].tolist(), starts[1].tolist(), ends.tolist(), strict=True):
             rows = (ys[s * strip_cells], ys[min((s + 1) * strip_cells, ny)])
-            band = None
-            if band_any[s, c1] > band_any[s, c0]:
-                hit = np.flatnonzero(band_cols[s, c0:c1])
-                band = (xs[c0 + int(hit[0])], xs[c0 + int(hit[-1]) + 1])
+            hit = np.flatnonzero(band_cols[s, c0:c1])
+            band = None if hit.size == 0 else (xs[c0 + int(hit[0])], xs[c0 + int(hit[-1]) + 1])
             yield rows, (xs[c0], xs[c1]), band
 
 
@@ -223,7 +220,7 @@ class PredictiveCompositor:
         width, height = view.size
         grid = self._grid.get(view.size)
         if grid is None:
-            grid = self._grid.setdefault(view.size, grid_points(width, height, self.grid_step))
+            grid = self._grid[view.size] = grid_points(width, height, self.grid_step)
         capture = (view.ptz.shape[1], view.ptz.shape[0])
         g = view.homography
         src, front = apply_homography(np.linalg.inv(g), grid)

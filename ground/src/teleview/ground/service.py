@@ -600,7 +600,6 @@ class GroundService:
         ticks = 0
         memory = MemoryReturner()
         while not self._stop.wait(FEEDBACK_PERIOD_S):  # the feedback period; health every other tick
-            memory.tick()  # what a burst of frames left in the allocator (after an outage) goes back
             now = time.time_ns()
             arrivals = {**self.reception, "attitude": self.attitude_reception}
             cameras = {c: r for c, stats in arrivals.items() if (r := stats.report(now)) is not None}
@@ -608,4 +607,5 @@ class GroundService:
                 self._pub_feedback.put(messages.encode(messages.LinkFeedback(stamp_ns=now, cameras=cameras)))
             ticks += 1
             if ticks % 2 == 0:
+                memory.release()  # what a burst of frames left in the allocator (after an outage) goes back
                 self._pub_health.put(messages.encode(self.health()))
