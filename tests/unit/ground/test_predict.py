@@ -6,6 +6,7 @@ import math
 
 import cv2
 import numpy as np
+import pytest
 
 from teleview.common.geometry import optical_rotation, quat_from_euler
 from teleview.common.grid import cell_box, cell_pixels, grid_points, upsample
@@ -72,6 +73,16 @@ def test_upsample_is_exact_for_affine_functions() -> None:
     box = (40, 30, 200, 100)
     part = upsample(coarse, width, height, box)
     assert np.allclose(part, full[30:100, 40:200], atol=1e-3)
+    # One value per 3 x 3 block of the box, at its centre: the full upsampling's there.
+    sparse = upsample(coarse, width, height, (40, 30, 199, 99), stride=3)
+    assert sparse.shape == (23, 53)
+    assert np.allclose(sparse, full[31:99:3, 41:199:3], atol=1e-3)
+    # ... and per 2 x 2 block, at the centre between four pixels: their mean, for an affine function.
+    blocks = upsample(coarse, width, height, (40, 30, 200, 100), stride=2)
+    mean = full[30:100, 40:200].reshape(35, 2, 80, 2).mean(axis=(1, 3))
+    assert np.allclose(blocks, mean, atol=1e-2)
+    with pytest.raises(ValueError, match="strides of 3"):
+        upsample(coarse, width, height, box, stride=3)
 
 
 def test_cell_boxes_and_mixed_cells() -> None:

@@ -13,6 +13,7 @@ from teleview.common.geometry import quat_from_euler
 from teleview.common.rig import RigConfig
 from teleview.ground.composite import Compositor, Frame
 from teleview.ground.history import NS, AttitudeHistory
+from teleview.ground.predictive import _merge_runs
 from teleview.onboard.camera.sim import render_omni, render_ptz
 from teleview.onboard.camera.sim_world import World
 
@@ -104,3 +105,46 @@ def test_each_composite_is_a_new_image(world: World, rig: RigConfig, omni_image:
     kept = first.copy()
     compose(comp, world, rig, omni_image, CASES[1])
     assert np.array_equal(first, kept)
+
+
+@pytest.mark.parametrize(
+    "example",
+    [
+        (CASES[0], (1280, 720), True),
+        (CASES[4], (1280, 720), True),
+        (CASES[2], (1280, 720), False),  # near the lenses' rim the omni resolves finer: every pixel
+        (CASES[0], SIZE, False),
+    ],
+)
+def test_the_omni_sampled_sparsely_scores_as_every_pixel(
+    world: World,
+    rig: RigConfig,
+    omni_image: np.ndarray,
+    example: tuple[tuple[float, float, float, float, float], tuple[int, int], bool],
+) -> None:
+    """Where an omni pixel spans two output pixels or more (1280x720 looking ahead), the omni is remapped
+    once per 2 x 2 block and upsampled bicubically, and scores within 0.05 dB of remapping every pixel;
+    where it spans fewer, every pixel is remapped."""
+    case, size, sparse = example
+    _, end, pitch, _, _ = case
+    image = compose(Compositor(rig), world, rig, omni_image, case, size=size)
+    full = compose(Compositor(rig, max_omni_stride=1), world, rig, omni_image, case, size=size)
+    assert np.array_equal(image, full) is not sparse
+    truth = render_ptz(world, rig.ptz.model(), q(end, pitch), 5.0, size=size)
+    assert cv2.PSNR(image, truth) == pytest.approx(cv2.PSNR(full, truth), abs=0.05)
+
+
+def test_runs_of_strips_merge_only_where_the_blend_keeps_every_pixel() -> None:
+    run = ((0, 32), (600, 1280), (600, 640))
+    same = ((32, 64), (600, 1280), (600, 640))
+    shifted = ((64, 96), (616, 1280), (616, 656))  # 16 px further right: those 16 columns join the band
+    far = ((96, 128), (700, 1280), (700, 740))  # 100 px: beyond the slack, a run of its own
+    two = [((128, 160), (0, 40), (0, 40)), ((128, 160), (700, 1280), (700, 740))]
+    merged = list(_merge_runs([[run], [same], [shifted], [far], two, [two[1]]], slack=32))
+    assert merged == [((0, 96), (600, 1280), (600, 656)), far, *two, two[1]]
+    # Columns one strip does not need join the band, which is then blended (weight 255: the PTZ kept).
+    wide = ((32, 64), (570, 1280), None)
+    assert list(_merge_runs([[run], [wide]], slack=32)) == [((0, 64), (570, 1280), (570, 640))]
+    # ... but the band may not grow far past the runs' own: a long stretch of PTZ stays unblended.
+    apart = [[((0, 32), (500, 1280), None)], [((32, 64), (530, 1250), None)]]
+    assert list(_merge_runs(apart, slack=32)) == [apart[0][0], apart[1][0]]

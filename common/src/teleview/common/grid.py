@@ -31,25 +31,33 @@ def upsample(
     box: tuple[int, int, int, int] | None = None,
     *,
     out: F32 | None = None,
+    stride: int = 1,
 ) -> F32:
     """Bilinear upsampling of one channel on a :func:`grid_points` grid to the output pixels in ``box``.
 
     ``box`` is (x0, y0, x1, y1), end exclusive, of a ``width`` x ``height`` output (default: all of it);
-    grid corners land exactly on the output's corner pixels. ``out`` (float32, the box's size, a view of
-    a larger array if need be) receives the result instead of a new array.
+    grid corners land exactly on the output's corner pixels. With ``stride`` s, one value per s x s block
+    of the box is evaluated, at the block's centre (x0 + s i + (s - 1) / 2, the pixel centres
+    ``cv2.resize`` by s puts a source pixel at): the box's sides must then be multiples of s (it may reach
+    past the output; the grid's edge values continue there). ``out`` (float32, the result's size, a view
+    of a larger array if need be) receives the result instead of a new array.
     """
     ny, nx = coarse.shape[:2]
     x0, y0, x1, y1 = box or (0, 0, width, height)
+    if stride < 1 or (x1 - x0) % stride or (y1 - y0) % stride:
+        raise ValueError(f"box {(x0, y0, x1, y1)} is not a whole number of strides of {stride}")
+    shape = ((y1 - y0) // stride, (x1 - x0) // stride)
     sx, sy = (nx - 1) / (width - 1), (ny - 1) / (height - 1)
-    m = np.array([[sx, 0.0, x0 * sx], [0.0, sy, y0 * sy]])
-    if out is not None and (out.shape != (y1 - y0, x1 - x0) or out.dtype != np.float32):
-        raise ValueError(f"out must be float32 of shape {(y1 - y0, x1 - x0)}, got {out.dtype} {out.shape}")
+    centre = (stride - 1) / 2
+    m = np.array([[sx * stride, 0.0, (x0 + centre) * sx], [0.0, sy * stride, (y0 + centre) * sy]])
+    if out is not None and (out.shape != shape or out.dtype != np.float32):
+        raise ValueError(f"out must be float32 of shape {shape}, got {out.dtype} {out.shape}")
     # One channel at a time: OpenCV's single-channel float path is many times faster than its 2-channel one.
     return np.asarray(
         cv2.warpAffine(
             np.ascontiguousarray(coarse, dtype=np.float32),
             m,
-            (x1 - x0, y1 - y0),
+            (shape[1], shape[0]),
             dst=out,
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
             borderMode=cv2.BORDER_REPLICATE,

@@ -29,7 +29,7 @@ from teleview.common.rig import RigConfig
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.paper import PaperBaseline, plane_homography
 from teleview.ground.predict import InspectionPlane, apply_homography, border_distance
-from teleview.ground.predictive import PredictiveCompositor, View
+from teleview.ground.predictive import MAX_OMNI_STRIDE, PredictiveCompositor, View
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -106,6 +106,7 @@ class Compositor:
         grid_step: int = 16,
         feather_px: float = 24.0,
         gain_alpha: float = 0.3,
+        max_omni_stride: int = MAX_OMNI_STRIDE,
     ) -> None:
         self.rig = rig
         self.ptz_model = rig.ptz.model()
@@ -113,7 +114,11 @@ class Compositor:
         self.plane = plane or InspectionPlane()
         self.grid_step = grid_step
         self._predictive = PredictiveCompositor(
-            plane=self.plane, grid_step=grid_step, feather_px=feather_px, gain_alpha=gain_alpha
+            plane=self.plane,
+            grid_step=grid_step,
+            feather_px=feather_px,
+            gain_alpha=gain_alpha,
+            max_omni_stride=max_omni_stride,
         )
         self._r_bo = rig.omni.r_bo()
         self._t_bo = rig.omni.t_bo()

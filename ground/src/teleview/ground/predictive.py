@@ -7,8 +7,9 @@ horizontal strips of the grid cells that need it, and the two are blended only w
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import cv2
@@ -33,6 +34,11 @@ from teleview.ground.predict import (
 )
 
 F64 = NDArray[np.float64]
+F32 = NDArray[np.float32]
+#: The most output pixels (a power of two) one omni sample may stand for, across and down.
+MAX_OMNI_STRIDE = 4
+#: Runs narrower or shorter than this (output pixels) take the omni at every pixel.
+TALL_RUN_PX = 64
 OmniModel = DualFisheye | KannalaBrandt
 Fractions = tuple[float, float, float]
 
@@ -72,15 +78,36 @@ class Coarse:
 
 
 @dataclass(frozen=True)
-class _Buffers:
-    """Per output size, reused by every composite: the omni maps (float and fixed point) and the seam
-    band's PTZ pixels and weights. Only the parts a composite needs are written."""
+class _MapBuffers:
+    """The omni maps at one sampling stride, float and fixed point, for every block of the output."""
 
+    stride: int
     map_x: NDArray[np.float32]
     map_y: NDArray[np.float32]
     fixed_xy: NDArray[np.int16]
     fixed_a: NDArray[np.uint16]
+
+    @staticmethod
+    def new(width: int, height: int, stride: int) -> _MapBuffers:
+        rows, cols = -(-height // stride), -(-width // stride)
+        return _MapBuffers(
+            stride=stride,
+            map_x=np.empty((rows, cols), np.float32),
+            map_y=np.empty((rows, cols), np.float32),
+            fixed_xy=np.empty((rows, cols, 2), np.int16),
+            fixed_a=np.empty((rows, cols), np.uint16),
+        )
+
+
+@dataclass(frozen=True)
+class _Buffers:
+    """Per output size, reused by every composite: the omni maps per stride, the omni samples and their
+    upsampling, and the seam band's PTZ pixels and weights. Only the parts a composite needs are written."""
+
+    maps: dict[int, _MapBuffers]
     ptz: Image
+    low: Image
+    up: Image
     w1: NDArray[np.uint8]
     w: Image
     iw: Image
@@ -91,11 +118,10 @@ class _Buffers:
             return np.empty((height, width, 3), np.uint8)
 
         return _Buffers(
-            map_x=np.empty((height, width), np.float32),
-            map_y=np.empty((height, width), np.float32),
-            fixed_xy=np.empty((height, width, 2), np.int16),
-            fixed_a=np.empty((height, width), np.uint16),
+            maps={s: _MapBuffers.new(width, height, s) for s in (1, 2, 4)},
             ptz=rgb(),
+            low=rgb(),
+            up=np.empty((height + MAX_OMNI_STRIDE, width + MAX_OMNI_STRIDE, 3), np.uint8),
             w1=np.empty((height, width), np.uint8),
             w=rgb(),
             iw=rgb(),
@@ -128,11 +154,12 @@ class _Cells:
         level = np.rint(c.weight * 255.0).astype(np.uint8)
         return _Cells(need, need & any_corner(c.weight > 0.0), level)
 
-    def runs(
-        self, width: int, height: int, strip_cells: int
-    ) -> Iterator[tuple[tuple[int, int], tuple[int, int], tuple[int, int] | None]]:
+    def runs(self, width: int, height: int, strip_cells: int, merge_px: int = 0) -> Iterator[Run]:
         """Per strip of ``strip_cells`` cell rows: each run of columns that needs the omni, as output rows,
-        columns and the columns of the seam band within it (None if the PTZ reaches none of it)."""
+        columns and the columns of the seam band within it (None if the PTZ reaches none of it).
+
+        With ``merge_px`` > 0, consecutive strips of one run each whose columns differ by at most that
+        many pixels at either end come as one run (see :func:`_merge_runs`)."""
         ny, nx = self.need.shape
         xs = _cell_starts(nx, width)
         ys = _cell_starts(ny, height)
@@ -146,11 +173,64 @@ class _Cells:
         # Where each strip's runs of needed columns start and end, all strips at once.
         edges = np.diff(np.pad(cols, ((0, 0), (1, 1))).astype(np.int8), axis=1)
         starts, ends = np.nonzero(edges == 1), np.nonzero(edges == -1)[1]
+        per_strip: list[list[Run]] = [[] for _ in range(strips)]
         for s, c0, c1 in zip(starts[0].tolist(), starts[1].tolist(), ends.tolist(), strict=True):
             rows = (ys[s * strip_cells], ys[min((s + 1) * strip_cells, ny)])
             hit = np.flatnonzero(band_cols[s, c0:c1])
             band = None if hit.size == 0 else (xs[c0 + int(hit[0])], xs[c0 + int(hit[-1]) + 1])
-            yield rows, (xs[c0], xs[c1]), band
+            per_strip[s].append((rows, (xs[c0], xs[c1]), band))
+        if merge_px <= 0:
+            return (run for runs in per_strip for run in runs)
+        return _merge_runs(per_strip, merge_px)
+
+
+#: One run of output pixels that takes the omni: its rows, its columns, the columns of its seam band.
+Run = tuple[tuple[int, int], tuple[int, int], tuple[int, int] | None]
+
+
+def _merge_runs(per_strip: list[list[Run]], slack: int) -> Iterator[Run]:
+    """Runs of consecutive strips merged where :func:`_merged` allows, strip by strip: fewer, taller runs
+    (each costs a handful of OpenCV calls) for the same pixels."""
+    group: Run | None = None
+    for runs in per_strip:
+        merged = _merged(group, runs[0], slack) if group is not None and len(runs) == 1 else None
+        if merged is not None:
+            group = merged
+            continue
+        if group is not None:
+            yield group
+        group = None
+        if len(runs) == 1:
+            group = runs[0]
+        else:
+            yield from runs
+    if group is not None:
+        yield group
+
+
+def _merged(a: Run, b: Run, slack: int) -> Run | None:
+    """Run ``a`` and the run ``b`` of the strip below it as one, if their ends are ``slack`` px apart or less.
+
+    The columns one of them does not need are cells the PTZ covers alone (the caller merges only where the
+    omni sees every grid point): they join the seam band, whose blend gives the PTZ exactly there (weight
+    255), as it gives the omni exactly in the cells the PTZ does not reach (weight 0)."""
+    (ay0, ay1), (ax0, ax1), a_band = a
+    (by0, by1), (bx0, bx1), b_band = b
+    x0, x1 = min(ax0, bx0), max(ax1, bx1)
+    if ay1 != by0 or max(ax0, bx0) - x0 > slack or x1 - min(ax1, bx1) > slack:
+        return None
+    spans = [span for span in (a_band, b_band) if span is not None]
+    own = max((hi - lo for lo, hi in spans), default=0)
+    if ax0 != bx0:
+        spans.append((x0, max(ax0, bx0)))
+    if ax1 != bx1:
+        spans.append((min(ax1, bx1), x1))
+    if not spans:
+        return (ay0, by1), (x0, x1), None
+    band = (min(lo for lo, _ in spans), max(hi for _, hi in spans))
+    if band[1] - band[0] > own + 2 * slack:
+        return None
+    return (ay0, by1), (x0, x1), band
 
 
 def _cell_starts(cells: int, size: int) -> list[int]:
@@ -161,10 +241,38 @@ def _cell_starts(cells: int, size: int) -> list[int]:
 
 @dataclass(frozen=True)
 class _Seam:
-    """Output pixels where the two fisheye lenses meet, with their exact omni coordinates."""
+    """Map entries (rows, columns) where the two fisheye lenses meet, with their exact omni coordinates."""
 
-    pixels: F64
+    rows: NDArray[np.intp]
+    cols: NDArray[np.intp]
     uv: F64
+
+
+@dataclass(frozen=True)
+class _Fill:
+    """What one composite fills from the omni: its frame, the grid, the grid's maps, the gain matrix."""
+
+    omni: Image
+    coarse: Coarse
+    maps: _Maps
+    gain: F32 | None
+
+
+@dataclass
+class _Maps:
+    """How one grid's omni maps are sampled (map entry (j, i) stands for the ``stride`` x ``stride`` block
+    of output pixels from ``stride * (i, j)``; runs too short for that take stride 1), the exact entries
+    along the lenses' seam per stride (made on first use), and how many composites used the grid so far."""
+
+    stride: int
+    seam_at: Callable[[int], _Seam | None]
+    seams: dict[int, _Seam | None] = field(default_factory=dict)
+    uses: int = 0
+
+    def seam(self, stride: int) -> _Seam | None:
+        if stride not in self.seams:
+            self.seams[stride] = self.seam_at(stride)
+        return self.seams[stride]
 
 
 def omni_map(
@@ -187,6 +295,7 @@ class PredictiveCompositor:
         feather_px: float = 24.0,
         gain_alpha: float = 0.3,
         strip_cells: int = 2,
+        max_omni_stride: int = MAX_OMNI_STRIDE,
     ) -> None:
         if grid_step < 2:
             raise ValueError(f"grid_step must be >= 2, got {grid_step}")
@@ -199,14 +308,16 @@ class PredictiveCompositor:
         self.feather_px = feather_px
         self.gain_alpha = gain_alpha
         self.strip_cells = max(1, strip_cells)
+        if max_omni_stride not in (1, 2, 4):
+            raise ValueError(f"max_omni_stride must be 1, 2 or 4, got {max_omni_stride}")
+        self.max_omni_stride = max_omni_stride
         self.gain = np.ones(3)
         self._gain_measured = False
         self._gain_frames: tuple[Image, Image] | None = None  # the pair the gain was last measured on
         self._buf: dict[tuple[int, int], _Buffers] = {}
         self._coarse_key: tuple[object, ...] | None = None
         self._coarse_last: Coarse | None = None
-        self._maps_box: Box | None = None
-        self._maps_fixed = False
+        self._maps_kept: _Maps | None = None
         self._grid: dict[tuple[int, int], F64] = {}
 
     def reset(self) -> None:
@@ -251,8 +362,9 @@ class PredictiveCompositor:
         """The composite and the fractions of it from the PTZ, from the omni, and empty.
 
         The PTZ is warped straight into the output; the omni is remapped straight into it over the runs
-        of grid cells that need it, through fixed-point maps kept per output size; the two are blended
-        only over the seam band, with 8-bit weights.
+        of grid cells that need it, through maps kept per grid (fixed point once a grid is reused) — or,
+        where one omni pixel spans several output pixels, remapped at every ``stride``-th pixel once and
+        upsampled into the runs; the two are blended only over the seam band, with 8-bit weights.
         """
         width, height = view.size
         c = self._coarse_cached(view, model if omni is not None else None)
@@ -277,32 +389,95 @@ class PredictiveCompositor:
             cv2.warpPerspective(view.ptz, g, (width, height), dst=out)
         if ptz_box is not None:
             self._match_gain(view, omni, c)
-        gain = self._gain_matrix()
         buf = self._buffers(width, height)
-        maps = self._maps(view, model, c, need, buf)
+        fill = _Fill(omni, c, self._maps(view, model, c), self._gain_matrix())
         cells = _Cells.of(c, need)
-        masked = not c.omni_ok.all()
-        for (y0, y1), (x0, x1), band in cells.runs(width, height, self.strip_cells):
-            region = out[y0:y1, x0:x1]
+        merge_px = 2 * self.grid_step if c.omni_ok.all() else 0
+        for (y0, y1), (x0, x1), band in cells.runs(width, height, self.strip_cells, merge_px):
             if band is not None:
-                bx0, bx1 = band
-                np.copyto(buf.ptz[y0:y1, bx0:bx1], out[y0:y1, bx0:bx1])
-            cv2.remap(
-                omni,
-                maps[0][y0:y1, x0:x1],
-                maps[1][y0:y1, x0:x1],
-                cv2.INTER_LINEAR,
-                dst=region,
-                borderMode=cv2.BORDER_CONSTANT,
-            )
-            if gain is not None:
-                cv2.transform(region, gain, dst=region)
-            if masked:
-                valid = upsample(c.omni_ok.astype(np.float32), width, height, (x0, y0, x1, y1)) > 0.5
-                cv2.bitwise_and(region, region, dst=region, mask=valid.astype(np.uint8))
+                np.copyto(buf.ptz[y0:y1, band[0] : band[1]], out[y0:y1, band[0] : band[1]])
+            self._omni_run(out, fill, buf, (x0, y0, x1, y1))
             if band is not None:
                 self._blend(out, buf, cells, (band[0], y0, band[1], y1))
+        fill.maps.uses += 1
         return out, fractions
+
+    def _omni_run(self, out: Image, fill: _Fill, buf: _Buffers, run: Box) -> None:
+        """The omni into one run of the output: remapped at its samples, gain-matched, blacked out where
+        the omni sees nothing. At stride s > 1 a sample stands for an s x s block of pixels: the run's
+        blocks, with one more around them, are upsampled bicubically (``cv2.resize``) and cropped."""
+        x0, y0, x1, y1 = run
+        c, s = fill.coarse, fill.maps.stride
+        height, width = out.shape[:2]
+        if min(x1 - x0, y1 - y0) < TALL_RUN_PX:
+            s = 1  # a short run: the upsampling's fixed cost would outweigh the samples it saves
+        if s == 1:
+            samples, dst = run, out[y0:y1, x0:x1]
+        else:
+            blocks_x, blocks_y = -(-width // s), -(-height // s)
+            i0, j0 = max(x0 // s - 1, 0), max(y0 // s - 1, 0)
+            samples = (i0, j0, min(-(-x1 // s) + 1, blocks_x), min(-(-y1 // s) + 1, blocks_y))
+            dst = buf.low[j0 : samples[3], i0 : samples[2]]
+        m1, m2 = self._run_maps(fill.maps, buf.maps[s], c, samples, (width, height))
+        cv2.remap(fill.omni, m1, m2, cv2.INTER_LINEAR, dst=dst)
+        if fill.gain is not None:
+            cv2.transform(dst, fill.gain, dst=dst)
+        if not c.omni_ok.all():
+            i0, j0, i1, j1 = samples
+            seen = upsample(
+                c.omni_ok.astype(np.float32), width, height, (s * i0, s * j0, s * i1, s * j1), stride=s
+            )
+            cv2.bitwise_and(dst, dst, dst=dst, mask=(seen > 0.5).astype(np.uint8))
+        if s > 1:
+            up = buf.up[: s * dst.shape[0], : s * dst.shape[1]]
+            cv2.resize(dst, (up.shape[1], up.shape[0]), dst=up, interpolation=cv2.INTER_CUBIC)
+            ox, oy = s * samples[0], s * samples[1]
+            np.copyto(out[y0:y1, x0:x1], up[y0 - oy : y1 - oy, x0 - ox : x1 - ox])
+
+    @staticmethod
+    def _run_maps(
+        maps: _Maps, buf: _MapBuffers, c: Coarse, samples: Box, size: tuple[int, int]
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]] | tuple[NDArray[np.int16], NDArray[np.uint16]]:
+        """The omni maps at one run's samples (i0, j0, i1, j1; blocks of ``s`` pixels): upsampled from
+        the grid on the grid's first composite; converted to fixed point on its second, reused after that."""
+        i0, j0, i1, j1 = samples
+        mx, my = buf.map_x[j0:j1, i0:i1], buf.map_y[j0:j1, i0:i1]
+        if maps.uses == 0:
+            s = buf.stride
+            box = (s * i0, s * j0, s * i1, s * j1)
+            upsample(c.omni_uv[..., 0], *size, box, out=mx, stride=s)
+            upsample(c.omni_uv[..., 1], *size, box, out=my, stride=s)
+            seam = maps.seam(s)
+            if seam is not None:
+                at = (seam.rows >= j0) & (seam.rows < j1) & (seam.cols >= i0) & (seam.cols < i1)
+                mx[seam.rows[at] - j0, seam.cols[at] - i0] = seam.uv[at, 0]
+                my[seam.rows[at] - j0, seam.cols[at] - i0] = seam.uv[at, 1]
+            return mx, my
+        fixed_xy, fixed_a = buf.fixed_xy[j0:j1, i0:i1], buf.fixed_a[j0:j1, i0:i1]
+        if maps.uses == 1:
+            cv2.convertMaps(mx, my, cv2.CV_16SC2, dstmap1=fixed_xy, dstmap2=fixed_a)
+        return fixed_xy, fixed_a
+
+    def omni_stride(self, c: Coarse, size: tuple[int, int]) -> int:
+        """Output pixels between omni samples: the largest power of two up to ``max_omni_stride`` at which
+        no two neighbouring samples are more than one omni pixel apart (the omni's own resolution, which
+        bicubic upsampling of the samples then reproduces within 0.05 dB: ``teleview eval prediction``)."""
+        width, height = size
+        ny, nx = c.lens.shape
+        steps = ((width - 1) / (nx - 1), (height - 1) / (ny - 1))
+        density = 0.0
+        for axis, step in ((1, steps[0]), (0, steps[1])):
+            a = [slice(None)] * 2
+            b = [slice(None)] * 2
+            a[axis], b[axis] = slice(1, None), slice(None, -1)
+            same = c.omni_ok[tuple(a)] & c.omni_ok[tuple(b)] & (c.lens[tuple(a)] == c.lens[tuple(b)])
+            if same.any():
+                moved = np.linalg.norm(c.omni_uv[tuple(a)] - c.omni_uv[tuple(b)], axis=-1)[same]
+                density = max(density, float(moved.max()) / step)
+        stride = 1
+        while stride * 2 <= self.max_omni_stride and stride * 2 * density <= 1.0:
+            stride *= 2
+        return stride
 
     def _coarse_cached(self, view: View, model: OmniModel | None) -> Coarse:
         """:meth:`coarse`, reused while the geometry it depends on is the same (a still gimbal)."""
@@ -320,7 +495,7 @@ class PredictiveCompositor:
         if self._coarse_key != key or self._coarse_last is None:
             self._coarse_last = self.coarse(view, model)
             self._coarse_key = key
-            self._maps_box = None
+            self._maps_kept = None
         return self._coarse_last
 
     def _buffers(self, width: int, height: int) -> _Buffers:
@@ -329,47 +504,16 @@ class PredictiveCompositor:
             self._buf.clear()
             buf = _Buffers.new(width, height)
             self._buf[(width, height)] = buf
-            self._maps_box = None
+            self._maps_kept = None
         return buf
 
-    def _maps(
-        self, view: View, model: OmniModel, c: Coarse, need: NDArray[np.bool_], buf: _Buffers
-    ) -> tuple[NDArray[np.float32] | NDArray[np.int16], NDArray[np.float32] | NDArray[np.uint16]]:
-        """The omni maps over the box of the cells that need the omni, kept while the grid holds.
-
-        A grid's first composite remaps through the float maps (``cv2.remap`` converts them block by
-        block, cheaper than a separate pass); when the grid is used again they are converted once to
-        fixed point (``CV_16SC2``), which every later composite of that grid reuses.
-        """
-        if self._maps_box is not None:
-            if not self._maps_fixed:
-                x0, y0, x1, y1 = self._maps_box
-                cv2.convertMaps(
-                    buf.map_x[y0:y1, x0:x1],
-                    buf.map_y[y0:y1, x0:x1],
-                    cv2.CV_16SC2,
-                    dstmap1=buf.fixed_xy[y0:y1, x0:x1],
-                    dstmap2=buf.fixed_a[y0:y1, x0:x1],
-                )
-                self._maps_fixed = True
-            return buf.fixed_xy, buf.fixed_a
-        width, height = view.size
-        box = cell_box(need, width, height)
-        assert box is not None  # need.any()
-        x0, y0, x1, y1 = box
-        map_x, map_y = buf.map_x[y0:y1, x0:x1], buf.map_y[y0:y1, x0:x1]
-        upsample(c.omni_uv[..., 0], width, height, box, out=map_x)
-        upsample(c.omni_uv[..., 1], width, height, box, out=map_y)
-        seam = self._seam(view, model, c)
-        if seam is not None:
-            px = seam.pixels
-            keep = (px[:, 0] >= x0) & (px[:, 0] < x1) & (px[:, 1] >= y0) & (px[:, 1] < y1)
-            rows, cols = px[keep, 1].astype(np.intp) - y0, px[keep, 0].astype(np.intp) - x0
-            map_x[rows, cols] = seam.uv[keep, 0]
-            map_y[rows, cols] = seam.uv[keep, 1]
-        self._maps_box = box
-        self._maps_fixed = False
-        return buf.map_x, buf.map_y
+    def _maps(self, view: View, model: OmniModel, c: Coarse) -> _Maps:
+        """The omni maps of this grid: their sampling stride and exact seam entries, then per run
+        (:meth:`_run_maps`) float maps on the grid's first composite and fixed point after that."""
+        if self._maps_kept is None:
+            stride = self.omni_stride(c, view.size) if self.max_omni_stride > 1 else 1
+            self._maps_kept = _Maps(stride, functools.partial(self._seam, view, model, c))
+        return self._maps_kept
 
     def _blend(self, out: Image, buf: _Buffers, cells: _Cells, box: Box) -> None:
         """Over ``box`` of the seam band: out = (ptz w + omni (255 - w)) / 255, with 8-bit weights."""
@@ -392,14 +536,16 @@ class PredictiveCompositor:
         cv2.multiply(dst, iw, dst=dst, scale=1 / 255)
         cv2.add(dst, ptz, dst=dst)
 
-    def _seam(self, view: View, model: OmniModel, c: Coarse) -> _Seam | None:
-        """Where the lenses meet inside a grid cell a bilinear map is wrong: map those pixels exactly."""
+    def _seam(self, view: View, model: OmniModel, c: Coarse, stride: int) -> _Seam | None:
+        """Where the lenses meet inside a grid cell a bilinear map is wrong: map the samples there exactly."""
         cells = mixed_cells(c.lens)
         if not cells.any():
             return None
         pixels = cell_pixels(cells, *view.size)
-        uv, _, _ = omni_map(model, pixels, view, self.plane)
-        return _Seam(pixels, uv)
+        corners = pixels[(pixels[:, 0] % stride == 0) & (pixels[:, 1] % stride == 0)]
+        uv, _, _ = omni_map(model, corners + (stride - 1) / 2, view, self.plane)  # the blocks' centres
+        rows, cols = (corners[:, 1] // stride).astype(np.intp), (corners[:, 0] // stride).astype(np.intp)
+        return _Seam(rows, cols, uv)
 
     def _gain_matrix(self) -> NDArray[np.float32] | None:
         """The gain as a diagonal colour matrix for ``cv2.transform`` (3.4 x faster than a per-channel
