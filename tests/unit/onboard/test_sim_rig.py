@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import queue
 from pathlib import Path
 
 import cv2
@@ -11,10 +12,12 @@ import numpy as np
 import pytest
 
 from teleview.common.cameras import DualFisheye, ZoomPinhole, insta360_air_lens
+from teleview.common.devices import SimCamera, SimGimbal
 from teleview.common.geometry import R_BODY_OPTICAL, quat_from_euler, rotation_angle
-from teleview.onboard.camera.sim import render_omni, render_ptz
-from teleview.onboard.camera.sim_world import World, load_texture, procedural_texture
-from teleview.onboard.gimbal.sim import GimbalDynamics, GimbalDynamicsConfig, measure
+from teleview.common.rig import RigConfig
+from teleview.onboard.camera.sim import SimCameraDriver, SimSources, render_omni, render_ptz
+from teleview.onboard.camera.sim_world import World, default_world, load_texture, procedural_texture
+from teleview.onboard.gimbal.sim import GimbalDynamics, GimbalDynamicsConfig, SimGimbalDriver, measure
 
 
 def test_procedural_texture_is_deterministic() -> None:
@@ -117,3 +120,36 @@ def test_dynamics_config_is_validated() -> None:
         GimbalDynamicsConfig(rate_limit_deg_s=0)
     with pytest.raises(ValueError, match="pitch_min_deg"):
         GimbalDynamicsConfig(pitch_min_deg=40, pitch_max_deg=30)
+
+
+def test_a_still_simulated_gimbal_is_rendered_once_though_its_imu_jitters() -> None:
+    """The simulated PTZ renders where the gimbal truly points: the IMU's noise is in the readings, not in
+    the picture, so a still gimbal's picture is rendered once (and its JPEG reused); a turn renders anew."""
+    gimbal = SimGimbalDriver(SimGimbal(rate_hz=200.0, imu_noise_deg=0.05))
+    readings: queue.Queue[np.ndarray] = queue.Queue()
+    gimbal.on_attitude(lambda r: readings.put(r.q))
+    gimbal.connect()
+    try:
+        seen = [readings.get(timeout=5) for _ in range(3)]
+        truth = gimbal.pointing()
+        assert all(rotation_angle(q, truth) > 0 for q in seen)  # every reading carries noise
+        assert np.array_equal(gimbal.pointing(), truth)  # the true attitude does not
+        sources = SimSources(
+            world=default_world(),
+            rig=RigConfig(),
+            gimbal=gimbal.pointing,
+            zoom_mm=lambda: 5.0,
+            body=lambda: np.array([1.0, 0.0, 0.0, 0.0]),
+        )
+        camera = SimCameraDriver("ptz", SimCamera(fps=200.0), sources)
+        camera.connect()
+        first, second = camera.read(), camera.read()
+        assert first is not None and second is not None
+        assert second.image is first.image and second.capture_ns > first.capture_ns
+        gimbal.set_rates(30.0, 0.0)
+        moved = [readings.get(timeout=5) for _ in range(5)][-1]
+        assert rotation_angle(moved, truth) > 0
+        third = camera.read()
+        assert third is not None and third.image is not first.image
+    finally:
+        gimbal.close()

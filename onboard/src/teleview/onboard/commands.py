@@ -190,6 +190,10 @@ def run_sim_gimbal(args: argparse.Namespace) -> int:
     return 0
 
 
+#: How fast ``bench onboard`` pans the gimbal while it measures.
+BENCH_PAN_DEG_S = 10.0
+
+
 def run_bench_onboard(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
@@ -212,6 +216,9 @@ def run_bench_onboard(args: argparse.Namespace) -> int:
                 raise SystemExit(
                     f"teleview: error: camera {stream.name} gave no frame in 60 s ({stream.state})"
                 )
+        # A panning gimbal, so every PTZ frame is a new picture to render and encode (a still one's
+        # picture is rendered once and its JPEG reused).
+        service.gimbal.set_rates(BENCH_PAN_DEG_S, 0.0)
         start = {name: s.published for name, s in service.streams.items()}
         att0, t0 = service.attitude_published, time.monotonic()
         for _ in tqdm(

@@ -173,8 +173,8 @@ class OnboardService:
         return self.zoom_mm
 
     def _gimbal_q(self) -> Quat:
-        reading = self.gimbal.latest()
-        return IDENTITY_QUAT if reading is None else reading.q
+        q = self.gimbal.pointing()
+        return IDENTITY_QUAT if q is None else q
 
     def _body_q(self) -> Quat:
         reading = self.gimbal.latest_body()

@@ -415,7 +415,7 @@ class SimCameraDriver(Camera):
             q = self.sources.gimbal()
             focal = self.sources.zoom_mm()
             capture_ns = time.time_ns()
-            ptz_key = np.append(q, focal).tobytes()
+            ptz_key = np.round(np.append(q, focal), 9).tobytes()  # 1e-9: 1e-5 px at any zoom
             if self._ptz_cache is None or self._ptz_cache[0] != ptz_key:
                 self._ptz_cache = (ptz_key, render_ptz_fast(world, self.sources.rig.ptz.model(), q, focal))
             image = self._ptz_cache[1]

@@ -73,6 +73,12 @@ class Gimbal(abc.ABC):
         with self._lock:
             return self._latest_body
 
+    def pointing(self) -> Quat | None:
+        """Where the camera on the gimbal points now, for a simulated camera to render: the latest
+        reading here; a simulated gimbal knows its true attitude, without the IMU's noise."""
+        reading = self.latest()
+        return None if reading is None else reading.q
+
     @abc.abstractmethod
     def connect(self) -> None:
         """Start talking to the gimbal; raise :class:`GimbalError` if the link cannot be set up."""

@@ -172,6 +172,12 @@ class SimGimbalDriver(Gimbal):
             self._thread.join(2.0)
             self._thread = None
 
+    def pointing(self) -> Quat:
+        """The true attitude: a still gimbal's picture stays the same while its IMU readings jitter (and
+        the simulated camera renders a new picture only when what it shows moved)."""
+        with self._cmd_lock:
+            return self.dynamics.state().q
+
     def set_rates(self, yaw_deg_s: float, pitch_deg_s: float) -> None:
         with self._cmd_lock:
             self.dynamics.command_rate(yaw_deg_s, pitch_deg_s)
