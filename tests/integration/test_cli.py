@@ -130,10 +130,13 @@ def test_bench_onboard_prints_camera_and_attitude_figures(tmp_path: Path) -> Non
 
 def test_bench_ground_prints_latency_and_rate(tmp_path: Path) -> None:
     path = tmp_path / "ground.json"
-    out = run("bench", "ground", "--duration", "5", "--size", "640x360", "--no-progress", "--json", str(path))
+    # A panning gimbal: every frame a new picture, so the ground decodes each (a still one's is reused).
+    args = ("--duration", "5", "--size", "640x360", "--pan", "20", "--no-progress", "--json", str(path))
+    out = run("bench", "ground", *args)
     assert out.returncode == 0, out.stderr
     figures = json.loads(path.read_text())
-    assert figures["composites_per_s"] > 20 and figures["viewer_composites_per_s"] > 20
+    assert figures["composites_per_s"] > 5 and figures["viewer_composites_per_s"] > 5
+    assert figures["received_ptz_fps"] > 5
     assert 0 < figures["latency_p50_ms"] <= figures["latency_p95_ms"]
     assert 0 < figures["cpu_percent"] < 200
     by_stage = figures["cpu_percent_by_stage"]
@@ -143,3 +146,5 @@ def test_bench_ground_prints_latency_and_rate(tmp_path: Path) -> None:
     assert 0 < figures["compose_p50_ms"] <= figures["render_cost_ms"] * 3  # the compositor is part of it
     assert 0 <= figures["cpu_pressure"] <= 1
     assert "latency_p50_ms" in out.stdout and "render_share" in out.stdout
+    bad = run("bench", "ground", "--pan", "500")
+    assert bad.returncode != 0 and "--pan must be within 0..120" in bad.stderr

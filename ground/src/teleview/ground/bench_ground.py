@@ -16,7 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
+from teleview.common import keys, messages
 from teleview.common.rig import RigConfig
+from teleview.common.session import COMMANDS, publisher
 from teleview.common.testing import LOOPBACK, Probe, Process, free_port
 from teleview.ground.service import GroundService
 
@@ -53,7 +55,11 @@ def _cpu_s() -> float:
 
 
 def run_bench(
-    *, duration_s: float = 60.0, size: tuple[int, int] = (1280, 720), progress: bool = True
+    *,
+    duration_s: float = 60.0,
+    size: tuple[int, int] = (1280, 720),
+    pan_deg_s: float = 0.0,
+    progress: bool = True,
 ) -> GroundFigures:
     port = free_port()
     onboard = Process(
@@ -89,7 +95,11 @@ def run_bench(
         halves: list[list[float]] = [[], []]
         pacing: list[tuple[float, float, float]] = []
         ticks = int(duration_s * 10)
+        assert ground.session is not None
+        pan = publisher(ground.session, keys.gimbal_cmd("uav1"), COMMANDS)
         for i in tqdm(range(ticks), desc="bench ground", disable=not progress, file=sys.stderr):
+            if pan_deg_s:  # a rate command every tick keeps the onboard's command watchdog content
+                pan.put(messages.encode(messages.GimbalCommand(sent_ns=time.time_ns(), yaw=pan_deg_s)))
             warm.wait(0.1)  # the measurement window itself
             pacer = ground.pacer
             pressure = 0.0 if pacer.pressure is None else pacer.pressure.value

@@ -103,6 +103,14 @@ def register(groups: Groups) -> None:
     )
     bg.add_argument("--duration", type=float, default=60.0, metavar="S", help="seconds to measure")
     bg.add_argument("--size", type=size_argument, default=(1280, 720), metavar="WxH", help="composite size")
+    bg.add_argument(
+        "--pan",
+        type=float,
+        default=0.0,
+        metavar="DEG_S",
+        help="pan the gimbal at this rate while measuring, so every frame is a new picture to render, "
+        "encode and decode (default: a still gimbal, whose picture the simulator renders once)",
+    )
     bg.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
     bg.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -324,8 +332,14 @@ def run_bench_ground(args: argparse.Namespace) -> int:
 
     if not 5 <= args.duration <= 3600:
         raise SystemExit(f"teleview: error: --duration must be within 5..3600 s, got {args.duration}")
+    if not 0 <= args.pan <= 120:
+        raise SystemExit(
+            f"teleview: error: --pan must be within 0..120 deg/s (the rig's limit), got {args.pan}"
+        )
     setup_logging()
-    figures = run_bench(duration_s=args.duration, size=args.size, progress=not args.no_progress)
+    figures = run_bench(
+        duration_s=args.duration, size=args.size, pan_deg_s=args.pan, progress=not args.no_progress
+    )
     for name, value in asdict(figures).items():
         print(f"{name:<20} {value}")
     if args.json:
