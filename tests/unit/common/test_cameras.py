@@ -87,6 +87,10 @@ def test_dual_fisheye_covers_the_sphere() -> None:
     # The front lens's centre looks along +z, the back lens's along -z.
     centre_back, _ = dual.unproject(np.array([[1504 + 751.5, 751.5]]))
     assert np.allclose(centre_back, [[0, 0, -1]])
+    # Rays all ahead (the front lens alone, the back one skipped) project as they do among the others.
+    ahead = rays[:, 2] >= 0
+    only, only_valid, only_which = dual.project(rays[ahead])
+    assert np.array_equal(only, pixels[ahead]) and only_valid.all() and not only_which.any()
 
 
 def test_scaled_fisheye_sees_the_same_rays() -> None:

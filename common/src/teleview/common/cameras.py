@@ -225,6 +225,9 @@ class DualFisheye:
     def project(self, rays: F64) -> tuple[F64, Mask, NDArray[np.int8]]:
         """Pixels of ``rays`` (..., 3) in the combined image, validity, and lens index (0 front, 1 back)."""
         back = rays[..., 2] < 0
+        if not back.any():  # a view ahead of the camera: the back lens sees none of it
+            uv, ok = self.front.project(rays)
+            return uv, ok, np.zeros(back.shape, np.int8)
         uv_f, ok_f = self.front.project(rays)
         uv_b, ok_b = self.back.project(rays @ R_OMNI_BACK.T)
         uv_b[..., 0] += self.front.width
