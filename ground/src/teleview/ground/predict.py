@@ -9,10 +9,12 @@ Both are evaluated on a coarse grid of output pixels and upsampled, so per-pixel
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 from numpy.typing import NDArray
 
@@ -47,12 +49,14 @@ def ptz_homography(k_out: F64, r_wp_display: Mat3, r_wp_capture: Mat3, k_capture
 
 
 def apply_homography(h: NDArray[np.floating[Any]], pixels: F64) -> tuple[F64, NDArray[np.bool_]]:
-    """Map ``pixels`` (..., 2) through ``h``; also whether each maps from in front of the camera (w > 0)."""
-    homo = homogeneous(pixels) @ h.T
-    w = homo[..., 2]
-    front = w > 1e-12
-    safe = np.where(front, w, 1.0)
-    return homo[..., :2] / safe[..., None], front
+    """Map ``pixels`` (..., 2) through ``h``; also whether each maps from in front of the camera (w > 0).
+
+    Where it does not, the mapped value is meaningless (but finite): callers mask it with the flag."""
+    h = np.asarray(h, np.float64)
+    front = pixels[..., 0] * h[2, 0] + pixels[..., 1] * h[2, 1] + h[2, 2] > 1e-12
+    flat = np.ascontiguousarray(pixels, np.float64).reshape(-1, 1, 2)
+    mapped = cv2.perspectiveTransform(flat, h)  # one C loop, 5x numpy's matrix product on a grid
+    return np.asarray(mapped, np.float64).reshape(pixels.shape), np.asarray(front)
 
 
 def edge_distances(pixels: F64, width: int, height: int) -> F64:
@@ -74,7 +78,14 @@ def visible_edges(
     A seam is feathered only along these: where the frame's edge lies beyond the output there is nothing
     to hide, and the PTZ content should reach the output's border.
     """
-    cw, ch = capture
+    mapped, front = apply_homography(g, _edge_samples(*capture, samples))
+    inside = front & (border_distance(mapped, output[0], output[1]) > 1.0)
+    return np.asarray(inside.any(axis=1))
+
+
+@functools.lru_cache(maxsize=8)
+def _edge_samples(cw: int, ch: int, samples: int) -> F64:
+    """``samples`` points along each edge (left, right, top, bottom) of a ``cw`` x ``ch`` frame."""
     xs = np.linspace(-0.5, cw - 0.5, samples)
     ys = np.linspace(-0.5, ch - 0.5, samples)
     edges = np.stack(
@@ -85,9 +96,8 @@ def visible_edges(
             np.stack([xs, np.full(samples, ch - 0.5)], axis=-1),
         ]
     )
-    mapped, front = apply_homography(g, edges)
-    inside = front & (border_distance(mapped, output[0], output[1]) > 1.0)
-    return np.asarray(inside.any(axis=1))
+    edges.flags.writeable = False  # shared by every call
+    return edges
 
 
 def display_rays(k_out: F64, r_wp_display: Mat3, pixels: F64) -> F64:

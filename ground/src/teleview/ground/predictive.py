@@ -164,14 +164,17 @@ class _Cells:
         xs = _cell_starts(nx, width)
         ys = _cell_starts(ny, height)
         strips = -(-ny // strip_cells)
-        pad = ((0, strips * strip_cells - ny), (0, 0))
 
         def by_strip(cells: NDArray[np.bool_]) -> NDArray[np.bool_]:
-            return np.asarray(np.pad(cells, pad).reshape(strips, strip_cells, nx).any(axis=1))
+            padded = np.zeros((strips * strip_cells, nx), bool)
+            padded[:ny] = cells
+            return np.asarray(padded.reshape(strips, strip_cells, nx).any(axis=1))
 
         cols, band_cols = by_strip(self.need), by_strip(self.band)
         # Where each strip's runs of needed columns start and end, all strips at once.
-        edges = np.diff(np.pad(cols, ((0, 0), (1, 1))).astype(np.int8), axis=1)
+        framed = np.zeros((strips, nx + 2), np.int8)
+        framed[:, 1:-1] = cols
+        edges = np.diff(framed, axis=1)
         starts, ends = np.nonzero(edges == 1), np.nonzero(edges == -1)[1]
         per_strip: list[list[Run]] = [[] for _ in range(strips)]
         for s, c0, c1 in zip(starts[0].tolist(), starts[1].tolist(), ends.tolist(), strict=True):
@@ -464,16 +467,15 @@ class PredictiveCompositor:
         bicubic upsampling of the samples then reproduces within 0.05 dB: ``teleview eval prediction``)."""
         width, height = size
         ny, nx = c.lens.shape
-        steps = ((width - 1) / (nx - 1), (height - 1) / (ny - 1))
         density = 0.0
-        for axis, step in ((1, steps[0]), (0, steps[1])):
-            a = [slice(None)] * 2
-            b = [slice(None)] * 2
-            a[axis], b[axis] = slice(1, None), slice(None, -1)
-            same = c.omni_ok[tuple(a)] & c.omni_ok[tuple(b)] & (c.lens[tuple(a)] == c.lens[tuple(b)])
+        for (a, b), step in (
+            ((np.s_[:, 1:], np.s_[:, :-1]), (width - 1) / (nx - 1)),
+            ((np.s_[1:], np.s_[:-1]), (height - 1) / (ny - 1)),
+        ):
+            same = c.omni_ok[a] & c.omni_ok[b] & (c.lens[a] == c.lens[b])
             if same.any():
-                moved = np.linalg.norm(c.omni_uv[tuple(a)] - c.omni_uv[tuple(b)], axis=-1)[same]
-                density = max(density, float(moved.max()) / step)
+                moved = c.omni_uv[a] - c.omni_uv[b]
+                density = max(density, float(np.hypot(moved[..., 0], moved[..., 1])[same].max()) / step)
         stride = 1
         while stride * 2 <= self.max_omni_stride and stride * 2 * density <= 1.0:
             stride *= 2
