@@ -173,8 +173,11 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
     """Over the wifi-bad profile (80±40 ms), attitude samples repeated or arriving out of order go into the
     history (duplicates counted), and a frame older than the one on display is dropped and counted: the
     composite's PTZ content never goes back in time."""
+    # Little video: on this 1 MB/s link a full camera rate queues the attitude behind frames for seconds
+    # (what the link controller is for, not this test), and the repeats below must reach the ground after
+    # the originals they repeat.
     with onboard_and_ground(
-        toxiproxy, "jitter", PROFILES["wifi-bad"], onboard_args=["--ptz-fps", "15"]
+        toxiproxy, "jitter", PROFILES["wifi-bad"], onboard_args=["--ptz-fps", "5", "--omni-fps", "2"]
     ) as cell:
         probe = Probe([cell.ground_endpoint])
         drone = Probe([cell.onboard_endpoint])
@@ -184,7 +187,7 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
             drone.watch(keys.gimbal_attitude(V))
             drone.watch(keys.camera(V, "ptz"))
             probe.wait_count(COMPOSITE, 30, 60)
-            drone.wait_count(keys.camera(V, "ptz"), 60, 30)
+            drone.wait_count(keys.camera(V, "ptz"), 20, 30)
             real = [
                 messages.decode(b, messages.AttitudeSample)
                 for _, b, _ in drone.since(keys.gimbal_attitude(V), 0)
