@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from teleview.common.messages import STAGES
+from teleview.common.rig import RigConfig
 from teleview.ground.pacing import (
     LEAST_SHARE_FACTOR,
     PRESSURE_HIGH,
@@ -15,6 +16,7 @@ from teleview.ground.pacing import (
     RenderPacer,
     share_factor,
 )
+from teleview.ground.service import GroundService
 from teleview.ground.stages import FrameTimes, StageStats
 
 MS = 1_000_000
@@ -97,3 +99,9 @@ def test_no_psi_no_change(tmp_path: Path) -> None:
     pressure = CpuPressure(tmp_path / "missing")
     assert not pressure.available and pressure.update() == 0.0
     assert RenderPacer(60.0, share=0.5, pressure=pressure).effective_share == 0.5
+
+
+def test_the_ground_refuses_a_look_ahead_beyond_a_fifth_of_a_second() -> None:
+    with pytest.raises(ValueError, match=r"look-ahead must be within 0\.\.0\.2 s, got 0\.5"):
+        GroundService(RigConfig(), ahead_s=0.5)
+    assert GroundService(RigConfig(), ahead_s=0.0).ahead_ns == 0

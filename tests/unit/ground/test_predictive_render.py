@@ -148,3 +148,34 @@ def test_runs_of_strips_merge_only_where_the_blend_keeps_every_pixel() -> None:
     # ... but the band may not grow far past the runs' own: a long stretch of PTZ stays unblended.
     apart = [[((0, 32), (500, 1280), None)], [((32, 64), (530, 1250), None)]]
     assert list(_merge_runs(apart, slack=32)) == [apart[0][0], apart[1][0]]
+
+
+def test_a_composite_predicts_for_the_time_it_will_be_seen(
+    world: World, rig: RigConfig, omni_image: np.ndarray
+) -> None:
+    """With ``ahead_ns`` the gimbal's attitude is taken that much later than the time the composite is made
+    (the time it reaches the eye): the view of a turn leads by that much, and its content age does not."""
+    history = turning(0.0, 30.0, 0.0)  # 30° over one second
+    ptz = Frame(render_ptz(world, rig.ptz.model(), q(0.0, 0.0), 5.0, size=(960, 540)), 0, 5.0)
+    made_at = NS // 2
+
+    def composite(ahead_ns: int) -> tuple[np.ndarray, float, float]:
+        out = Compositor(rig).compose(
+            mode="predictive",
+            ptz=ptz,
+            omni=Frame(omni_image, 0),
+            gimbal=history,
+            display_ns=made_at,
+            size=SIZE,
+            ahead_ns=ahead_ns,
+        )
+        return out.image, out.meta.rotation_deg, out.meta.content_age_s
+
+    now_image, now_deg, now_age = composite(0)
+    later_image, later_deg, later_age = composite(NS // 10)
+    assert now_deg == pytest.approx(15.0, abs=0.1) and later_deg == pytest.approx(18.0, abs=0.1)
+    assert later_age == now_age == pytest.approx(0.5)
+    truth = render_ptz(world, rig.ptz.model(), q(18.0, 0.0), 5.0, size=SIZE)
+    assert cv2.PSNR(later_image, truth) > cv2.PSNR(now_image, truth) + 3
+    with pytest.raises(ValueError, match="ahead_ns"):
+        composite(-1)

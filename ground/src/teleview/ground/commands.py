@@ -44,6 +44,14 @@ def register(groups: Groups) -> None:
         "--rerun", metavar="TARGET", help="log to Rerun: spawn (a viewer), connect[:URL], or save:FILE.rrd"
     )
     g.add_argument(
+        "--look-ahead",
+        type=float,
+        default=None,
+        metavar="S",
+        help="predict the gimbal this far past the time a composite is made: the time until the operator "
+        "sees it (default 0.03; 0 predicts for the time it is made)",
+    )
+    g.add_argument(
         "--no-attitude-trigger",
         action="store_true",
         help="render only on the display clock, not also at once on a new attitude sample",
@@ -202,7 +210,7 @@ def run_ground(args: argparse.Namespace) -> int:
     from teleview.common.logs import setup_logging
     from teleview.common.rig import load_rig
     from teleview.common.session import EndpointError
-    from teleview.ground.service import GroundService
+    from teleview.ground.service import AHEAD_S, GroundService
 
     setup_logging(verbose=args.verbose)
     rig = load_rig(args.config)
@@ -229,6 +237,7 @@ def run_ground(args: argparse.Namespace) -> int:
             size=args.size,
             on_attitude=not args.no_attitude_trigger,
             mode=args.mode,
+            ahead_s=AHEAD_S if args.look_ahead is None else args.look_ahead,
         )
         service.start()
     except (EndpointError, ValueError) as exc:

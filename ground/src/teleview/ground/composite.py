@@ -147,8 +147,15 @@ class Compositor:
         size: tuple[int, int],
         zoom_mm: float | None = None,
         body: AttitudeHistory | None = None,
+        ahead_ns: int = 0,
     ) -> Composite:
-        """The view at ``display_ns`` in ``mode``; ``zoom_mm`` is the zoom now (default: the frame's)."""
+        """The view at ``display_ns`` in ``mode``; ``zoom_mm`` is the zoom now (default: the frame's).
+
+        ``ahead_ns`` predicts the gimbal's attitude that much later than ``display_ns``: for the time the
+        view will reach the operator's eye (encode, network, the page's paint), not the time it is made.
+        """
+        if ahead_ns < 0:
+            raise ValueError(f"ahead_ns must be >= 0, got {ahead_ns}")
         if mode not in MODES:
             raise ValueError(f"unknown compositor mode {mode!r}; choose one of {', '.join(MODES)}")
         size = _check_size(size)
@@ -161,7 +168,12 @@ class Compositor:
         if omni is not None:
             omni_img = _check_image("omni", omni.image, self.omni_model.width, self.omni_model.height)
         job = self._view(
-            ptz_img, capture_ns=ptz.capture_ns, omni=omni, gimbal=gimbal, display_ns=display_ns, body=body
+            ptz_img,
+            capture_ns=ptz.capture_ns,
+            omni=omni,
+            gimbal=gimbal,
+            display_ns=display_ns + ahead_ns,
+            body=body,
         )
         job.k_cap = self.ptz_model.intrinsics(focal_capture, (ptz_img.shape[1], ptz_img.shape[0]))
         job.k_out = self.ptz_model.intrinsics(focal_display, size)

@@ -89,6 +89,12 @@ class _FrameQueue:
             return best
 
 
+#: How far past the time it is made a composite predicts the gimbal: the time from composing to the
+#: operator's page painting it (encode, publish, the page's decode and paint: ~30 ms on loopback,
+#: ``teleview bench motion-to-photon``), so the view shows where the camera points when it is seen.
+AHEAD_S = 0.03
+
+
 class GroundService:
     def __init__(
         self,
@@ -103,7 +109,10 @@ class GroundService:
         jpeg_quality: int = 80,
         mode: str = "predictive",
         rerun: RerunLogger | None = None,
+        ahead_s: float = AHEAD_S,
     ) -> None:
+        if not 0 <= ahead_s <= 0.2:
+            raise ValueError(f"look-ahead must be within 0..0.2 s, got {ahead_s}")
         if not 0 <= delay_s <= 10:
             raise ValueError(f"display delay must be within 0..10 s, got {delay_s}")
         if not 1 <= rate_hz <= 240:
@@ -112,6 +121,7 @@ class GroundService:
         self.vehicle = rig.vehicle
         self._connect, self._listen = list(connect), list(listen)
         self.delay_ns = int(delay_s * 1e9)
+        self.ahead_ns = int(ahead_s * 1e9)
         self.rate_hz = rate_hz
         self.pacer = RenderPacer(rate_hz, pressure=CpuPressure())
         self.stage_stats = StageStats()
@@ -482,6 +492,7 @@ class GroundService:
                     display_ns=display,
                     size=self.size,
                     body=self.body if len(self.body) else None,
+                    ahead_ns=self.ahead_ns if view == "composite" else 0,
                 )
                 if view == "composite":
                     self.compose_ms.append((time.perf_counter_ns() - started) / 1e6)
