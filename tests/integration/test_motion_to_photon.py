@@ -10,6 +10,7 @@ view that shows it (by its metadata and by its picture).
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -154,3 +155,56 @@ def test_a_gimbal_step_through_a_late_link(late_link: LateLink, latency_s: float
     )
     assert max(ms[:2]) <= latency_s * 1000 + 50, ms
     assert min(ms[2:]) >= latency_s * 1000, ms
+
+
+def test_a_rate_command_moves_the_view_before_the_late_attitude_shows_it(late_link: LateLink) -> None:
+    """The ground hears the operator's rate command (as the operator sends it to both, here from the two
+    probes) and predicts the gimbal's response to it: over a 0.2 s link the predictive view turns before any
+    attitude sample showing the turn can have reached the ground, and its picture turns with it."""
+    viewer, drone = late_link.viewer, late_link.drone
+    latency_s = 0.2
+    late_link.link.apply(profile("custom", latency_ms=latency_s * 1000))
+    applied = time.monotonic()
+    # Settled: the frames an earlier case's longer latency still held back have arrived (up to 1.5 s).
+    viewer.wait_until(
+        lambda: time.monotonic() - applied > 3.0 and settled(viewer, COMPOSITE, 1.0),
+        20,
+        "the view to settle at the new latency",
+    )
+    recent = viewer.since(COMPOSITE, time.monotonic() - 2.0)
+    ref = grey(recent[-1][1])
+    floor = float(np.percentile([float(np.mean(np.abs(grey(j) - ref))) for _, j, _ in recent[:-1]], 75))
+    ref_view = (header(recent[-1][2]).yaw_deg, recent[-1][1], floor)
+    att_yaw = yaw_deg(drone.since(ATTITUDE, 0)[-1][1])
+
+    def command(yaw_rate: float) -> None:
+        cmd = messages.encode(messages.GimbalCommand(sent_ns=time.time_ns(), yaw=yaw_rate, source="test"))
+        viewer.put(keys.gimbal_cmd(V), cmd)
+        drone.put(keys.gimbal_cmd(V), cmd)
+
+    commanded = time.monotonic()
+    key_held = threading.Event()  # never set: its wait paces the commands, as a held key sends them
+    for _ in range(4):  # 0.4 s, within the onboard's command watchdog
+        command(30.0)
+        key_held.wait(0.1)
+    command(0.0)
+    viewer.wait_until(
+        lambda: any(abs(yaw_deg(b) - att_yaw) > MOVED_DEG for _, b, _ in drone.since(ATTITUDE, commanded)),
+        5,
+        "the gimbal to turn",
+    )
+    motion_ns = next(
+        messages.decode(b, messages.AttitudeSample).capture_ns
+        for _, b, _ in drone.since(ATTITUDE, commanded)
+        if abs(yaw_deg(b) - att_yaw) > MOVED_DEG
+    )
+    viewer.wait_until(
+        lambda: len(viewer.since(COMPOSITE, commanded)) > 30, 10, "composites after the command"
+    )
+    meta, image = first_moved(viewer.since(COMPOSITE, commanded), *ref_view)
+    ms = [round((t - motion_ns) / 1e6) for t in (meta, image)]
+    print(
+        f"rate command over a {latency_s:g} s link: view turned {ms} ms after the gimbal (metadata/picture)"
+    )
+    # Without the command, no view can turn before the turned attitude arrives: motion + the latency.
+    assert max(ms) < latency_s * 1000, ms

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from teleview.common.geometry import extrapolate, quat_from_euler, rotation_angle, slerp
-from teleview.ground.history import NS, AttitudeHistory, HistoryEmpty, TimeTooOld
+from teleview.common.geometry import euler_from_quat, extrapolate, quat_from_euler, rotation_angle, slerp
+from teleview.ground.history import NS, AttitudeHistory, Commanded, HistoryEmpty, TimeTooOld
 
 
 def yaw(deg: float) -> np.ndarray:
@@ -128,3 +128,24 @@ def test_extrapolation_agrees_with_geometry() -> None:
     rate = np.array([0.1, 0.2, 0.3])
     h.add(0, q, rate)
     assert np.allclose(h.at(NS // 20), extrapolate(q, rate, 0.05))
+
+
+def test_extrapolation_follows_the_gimbal_towards_a_commanded_rate() -> None:
+    """A still gimbal, then a 60°/s yaw command heard at the newest sample: 40 ms later the view has turned
+    as a gimbal with a 50 ms lag does (0.75°), where the measured rate alone would not move it at all; a
+    command older than its hold no longer counts."""
+    h = AttitudeHistory()
+    still = quat_from_euler(0.3, 0.1, 0.0)
+    for i in range(11):
+        h.add(i * NS // 100, still, np.zeros(3))
+    newest = NS // 10
+    assert rotation_angle(h.at(newest + 40_000_000), still) < 1e-9
+    h.command(Commanded(t_ns=newest, yaw_deg_s=60.0, pitch_deg_s=0.0, lag_s=0.05, hold_ns=NS // 2))
+    turned = h.at(newest + 40_000_000)
+    expected = 60.0 * (0.04 - 0.05 * (1 - math.exp(-0.8)))
+    assert math.degrees(rotation_angle(turned, still)) == pytest.approx(expected, rel=1e-6)
+    yaw = math.degrees(euler_from_quat(turned)[0] - 0.3)
+    assert yaw == pytest.approx(expected, rel=1e-6)  # about the vertical, to the right
+    assert rotation_angle(h.at(newest // 2), still) < 1e-9  # the past stays as it was measured
+    h.command(Commanded(t_ns=newest - NS, yaw_deg_s=60.0, pitch_deg_s=0.0, lag_s=0.05, hold_ns=NS // 2))
+    assert rotation_angle(h.at(newest + 40_000_000), still) < 1e-9

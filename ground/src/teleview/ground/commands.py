@@ -52,6 +52,11 @@ def register(groups: Groups) -> None:
         "sees it (default 0.03; 0 predicts for the time it is made)",
     )
     g.add_argument(
+        "--no-feed-forward",
+        action="store_true",
+        help="predict from the attitude samples only, not also from the gimbal commands the ground hears",
+    )
+    g.add_argument(
         "--no-attitude-trigger",
         action="store_true",
         help="render only on the display clock, not also at once on a new attitude sample",
@@ -238,6 +243,7 @@ def run_ground(args: argparse.Namespace) -> int:
             on_attitude=not args.no_attitude_trigger,
             mode=args.mode,
             ahead_s=AHEAD_S if args.look_ahead is None else args.look_ahead,
+            feed_forward=not args.no_feed_forward,
         )
         service.start()
     except (EndpointError, ValueError) as exc:

@@ -7,6 +7,7 @@ of order or twice; bad quaternions are refused and counted by reason, never stor
 from __future__ import annotations
 
 import bisect
+import math
 import threading
 from collections import Counter
 from dataclasses import dataclass
@@ -14,7 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from teleview.common.geometry import InvalidQuaternion, Quat, as_quat, extrapolate, rate_between, slerp
+from teleview.common.geometry import (
+    InvalidQuaternion,
+    Quat,
+    as_quat,
+    euler_from_quat,
+    extrapolate,
+    quat_from_rotvec,
+    quat_multiply,
+    rate_between,
+    slerp,
+)
 
 NS = 1_000_000_000
 
@@ -29,6 +40,33 @@ class HistoryEmpty(HistoryError):
 
 class TimeTooOld(HistoryError):
     """A time before the oldest stored sample (the buffer no longer holds it)."""
+
+
+@dataclass(frozen=True)
+class Commanded:
+    """A rate set-point the gimbal turns towards as a first-order lag: when it was heard (this clock), its
+    earth-frame rates, the gimbal's time constant, and how long it holds without a newer one (the onboard
+    command watchdog stops the gimbal after that)."""
+
+    t_ns: int
+    yaw_deg_s: float
+    pitch_deg_s: float
+    lag_s: float
+    hold_ns: int
+
+    def rotation(self, q: Quat, rate: NDArray[np.float64], t_ns: int, end_ns: int) -> NDArray[np.float64]:
+        """The rotation vector from attitude ``q`` turning at ``rate`` at ``t_ns`` until ``end_ns``: the
+        measured rate until the command was heard, then relaxing from it towards the commanded rate."""
+        yaw = euler_from_quat(q)[0]
+        target = np.array([0.0, 0.0, math.radians(self.yaw_deg_s)]) + math.radians(
+            self.pitch_deg_s
+        ) * np.array([-math.sin(yaw), math.cos(yaw), 0.0])
+        start = max(t_ns, self.t_ns)
+        held, d = (start - t_ns) / NS, (end_ns - start) / NS
+        if d <= 0:
+            return rate * (end_ns - t_ns) / NS
+        settled = self.lag_s * (1.0 - math.exp(-d / self.lag_s)) if self.lag_s > 0 else 0.0
+        return np.asarray(rate * held + target * d + (rate - target) * settled)
 
 
 @dataclass(frozen=True)
@@ -58,6 +96,7 @@ class AttitudeHistory:
         self._q: list[Quat] = []
         self._rate: list[NDArray[np.float64] | None] = []
         self.rejected: Counter[str] = Counter()
+        self._commanded: Commanded | None = None
         self._lock = threading.RLock()  # samples arrive on one thread, lookups come from another
 
     def __len__(self) -> int:
@@ -117,8 +156,15 @@ class AttitudeHistory:
         dt = (self._t[-1] - self._t[-2]) / NS
         return rate_between(self._q[-2], self._q[-1], dt)
 
+    def command(self, commanded: Commanded | None) -> None:
+        """The gimbal's newest rate set-point (None: none, or an angle set-point): extrapolation past the
+        newest sample then follows the gimbal's response to it, which the samples do not show yet."""
+        with self._lock:
+            self._commanded = commanded
+
     def lookup(self, t_ns: int) -> Lookup:
-        """Attitude at ``t_ns``: slerp inside the buffer, extrapolation by angular rate past its end."""
+        """Attitude at ``t_ns``: slerp inside the buffer, extrapolation by angular rate past its end (towards
+        the commanded rate while a command holds)."""
         with self._lock:
             return self._lookup(int(t_ns))
 
@@ -137,6 +183,10 @@ class AttitudeHistory:
             ahead = min(ahead, self.max_extrapolation_ns)
             if ahead == 0:
                 return Lookup(self._q[-1], 0, clamped)
+            c, newest = self._commanded, self._t[-1]
+            if c is not None and newest + ahead - c.t_ns < c.hold_ns:
+                turn = c.rotation(self._q[-1], self._rate_at_newest(), newest, newest + ahead)
+                return Lookup(quat_multiply(quat_from_rotvec(turn), self._q[-1]), ahead, clamped)
             q = extrapolate(self._q[-1], self._rate_at_newest(), ahead / NS)
             return Lookup(q, ahead, clamped)
         i = bisect.bisect_right(self._t, t)

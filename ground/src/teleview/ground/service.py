@@ -25,13 +25,14 @@ import zenoh
 
 from teleview.common import chunks, keys, messages
 from teleview.common.clock import ClockOffsetEstimator
+from teleview.common.devices import SimGimbal
 from teleview.common.geometry import euler_from_quat
 from teleview.common.memory import MemoryReturner
 from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
 from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.ground.composite import Compositor, Frame, FrameError
-from teleview.ground.history import AttitudeHistory, HistoryError
+from teleview.ground.history import AttitudeHistory, Commanded, HistoryError
 from teleview.ground.link_report import ReceptionStats
 from teleview.ground.pacing import CpuPressure, RenderPacer
 from teleview.ground.stages import FrameTimes, StageCpu, StageStats
@@ -93,6 +94,8 @@ class _FrameQueue:
 #: operator's page painting it (encode, publish, the page's decode and paint: ~30 ms on loopback,
 #: ``teleview bench motion-to-photon``), so the view shows where the camera points when it is seen.
 AHEAD_S = 0.03
+#: The time constant of a gimbal the rig does not model (a real one's: the simulated gimbal's default).
+DEFAULT_GIMBAL_LAG_S = 0.05
 
 
 class GroundService:
@@ -110,6 +113,7 @@ class GroundService:
         mode: str = "predictive",
         rerun: RerunLogger | None = None,
         ahead_s: float = AHEAD_S,
+        feed_forward: bool = True,
     ) -> None:
         if not 0 <= ahead_s <= 0.2:
             raise ValueError(f"look-ahead must be within 0..0.2 s, got {ahead_s}")
@@ -122,6 +126,12 @@ class GroundService:
         self._connect, self._listen = list(connect), list(listen)
         self.delay_ns = int(delay_s * 1e9)
         self.ahead_ns = int(ahead_s * 1e9)
+        # The gimbal's response to a command, for the views between the command and the samples showing it.
+        gimbal = rig.onboard.gimbal
+        self.feed_forward = feed_forward
+        self.gimbal_lag_s = gimbal.lag_s if isinstance(gimbal, SimGimbal) else DEFAULT_GIMBAL_LAG_S
+        self.gimbal_rate_limit = gimbal.rate_limit_deg_s if isinstance(gimbal, SimGimbal) else 120.0
+        self.command_hold_ns = int(rig.onboard.command_timeout_s * 1e9)
         self.rate_hz = rate_hz
         self.pacer = RenderPacer(rate_hz, pressure=CpuPressure())
         self.stage_stats = StageStats()
@@ -177,6 +187,7 @@ class GroundService:
             session.declare_subscriber(keys.camera(v, "omni"), lambda s: self._on_frame("omni", s)),
             session.declare_subscriber(keys.gimbal_attitude(v), self._on_attitude),
             session.declare_subscriber(keys.body_attitude(v), self._on_body),
+            session.declare_subscriber(keys.gimbal_cmd(v), self._on_command),
         ]
         self.peers = PeerWatch(session, self._connect, name=f"ground {v}", log=log)
         self.peers.start()
@@ -278,6 +289,31 @@ class GroundService:
             self.rejected[f"{kind}_{exc.reason}"] += 1
             return None
         return msg
+
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        """A gimbal command heard on its way to the vehicle: the view follows the gimbal's response to it
+        before the attitude samples show it (a rate set-point; an angle one clears it)."""
+        try:
+            cmd = messages.decode(sample.payload.to_bytes(), messages.GimbalCommand)
+        except messages.MessageError as exc:
+            self.rejected[f"command_{exc.reason}"] += 1
+            return
+        if cmd.mode != "rate" or not self.feed_forward:
+            self.history.command(None)
+            return
+        limit = self.gimbal_rate_limit
+        self.history.command(
+            Commanded(
+                t_ns=time.time_ns(),
+                yaw_deg_s=max(-limit, min(limit, cmd.yaw)),
+                pitch_deg_s=max(-limit, min(limit, cmd.pitch)),
+                lag_s=self.gimbal_lag_s,
+                hold_ns=self.command_hold_ns,
+            )
+        )
+        with self._wake:  # shown at once, as a new attitude sample is
+            self._new_attitude = True
+            self._wake.notify_all()
 
     def _on_attitude(self, sample: zenoh.Sample) -> None:
         with self.cpu.stage("ingest"):
@@ -505,8 +541,9 @@ class GroundService:
             self.errors["encode"] += 1
             return
         m = out.meta
+        seen_ns = display + self.ahead_ns  # the time the composite was made for
         yaw, pitch, _ = euler_from_quat(
-            self.history.at(display) if view == "composite" else self.history.at(ptz.capture_ns)
+            self.history.at(seen_ns) if view == "composite" else self.history.at(ptz.capture_ns)
         )
         self._seq += 1
         published = time.time_ns()
@@ -561,7 +598,7 @@ class GroundService:
                     display_ns=display,
                     latency_ms=latency_ms,
                     content_age_s=m.content_age_s,
-                    q_display=self.history.at(display),
+                    q_display=self.history.at(seen_ns),
                     k_out=k_out,
                     omni_width=None if omni is None else omni.image.shape[1],
                 )
