@@ -10,7 +10,7 @@ Modes:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from teleview.common.cameras import DualFisheye, KannalaBrandt
 from teleview.common.geometry import (
     IDENTITY_QUAT,
+    Quat,
     optical_rotation,
     quat_to_matrix,
     rotation_angle,
@@ -66,6 +67,8 @@ class CompositeMeta:
     extrapolated_s: float
     extrapolation_clamped: bool
     gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    #: The gimbal attitude the view was made for (display time plus any look-ahead).
+    q_display: Quat = field(default_factory=IDENTITY_QUAT.copy)
 
 
 @dataclass(frozen=True)
@@ -203,6 +206,7 @@ class Compositor:
             extrapolated_s=job.extrapolated_s,
             extrapolation_clamped=job.clamped,
             gain=(float(gain[0]), float(gain[1]), float(gain[2])),
+            q_display=job.q_display,
         )
         return Composite(image, meta)
 

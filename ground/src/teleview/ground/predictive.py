@@ -259,6 +259,8 @@ class _Fill:
     coarse: Coarse
     maps: _Maps
     gain: F32 | None
+    #: Where the omni sees each grid point, as 0/1 for upsampling; None where it sees them all.
+    seen: F32 | None
 
 
 @dataclass
@@ -383,7 +385,8 @@ class PredictiveCompositor:
             cv2.warpPerspective(view.ptz, g, (width, height), dst=out)  # black beyond the PTZ frame
             return out, fractions
         ptz_box = cell_box(c.weight > 0.0, width, height)
-        if ptz_box is not None and c.omni_ok.all():
+        seen_all = bool(c.omni_ok.all())
+        if ptz_box is not None and seen_all:
             # Every cell outside the PTZ's box takes the omni: warp the box only, straight into the output.
             x0, y0, x1, y1 = ptz_box
             shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
@@ -393,9 +396,10 @@ class PredictiveCompositor:
         if ptz_box is not None:
             self._match_gain(view, omni, c)
         buf = self._buffers(width, height)
-        fill = _Fill(omni, c, self._maps(view, model, c), self._gain_matrix())
+        seen = None if seen_all else c.omni_ok.astype(np.float32)
+        fill = _Fill(omni, c, self._maps(view, model, c), self._gain_matrix(), seen)
         cells = _Cells.of(c, need)
-        merge_px = 2 * self.grid_step if c.omni_ok.all() else 0
+        merge_px = 2 * self.grid_step if seen_all else 0
         for (y0, y1), (x0, x1), band in cells.runs(width, height, self.strip_cells, merge_px):
             if band is not None:
                 np.copyto(buf.ptz[y0:y1, band[0] : band[1]], out[y0:y1, band[0] : band[1]])
@@ -425,11 +429,9 @@ class PredictiveCompositor:
         cv2.remap(fill.omni, m1, m2, cv2.INTER_LINEAR, dst=dst)
         if fill.gain is not None:
             cv2.transform(dst, fill.gain, dst=dst)
-        if not c.omni_ok.all():
+        if fill.seen is not None:
             i0, j0, i1, j1 = samples
-            seen = upsample(
-                c.omni_ok.astype(np.float32), width, height, (s * i0, s * j0, s * i1, s * j1), stride=s
-            )
+            seen = upsample(fill.seen, width, height, (s * i0, s * j0, s * i1, s * j1), stride=s)
             cv2.bitwise_and(dst, dst, dst=dst, mask=(seen > 0.5).astype(np.uint8))
         if s > 1:
             up = buf.up[: s * dst.shape[0], : s * dst.shape[1]]

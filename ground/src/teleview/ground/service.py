@@ -94,8 +94,6 @@ class _FrameQueue:
 #: operator's page painting it (encode, publish, the page's decode and paint: ~30 ms on loopback,
 #: ``teleview bench motion-to-photon``), so the view shows where the camera points when it is seen.
 AHEAD_S = 0.03
-#: The time constant of a gimbal the rig does not model (a real one's: the simulated gimbal's default).
-DEFAULT_GIMBAL_LAG_S = 0.05
 
 
 class GroundService:
@@ -127,10 +125,11 @@ class GroundService:
         self.delay_ns = int(delay_s * 1e9)
         self.ahead_ns = int(ahead_s * 1e9)
         # The gimbal's response to a command, for the views between the command and the samples showing it.
-        gimbal = rig.onboard.gimbal
+        # A gimbal the rig does not model (a real one) is taken to respond as the simulated one's defaults.
+        gimbal = rig.onboard.gimbal if isinstance(rig.onboard.gimbal, SimGimbal) else SimGimbal()
         self.feed_forward = feed_forward
-        self.gimbal_lag_s = gimbal.lag_s if isinstance(gimbal, SimGimbal) else DEFAULT_GIMBAL_LAG_S
-        self.gimbal_rate_limit = gimbal.rate_limit_deg_s if isinstance(gimbal, SimGimbal) else 120.0
+        self.gimbal_lag_s = gimbal.lag_s
+        self.gimbal_rate_limit = gimbal.rate_limit_deg_s
         self.command_hold_ns = int(rig.onboard.command_timeout_s * 1e9)
         self.rate_hz = rate_hz
         self.pacer = RenderPacer(rate_hz, pressure=CpuPressure())
@@ -541,9 +540,9 @@ class GroundService:
             self.errors["encode"] += 1
             return
         m = out.meta
-        seen_ns = display + self.ahead_ns  # the time the composite was made for
+        # The attitude the composite was made for; the delayed view shows its frame's capture attitude.
         yaw, pitch, _ = euler_from_quat(
-            self.history.at(seen_ns) if view == "composite" else self.history.at(ptz.capture_ns)
+            m.q_display if view == "composite" else self.history.at(ptz.capture_ns)
         )
         self._seq += 1
         published = time.time_ns()
@@ -598,7 +597,7 @@ class GroundService:
                     display_ns=display,
                     latency_ms=latency_ms,
                     content_age_s=m.content_age_s,
-                    q_display=self.history.at(seen_ns),
+                    q_display=m.q_display,
                     k_out=k_out,
                     omni_width=None if omni is None else omni.image.shape[1],
                 )
