@@ -17,6 +17,7 @@ from teleview.common.testing import LOOPBACK, Probe, Process, free_port, free_po
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
 OMNI = keys.camera(V, "omni")
+GROUND_HEALTH = keys.health(V, "ground")
 
 
 @pytest.fixture
@@ -65,6 +66,14 @@ def test_omni_fill_follows_the_first_omni_frame_and_stages_add_up() -> None:
         )
         print(f"omni in the composite {used - first_omni:.2f} s after the first omni frame arrived")
         assert used - first_omni <= 3.0
+        # What the ground says its clock-offset estimate can be off by (half the longest round trip it
+        # averages; it only shrinks as quicker exchanges come): the stages are checked against that.
+        ground_side.watch(GROUND_HEALTH)
+        ground_side.wait_until(lambda: ground_side.count(GROUND_HEALTH) > 0, 10, "a ground health message")
+        health = messages.decode(ground_side.samples[GROUND_HEALTH][-1][1], messages.Health)
+        clock_error_ms = float(health.commands["clock_error_ms"])
+        print(f"clock offset error bound {clock_error_ms:.2f} ms")
+        assert 0 <= clock_error_ms < 50, health.commands
         t0 = time.monotonic()
         ground_side.wait_until(lambda: time.monotonic() - t0 >= 2.0, 30, "two seconds of composites")
         headers = [_header(s) for s in ground_side.since(COMPOSITE, t0)]
@@ -75,10 +84,13 @@ def test_omni_fill_follows_the_first_omni_frame_and_stages_add_up() -> None:
             assert list(h.ptz_stages_ms) == list(messages.STAGES)
             total = sum(h.ptz_stages_ms.values())
             assert abs(total - (h.publish_ns - h.ptz_capture_ns) / 1e6) < 0.1 * len(messages.STAGES)
-            # One host, one clock: no stage runs backwards by more than the clock-offset estimate's error
-            # (within half the query's round trip: tens of ms on a busy machine in its first seconds).
-            assert min(h.ptz_stages_ms.values()) > -30.0, h.ptz_stages_ms
             assert 1 <= h.render_hz <= 60
+        # One host, one clock: no stage runs backwards by more than the clock-offset estimate's error (and the
+        # stages' rounding), for the frames mapped with the estimate the health stated or a better one.
+        after_health = [h for h in with_stages if h.ptz_capture_ns >= health.stamp_ns]
+        assert after_health, "no composite of frames captured after the health message"
+        for h in after_health:
+            assert min(h.ptz_stages_ms.values()) > -(clock_error_ms + 0.1), (h.ptz_stages_ms, clock_error_ms)
         assert any(h.omni_stages_ms for h in headers)
     finally:
         onboard_side.close()

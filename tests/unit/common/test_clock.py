@@ -46,3 +46,18 @@ def test_window_forgets_and_inconsistent_exchanges_are_refused() -> None:
         ClockOffsetEstimator(window=0)
     with pytest.raises(ValueError, match="best"):
         ClockOffsetEstimator(window=4, best=5)
+
+
+def test_one_quick_exchange_outweighs_slow_ones_and_the_error_bound_says_so() -> None:
+    # A busy first second: seven exchanges with 80 ms round trips, all of it on the way back; one quick one.
+    est = ClockOffsetEstimator()
+    for i in range(7):
+        t0 = i * 10**9
+        est.add(t0, t0 + 500_000, t0 + 500_000, t0 + 80_000_000)
+    assert est.offset_ns == pytest.approx(-39_500_000)
+    assert est.error_ns == 40_000_000
+    t0 = 8 * 10**9
+    est.add(t0, t0 + 500_000, t0 + 500_000, t0 + 1_000_000)  # the true offset is 0
+    assert est.offset_ns == 0.0
+    assert est.error_ns == 500_000
+    assert est.rtt_ns == 1_000_000

@@ -4,13 +4,19 @@ Each exchange gives four times: the client's send ``t0`` and receive ``t3`` (cli
 server's receive ``t1`` and reply ``t2`` (server clock). With a symmetric path,
 ``offset = ((t1 - t0) + (t2 - t3)) / 2`` and ``rtt = (t3 - t0) - (t2 - t1)``. Queueing only ever adds
 delay, so the exchanges with the smallest RTT in a recent window carry the least error; the estimate is
-the mean offset of the ``best`` of them, which also averages out what asymmetry they still have.
+the mean offset of the ``best`` of them, which also averages out what asymmetry they still have. An exchange
+with round trip ``rtt`` can be off by up to ``rtt / 2``, so of those only the ones whose round trip is near
+the smallest (``<= 2 x smallest + RTT_SLACK_NS``) count: in a busy first second, one quick exchange among
+slow ones is worth more than their mean.
 """
 
 from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+
+#: How much longer than twice the smallest round trip an exchange's may be and still count.
+RTT_SLACK_NS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -41,12 +47,21 @@ class ClockOffsetEstimator:
         self._window.append(Exchange(((t1 - t0) + (t2 - t3)) / 2, rtt, t3))
         return True
 
+    @property
+    def best_count(self) -> int:
+        """How many of the lowest-RTT exchanges the estimate averages (at most)."""
+        return self._best
+
     def __len__(self) -> int:
         return len(self._window)
 
     def best(self) -> list[Exchange]:
-        """The lowest-RTT exchanges of the window, lowest first."""
-        return sorted(self._window, key=lambda e: e.rtt_ns)[: self._best]
+        """The lowest-RTT exchanges of the window that the estimate uses, lowest first."""
+        best = sorted(self._window, key=lambda e: e.rtt_ns)[: self._best]
+        if not best:
+            return best
+        limit = 2 * best[0].rtt_ns + RTT_SLACK_NS
+        return [e for e in best if e.rtt_ns <= limit]
 
     @property
     def offset_ns(self) -> float | None:
@@ -58,6 +73,12 @@ class ClockOffsetEstimator:
         """The smallest round trip in the window."""
         best = self.best()
         return None if not best else best[0].rtt_ns
+
+    @property
+    def error_ns(self) -> int | None:
+        """How far the estimate can be from the true offset: half the longest round trip it uses."""
+        best = self.best()
+        return None if not best else best[-1].rtt_ns // 2
 
     def to_local(self, remote_ns: int) -> int:
         """A remote timestamp on the local clock (unchanged until the first exchange)."""

@@ -45,6 +45,8 @@ MAX_FRAME_BYTES = 8 * 1024 * 1024
 CLOCK_PERIOD_S = 0.5
 #: Longer than any link's round trip (a satellite link's is over a second): a late reply still counts.
 CLOCK_TIMEOUT_S = 5.0
+#: The query period until the clock estimate has all the exchanges it averages.
+CLOCK_START_S = 0.05
 #: How often the onboard service hears how its video arrives.
 FEEDBACK_PERIOD_S = 0.5
 #: How far ahead of the ground clock a capture stamp may be before it is refused as a bad stamp.
@@ -364,10 +366,14 @@ class GroundService:
         """Stamped later than now by more than two clocks that were synchronised can disagree."""
         return capture_ns > time.time_ns() + FUTURE_TOLERANCE_NS
 
+    def _clock_period(self) -> float:
+        return CLOCK_START_S if len(self.clock) < self.clock.best_count else CLOCK_PERIOD_S
+
     def _clock_loop(self) -> None:
         assert self.session is not None
         key = keys.clock(self.vehicle)
-        while not self._stop.wait(CLOCK_PERIOD_S):  # the query period
+        # Quickly at first, until the estimate has its fill of exchanges: the first seconds' stamps need it.
+        while not self._stop.wait(self._clock_period()):
             t0 = time.time_ns()
             try:
                 replies = self.session.get(
@@ -605,6 +611,7 @@ class GroundService:
     def health(self) -> messages.Health:
         offset = self.clock.offset_ns
         rtt = self.clock.rtt_ns
+        error = self.clock.error_ns
         now = time.time_ns()
         arrivals = {**self.reception, "attitude": self.attitude_reception}
         return messages.Health(
@@ -634,6 +641,7 @@ class GroundService:
                 "published": self.published,
                 "clock_offset_ms": -1.0 if offset is None else round(offset / 1e6, 3),
                 "clock_rtt_ms": -1.0 if rtt is None else round(rtt / 1e6, 3),
+                "clock_error_ms": -1.0 if error is None else round(error / 1e6, 3),
                 **{f"received_{k}": v for k, v in self.received.items()},
                 **{f"rejected_{k}": v for k, v in self.rejected.items()},
                 **{f"error_{k}": v for k, v in self.errors.items()},
