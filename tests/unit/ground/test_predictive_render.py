@@ -4,6 +4,7 @@ blend over the band only) against the figures the straightforward render gave on
 from __future__ import annotations
 
 import math
+import threading
 
 import cv2
 import numpy as np
@@ -179,3 +180,28 @@ def test_a_composite_predicts_for_the_time_it_will_be_seen(
     assert cv2.PSNR(later_image, truth) > cv2.PSNR(now_image, truth) + 3
     with pytest.raises(ValueError, match="ahead_ns"):
         composite(-1)
+
+
+def test_the_ptz_warped_beside_the_omni_fill_gives_the_same_composite(
+    world: World, rig: RigConfig, omni_image: np.ndarray, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The PTZ warp runs on a worker thread while the caller fills the omni; the composite is the one the
+    two in turn give, pixel for pixel, wherever the fill and the warp's box meet."""
+    threads: list[str] = []
+    warp = cv2.warpPerspective
+
+    def recorded(*args: object, **kwargs: object) -> object:
+        threads.append(threading.current_thread().name)
+        return warp(*args, **kwargs)
+
+    monkeypatch.setattr(cv2, "warpPerspective", recorded)
+    parallel, serial = Compositor(rig), Compositor(rig, parallel=False)
+    for size in (SIZE, (1280, 720)):
+        for case in CASES:
+            threads.clear()
+            image = compose(parallel, world, rig, omni_image, case, size=size)
+            assert threads and all(name.startswith("ptz-warp") for name in threads), (case, threads)
+            threads.clear()
+            in_turn = compose(serial, world, rig, omni_image, case, size=size)
+            assert np.array_equal(image, in_turn), (size, case)
+            assert threads == [threading.current_thread().name]

@@ -110,6 +110,7 @@ class Compositor:
         feather_px: float = 24.0,
         gain_alpha: float = 0.3,
         max_omni_stride: int = MAX_OMNI_STRIDE,
+        parallel: bool = True,
     ) -> None:
         self.rig = rig
         self.ptz_model = rig.ptz.model()
@@ -122,6 +123,7 @@ class Compositor:
             feather_px=feather_px,
             gain_alpha=gain_alpha,
             max_omni_stride=max_omni_stride,
+            parallel=parallel,
         )
         self._r_bo = rig.omni.r_bo()
         self._t_bo = rig.omni.t_bo()

@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import cv2
@@ -102,10 +103,11 @@ class _MapBuffers:
 @dataclass(frozen=True)
 class _Buffers:
     """Per output size, reused by every composite: the omni maps per stride, the omni samples and their
-    upsampling, and the seam band's PTZ pixels and weights. Only the parts a composite needs are written."""
+    upsampling, the omni where the PTZ warp also writes, and the seam band's weights. Only the parts a
+    composite needs are written."""
 
     maps: dict[int, _MapBuffers]
-    ptz: Image
+    omni: Image
     low: Image
     up: Image
     w1: NDArray[np.uint8]
@@ -119,7 +121,7 @@ class _Buffers:
 
         return _Buffers(
             maps={s: _MapBuffers.new(width, height, s) for s in (1, 2, 4)},
-            ptz=rgb(),
+            omni=rgb(),
             low=rgb(),
             up=np.empty((height + MAX_OMNI_STRIDE, width + MAX_OMNI_STRIDE, 3), np.uint8),
             w1=np.empty((height, width), np.uint8),
@@ -236,6 +238,11 @@ def _merged(a: Run, b: Run, slack: int) -> Run | None:
     return (ay0, by1), (x0, x1), band
 
 
+def _disjoint(a: Box, b: Box) -> bool:
+    """Whether boxes (x0, y0, x1, y1), end exclusive, share no pixel."""
+    return a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1]
+
+
 def _cell_starts(cells: int, size: int) -> list[int]:
     """First output pixel of each of ``cells`` grid cells spanning ``size`` pixels, then ``size``."""
     step = (size - 1) / cells
@@ -301,6 +308,7 @@ class PredictiveCompositor:
         gain_alpha: float = 0.3,
         strip_cells: int = 2,
         max_omni_stride: int = MAX_OMNI_STRIDE,
+        parallel: bool = True,
     ) -> None:
         if grid_step < 2:
             raise ValueError(f"grid_step must be >= 2, got {grid_step}")
@@ -316,6 +324,9 @@ class PredictiveCompositor:
         if max_omni_stride not in (1, 2, 4):
             raise ValueError(f"max_omni_stride must be 1, 2 or 4, got {max_omni_stride}")
         self.max_omni_stride = max_omni_stride
+        #: Warp the PTZ on a worker thread while the omni fill runs on the caller's.
+        self.parallel = parallel
+        self._worker: ThreadPoolExecutor | None = None
         self.gain = np.ones(3)
         self._gain_measured = False
         self._gain_frames: tuple[Image, Image] | None = None  # the pair the gain was last measured on
@@ -366,17 +377,21 @@ class PredictiveCompositor:
     def render(self, view: View, omni: Image | None, model: OmniModel | None) -> tuple[Image, Fractions]:
         """The composite and the fractions of it from the PTZ, from the omni, and empty.
 
-        The PTZ is warped straight into the output; the omni is remapped straight into it over the runs
-        of grid cells that need it, through maps kept per grid (fixed point once a grid is reused) — or,
-        where one omni pixel spans several output pixels, remapped at every ``stride``-th pixel once and
-        upsampled into the runs; the two are blended only over the seam band, with 8-bit weights.
+        The PTZ is warped straight into the output — on a worker thread, while this one fills the omni
+        (OpenCV releases the GIL, and the fill's many small calls leave a core free that the warp uses);
+        the omni is remapped over the runs of grid cells that need it, through maps kept per grid (fixed
+        point once a grid is reused) — or, where one omni pixel spans several output pixels, remapped at
+        every ``stride``-th pixel once and upsampled — straight into the output where the warp does not
+        write, into a scratch buffer where it does; once the warp is done, the two are blended over the
+        seam band with 8-bit weights and the rest of the scratch is copied in.
         """
         width, height = view.size
         c = self._coarse_cached(view, model if omni is not None else None)
+        points = c.weight.size
         fractions = (
-            float(np.mean(c.weight >= 0.5)),
-            float(np.mean(c.omni_ok & (c.weight < 0.5))),
-            float(np.mean(~c.omni_ok & (c.weight <= 0.0))),
+            np.count_nonzero(c.weight >= 0.5) / points,
+            np.count_nonzero(c.omni_ok & (c.weight < 0.5)) / points,
+            np.count_nonzero(~c.omni_ok & (c.weight <= 0.0)) / points,
         )
         out = np.empty((height, width, 3), np.uint8)
         need = c.omni_ok & (c.weight < 1.0)
@@ -386,33 +401,59 @@ class PredictiveCompositor:
             return out, fractions
         ptz_box = cell_box(c.weight > 0.0, width, height)
         seen_all = bool(c.omni_ok.all())
-        if ptz_box is not None and seen_all:
-            # Every cell outside the PTZ's box takes the omni: warp the box only, straight into the output.
-            x0, y0, x1, y1 = ptz_box
-            shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-            cv2.warpPerspective(view.ptz, shift @ g, (x1 - x0, y1 - y0), dst=out[y0:y1, x0:x1])
-        else:
-            cv2.warpPerspective(view.ptz, g, (width, height), dst=out)
-        if ptz_box is not None:
-            self._match_gain(view, omni, c)
-        buf = self._buffers(width, height)
-        seen = None if seen_all else c.omni_ok.astype(np.float32)
-        fill = _Fill(omni, c, self._maps(view, model, c), self._gain_matrix(), seen)
-        cells = _Cells.of(c, need)
-        merge_px = 2 * self.grid_step if seen_all else 0
-        for (y0, y1), (x0, x1), band in cells.runs(width, height, self.strip_cells, merge_px):
+        # Every cell outside the PTZ's box takes the omni: warp the box only, straight into the output.
+        warp_box = ptz_box if ptz_box is not None and seen_all else (0, 0, width, height)
+        warp = self._warp_ptz(view.ptz, g, out, warp_box)
+        try:
+            if ptz_box is not None:
+                self._match_gain(view, omni, c)
+            buf = self._buffers(width, height)
+            seen = None if seen_all else c.omni_ok.astype(np.float32)
+            fill = _Fill(omni, c, self._maps(view, model, c), self._gain_matrix(), seen)
+            cells = _Cells.of(c, need)
+            merge_px = 2 * self.grid_step if seen_all else 0
+            after_warp: list[Run] = []
+            for run in cells.runs(width, height, self.strip_cells, merge_px):
+                (y0, y1), (x0, x1), _ = run
+                apart = _disjoint((x0, y0, x1, y1), warp_box)
+                self._omni_run(out if apart else buf.omni, fill, buf, (x0, y0, x1, y1))
+                if not apart:
+                    after_warp.append(run)
+            fill.maps.uses += 1
+        finally:
+            if warp is not None:
+                warp.result()
+        for (y0, y1), (x0, x1), band in after_warp:
+            b0, b1 = band if band is not None else (x1, x1)
+            for lo, hi in ((x0, b0), (b1, x1)):  # the omni alone, either side of the band
+                if hi > lo:
+                    np.copyto(out[y0:y1, lo:hi], buf.omni[y0:y1, lo:hi])
             if band is not None:
-                np.copyto(buf.ptz[y0:y1, band[0] : band[1]], out[y0:y1, band[0] : band[1]])
-            self._omni_run(out, fill, buf, (x0, y0, x1, y1))
-            if band is not None:
-                self._blend(out, buf, cells, (band[0], y0, band[1], y1))
-        fill.maps.uses += 1
+                self._blend(out, buf, cells, (b0, y0, b1, y1))
         return out, fractions
 
+    def _warp_ptz(self, ptz: Image, g: F64, out: Image, box: Box) -> Future[None] | None:
+        """The PTZ warped into ``box`` of ``out``: on the worker thread if there is one (its future), else
+        here and now (None)."""
+        x0, y0, x1, y1 = box
+        shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+        m, dst = shift @ g, out[y0:y1, x0:x1]
+
+        def warp() -> None:
+            cv2.warpPerspective(ptz, m, (x1 - x0, y1 - y0), dst=dst)
+
+        if not self.parallel:
+            warp()
+            return None
+        if self._worker is None:  # started by the rendering thread, so it runs at that thread's priority
+            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ptz-warp")
+        return self._worker.submit(warp)
+
     def _omni_run(self, out: Image, fill: _Fill, buf: _Buffers, run: Box) -> None:
-        """The omni into one run of the output: remapped at its samples, gain-matched, blacked out where
-        the omni sees nothing. At stride s > 1 a sample stands for an s x s block of pixels: the run's
-        blocks, with one more around them, are upsampled bicubically (``cv2.resize``) and cropped."""
+        """The omni into one run of ``out`` (the output or the scratch of its size): remapped at its
+        samples, gain-matched, blacked out where the omni sees nothing. At stride s > 1 a sample stands
+        for an s x s block of pixels: the run's blocks, with one more around them, are upsampled
+        bicubically (``cv2.resize``) and cropped."""
         x0, y0, x1, y1 = run
         c, s = fill.coarse, fill.maps.stride
         height, width = out.shape[:2]
@@ -520,10 +561,11 @@ class PredictiveCompositor:
         return self._maps_kept
 
     def _blend(self, out: Image, buf: _Buffers, cells: _Cells, box: Box) -> None:
-        """Over ``box`` of the seam band: out = (ptz w + omni (255 - w)) / 255, with 8-bit weights."""
+        """Over ``box`` of the seam band: out = (ptz w + omni (255 - w)) / 255, with 8-bit weights, the PTZ
+        in ``out`` and the omni in the scratch buffer."""
         width, height = out.shape[1], out.shape[0]
         x0, y0, x1, y1 = box
-        w1, w, iw, ptz, dst = (b[y0:y1, x0:x1] for b in (buf.w1, buf.w, buf.iw, buf.ptz, out))
+        w1, w, iw, omni, dst = (b[y0:y1, x0:x1] for b in (buf.w1, buf.w, buf.iw, buf.omni, out))
         sx, sy = (cells.nx - 1) / (width - 1), (cells.ny - 1) / (height - 1)
         m = np.array([[sx, 0.0, x0 * sx], [0.0, sy, y0 * sy]])
         cv2.warpAffine(
@@ -536,9 +578,9 @@ class PredictiveCompositor:
         )
         cv2.cvtColor(w1, cv2.COLOR_GRAY2BGR, dst=w)  # one channel resampled, then copied: 40 % cheaper
         cv2.bitwise_not(w, dst=iw)
-        cv2.multiply(ptz, w, dst=ptz, scale=1 / 255)
-        cv2.multiply(dst, iw, dst=dst, scale=1 / 255)
-        cv2.add(dst, ptz, dst=dst)
+        cv2.multiply(dst, w, dst=dst, scale=1 / 255)
+        cv2.multiply(omni, iw, dst=omni, scale=1 / 255)
+        cv2.add(dst, omni, dst=dst)
 
     def _seam(self, view: View, model: OmniModel, c: Coarse, stride: int) -> _Seam | None:
         """Where the lenses meet inside a grid cell a bilinear map is wrong: map the samples there exactly."""
