@@ -57,6 +57,8 @@ def test_every_mode_gives_an_image_and_metadata(world: World, rig: RigConfig, om
         assert m.mode == mode and m.content_age_s == pytest.approx(1.0) and m.omni_age_s == pytest.approx(1.0)
         assert m.rotation_deg == pytest.approx(20.0, abs=1e-6)
         assert m.ptz_fraction + m.omni_fraction + m.empty_fraction == pytest.approx(1.0, abs=0.02)
+        fractions = (m.ptz_fraction, m.omni_fraction, m.empty_fraction)
+        assert all(type(f) is float for f in fractions), fractions  # the header's encoder takes no numpy
 
 
 def test_predictive_fills_everything_and_beats_the_baselines(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from teleview.common.messages import STAGES
@@ -12,7 +13,9 @@ from teleview.ground.pacing import (
     LEAST_SHARE_FACTOR,
     PRESSURE_HIGH,
     PRESSURE_LOW,
+    SYNC_WINDOW_NS,
     CpuPressure,
+    DisplayClock,
     RenderPacer,
     share_factor,
 )
@@ -105,3 +108,59 @@ def test_the_ground_refuses_a_look_ahead_beyond_a_fifth_of_a_second() -> None:
     with pytest.raises(ValueError, match=r"look-ahead must be within 0\.\.0\.2 s, got 0\.5"):
         GroundService(RigConfig(), ahead_s=0.5)
     assert GroundService(RigConfig(), ahead_s=0.0).ahead_ns == 0
+
+
+def simulate_clock(
+    clock: DisplayClock, *, display_hz: float, attitude_hz: float, seconds: float, phase_ns: int = 3 * MS
+) -> list[tuple[int, int]]:
+    """Run ``clock`` against attitude samples arriving at ``attitude_hz``: (start, newest sample's arrival)
+    of every composite. Time moves to whichever comes first: the next sample or the time the clock asked
+    to be woken at."""
+    interval = round(1e9 / display_hz)
+    arrivals = [phase_ns + round(i * 1e9 / attitude_hz) for i in range(int(seconds * attitude_hz) + 1)]
+    now, newest, starts = 0, 0, []
+    k = 0  # the next sample
+    end = round(seconds * 1e9)
+    while now < end:
+        wait = clock.wait_ns(now, interval, attitude_ns=newest, command=False)
+        if wait == 0:
+            starts.append((now, newest))
+            clock.started(now, interval)
+            continue
+        if k < len(arrivals) and arrivals[k] <= now + wait:
+            now, newest = arrivals[k], arrivals[k]
+            k += 1
+        else:
+            now += wait
+    return starts
+
+
+@pytest.mark.parametrize("attitude_hz", [97.0, 100.0, 200.0, 50.0])
+def test_composites_start_as_the_attitude_samples_arrive_at_the_display_rate(attitude_hz: float) -> None:
+    starts = simulate_clock(DisplayClock(start_ns=0), display_hz=60.0, attitude_hz=attitude_hz, seconds=10.0)
+    assert len(starts) == pytest.approx(600, abs=2)  # the display rate is kept
+    gaps = np.diff([s for s, _ in starts])
+    assert gaps.min() >= 1e9 / 60 - 2 * SYNC_WINDOW_NS  # never two in a burst
+    waits = np.array([s - a for s, a in starts[1:]])
+    if attitude_hz >= 100:  # a sample within 5 ms of every tick: each composite starts as one arrives
+        assert np.all(waits == 0)
+    else:  # 20 ms apart: half the ticks have one near them, the rest start on the tick (10 ms on average)
+        assert np.mean(waits) <= 6 * MS and waits.max() <= 20 * MS
+
+
+def test_on_the_clock_alone_a_composite_waits_half_an_attitude_period() -> None:
+    # 97 Hz: the samples meet the ticks at every phase, as a real gimbal's would
+    starts = simulate_clock(DisplayClock(sync=False), display_hz=60.0, attitude_hz=97.0, seconds=10.0)
+    assert len(starts) == pytest.approx(600, abs=2)
+    waits = np.array([s - a for s, a in starts[1:]])
+    assert np.mean(waits) == pytest.approx(1e9 / 97 / 2, rel=0.1)
+
+
+def test_a_command_starts_a_composite_at_once_but_not_in_a_burst() -> None:
+    clock = DisplayClock(start_ns=0)
+    interval = 16 * MS
+    clock.started(0, interval)
+    assert clock.wait_ns(4 * MS, interval, attitude_ns=0, command=True) == 8 * MS  # 3/4 of the interval
+    assert clock.wait_ns(12 * MS, interval, attitude_ns=0, command=True) == 0
+    with pytest.raises(ValueError, match="sync window"):
+        DisplayClock(window_ns=-1)

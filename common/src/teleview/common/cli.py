@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import signal
 import sys
 import threading
@@ -27,6 +28,7 @@ COMMAND_MODULES = (
 )
 
 Runner = Callable[[argparse.Namespace], int]
+log = logging.getLogger("teleview")
 
 
 class Groups:
@@ -83,28 +85,52 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
 
 
-def wait_for_signal() -> threading.Event:
+class ThreadFailed(RuntimeError):
+    """One of a service's threads ended with an exception: the service stops rather than run without it."""
+
+
+class ServiceStop(threading.Event):
+    """Set to stop a service; ``failure`` says which of its threads failed, if that is why."""
+
+    failure: str | None = None
+
+
+def wait_for_signal() -> ServiceStop:
     """An event set by SIGINT or SIGTERM, for services that run until stopped; also set when the process
-    that started this one (``teleview demo``) is gone (:mod:`teleview.common.lifeline`)."""
-    stop = threading.Event()
+    that started this one (``teleview demo``) is gone (:mod:`teleview.common.lifeline`), or when one of
+    the process's threads ends with an exception (logged with its traceback; :func:`block_until` then
+    raises :class:`ThreadFailed`) — a service whose render or decode thread died must not look alive."""
+    stop = ServiceStop()
 
     def handler(signum: int, _frame: object) -> None:
         stop.set()
 
+    def thread_failed(args: threading.ExceptHookArgs) -> None:
+        name = args.thread.name if args.thread is not None else "?"
+        exc = (args.exc_type, args.exc_value or args.exc_type(), args.exc_traceback)
+        log.error("thread %s failed; stopping", name, exc_info=exc)
+        if stop.failure is None:
+            stop.failure = f"thread {name} failed: {args.exc_type.__name__}: {args.exc_value}"
+        stop.set()
+
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
+    threading.excepthook = thread_failed
     lifeline.watch_parent(stop.set)
     return stop
 
 
 def block_until(stop: threading.Event) -> None:
-    """Tell a parent that waits for it that this service is up, then return once ``stop`` is set.
+    """Tell a parent that waits for it that this service is up, then return once ``stop`` is set; raise
+    :class:`ThreadFailed` if it was set because a thread failed.
 
     A signal taken by one of Zenoh's threads does not interrupt a wait in the main thread, so the main
     thread wakes twice a second to let Python run the pending handler."""
     lifeline.notify_ready()
     while not stop.wait(0.5):
         pass
+    if isinstance(stop, ServiceStop) and stop.failure is not None:
+        raise ThreadFailed(stop.failure)
 
 
 def command_error(command: str, message: str) -> int:
@@ -147,6 +173,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"teleview: error: {exc}", file=sys.stderr)
         return 2
+    except ThreadFailed as exc:
+        print(f"teleview: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("teleview: interrupted", file=sys.stderr)
         return 130

@@ -59,7 +59,8 @@ def register(groups: Groups) -> None:
     g.add_argument(
         "--no-attitude-trigger",
         action="store_true",
-        help="render only on the display clock, not also at once on a new attitude sample",
+        help="render on the display clock only: not moved (by up to 5 ms) to start just after an attitude "
+        "sample arrives, nor at once on a gimbal command",
     )
 
     r = groups.command(

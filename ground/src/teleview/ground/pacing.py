@@ -121,3 +121,72 @@ class RenderPacer:
     @property
     def rate_hz(self) -> float:
         return 1e9 / self.interval_ns
+
+
+#: How far from its tick a composite may move to start just after an attitude sample arrives.
+SYNC_WINDOW_NS = 5_000_000
+
+
+class DisplayClock:
+    """When the display loop's next composite starts: on a clock of the pacer's interval, each composite
+    moved to the first attitude sample that arrives within ``window`` of its tick (or at once on a command).
+
+    The attitude comes at its own rate (100 Hz from the simulated gimbal, 50-200 Hz from real ones), the
+    display at another; on the clock alone a composite starts on average half an attitude period after
+    the sample it shows arrived. Started as a sample arrives, it shows that sample at once (at a tick,
+    the loop waits for the next sample only if the samples' spacing says it is due within the window);
+    the ticks keep the mean rate, and no two composites start closer than the interval less twice the
+    window (a third of it at least); a command starts one at once, but not sooner than 3/4 of the
+    interval after the last. With ``sync`` off, the composites start on the ticks and nothing else.
+    """
+
+    def __init__(self, *, sync: bool = True, window_ns: int = SYNC_WINDOW_NS, start_ns: int = 0) -> None:
+        if window_ns < 0:
+            raise ValueError(f"sync window must be >= 0 ns, got {window_ns}")
+        self.sync = sync
+        self.window_ns = window_ns
+        self.next_ns = start_ns
+        self.last_ns = start_ns
+        self._seen_ns = 0
+        self._period_ns: float | None = None
+
+    def wait_ns(self, now_ns: int, interval_ns: int, *, attitude_ns: int, command: bool) -> int:
+        """0 if a composite should start now; else how long to wait at most (a new attitude sample or a
+        command may come sooner: ask again then). ``attitude_ns`` is the newest sample's arrival
+        (monotonic), ``command`` whether a command came since the last composite."""
+        if not self.sync:
+            return max(0, self.next_ns - now_ns)
+        self._observe(attitude_ns)
+        window = min(self.window_ns, interval_ns // 3)
+        opens, closes = self.next_ns - window, self.next_ns + window
+        if now_ns >= closes:
+            return 0  # no sample came near the tick
+        if now_ns >= opens and attitude_ns >= opens:
+            return 0  # a sample just came: show it at once
+        if now_ns >= self.next_ns and not self._expected_by(attitude_ns, closes):
+            return 0  # none is due before the window closes: on the tick
+        earliest = self.last_ns + interval_ns * 3 // 4
+        if command and now_ns >= earliest:
+            return 0
+        wake = self.next_ns if now_ns < self.next_ns else closes  # or sooner: a sample or a command
+        if command:
+            wake = min(wake, earliest)
+        return max(0, wake - now_ns)
+
+    def _observe(self, attitude_ns: int) -> None:
+        """Track the samples' mean spacing from their arrivals."""
+        if attitude_ns == self._seen_ns:
+            return
+        if self._seen_ns:
+            gap = attitude_ns - self._seen_ns
+            self._period_ns = gap if self._period_ns is None else 0.8 * self._period_ns + 0.2 * gap
+        self._seen_ns = attitude_ns
+
+    def _expected_by(self, attitude_ns: int, deadline_ns: int) -> bool:
+        return self._period_ns is not None and attitude_ns + self._period_ns <= deadline_ns
+
+    def started(self, now_ns: int, interval_ns: int) -> None:
+        """A composite started at ``now_ns``: the next tick is one interval on, or now if that has passed
+        too (a loop that fell behind makes one composite at once, not a burst to catch up)."""
+        self.last_ns = now_ns
+        self.next_ns = max(self.next_ns + interval_ns, now_ns)

@@ -389,9 +389,9 @@ class PredictiveCompositor:
         c = self._coarse_cached(view, model if omni is not None else None)
         points = c.weight.size
         fractions = (
-            np.count_nonzero(c.weight >= 0.5) / points,
-            np.count_nonzero(c.omni_ok & (c.weight < 0.5)) / points,
-            np.count_nonzero(~c.omni_ok & (c.weight <= 0.0)) / points,
+            float(np.count_nonzero(c.weight >= 0.5) / points),
+            float(np.count_nonzero(c.omni_ok & (c.weight < 0.5)) / points),
+            float(np.count_nonzero(~c.omni_ok & (c.weight <= 0.0)) / points),
         )
         out = np.empty((height, width, 3), np.uint8)
         need = c.omni_ok & (c.weight < 1.0)

@@ -31,10 +31,11 @@ from teleview.common.memory import MemoryReturner
 from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
 from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
-from teleview.ground.composite import Compositor, Frame, FrameError
+from teleview.ground.composite import Composite, Compositor, Frame, FrameError
+from teleview.ground.handoff import Handoff
 from teleview.ground.history import AttitudeHistory, Commanded, HistoryError
 from teleview.ground.link_report import ReceptionStats
-from teleview.ground.pacing import CpuPressure, RenderPacer
+from teleview.ground.pacing import CpuPressure, DisplayClock, RenderPacer
 from teleview.ground.stages import FrameTimes, StageCpu, StageStats
 
 if TYPE_CHECKING:
@@ -98,6 +99,21 @@ class _FrameQueue:
 AHEAD_S = 0.03
 
 
+@dataclass(frozen=True)
+class _Composed:
+    """A composite on its way from the display loop to the encoder: the image and what its header says."""
+
+    view: Literal["composite", "delayed"]
+    mode: str
+    out: Composite
+    ptz: Frame
+    omni: Frame | None
+    seq: int  # the newest attitude sample's number when it was composed
+    arrival: int  # that sample's arrival (ground clock)
+    display_ns: int
+    times: dict[str, FrameTimes | None]
+
+
 class GroundService:
     def __init__(
         self,
@@ -159,6 +175,7 @@ class GroundService:
         self._jpegs: dict[str, bytes] = {}
         self._lock = threading.Lock()
         self._wake = threading.Condition()
+        self._to_encoder: Handoff[_Composed] = Handoff()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
@@ -168,7 +185,8 @@ class GroundService:
         self.published = 0
         self._seq = 0
         self._last_attitude: tuple[int, int, int] = (0, 0, 0)  # seq, arrival ns (ground), capture ns (ground)
-        self._new_attitude = False
+        self._attitude_mono_ns = 0  # when the newest attitude sample arrived (monotonic)
+        self._new_command = False
         self._new_frame = False
         self.latencies_ms: deque[float] = deque(maxlen=4096)
         self.compose_ms: deque[float] = deque(maxlen=4096)  # the compositor's own wall time per composite
@@ -196,6 +214,7 @@ class GroundService:
             (self._clock_loop, "clock"),
             (self._decode_loop, "decode"),
             (self._render_loop, "render"),
+            (self._encode_loop, "encode"),
             (self._health_loop, "health"),
         ]:
             thread = threading.Thread(target=target, name=f"ground-{name}", daemon=True)
@@ -213,6 +232,7 @@ class GroundService:
         self._stop.set()
         with self._wake:
             self._wake.notify_all()
+        self._to_encoder.close()
         for thread in self._threads:
             thread.join(3.0)
         if self.session is not None:
@@ -312,8 +332,8 @@ class GroundService:
                 hold_ns=self.command_hold_ns,
             )
         )
-        with self._wake:  # shown at once, as a new attitude sample is
-            self._new_attitude = True
+        with self._wake:  # shown at once
+            self._new_command = True
             self._wake.notify_all()
 
     def _on_attitude(self, sample: zenoh.Sample) -> None:
@@ -348,7 +368,7 @@ class GroundService:
         with self._wake:
             if capture >= self._last_attitude[2]:
                 self._last_attitude = (msg.seq, arrival, capture)
-                self._new_attitude = True
+                self._attitude_mono_ns = time.monotonic_ns()
                 self._wake.notify_all()
 
     def _on_body(self, sample: zenoh.Sample) -> None:
@@ -466,32 +486,30 @@ class GroundService:
     # -- display ---------------------------------------------------------------------------------------
     def _render_loop(self) -> None:
         """Composites at the display rate, slowed by the pacer when composing costs more than its share of
-        the machine. With ``render_on_attitude`` a new attitude sample is shown at once rather than at the
-        next tick, as long as that keeps within the pace (the clock re-phases)."""
-        next_ns = last_ns = time.monotonic_ns()
+        the machine. With ``render_on_attitude`` each starts just after an attitude sample near its tick
+        arrives, and at once on a command (:class:`DisplayClock`)."""
+        clock = DisplayClock(sync=self.render_on_attitude, start_ns=time.monotonic_ns())
         last_ptz: Frame | None = None
         while not self._stop.is_set():
             with self._wake:
                 while not self._stop.is_set():
-                    now = time.monotonic_ns()
-                    min_gap_ns = self.pacer.interval_ns * 3 // 4
-                    early = self.render_on_attitude and self._new_attitude and now - last_ns >= min_gap_ns
-                    if now >= next_ns or early:
+                    wait_ns = clock.wait_ns(
+                        time.monotonic_ns(),
+                        self.pacer.interval_ns,
+                        attitude_ns=self._attitude_mono_ns,
+                        command=self._new_command,
+                    )
+                    if wait_ns == 0:
                         break
-                    wake_at = next_ns
-                    if self.render_on_attitude and self._new_attitude:
-                        wake_at = min(next_ns, last_ns + min_gap_ns)
-                    self._wake.wait(
-                        max(0, wake_at - now) / 1e9
-                    )  # the display clock, or a new attitude sample
-                self._new_attitude = False
+                    self._wake.wait(wait_ns / 1e9)  # the display clock, an attitude sample or a command
+                self._new_command = False
                 seq, arrival, _ = self._last_attitude
-            last_ns = time.monotonic_ns()
+            started = time.monotonic_ns()
+            clock.started(started, self.pacer.interval_ns)
             with self._lock:
                 ptz, omni = self._frames["ptz"], self._frames["omni"]
                 times = dict(self._times)
             if ptz is None or len(self.history) == 0:
-                next_ns = last_ns + self.pacer.period_ns
                 continue
             # Nobody watching (no subscriber, no rerun): no composite to make, and the CPU stays free.
             if self._watched(self._pub_composite) or self.rerun is not None:
@@ -500,9 +518,8 @@ class GroundService:
             if ptz is not last_ptz and self._watched(self._pub_delayed):
                 self._render("delayed", ptz, omni, seq, arrival, times=times)
                 last_ptz = ptz
-            self.pacer.record(time.monotonic_ns() - last_ns)
+            self.pacer.record(time.monotonic_ns() - started)
             self.pacer.update_pressure()
-            next_ns = last_ns + self.pacer.interval_ns
 
     @staticmethod
     def _watched(pub: zenoh.Publisher) -> bool:
@@ -540,6 +557,16 @@ class GroundService:
         except (HistoryError, FrameError, ValueError, cv2.error) as exc:  # counted; the loop goes on
             self.errors[type(exc).__name__] += 1
             return
+        self._to_encoder.put(_Composed(view, mode, out, ptz, omni, seq, arrival, display, times))
+
+    def _encode_loop(self) -> None:
+        """Encodes and publishes each composite the display loop hands over, while it makes the next."""
+        while (item := self._to_encoder.take()) is not None:
+            self._publish(item)
+
+    def _publish(self, item: _Composed) -> None:
+        view, mode, out, ptz, omni = item.view, item.mode, item.out, item.ptz, item.omni
+        seq, arrival, display, times = item.seq, item.arrival, item.display_ns, item.times
         with self.cpu.stage("encode"):
             ok, jpeg = cv2.imencode(".jpg", out.image, [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality])
         if not ok:
