@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from teleview.common import keys, messages
+from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, ToxiproxyServer
 from teleview.common.rig import RigConfig
 from teleview.common.testing import Probe, onboard_and_ground
@@ -55,7 +55,11 @@ def pan(drone: Probe, stop: threading.Event) -> None:
 def psnr_of_sent_pictures(drone: Probe, since: float) -> list[float]:
     """Decode the PTZ stream as sent (from its first keyframe after ``since``) and score pictures spread
     over it against the simulator's render at the pointing it rendered them at."""
-    units = [(messages.decode(a or b"", messages.FrameHeader), p) for _, p, a in drone.since(PTZ, since)]
+    assembler, units = chunks.Assembler(), []
+    for _, piece, attachment in drone.since(PTZ, since):  # large units go in pieces: put them together
+        whole = assembler.add(messages.decode(attachment or b"", messages.FrameHeader), piece)
+        if whole is not None:
+            units.append(whole)
     first = next(i for i, (h, _) in enumerate(units) if h.keyframe)
     units = units[first:]
     wanted = set(np.linspace(0, len(units) - 1, PSNR_SAMPLES).round().astype(int).tolist())
@@ -70,6 +74,7 @@ def psnr_of_sent_pictures(drone: Probe, since: float) -> list[float]:
             truth = render_ptz_fast(world, model, np.array(h.sim_q), h.focal_mm or 5.0)
             scores.append(float(cv2.PSNR(picture, truth)))
     assert not decoder.counts["decode_errors"], decoder.stats()
+    assert scores, f"no picture scored: {len(units)} units from the first keyframe, {decoder.stats()}"
     return scores
 
 
@@ -134,3 +139,63 @@ def test_video_fits_a_1_mb_s_link(toxiproxy: ToxiproxyServer) -> None:
 @pytest.mark.slow
 def test_video_fits_a_1_mb_s_link_for_ten_minutes(toxiproxy: ToxiproxyServer) -> None:
     run(toxiproxy, 600.0)
+
+
+def decoder_counts(probe: Probe) -> dict[str, dict[str, str]]:
+    """The ground's decoder counters per camera, from its newest health message."""
+    commands = messages.decode(probe.since(HEALTH, 0)[-1][1], messages.Health).commands
+    return {
+        cam: {
+            k.removeprefix(f"decoder_{cam}_"): str(v)
+            for k, v in commands.items()
+            if k.startswith(f"decoder_{cam}_")
+        }
+        for cam in ("ptz", "omni")
+    }
+
+
+def test_a_good_link_carries_full_rate_video_without_a_keyframe_request(toxiproxy: ToxiproxyServer) -> None:
+    """``wifi-good`` (20±5 ms, 5 MB/s), the gimbal panning: 30 fps PTZ and 15 fps omni for 60 s, and the
+    decoders never had to ask for a keyframe once they had joined."""
+    # One machine for the drone, the ground and the test: the camera threads at the ground's priority, as
+    # in the demo (on a drone they have its computer to themselves).
+    with onboard_and_ground(
+        toxiproxy, "radio-good", PROFILES["wifi-good"], onboard_args=["--video-nice", "0"]
+    ) as cell:
+        probe = Probe([cell.ground_endpoint])
+        drone = Probe([cell.onboard_endpoint])
+        stop_pan = threading.Event()
+        panner = threading.Thread(target=pan, args=(drone, stop_pan), daemon=True)
+        try:
+            probe.watch(HEALTH)
+            panner.start()
+            probe.wait_until(
+                lambda: (
+                    bool(probe.since(HEALTH, 0))
+                    and all(d.get("state") == "decoding" for d in decoder_counts(probe).values())
+                ),
+                60,
+                "both streams decoding",
+            )
+            joined = decoder_counts(probe)
+            measured_from = time.monotonic()
+            probe.wait_until(lambda: time.monotonic() - measured_from >= MEASURE_S, MEASURE_S + 5, "60 s")
+            after = decoder_counts(probe)
+            reports = [
+                messages.decode(b, messages.Health).cameras for _, b, _ in probe.since(HEALTH, measured_from)
+            ]
+        finally:
+            stop_pan.set()
+            panner.join(5)
+            probe.close()
+            drone.close()
+    ptz_fps = statistics.median(float(r.get("ptz", {}).get("fps", 0)) for r in reports)
+    omni_fps = statistics.median(float(r.get("omni", {}).get("fps", 0)) for r in reports)
+    print(f"wifi-good, panning: PTZ {ptz_fps:.1f} fps, omni {omni_fps:.1f} fps; decoders {after}")
+    assert ptz_fps >= 28.5 and omni_fps >= 14.0, (ptz_fps, omni_fps)
+    for cam in ("ptz", "omni"):
+        assert after[cam].get("keyframe_requests", "0") == joined[cam].get("keyframe_requests", "0"), (
+            joined,
+            after,
+        )
+        assert after[cam]["state"] == "decoding" and after[cam].get("gaps", "0") == "0", after

@@ -1,6 +1,7 @@
 """The radio link between the drone and the ground goes down for 3 s and for 15 s (past Zenoh's 10 s
 lease): the gimbal stops (command watchdog), the composite says it is stale, nothing dies, every service
-comes back on its own within 5 s of the link's return, and resident memory after the outage is within 5 %
+comes back on its own within 1 s of the link's return (the H.264 stream from a keyframe it asks for, its
+decoder's counters saying so, nothing corrupt shown), and resident memory after the outage is within 5 %
 of what it was before (5 MB for the small ground service: see LINK_BUFFERS_MB), with both streams
 flowing (nothing the outage queued is held on to)."""
 
@@ -31,6 +32,7 @@ from teleview.common.testing import (
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
 ATTITUDE = keys.gimbal_attitude(V)
+GROUND_HEALTH = keys.health(V, "ground")
 #: What a link that comes back may allocate anew beside 5 % of a small process: Zenoh's transmit queues
 #: (16 data batches of 64 KB, two per other priority) and reassembly buffers in both directions, and
 #: the allocator's arenas between two of the services' returns of freed memory (teleview.common.memory).
@@ -101,6 +103,7 @@ def radio(toxiproxy: ToxiproxyServer) -> Iterator[Radio]:
             web.wait_for("operator: serving", 60)
             viewer = Probe([cell.ground_endpoint])
             viewer.watch(COMPOSITE)
+            viewer.watch(GROUND_HEALTH)
             operator = Probe([commands.endpoint])
             operator.watch(ATTITUDE)
             with sync_playwright() as pw:
@@ -125,6 +128,14 @@ def fresh_composite_since(viewer: Probe, wall_ns: int) -> bool:
     """A composite that is not stale and shows a PTZ frame captured after ``wall_ns``."""
     got = viewer.since(COMPOSITE, time.monotonic() - 1.0)
     return any(not header(a).stale and header(a).ptz_capture_ns > wall_ns for _, _, a in got)
+
+
+def ground_decoder(viewer: Probe, camera: str) -> dict[str, str]:
+    """The ground's decoder counters for ``camera``, from its newest health message."""
+    viewer.wait_until(lambda: viewer.count(GROUND_HEALTH) > 0, 5, "the ground's health")
+    commands = messages.decode(viewer.since(GROUND_HEALTH, 0)[-1][1], messages.Health).commands
+    prefix = f"decoder_{camera}_"
+    return {k.removeprefix(prefix): str(v) for k, v in commands.items() if k.startswith(prefix)}
 
 
 def steer(operator: Probe, stop: threading.Event) -> None:
@@ -204,6 +215,7 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
         )
         # Settle, then compare memory: what the outage queued must have been let go.
         r.viewer.wait_until(lambda: time.monotonic() - up >= 3.0, 5, "three seconds of normal running")
+        decoder = ground_decoder(r.viewer, "ptz")
         rss_after = {name: rss_mb(p) for name, p in (("onboard", r.onboard), ("ground", r.ground))}
     finally:
         stop.set()
@@ -220,8 +232,16 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
         f"{commands_back:.2f} s; RSS MB before / peak during the outage / after: {figures}"
     )
     assert stopped_after <= 0.5 + 0.2 + 0.3  # the 500 ms watchdog, its 200 ms period, scheduling
-    assert video_back <= 5.0 and commands_back <= 5.0
+    # The first decodable picture within a second of the radio's return: Zenoh reconnects within half a
+    # second, the decoder sees the gap and asks, the encoder answers with a keyframe at once.
+    assert video_back <= 1.0 and commands_back <= 1.0
+    print(f"the ground's PTZ decoder after the outage: {decoder}")
+    # What the decoder did: the gap the outage left, a keyframe asked for and taken; nothing it could not
+    # decode, nothing it marked corrupt (it shows no picture it did not decode cleanly from a keyframe on).
+    assert int(decoder["gaps"]) >= 1 and int(decoder["keyframe_requests"]) >= 1, decoder
+    assert int(decoder["keyframes_taken"]) >= 2 and decoder["state"] == "decoding", decoder
+    assert int(decoder.get("decode_errors", 0)) == 0 and int(decoder.get("corrupt", 0)) == 0, decoder
     for name, before in rss_before.items():
         bound = max(before * 0.05, LINK_BUFFERS_MB)
-        assert abs(rss_after[name] - before) <= bound, (name, figures[name])
+        assert rss_after[name] - before <= bound, (name, figures[name])  # less is fine: nothing held on to
         assert rss.peak(name, down, up) <= before + bound, (name, figures[name])

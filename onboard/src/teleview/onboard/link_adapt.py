@@ -110,8 +110,8 @@ class LinkAdapter:
 
     def _at(self, camera: str, level: int) -> Applied:
         base, step = self.cameras[camera], LADDER[level]
-        if base.bitrate_bps > 0:
-            return Applied(level, base.quality, base.scale, base.fps, self._split[camera])
+        if base.bitrate_bps > 0:  # every picture the camera takes: the bitrate is what adapts
+            return Applied(level, base.quality, base.scale, LADDER[0].max_fps, self._split[camera])
         fps = min(base.fps, step.max_fps * (OMNI_RATE_SHARE if camera == "omni" and level > 0 else 1.0))
         return Applied(level, min(base.quality, step.quality), base.scale * step.scale, fps)
 
