@@ -104,6 +104,11 @@ class LinkAdapter:
         self._split = self.bitrate.split() if self.bitrate else {}
         self._lock = threading.Lock()
 
+    def split_now(self) -> dict[str, int]:
+        """Each inter-coded stream's bitrate now."""
+        with self._lock:
+            return dict(self._split)
+
     def applied(self, camera: str) -> Applied:
         with self._lock:
             return self._at(camera, self.level)
