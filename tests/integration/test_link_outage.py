@@ -13,11 +13,14 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 from playwright.sync_api import Page, sync_playwright
 
-from teleview.common import keys, messages
+from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, Link, ToxiproxyServer
+from teleview.common.rig import RigConfig
 from teleview.common.testing import (
     CHROMIUM,
     CHROMIUM_ARGS,
@@ -28,11 +31,15 @@ from teleview.common.testing import (
     onboard_and_ground,
     proxied_link,
 )
+from teleview.ground.video_decoder import StreamDecoder
+from teleview.onboard.camera.sim import render_ptz_fast
+from teleview.onboard.camera.sim_world import default_world
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
 ATTITUDE = keys.gimbal_attitude(V)
 GROUND_HEALTH = keys.health(V, "ground")
+PTZ = keys.camera(V, "ptz", "h264")
 #: What a link that comes back may allocate anew beside 5 % of a small process: Zenoh's transmit queues
 #: (16 data batches of 64 KB, two per other priority) and reassembly buffers in both directions, and
 #: the allocator's arenas between two of the services' returns of freed memory (teleview.common.memory).
@@ -106,6 +113,7 @@ def radio(toxiproxy: ToxiproxyServer) -> Iterator[Radio]:
             viewer.watch(GROUND_HEALTH)
             operator = Probe([commands.endpoint])
             operator.watch(ATTITUDE)
+            operator.watch(PTZ)  # the video as a second station on the same radio receives it
             with sync_playwright() as pw:
                 browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
                 page = browser.new_page()
@@ -128,6 +136,30 @@ def fresh_composite_since(viewer: Probe, wall_ns: int) -> bool:
     """A composite that is not stale and shows a PTZ frame captured after ``wall_ns``."""
     got = viewer.since(COMPOSITE, time.monotonic() - 1.0)
     return any(not header(a).stale and header(a).ptz_capture_ns > wall_ns for _, _, a in got)
+
+
+def pictures_through_the_radio(probe: Probe, up: float) -> tuple[list[tuple[int, float]], StreamDecoder]:
+    """Decode the PTZ stream as it came through the radio, as the ground's decoder does, and score what
+    it shows against the simulator's render at the pointing each picture was rendered at: (seq, PSNR) of
+    pictures spread over the run, those right after the link's return among them."""
+    assembler, units = chunks.Assembler(), []
+    for t, piece, attachment in probe.since(PTZ, 0):
+        whole = assembler.add(messages.decode(attachment or b"", messages.FrameHeader), piece)
+        if whole is not None:
+            units.append((t, *whole))
+    decoder = StreamDecoder("ptz", lambda _reason: None)
+    world, model = default_world(), RigConfig().ptz.model()
+    after = [i for i, (t, h, _) in enumerate(units) if t >= up and not h.repeat][:5]
+    spread = set(range(0, len(units), max(1, len(units) // 15))) | set(after)
+    scores = []
+    for i, (_, h, data) in enumerate(units):
+        if h.repeat:
+            continue
+        picture = decoder.feed(h, data, size=(h.width, h.height) if i in spread else None)
+        if picture is not None and h.sim_q is not None:
+            truth = render_ptz_fast(world, model, np.array(h.sim_q), h.focal_mm or 5.0)
+            scores.append((h.seq, float(cv2.PSNR(picture, truth))))
+    return scores, decoder
 
 
 def ground_decoder(viewer: Probe, camera: str) -> dict[str, str]:
@@ -241,6 +273,12 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
     assert int(decoder["gaps"]) >= 1 and int(decoder["keyframe_requests"]) >= 1, decoder
     assert int(decoder["keyframes_taken"]) >= 2 and decoder["state"] == "decoding", decoder
     assert int(decoder.get("decode_errors", 0)) == 0 and int(decoder.get("corrupt", 0)) == 0, decoder
+    # The same stream through the same radio, decoded here: every picture shown, the ones just after the
+    # return too, is the simulator's picture (a concealed missing reference would score far lower).
+    scores, here = pictures_through_the_radio(r.operator, up)
+    print(f"pictures through the radio: {len(scores)} scored, PSNR min {min(p for _, p in scores):.1f} dB")
+    assert here.counts["gaps"] >= 1 and len(scores) >= 8, (scores, here.stats())
+    assert min(p for _, p in scores) >= 30.0, scores
     for name, before in rss_before.items():
         bound = max(before * 0.05, LINK_BUFFERS_MB)
         assert rss_after[name] - before <= bound, (name, figures[name])  # less is fine: nothing held on to

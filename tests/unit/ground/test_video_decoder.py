@@ -129,3 +129,34 @@ def test_a_new_bitrate_takes_effect_while_the_stream_runs() -> None:
         sizes.append(sum(len(u.data) for u in enc.encode(img, i * 33_333_333)))
     high, low = np.mean(sizes[30:60]), np.mean(sizes[90:])
     assert low < high / 3, (high, low)
+
+
+def test_intra_refresh_spreads_the_keyframe_over_the_gop() -> None:
+    """With ``intra_refresh`` no picture after the first is a keyframe-sized spike, and a decoder that
+    starts at the first still decodes every picture."""
+    gop = VideoEncoder("h264", W, H, fps=30.0, bitrate_bps=1_000_000, gop_s=0.5)
+    refresh = VideoEncoder("h264", W, H, fps=30.0, bitrate_bps=1_000_000, gop_s=0.5, intra_refresh=True)
+    sizes: dict[str, list[int]] = {"gop": [], "refresh": []}
+    dec = StreamDecoder("ptz", lambda _reason: None)
+    for i, img in enumerate(pictures(60, seed=5)):
+        for name, enc in (("gop", gop), ("refresh", refresh)):
+            units = enc.encode(img, i * 33_333_333)
+            data = b"".join(u.data for u in units)
+            sizes[name].append(len(data))
+            if name == "refresh":
+                key = any(u.keyframe for u in units)
+                header = FrameHeader(
+                    seq=i + 1,
+                    camera="ptz",
+                    capture_ns=i,
+                    publish_ns=i,
+                    width=W,
+                    height=H,
+                    codec="h264",
+                    keyframe=key,
+                    crc32=zlib.crc32(data),
+                )
+                assert dec.feed(header, data, size=(W, H)) is not None
+    median = {name: float(np.median(s[1:])) for name, s in sizes.items()}
+    assert max(sizes["gop"][1:]) > 3 * median["gop"]  # the keyframes every 0.5 s stand out
+    assert max(sizes["refresh"][1:]) < 2.5 * median["refresh"]  # refreshed a column at a time
