@@ -127,6 +127,9 @@ def test_streams_rates_commands_and_watchdog(rig: Rig) -> None:
         assert {(h.width, h.height) for h in headers} == {size}
         assert all(h.schema == messages.SCHEMA and h.codec == "h264" for h in headers)  # the default
         for (_, data, _), h in zip(p.since(key, t0), headers, strict=True):  # what the header says is so
+            if h.repeat:  # the still camera's picture again: no bytes, the number of the picture repeated
+                assert data == b"" and h.crc32 is None and not h.keyframe
+                continue
             assert annexb.starts_with_start_code(data) and h.keyframe == annexb.is_keyframe(data, "h264")
             assert h.crc32 == zlib.crc32(data)
     assert all(

@@ -134,8 +134,11 @@ def test_a_new_bitrate_takes_effect_while_the_stream_runs() -> None:
 def test_intra_refresh_spreads_the_keyframe_over_the_gop() -> None:
     """With ``intra_refresh`` no picture after the first is a keyframe-sized spike, and a decoder that
     starts at the first still decodes every picture."""
-    gop = VideoEncoder("h264", W, H, fps=30.0, bitrate_bps=1_000_000, gop_s=0.5)
-    refresh = VideoEncoder("h264", W, H, fps=30.0, bitrate_bps=1_000_000, gop_s=0.5, intra_refresh=True)
+    # One thread each: the same bytes every run (the sliced threads' rate control varies a little).
+    gop = VideoEncoder("h264", W, H, fps=30.0, bitrate_bps=1_000_000, gop_s=0.5, threads=1)
+    refresh = VideoEncoder(
+        "h264", W, H, fps=30.0, bitrate_bps=1_000_000, gop_s=0.5, intra_refresh=True, threads=1
+    )
     sizes: dict[str, list[int]] = {"gop": [], "refresh": []}
     dec = StreamDecoder("ptz", lambda _reason: None)
     for i, img in enumerate(pictures(60, seed=5)):

@@ -6,7 +6,7 @@ converts only the newest of a batch to a picture for the compositor. It is eithe
 frame numbers, a damaged unit (its CRC), a decode error or a picture the decoder itself marks corrupt.
 While waiting it decodes nothing — the last good picture stays on display, its age growing — and asks the
 onboard encoder for a keyframe (through ``request``, at most every :data:`REQUEST_INTERVAL_S`); a unit
-that carries the parameter sets and an IDR picture starts it decoding again, with a fresh decoder.
+that carries the parameter sets and an IDR picture starts it decoding again (the decoder emptied first).
 FFmpeg's decoders conceal a missing reference without a word (measured: the frames after a lost one come
 out unflagged), which is why the frame numbers, not the decoder, decide.
 """
@@ -60,7 +60,7 @@ class StreamDecoder:
         gap = self._last_seq is not None and header.seq != self._last_seq + 1
         self._last_seq = header.seq
         if codec != self.codec:  # joined (or the codec changed): a keyframe first, asked for if this is none
-            self.state, self._ctx, self.codec = "waiting-keyframe", None, codec
+            self.state, self._ctx, self.codec = "waiting-keyframe", None, codec  # a decoder for this codec
         elif gap:
             self._wait("gap", count="gaps")
         if header.crc32 is not None and zlib.crc32(data) != header.crc32:
@@ -71,7 +71,10 @@ class StreamDecoder:
                 self.counts["skipped_waiting"] += 1
                 self._ask("waiting")
                 return None
-            self._ctx = av.CodecContext.create(codec, "r")  # a fresh decoder from the keyframe on
+            if self._ctx is None:
+                self._ctx = av.CodecContext.create(codec, "r")
+            else:  # the same decoder, emptied: a new one each time would take new threads and buffers
+                self._ctx.flush_buffers()
             self.state = "decoding"
             self.counts["keyframes_taken"] += 1
             log.info("camera %s: %s stream decoding from keyframe %d", self.camera, codec, header.seq)
@@ -105,7 +108,6 @@ class StreamDecoder:
         if self.state != "waiting-keyframe":
             log.info("camera %s: waiting for a keyframe (%s)", self.camera, reason)
         self.state = "waiting-keyframe"
-        self._ctx = None
         self._ask(reason)
 
     def _ask(self, reason: str) -> None:

@@ -63,11 +63,13 @@ class VideoEncoder:
         gop_s: float = 2.0,
         intra_refresh: bool = False,
         name: str = "",
+        threads: int = 0,
     ) -> None:
         if width % 2 or height % 2:
             raise EncoderError(f"{name}: {codec} needs an even picture size, got {width}x{height}")
         self.codec, self.width, self.height = codec, width, height
         self.fps, self.gop_s, self.intra_refresh, self.name = fps, gop_s, intra_refresh, name
+        self.threads = threads  # 0: the library's choice; 1: one thread, the same bytes every run
         self.bitrate_bps = bitrate_bps
         self.max_bps = max(bitrate_bps, max_bps or 0)
         self._opened_bps = bitrate_bps
@@ -86,6 +88,8 @@ class VideoEncoder:
         ctx.bit_rate = bitrate_bps
         ctx.gop_size = max(1, round(self.gop_s * self.fps))
         ctx.max_b_frames = 0
+        if self.threads:
+            ctx.thread_count = self.threads
         # The VBV at the stream's most (libx264 takes a new average while running, not a new VBV).
         vbv = str(max(1000, int(self.max_bps * VBV_S)))
         if self.codec == "h264":
