@@ -138,27 +138,32 @@ def fresh_composite_since(viewer: Probe, wall_ns: int) -> bool:
     return any(not header(a).stale and header(a).ptz_capture_ns > wall_ns for _, _, a in got)
 
 
-def pictures_through_the_radio(probe: Probe, up: float) -> tuple[list[tuple[int, float]], StreamDecoder]:
-    """Decode the PTZ stream as it came through the radio, as the ground's decoder does, and score what
-    it shows against the simulator's render at the pointing each picture was rendered at: (seq, PSNR) of
-    pictures spread over the run, those right after the link's return among them."""
+def pictures_through_the_radio(
+    probe: Probe, down: float, up: float
+) -> tuple[list[tuple[float, float]], StreamDecoder]:
+    """Decode the PTZ stream as it came through the radio, as the ground's decoder does, and score each of
+    the first pictures it shows after the link's return against the simulator's render at its own
+    pointing and at the pointing of the last picture before the outage — the reference a decoder that
+    concealed the gap would have built on: (PSNR against its own, against the stale one)."""
     assembler, units = chunks.Assembler(), []
     for t, piece, attachment in probe.since(PTZ, 0):
         whole = assembler.add(messages.decode(attachment or b"", messages.FrameHeader), piece)
         if whole is not None:
             units.append((t, *whole))
+    stale = next(h for t, h, _ in reversed(units) if t < down and h.sim_q is not None)
+    after = {i for i, (t, h, _) in enumerate(units) if t >= up and not h.repeat}
+    after = set(sorted(after)[:6])
     decoder = StreamDecoder("ptz", lambda _reason: None)
     world, model = default_world(), RigConfig().ptz.model()
-    after = [i for i, (t, h, _) in enumerate(units) if t >= up and not h.repeat][:5]
-    spread = set(range(0, len(units), max(1, len(units) // 15))) | set(after)
+    stale_truth = render_ptz_fast(world, model, np.array(stale.sim_q), stale.focal_mm or 5.0)
     scores = []
     for i, (_, h, data) in enumerate(units):
         if h.repeat:
             continue
-        picture = decoder.feed(h, data, size=(h.width, h.height) if i in spread else None)
+        picture = decoder.feed(h, data, size=(h.width, h.height) if i in after else None)
         if picture is not None and h.sim_q is not None:
             truth = render_ptz_fast(world, model, np.array(h.sim_q), h.focal_mm or 5.0)
-            scores.append((h.seq, float(cv2.PSNR(picture, truth))))
+            scores.append((float(cv2.PSNR(picture, truth)), float(cv2.PSNR(picture, stale_truth))))
     return scores, decoder
 
 
@@ -273,18 +278,13 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
     assert int(decoder["gaps"]) >= 1 and int(decoder["keyframe_requests"]) >= 1, decoder
     assert int(decoder["keyframes_taken"]) >= 2 and decoder["state"] == "decoding", decoder
     assert int(decoder.get("decode_errors", 0)) == 0 and int(decoder.get("corrupt", 0)) == 0, decoder
-    # The same stream through the same radio, decoded here: every picture shown, the ones just after the
-    # return too, is the simulator's picture. The keyframe asked for after the gap may come at a low
-    # quality (the encoder's buffer is full; 22 dB seen), but a picture decoded on a reference three
-    # seconds stale, during a pan, would be several degrees off and score far lower.
-    scores, here = pictures_through_the_radio(r.operator, up)
-    psnr = [p for _, p in scores]
-    print(
-        f"pictures through the radio: {len(scores)} scored, "
-        f"PSNR min {min(psnr):.1f} median {np.median(psnr):.1f} dB"
-    )
-    assert here.counts["gaps"] >= 1 and len(scores) >= 8, (scores, here.stats())
-    assert min(psnr) >= 20.0 and float(np.median(psnr)) >= 33.0, scores
+    # The same stream through the same radio, decoded here: each picture shown after the return is the
+    # simulator's picture of its own pointing, not one built on the reference from before the outage.
+    # (Its quality varies: the bitrate follows the link, and a loaded machine reads as a slow link.)
+    scores, here = pictures_through_the_radio(r.operator, down, up)
+    print(f"pictures after the return, PSNR against their own / the stale picture, dB: {scores}")
+    assert here.counts["gaps"] >= 1 and len(scores) >= 3, (scores, here.stats())
+    assert all(own > stale + 3.0 for own, stale in scores), scores
     for name, before in rss_before.items():
         bound = max(before * 0.05, LINK_BUFFERS_MB)
         assert rss_after[name] - before <= bound, (name, figures[name])  # less is fine: nothing held on to

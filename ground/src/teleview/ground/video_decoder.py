@@ -73,6 +73,9 @@ class StreamDecoder:
                 return None
             if self._ctx is None:
                 self._ctx = av.CodecContext.create(codec, "r")
+                # One thread: a 1080p picture decodes in a few ms, and FFmpeg's frame threads would each
+                # hold pictures of their own (memory that grows with them) and delay the output.
+                self._ctx.thread_count = 1
             else:  # the same decoder, emptied: a new one each time would take new threads and buffers
                 self._ctx.flush_buffers()
             self.state = "decoding"
