@@ -45,6 +45,10 @@ PTZ = keys.camera(V, "ptz", "h264")
 #: the allocator's arenas between two of the services' returns of freed memory (teleview.common.memory).
 #: 15 s of video held on to would be far more: PTZ at 15 fps x ~100 KB and omni at 10 fps x ~600 KB.
 LINK_BUFFERS_MB = 5.0
+#: What the ground's H.264 decoders may allocate once, at the keyframe after the gap: FFmpeg's picture
+#: pool for a 1080p stream (a few pictures of 3.1 MB each, kept for reuse). Measured: +16 MB once after a
+#: 3 s outage on a loaded machine, less after a 15 s one: a one-time pool, not what an outage queued.
+DECODER_POOL_MB = 20.0
 
 
 def rss_mb(proc: Process) -> float:
@@ -286,6 +290,6 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
     assert here.counts["gaps"] >= 1 and len(scores) >= 3, (scores, here.stats())
     assert all(own > stale + 3.0 for own, stale in scores), scores
     for name, before in rss_before.items():
-        bound = max(before * 0.05, LINK_BUFFERS_MB)
+        bound = max(before * 0.05, LINK_BUFFERS_MB) + (DECODER_POOL_MB if name == "ground" else 0.0)
         assert rss_after[name] - before <= bound, (name, figures[name])  # less is fine: nothing held on to
         assert rss.peak(name, down, up) <= before + bound, (name, figures[name])
