@@ -30,7 +30,11 @@ onboard:
     type: sim          # sim | v4l2 | gstreamer | replay
     fps: 30
     delay_s: 0.0       # hold frames back (the seed's Δcomp)
-    jpeg_quality: 85
+    encoding: h264     # h264 | hevc | jpeg
+    bitrate_mbps: 4.0  # the most the stream gets; the link controller gives less when the link carries less
+    gop_s: 2.0         # a keyframe this often (and whenever the ground asks)
+    intra_refresh: false  # true: refresh a column at a time instead of whole keyframes (no spikes)
+    jpeg_quality: 85   # encoding: jpeg
     scale: 1.0         # downscale before encoding
   # ptz: {type: v4l2, device: /dev/video0, width: 1920, height: 1080, fps: 30, fourcc: MJPG}
   # ptz: {type: gstreamer, pipeline: "nvarguscamerasrc ! video/x-raw(memory:NVMM),width=1920,height=1080 ! nvvidconv ! video/x-raw,format=BGRx ! videoconvert ! video/x-raw,format=BGR ! appsink"}
@@ -38,6 +42,7 @@ onboard:
   omni:
     type: sim
     fps: 15
+    bitrate_mbps: 2.0  # the omni fills in: half the PTZ's
   gimbal:
     type: mavlink      # mavlink | sim
     endpoint: udp:127.0.0.1:14560

@@ -111,6 +111,36 @@ def test_bench_compositor_writes_its_figures(tmp_path: Path) -> None:
     assert run("bench", "compositor", "--iterations", "1").returncode != 0
 
 
+def test_bench_codec_writes_its_figures(tmp_path: Path) -> None:
+    path = tmp_path / "codec.json"
+    out = run("bench", "codec", "--seconds", "1", "--bitrates", "2", "--no-progress", "--json", str(path))
+    assert out.returncode == 0, out.stderr
+    results = json.loads(path.read_text())["results"]
+    assert [(r["codec"], r["bitrate_mbps"]) for r in results] == [
+        ("h264", 2.0),
+        ("hevc", 2.0),
+        ("jpeg", None),
+    ]
+    for r in results:
+        assert set(r) == {
+            "codec",
+            "bitrate_mbps",
+            "bytes_per_frame",
+            "keyframe_bytes",
+            "encode_ms",
+            "decode_ms",
+            "psnr_db",
+            "ssim",
+        }
+        assert r["bytes_per_frame"] > 0 and r["encode_ms"] > 0 and r["decode_ms"] > 0
+        assert r["psnr_db"] > 28 and 0 < r["ssim"] <= 1
+    video, jpeg = results[0], results[-1]
+    assert video["keyframe_bytes"] > video["bytes_per_frame"]  # inter pictures cost a fraction of a keyframe
+    assert jpeg["bytes_per_frame"] > 5 * video["bytes_per_frame"]
+    bad = run("bench", "codec", "--bitrates", "500")
+    assert bad.returncode != 0 and "--bitrates must be within" in bad.stderr
+
+
 def test_bench_onboard_prints_camera_and_attitude_figures(tmp_path: Path) -> None:
     path = tmp_path / "onboard.json"
     out = run("bench", "onboard", "--duration", "2", "--no-progress", "--json", str(path))

@@ -16,7 +16,7 @@ from teleview.common.testing import LOOPBACK, Probe, Process, free_port, free_po
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
-OMNI = keys.camera(V, "omni")
+OMNI = keys.camera(V, "omni", "h264")
 GROUND_HEALTH = keys.health(V, "ground")
 
 

@@ -7,6 +7,7 @@ import math
 import subprocess
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import cv2
@@ -77,6 +78,22 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             # frame back behind them; an hour behind is older than anything kept.
             s.put(keys.gimbal_attitude(V), messages.encode(ahead))
             s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(ahead_frame))
+            # Access units: truncated (its CRC says so), garbage with no start code behind a valid header,
+            # a codec the key does not carry, and one no key does.
+            unit = b"\x00\x00\x00\x01\x65" + bytes(range(200))
+            coded = msgspec.structs.replace(
+                good, camera="omni", codec="h264", keyframe=False, seq=1000 + i, crc32=zlib.crc32(unit)
+            )
+            s.put(keys.camera(V, "omni", "h264"), unit[:50], attachment=messages.encode(coded))
+            garbage = b"garbage " * 20
+            s.put(
+                keys.camera(V, "omni", "h264"),
+                garbage,
+                attachment=messages.encode(msgspec.structs.replace(coded, crc32=zlib.crc32(garbage))),
+            )
+            s.put(keys.camera(V, "omni", "hevc"), unit, attachment=messages.encode(coded))  # says h264
+            unknown = msgspec.msgpack.encode({**msgspec.structs.asdict(coded), "codec": "vp9"})
+            s.put(keys.camera(V, "omni", "h264"), unit, attachment=unknown)
 
         def health() -> dict[str, float | int | str]:
             got = probe.since(GROUND_HEALTH, 0.0) if probe else []
@@ -97,6 +114,8 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             "history_rejected_bad_rate": 3,
             "rejected_attitude_future": 3,
             "rejected_ptz_future": 3,
+            "rejected_omni_damaged": 3,
+            "rejected_omni_malformed": 9,  # no start code; the wrong key; an unknown codec
         }
         probe.wait_until(
             lambda: all(int(health().get(k, 0)) >= n for k, n in wanted.items()), 10, f"{wanted}"
@@ -135,8 +154,8 @@ def test_rerun_recording_holds_every_stream(tmp_path: Path) -> None:
         onboard.wait_for("onboard uav1: up", 60)
         ground.wait_for("ground uav1: up", 60)
         probe = Probe([f"tcp/{LOOPBACK}:{port}"])
-        probe.watch(keys.camera(V, "omni"))
-        probe.wait_count(keys.camera(V, "omni"), 20, 60)  # a couple of seconds of everything
+        probe.watch(keys.camera(V, "omni", "h264"))
+        probe.wait_count(keys.camera(V, "omni", "h264"), 20, 60)  # a couple of seconds of everything
     finally:
         if probe is not None:
             probe.close()
@@ -177,7 +196,11 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
     # (what the link controller is for, not this test), and the repeats below must reach the ground after
     # the originals they repeat.
     with onboard_and_ground(
-        toxiproxy, "jitter", PROFILES["wifi-bad"], onboard_args=["--ptz-fps", "5", "--omni-fps", "2"]
+        toxiproxy,
+        "jitter",
+        PROFILES["wifi-bad"],
+        # JPEG: an old frame is sent back below, and a JPEG stands on its own
+        onboard_args=["--ptz-fps", "5", "--omni-fps", "2", "--encoding", "jpeg"],
     ) as cell:
         probe = Probe([cell.ground_endpoint])
         drone = Probe([cell.onboard_endpoint])

@@ -1,46 +1,101 @@
-"""A 1 MB/s radio (the ``wifi-bad`` profile: 80±40 ms, 1 MB/s each way) between the drone and the ground:
-the onboard service fits JPEG quality, size and rate to the ground's reports, so over 60 s the frame age
-stays within the link's latency + two frame intervals (p95) and attitude within the latency + 20 ms."""
+"""A 1 MB/s radio (the ``wifi-bad`` profile: 80±40 ms, 1 MB/s each way) between the drone and the ground,
+with the gimbal panning so every PTZ picture is new: the onboard service fits the H.264 bitrate to the
+ground's reports, so over 60 s the PTZ arrives at 20 fps or more and the omni at 5 or more, the frame age
+stays within the link's latency + two frame intervals (p95), attitude within the latency + 20 ms, and
+the pictures keep 33 dB PSNR against what the simulated camera rendered."""
 
 from __future__ import annotations
 
 import statistics
+import threading
 import time
 
+import cv2
+import numpy as np
 import pytest
 
-from teleview.common import keys, messages
+from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, ToxiproxyServer
+from teleview.common.rig import RigConfig
 from teleview.common.testing import Probe, onboard_and_ground
+from teleview.ground.video_decoder import StreamDecoder
+from teleview.onboard.camera.sim import render_ptz_fast
+from teleview.onboard.camera.sim_world import default_world
 
 V = "uav1"
 HEALTH = keys.health(V, "ground")
+PTZ = keys.camera(V, "ptz", "h264")
 SETTLE_S = 30.0  # the controller finds the link's rate from a conservative start
 MEASURE_S = 60.0
 WINDOW_S = 30.0  # the ground's health carries each stream's p95 age over the last 30 s
+PAN_DEG_S = 20.0
+PAN_LEG_S = 8.0  # back and forth, within the yaw limits
+PSNR_SAMPLES = 20
 
 
 def last_with_video(probe: Probe, since: float) -> dict[str, dict[str, float | int | str]]:
-    """The newest ground health (from ``since`` on) that reports PTZ and attitude: at 1-2 fps a second
-    can pass without a PTZ frame, and a health report lists only the streams that arrived in its second."""
+    """The newest ground health (from ``since`` on) that reports PTZ and attitude (a report lists only
+    the streams that arrived in its second)."""
     reports = [messages.decode(b, messages.Health).cameras for _, b, _ in probe.since(HEALTH, since)]
     with_video = [r for r in reports if "ptz" in r and "attitude" in r]
     assert with_video, f"no PTZ frame reached the ground in 5 s: {reports[-3:]}"
     return with_video[-1]
 
 
+def pan(drone: Probe, stop: threading.Event) -> None:
+    """Rate commands to the gimbal, back and forth, often enough for the onboard watchdog."""
+    started = time.monotonic()
+    while not stop.wait(0.1):  # the command period
+        leg = int((time.monotonic() - started) // PAN_LEG_S)
+        yaw = PAN_DEG_S if leg % 2 == 0 else -PAN_DEG_S
+        cmd = messages.GimbalCommand(sent_ns=time.time_ns(), mode="rate", yaw=yaw, pitch=0.0, source="test")
+        drone.put(keys.gimbal_cmd(V), messages.encode(cmd))
+
+
+def psnr_of_sent_pictures(drone: Probe, since: float) -> list[float]:
+    """Decode the PTZ stream as sent (from its first keyframe after ``since``) and score pictures spread
+    over it against the simulator's render at the pointing it rendered them at."""
+    assembler, units = chunks.Assembler(), []
+    for _, piece, attachment in drone.since(PTZ, since):  # large units go in pieces: put them together
+        whole = assembler.add(messages.decode(attachment or b"", messages.FrameHeader), piece)
+        if whole is not None:
+            units.append(whole)
+    first = next(i for i, (h, _) in enumerate(units) if h.keyframe)
+    units = units[first:]
+    wanted = set(np.linspace(0, len(units) - 1, PSNR_SAMPLES).round().astype(int).tolist())
+    decoder = StreamDecoder("ptz", lambda _reason: None)
+    world, model = default_world(), RigConfig().ptz.model()
+    scores = []
+    for i, (h, data) in enumerate(units):
+        if h.repeat:
+            continue
+        picture = decoder.feed(h, data, size=(h.width, h.height) if i in wanted else None)
+        if picture is not None and h.sim_q is not None:
+            truth = render_ptz_fast(world, model, np.array(h.sim_q), h.focal_mm or 5.0)
+            scores.append(float(cv2.PSNR(picture, truth)))
+    assert not decoder.counts["decode_errors"], decoder.stats()
+    assert scores, f"no picture scored: {len(units)} units from the first keyframe, {decoder.stats()}"
+    return scores
+
+
 def run(toxiproxy: ToxiproxyServer, measure_s: float) -> None:
     link_profile = PROFILES["wifi-bad"]
     worst_latency_ms = link_profile.latency_ms + link_profile.jitter_ms  # one way, at the jitter's top
-    # PTZ 30, omni 15 fps: the onboard service's defaults.
+    # PTZ 30, omni 15 fps, H.264: the onboard service's defaults.
     with onboard_and_ground(toxiproxy, "radio-1mbs", link_profile) as cell:
         probe = Probe([cell.ground_endpoint])
+        drone = Probe([cell.onboard_endpoint])  # beside the drone, not through the radio
+        stop_pan = threading.Event()
+        panner = threading.Thread(target=pan, args=(drone, stop_pan), daemon=True)
         try:
             probe.watch(HEALTH)
+            drone.watch(PTZ)
+            panner.start()
             started = time.monotonic()
             probe.wait_until(
                 lambda: time.monotonic() - started >= SETTLE_S, SETTLE_S + 5, "the controller to settle"
             )
+            drone.forget(time.monotonic())  # the settling's frames are not needed
             measured_from = time.monotonic()
             windows: list[dict[str, dict[str, float | int | str]]] = []
             while len(windows) < measure_s / WINDOW_S:
@@ -49,26 +104,32 @@ def run(toxiproxy: ToxiproxyServer, measure_s: float) -> None:
                     lambda due=due: time.monotonic() >= due, WINDOW_S + 5, "the next 30 s window"
                 )
                 windows.append(last_with_video(probe, due - 5))
-            fps = [
-                float(messages.decode(b, messages.Health).cameras.get("ptz", {}).get("fps", 0))
-                for _, b, _ in probe.since(HEALTH, measured_from)
+            reports = [
+                messages.decode(b, messages.Health).cameras for _, b, _ in probe.since(HEALTH, measured_from)
             ]
+            stop_pan.set()
+            panner.join(5)
+            scores = psnr_of_sent_pictures(drone, measured_from)
         finally:
+            stop_pan.set()
             probe.close()
-    ptz_fps = statistics.median(fps)
-    assert ptz_fps >= 1.0, f"video starved: {fps}"
+            drone.close()
+    ptz_fps = statistics.median(float(r.get("ptz", {}).get("fps", 0)) for r in reports)
+    omni_fps = statistics.median(float(r.get("omni", {}).get("fps", 0)) for r in reports)
     interval_ms = 1000 / ptz_fps
-    levels = [line for line in cell.onboard.lines if "link level" in line]
+    rates = [line.split("teleview.onboard: ")[-1] for line in cell.onboard.lines if "bitrate" in line]
     print(
-        f"1 MB/s, {worst_latency_ms:.0f} ms worst one-way latency: PTZ at {ptz_fps:.1f} fps; "
-        f"p95 age per 30 s, ms: ptz {[w['ptz']['age_p95_ms_30s'] for w in windows]}, omni "
-        f"{[w.get('omni', {}).get('age_p95_ms_30s') for w in windows]}, attitude "
-        f"{[w['attitude']['age_p95_ms_30s'] for w in windows]}; {len(levels)} level changes: "
-        + "; ".join(line.split("teleview.onboard: ")[-1] for line in levels)
+        f"1 MB/s, {worst_latency_ms:.0f} ms worst one-way latency, panning: PTZ {ptz_fps:.1f} fps, omni "
+        f"{omni_fps:.1f} fps; p95 age per 30 s, ms: ptz {[w['ptz']['age_p95_ms_30s'] for w in windows]}, "
+        f"omni {[w.get('omni', {}).get('age_p95_ms_30s') for w in windows]}, attitude "
+        f"{[w['attitude']['age_p95_ms_30s'] for w in windows]}; PTZ PSNR min {min(scores):.2f} median "
+        f"{statistics.median(scores):.2f} dB over {len(scores)} pictures; {rates[-3:]}"
     )
+    assert ptz_fps >= 20 and omni_fps >= 5, (ptz_fps, omni_fps)
     for w in windows:
         assert float(w["ptz"]["age_p95_ms_30s"]) <= worst_latency_ms + 2 * interval_ms, w
         assert float(w["attitude"]["age_p95_ms_30s"]) <= worst_latency_ms + 20, w
+    assert len(scores) >= PSNR_SAMPLES // 2 and min(scores) >= 33.0, scores
 
 
 def test_video_fits_a_1_mb_s_link(toxiproxy: ToxiproxyServer) -> None:
@@ -78,3 +139,63 @@ def test_video_fits_a_1_mb_s_link(toxiproxy: ToxiproxyServer) -> None:
 @pytest.mark.slow
 def test_video_fits_a_1_mb_s_link_for_ten_minutes(toxiproxy: ToxiproxyServer) -> None:
     run(toxiproxy, 600.0)
+
+
+def decoder_counts(probe: Probe) -> dict[str, dict[str, str]]:
+    """The ground's decoder counters per camera, from its newest health message."""
+    commands = messages.decode(probe.since(HEALTH, 0)[-1][1], messages.Health).commands
+    return {
+        cam: {
+            k.removeprefix(f"decoder_{cam}_"): str(v)
+            for k, v in commands.items()
+            if k.startswith(f"decoder_{cam}_")
+        }
+        for cam in ("ptz", "omni")
+    }
+
+
+def test_a_good_link_carries_full_rate_video_without_a_keyframe_request(toxiproxy: ToxiproxyServer) -> None:
+    """``wifi-good`` (20±5 ms, 5 MB/s), the gimbal panning: 30 fps PTZ and 15 fps omni for 60 s, and the
+    decoders never had to ask for a keyframe once they had joined."""
+    # One machine for the drone, the ground and the test: the camera threads at the ground's priority, as
+    # in the demo (on a drone they have its computer to themselves).
+    with onboard_and_ground(
+        toxiproxy, "radio-good", PROFILES["wifi-good"], onboard_args=["--video-nice", "0"]
+    ) as cell:
+        probe = Probe([cell.ground_endpoint])
+        drone = Probe([cell.onboard_endpoint])
+        stop_pan = threading.Event()
+        panner = threading.Thread(target=pan, args=(drone, stop_pan), daemon=True)
+        try:
+            probe.watch(HEALTH)
+            panner.start()
+            probe.wait_until(
+                lambda: (
+                    bool(probe.since(HEALTH, 0))
+                    and all(d.get("state") == "decoding" for d in decoder_counts(probe).values())
+                ),
+                60,
+                "both streams decoding",
+            )
+            joined = decoder_counts(probe)
+            measured_from = time.monotonic()
+            probe.wait_until(lambda: time.monotonic() - measured_from >= MEASURE_S, MEASURE_S + 5, "60 s")
+            after = decoder_counts(probe)
+            reports = [
+                messages.decode(b, messages.Health).cameras for _, b, _ in probe.since(HEALTH, measured_from)
+            ]
+        finally:
+            stop_pan.set()
+            panner.join(5)
+            probe.close()
+            drone.close()
+    ptz_fps = statistics.median(float(r.get("ptz", {}).get("fps", 0)) for r in reports)
+    omni_fps = statistics.median(float(r.get("omni", {}).get("fps", 0)) for r in reports)
+    print(f"wifi-good, panning: PTZ {ptz_fps:.1f} fps, omni {omni_fps:.1f} fps; decoders {after}")
+    assert ptz_fps >= 28.5 and omni_fps >= 14.0, (ptz_fps, omni_fps)
+    for cam in ("ptz", "omni"):
+        assert after[cam].get("keyframe_requests", "0") == joined[cam].get("keyframe_requests", "0"), (
+            joined,
+            after,
+        )
+        assert after[cam]["state"] == "decoding" and after[cam].get("gaps", "0") == "0", after

@@ -1,6 +1,7 @@
 """The radio link between the drone and the ground goes down for 3 s and for 15 s (past Zenoh's 10 s
 lease): the gimbal stops (command watchdog), the composite says it is stale, nothing dies, every service
-comes back on its own within 5 s of the link's return, and resident memory after the outage is within 5 %
+comes back on its own within 1 s of the link's return (the H.264 stream from a keyframe it asks for, its
+decoder's counters saying so, nothing corrupt shown), and resident memory after the outage is within 5 %
 of what it was before (5 MB for the small ground service: see LINK_BUFFERS_MB), with both streams
 flowing (nothing the outage queued is held on to)."""
 
@@ -12,11 +13,14 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 from playwright.sync_api import Page, sync_playwright
 
-from teleview.common import keys, messages
+from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, Link, ToxiproxyServer
+from teleview.common.rig import RigConfig
 from teleview.common.testing import (
     CHROMIUM,
     CHROMIUM_ARGS,
@@ -27,15 +31,24 @@ from teleview.common.testing import (
     onboard_and_ground,
     proxied_link,
 )
+from teleview.ground.video_decoder import StreamDecoder
+from teleview.onboard.camera.sim import render_ptz_fast
+from teleview.onboard.camera.sim_world import default_world
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
 ATTITUDE = keys.gimbal_attitude(V)
+GROUND_HEALTH = keys.health(V, "ground")
+PTZ = keys.camera(V, "ptz", "h264")
 #: What a link that comes back may allocate anew beside 5 % of a small process: Zenoh's transmit queues
 #: (16 data batches of 64 KB, two per other priority) and reassembly buffers in both directions, and
 #: the allocator's arenas between two of the services' returns of freed memory (teleview.common.memory).
 #: 15 s of video held on to would be far more: PTZ at 15 fps x ~100 KB and omni at 10 fps x ~600 KB.
 LINK_BUFFERS_MB = 5.0
+#: What the ground's H.264 decoders may allocate once, at the keyframe after the gap: FFmpeg's picture
+#: pool for a 1080p stream (a few pictures of 3.1 MB each, kept for reuse). Measured: +16 MB once after a
+#: 3 s outage on a loaded machine, less after a 15 s one: a one-time pool, not what an outage queued.
+DECODER_POOL_MB = 20.0
 
 
 def rss_mb(proc: Process) -> float:
@@ -101,8 +114,10 @@ def radio(toxiproxy: ToxiproxyServer) -> Iterator[Radio]:
             web.wait_for("operator: serving", 60)
             viewer = Probe([cell.ground_endpoint])
             viewer.watch(COMPOSITE)
+            viewer.watch(GROUND_HEALTH)
             operator = Probe([commands.endpoint])
             operator.watch(ATTITUDE)
+            operator.watch(PTZ)  # the video as a second station on the same radio receives it
             with sync_playwright() as pw:
                 browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
                 page = browser.new_page()
@@ -125,6 +140,43 @@ def fresh_composite_since(viewer: Probe, wall_ns: int) -> bool:
     """A composite that is not stale and shows a PTZ frame captured after ``wall_ns``."""
     got = viewer.since(COMPOSITE, time.monotonic() - 1.0)
     return any(not header(a).stale and header(a).ptz_capture_ns > wall_ns for _, _, a in got)
+
+
+def pictures_through_the_radio(
+    probe: Probe, down: float, up: float
+) -> tuple[list[tuple[float, float]], StreamDecoder]:
+    """Decode the PTZ stream as it came through the radio, as the ground's decoder does, and score each of
+    the first pictures it shows after the link's return against the simulator's render at its own
+    pointing and at the pointing of the last picture before the outage — the reference a decoder that
+    concealed the gap would have built on: (PSNR against its own, against the stale one)."""
+    assembler, units = chunks.Assembler(), []
+    for t, piece, attachment in probe.since(PTZ, 0):
+        whole = assembler.add(messages.decode(attachment or b"", messages.FrameHeader), piece)
+        if whole is not None:
+            units.append((t, *whole))
+    stale = next(h for t, h, _ in reversed(units) if t < down and h.sim_q is not None)
+    after = {i for i, (t, h, _) in enumerate(units) if t >= up and not h.repeat}
+    after = set(sorted(after)[:6])
+    decoder = StreamDecoder("ptz", lambda _reason: None)
+    world, model = default_world(), RigConfig().ptz.model()
+    stale_truth = render_ptz_fast(world, model, np.array(stale.sim_q), stale.focal_mm or 5.0)
+    scores = []
+    for i, (_, h, data) in enumerate(units):
+        if h.repeat:
+            continue
+        picture = decoder.feed(h, data, size=(h.width, h.height) if i in after else None)
+        if picture is not None and h.sim_q is not None:
+            truth = render_ptz_fast(world, model, np.array(h.sim_q), h.focal_mm or 5.0)
+            scores.append((float(cv2.PSNR(picture, truth)), float(cv2.PSNR(picture, stale_truth))))
+    return scores, decoder
+
+
+def ground_decoder(viewer: Probe, camera: str) -> dict[str, str]:
+    """The ground's decoder counters for ``camera``, from its newest health message."""
+    viewer.wait_until(lambda: viewer.count(GROUND_HEALTH) > 0, 5, "the ground's health")
+    commands = messages.decode(viewer.since(GROUND_HEALTH, 0)[-1][1], messages.Health).commands
+    prefix = f"decoder_{camera}_"
+    return {k.removeprefix(prefix): str(v) for k, v in commands.items() if k.startswith(prefix)}
 
 
 def steer(operator: Probe, stop: threading.Event) -> None:
@@ -204,6 +256,7 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
         )
         # Settle, then compare memory: what the outage queued must have been let go.
         r.viewer.wait_until(lambda: time.monotonic() - up >= 3.0, 5, "three seconds of normal running")
+        decoder = ground_decoder(r.viewer, "ptz")
         rss_after = {name: rss_mb(p) for name, p in (("onboard", r.onboard), ("ground", r.ground))}
     finally:
         stop.set()
@@ -220,8 +273,23 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
         f"{commands_back:.2f} s; RSS MB before / peak during the outage / after: {figures}"
     )
     assert stopped_after <= 0.5 + 0.2 + 0.3  # the 500 ms watchdog, its 200 ms period, scheduling
-    assert video_back <= 5.0 and commands_back <= 5.0
+    # The first decodable picture within a second of the radio's return: Zenoh reconnects within half a
+    # second, the decoder sees the gap and asks, the encoder answers with a keyframe at once.
+    assert video_back <= 1.0 and commands_back <= 1.0
+    print(f"the ground's PTZ decoder after the outage: {decoder}")
+    # What the decoder did: the gap the outage left, a keyframe asked for and taken; nothing it could not
+    # decode, nothing it marked corrupt (it shows no picture it did not decode cleanly from a keyframe on).
+    assert int(decoder["gaps"]) >= 1 and int(decoder["keyframe_requests"]) >= 1, decoder
+    assert int(decoder["keyframes_taken"]) >= 2 and decoder["state"] == "decoding", decoder
+    assert int(decoder.get("decode_errors", 0)) == 0 and int(decoder.get("corrupt", 0)) == 0, decoder
+    # The same stream through the same radio, decoded here: each picture shown after the return is the
+    # simulator's picture of its own pointing, not one built on the reference from before the outage.
+    # (Its quality varies: the bitrate follows the link, and a loaded machine reads as a slow link.)
+    scores, here = pictures_through_the_radio(r.operator, down, up)
+    print(f"pictures after the return, PSNR against their own / the stale picture, dB: {scores}")
+    assert here.counts["gaps"] >= 1 and len(scores) >= 3, (scores, here.stats())
+    assert all(own > stale + 3.0 for own, stale in scores), scores
     for name, before in rss_before.items():
-        bound = max(before * 0.05, LINK_BUFFERS_MB)
-        assert abs(rss_after[name] - before) <= bound, (name, figures[name])
+        bound = max(before * 0.05, LINK_BUFFERS_MB) + (DECODER_POOL_MB if name == "ground" else 0.0)
+        assert rss_after[name] - before <= bound, (name, figures[name])  # less is fine: nothing held on to
         assert rss.peak(name, down, up) <= before + bound, (name, figures[name])

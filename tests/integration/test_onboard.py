@@ -6,13 +6,14 @@ import itertools
 import math
 import socket
 import time
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from teleview.common import keys, messages
+from teleview.common import annexb, keys, messages
 from teleview.common.geometry import euler_from_quat
 from teleview.common.testing import LOOPBACK, Probe, Process, free_port
 from teleview.onboard.gimbal.mavlink_link import MavlinkLink, load_signing_key
@@ -71,8 +72,8 @@ class Rig:
         self.onboard.wait_for(r"onboard uav1: up", 60)
         self.probe = Probe([f"tcp/{LOOPBACK}:{self.zport}"])
         for key_expr in (
-            keys.camera(V, "ptz"),
-            keys.camera(V, "omni"),
+            keys.camera(V, "ptz", "h264"),
+            keys.camera(V, "omni", "h264"),
             keys.gimbal_attitude(V),
             keys.health(V, "onboard"),
         ):
@@ -105,7 +106,7 @@ def rig(tmp_path: Path) -> Iterator[Rig]:
 
 def test_streams_rates_commands_and_watchdog(rig: Rig) -> None:
     p = rig.probe
-    ptz, omni, att = keys.camera(V, "ptz"), keys.camera(V, "omni"), keys.gimbal_attitude(V)
+    ptz, omni, att = keys.camera(V, "ptz", "h264"), keys.camera(V, "omni", "h264"), keys.gimbal_attitude(V)
     p.wait_count(ptz, 1, 60)
     p.wait_count(omni, 1, 60)
     p.wait_count(att, 1, 30)
@@ -124,7 +125,13 @@ def test_streams_rates_commands_and_watchdog(rig: Rig) -> None:
         seqs = [h.seq for h in headers]  # numbered as encoded; a congested link drops some (DESIGN §2)
         assert len(seqs) >= 0.95 * (seqs[-1] - seqs[0] + 1), f"{key}: frames lost between encoder and us"
         assert {(h.width, h.height) for h in headers} == {size}
-        assert all(h.schema == messages.SCHEMA and h.encoding == "jpeg" for h in headers)
+        assert all(h.schema == messages.SCHEMA and h.codec == "h264" for h in headers)  # the default
+        for (_, data, _), h in zip(p.since(key, t0), headers, strict=True):  # what the header says is so
+            if h.repeat:  # the still camera's picture again: no bytes, the number of the picture repeated
+                assert data == b"" and h.crc32 is None and not h.keyframe
+                continue
+            assert annexb.starts_with_start_code(data) and h.keyframe == annexb.is_keyframe(data, "h264")
+            assert h.crc32 == zlib.crc32(data)
     assert all(
         h.focal_mm == 5.0
         for h in (messages.decode(a or b"", messages.FrameHeader) for _, _, a in p.since(ptz, t0))
@@ -168,7 +175,7 @@ def test_streams_rates_commands_and_watchdog(rig: Rig) -> None:
 def test_bad_commands_are_counted_and_the_service_carries_on(rig: Rig) -> None:
     p = rig.probe
     cmd_key = keys.gimbal_cmd(V)
-    p.wait_count(keys.camera(V, "ptz"), 1, 60)
+    p.wait_count(keys.camera(V, "ptz", "h264"), 1, 60)
     wrong_schema = messages.encode(messages.GimbalCommand(schema=(9, 0), sent_ns=0, yaw=1.0))
     for payload in (
         b"\x00garbage\xff",
@@ -190,13 +197,36 @@ def test_bad_commands_are_counted_and_the_service_carries_on(rig: Rig) -> None:
         )
 
     p.wait_until(counted, 5.0, "the rejected commands in health")
-    n = p.count(keys.camera(V, "ptz"))
-    p.wait_count(keys.camera(V, "ptz"), n + 10, 5.0)  # still streaming
+    # A flood of keyframe requests (and one that is not a request): a keyframe at most every 0.25 s,
+    # the rest counted, the stream going on.
+    ptz = keys.camera(V, "ptz", "h264")
+    flood_from = time.monotonic()
+    request = messages.encode(messages.KeyframeRequest(sent_ns=time.time_ns(), reason="test flood"))
+    for _ in range(200):
+        p.put(keys.keyframe_request(V, "ptz"), request)
+    p.put(keys.keyframe_request(V, "ptz"), b"\x00not a request")
+    p.wait_until(
+        lambda: (
+            int(health(p).cameras["ptz"]["keyframe_requests"]) >= 200
+            and int(health(p).commands.get("rejected_keyframe_malformed", 0)) >= 1
+        ),
+        10.0,
+        "the keyframe requests counted",
+    )
+    cams = health(p).cameras["ptz"]
+    assert int(cams["keyframe_requests_limited"]) >= int(cams["keyframe_requests"]) - 20, cams
+    flood_frames = [messages.decode(a or b"", messages.FrameHeader) for _, _, a in p.since(ptz, flood_from)]
+    assert any(h.keyframe for h in flood_frames)  # the first request was honoured
+    assert sum(h.keyframe for h in flood_frames) <= 2 + (time.monotonic() - flood_from) / 0.25
+    n = p.count(keys.camera(V, "ptz", "h264"))
+    p.wait_count(keys.camera(V, "ptz", "h264"), n + 10, 5.0)  # still streaming
     # A valid zoom command changes the zoom stamped on PTZ frames.
     p.put(cmd_key, messages.encode(messages.GimbalCommand(sent_ns=0, zoom_mm=12.0)))
     p.wait_until(
         lambda: (
-            messages.decode(p.since(keys.camera(V, "ptz"), 0)[-1][2] or b"", messages.FrameHeader).focal_mm
+            messages.decode(
+                p.since(keys.camera(V, "ptz", "h264"), 0)[-1][2] or b"", messages.FrameHeader
+            ).focal_mm
             == 12.0
         ),
         5.0,
@@ -274,9 +304,9 @@ def test_missing_camera_retries_while_the_rest_works(tmp_path: Path) -> None:
         r.onboard.wait_for(rf"camera ptz: unavailable \({missing}\); retrying in 0\.5 s", 10)
         r.onboard.wait_for(r"camera ptz: unavailable .*retrying in 1\.0 s", 10)
         r.onboard.wait_for(r"camera ptz: unavailable .*retrying in 2\.0 s", 10)
-        r.probe.wait_count(keys.camera(V, "omni"), 10, 60)
+        r.probe.wait_count(keys.camera(V, "omni", "h264"), 10, 60)
         r.probe.wait_count(keys.gimbal_attitude(V), 50, 30)
-        assert r.probe.count(keys.camera(V, "ptz")) == 0
+        assert r.probe.count(keys.camera(V, "ptz", "h264")) == 0
         r.probe.wait_until(lambda: r.probe.count(keys.health(V, "onboard")) > 0, 5, "health")
         assert "unavailable" in str(health(r.probe).cameras["ptz"]["state"])
     finally:

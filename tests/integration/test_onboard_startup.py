@@ -36,7 +36,7 @@ def start_onboard(cache: Path) -> Startup:
     proc = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{port}"], env={"XDG_CACHE_HOME": str(cache)})
     probe = Probe([f"tcp/{LOOPBACK}:{port}"])
     try:
-        cams = {name: keys.camera(V, name) for name in ("ptz", "omni")}
+        cams = {name: keys.camera(V, name, "h264") for name in ("ptz", "omni")}
         for key in cams.values():
             probe.watch(key)
         proc.wait_for(f"onboard {V}: up", 30)

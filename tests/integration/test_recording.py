@@ -12,11 +12,12 @@ from mcap.reader import make_reader
 from teleview.common import messages, recording
 from teleview.common.testing import LOOPBACK, Probe, Process, free_port
 from teleview.ground.record import recorded_bytes
+from teleview.ground.video_decoder import StreamDecoder
 
 V = "uav1"
 EXPECTED = {
-    f"teleview/{V}/cam/ptz/jpeg": recording.COMPRESSED_IMAGE,
-    f"teleview/{V}/cam/omni/jpeg": recording.COMPRESSED_IMAGE,
+    f"teleview/{V}/cam/ptz/h264": recording.COMPRESSED_VIDEO,  # the default encoding
+    f"teleview/{V}/cam/omni/h264": recording.COMPRESSED_VIDEO,
     f"teleview/{V}/view/composite": recording.COMPRESSED_IMAGE,
     f"teleview/{V}/view/delayed": recording.COMPRESSED_IMAGE,
     f"teleview/{V}/gimbal/attitude": recording.FRAME_TRANSFORM,
@@ -60,7 +61,7 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
         # seconds to render on a loaded machine, and a recording without it would miss a key.
         probe = Probe([f"tcp/{LOOPBACK}:{zport}"])
         try:
-            for key in (f"teleview/{V}/cam/omni/jpeg", f"teleview/{V}/cam/ptz/jpeg"):
+            for key in (f"teleview/{V}/cam/omni/h264", f"teleview/{V}/cam/ptz/h264"):
                 probe.watch(key)
                 probe.wait_count(key, 1, 60)
         finally:
@@ -101,7 +102,7 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
     # (The ground numbers its composite and delayed views in one sequence.)
     views = [f"teleview/{V}/view/composite", f"teleview/{V}/view/delayed"]
     for keys_, kind in (
-        ([f"teleview/{V}/cam/ptz/jpeg"], messages.FrameHeader),
+        ([f"teleview/{V}/cam/ptz/h264"], messages.FrameHeader),
         (views, messages.CompositeHeader),
     ):
         seqs = sorted(messages.decode(a or b"", kind).seq for k in keys_ for _, _, a in recorded.get(k, []))
@@ -110,6 +111,20 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
         # loopback can be for a moment: a few may be missing, never many, never out of order.
         assert len(set(seqs)) == len(seqs), f"{keys_}: a frame recorded twice"
         assert len(seqs) >= 0.95 * (seqs[-1] - seqs[0] + 1), f"{keys_}: frames missing from the file"
+
+    # The recorded video plays as Foxglove would play it: from its first keyframe, every access unit decodes.
+    ptz = [
+        (messages.decode(a or b"", messages.FrameHeader), p)
+        for _, p, a in recorded[f"teleview/{V}/cam/ptz/h264"]
+    ]
+    decoder = StreamDecoder("ptz", lambda _reason: None)
+    first_key = next(i for i, (h, _) in enumerate(ptz) if h.keyframe)
+    pictures = [decoder.feed(h, p, size=(h.width, h.height)) for h, p in ptz[first_key:]]
+    shown = [pic for pic in pictures if pic is not None]
+    assert all(pic.shape == (1080, 1920, 3) for pic in shown)
+    # A frame the loaded loopback dropped is a gap: the pictures up to the next keyframe are not shown.
+    assert len(shown) == decoder.counts["decoded"] == len(pictures) - decoder.counts["skipped_waiting"]
+    assert len(shown) >= 0.8 * len(pictures) and not decoder.counts["decode_errors"], decoder.stats()
 
     # Replay onto a fresh Zenoh endpoint with a probe listening: same keys, counts, bytes and timing.
     rport = free_port()

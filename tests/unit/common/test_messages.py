@@ -19,7 +19,7 @@ def test_round_trip_keeps_every_field() -> None:
 
 def test_other_major_version_is_refused_before_decoding() -> None:
     future = msgspec.msgpack.encode({"schema": [2, 0], "seq": 1, "capture_ns": "a string now"})
-    with pytest.raises(messages.SchemaMismatch, match=r"peer speaks schema 2\.0, we speak 1\.1") as info:
+    with pytest.raises(messages.SchemaMismatch, match=r"peer speaks schema 2\.0, we speak 1\.2") as info:
         messages.decode(future, messages.AttitudeSample)
     assert info.value.reason == "schema"
     newer_minor = msgspec.msgpack.encode(
@@ -52,3 +52,28 @@ def test_keys_follow_the_design() -> None:
     assert keys.health("uav1", "onboard") == "teleview/uav1/health/onboard"
     with pytest.raises(ValueError, match="vehicle id"):
         keys.camera("uav/1", "ptz")
+
+
+def test_camera_keys_name_the_codec_and_refuse_an_unknown_one() -> None:
+    assert keys.camera("uav1", "ptz", "h264") == "teleview/uav1/cam/ptz/h264"
+    assert keys.camera("uav1", "omni", "hevc") == "teleview/uav1/cam/omni/hevc"
+    assert keys.keyframe_request("uav1", "ptz") == "teleview/uav1/cam/ptz/keyframe"
+    with pytest.raises(ValueError, match="unknown codec 'vp9'"):
+        keys.camera("uav1", "ptz", "vp9")
+
+
+def test_a_header_with_an_unknown_codec_is_refused() -> None:
+    raw = msgspec.msgpack.encode(
+        {
+            "schema": list(messages.SCHEMA),
+            "camera": "ptz",
+            "capture_ns": 1,
+            "publish_ns": 1,
+            "width": 2,
+            "height": 2,
+            "codec": "vp9",
+        }
+    )
+    with pytest.raises(messages.MessageError) as info:
+        messages.decode(raw, messages.FrameHeader)
+    assert info.value.reason == "malformed"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from pathlib import Path
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 from mcap.writer import Writer
 
-from teleview.common import recording
+from teleview.common import annexb, recording
 from teleview.common.devices import GstreamerCamera, ReplayCamera, SimCamera, V4l2Camera
 from teleview.common.geometry import IDENTITY_QUAT, quat_from_euler
 from teleview.common.rig import RigConfig
@@ -84,7 +85,7 @@ def test_jpeg_is_passed_through_or_downscaled(tmp_path: Path) -> None:
     for scale in (1.0, 0.5):
         out: list[EncodedFrame] = []
         done = threading.Event()
-        cfg = ReplayCamera(path=str(path), scale=scale)
+        cfg = ReplayCamera(path=str(path), scale=scale, encoding="jpeg")
 
         def publish(frame: EncodedFrame, out: list[EncodedFrame] = out, done: threading.Event = done) -> None:
             out.append(frame)
@@ -93,17 +94,17 @@ def test_jpeg_is_passed_through_or_downscaled(tmp_path: Path) -> None:
 
         run_stream(CameraStream("ptz", lambda cfg=cfg: make_camera("ptz", cfg), cfg, publish), done)
         if scale == 1.0:
-            assert [f.jpeg for f in out] == jpegs  # untouched
+            assert [f.data for f in out] == jpegs  # untouched
         else:
             assert {(f.width, f.height) for f in out} == {(32, 24)}
-            assert cv2.imdecode(np.frombuffer(out[0].jpeg, np.uint8), cv2.IMREAD_COLOR).shape == (24, 32, 3)
+            assert cv2.imdecode(np.frombuffer(out[0].data, np.uint8), cv2.IMREAD_COLOR).shape == (24, 32, 3)
         assert [f.seq for f in out] == [1, 2, 3, 4, 5]
 
 
 def test_newest_frame_wins_and_drops_are_counted(tmp_path: Path) -> None:
     path = tmp_path / "rec.mcap"
     write_recording(path, 40, 10_000_000)
-    cfg = ReplayCamera(path=str(path))  # 40 frames over 0.4 s
+    cfg = ReplayCamera(path=str(path), encoding="jpeg")  # 40 frames over 0.4 s
     release = threading.Event()
     out: list[EncodedFrame] = []
     two = threading.Event()
@@ -132,7 +133,7 @@ def test_delay_line_holds_frames_back(world: World, rig: RigConfig) -> None:
     sources = SimSources(
         world=world, rig=rig, gimbal=lambda: IDENTITY_QUAT, zoom_mm=lambda: 5.0, body=lambda: IDENTITY_QUAT
     )
-    cfg = SimCamera(fps=10.0, delay_s=0.3, jpeg_quality=60, scale=0.25)
+    cfg = SimCamera(fps=10.0, delay_s=0.3, jpeg_quality=60, scale=0.25, encoding="jpeg")
     ages: list[float] = []
     done = threading.Event()
 
@@ -161,7 +162,7 @@ def test_a_still_omni_picture_is_coded_once_and_a_moved_one_again(world: World, 
     sources = SimSources(
         world=world, rig=rig, gimbal=lambda: IDENTITY_QUAT, zoom_mm=lambda: 5.0, body=lambda: body[0]
     )
-    cfg = SimCamera(fps=20.0, jpeg_quality=60, scale=0.25)
+    cfg = SimCamera(fps=20.0, jpeg_quality=60, scale=0.25, encoding="jpeg")
     out: list[EncodedFrame] = []
     done = threading.Event()
 
@@ -173,9 +174,117 @@ def test_a_still_omni_picture_is_coded_once_and_a_moved_one_again(world: World, 
             done.set()
 
     run_stream(CameraStream("omni", lambda: make_camera("omni", cfg, sources=sources), cfg, publish), done)
-    assert out[0].jpeg is out[1].jpeg is out[2].jpeg  # the same bytes, not coded again
-    assert out[-1].jpeg != out[0].jpeg  # the turned body's picture is new
+    assert out[0].data is out[1].data is out[2].data  # the same bytes, not coded again
+    assert out[-1].data != out[0].data  # the turned body's picture is new
     assert [f.seq for f in out] == list(range(1, 9))  # each is still a frame of its own
     assert {(f.width, f.height) for f in out} == {
         (round(rig.omni.camera().width * 0.25), round(rig.omni.camera().height * 0.25))
     }
+
+
+def test_a_video_stream_sends_access_units_and_a_keyframe_when_asked(world: World, rig: RigConfig) -> None:
+    """The default encoding: one H.264 access unit per frame, a keyframe first and then on request (not
+    twice within the request interval), each numbered without a gap."""
+    yaw = [0.0]
+    sources = SimSources(
+        world=world,
+        rig=rig,
+        gimbal=lambda: quat_from_euler(yaw[0], 0.0, 0.0),
+        zoom_mm=lambda: 5.0,
+        body=lambda: IDENTITY_QUAT,
+    )
+    cfg = SimCamera(fps=20.0, scale=0.25)  # 480x270
+    assert cfg.encoding == "h264"
+    out: list[EncodedFrame] = []
+    done = threading.Event()
+    honoured: list[bool] = []
+    streams: list[CameraStream] = []
+
+    def publish(frame: EncodedFrame) -> None:
+        out.append(frame)
+        yaw[0] += 0.01  # panning: every picture new
+        if len(out) == 5:  # the ground asks, twice in a row
+            honoured.extend([streams[0].request_keyframe(), streams[0].request_keyframe()])
+        if len(out) == 10:
+            done.set()
+
+    streams.append(CameraStream("ptz", lambda: make_camera("ptz", cfg, sources=sources), cfg, publish))
+    run_stream(streams[0], done)
+    stream = streams[0]
+    assert {f.codec for f in out} == {"h264"} and {(f.width, f.height) for f in out} == {(480, 270)}
+    assert [f.seq for f in out] == list(range(1, len(out) + 1))
+    assert all(annexb.starts_with_start_code(f.data) for f in out)
+    keys_ = [f.keyframe for f in out]
+    assert keys_[0] and annexb.is_keyframe(out[0].data, "h264")
+    assert honoured == [True, False]  # the second request came too soon: counted, not honoured
+    assert stream.keyframe_requests == 2 and stream.keyframe_requests_limited == 1
+    assert keys_.index(True, 1) in (5, 6)  # the next picture encoded after the request
+    assert keys_.count(True) == 2
+
+
+def test_recorded_video_is_passed_through_untouched(tmp_path: Path) -> None:
+    units = [bytes.fromhex("0000000167") + bytes([i]) * 40 for i in range(4)]
+    path = tmp_path / "video.mcap"
+    with path.open("wb") as fh:
+        writer = Writer(fh)
+        writer.start()
+        schema = writer.register_schema(recording.COMPRESSED_VIDEO, "jsonschema", b"{}")
+        channel = writer.register_channel("teleview/uav1/cam/ptz/h264", "json", schema)
+        for i, unit in enumerate(units):
+            data = recording.compressed_video(
+                capture_ns=i * 10_000_000,
+                data=unit,
+                codec="h264",
+                frame_id="ptz",
+                header={"width": 64, "height": 48},
+            )
+            writer.add_message(channel, log_time=i, data=data, publish_time=i)
+        writer.finish()
+    out: list[EncodedFrame] = []
+    done = threading.Event()
+    cfg = ReplayCamera(path=str(path), realtime=False)
+
+    def publish(frame: EncodedFrame) -> None:
+        out.append(frame)
+        if len(out) == len(units):
+            done.set()
+
+    run_stream(CameraStream("ptz", lambda: make_camera("ptz", cfg), cfg, publish), done)
+    assert [f.data for f in out] == units and {f.codec for f in out} == {"h264"}
+    as_jpeg = make_camera("ptz", ReplayCamera(path=str(path), encoding="jpeg"))
+    as_jpeg.connect()
+    with pytest.raises(CameraError, match="holds h264 video; replay it with encoding: h264"):
+        as_jpeg.read()
+    as_jpeg.disconnect()
+
+
+def test_a_still_picture_is_sent_as_repeats_until_a_keyframe_is_asked_for(
+    world: World, rig: RigConfig
+) -> None:
+    """The simulator's still camera hands over the very same picture: after its first access unit, each
+    frame is a repeat (no bytes, the same number, a new capture time) — no encoder work for nothing."""
+    sources = SimSources(
+        world=world, rig=rig, gimbal=lambda: IDENTITY_QUAT, zoom_mm=lambda: 5.0, body=lambda: IDENTITY_QUAT
+    )
+    cfg = SimCamera(fps=20.0, scale=0.25)
+    out: list[EncodedFrame] = []
+    done = threading.Event()
+    streams: list[CameraStream] = []
+
+    def publish(frame: EncodedFrame) -> None:
+        out.append(frame)
+        if len(out) == 4:
+            streams[0].request_keyframe()  # a ground that joins late
+        if len(out) == 8:
+            done.set()
+
+    streams.append(CameraStream("ptz", lambda: make_camera("ptz", cfg, sources=sources), cfg, publish))
+    run_stream(streams[0], done)
+    real = [f for f in out if not f.repeat]
+    assert out[0].keyframe and not out[0].repeat and out[0].data
+    assert len(real) == 2 and real[1].keyframe and real[1].seq == 2  # the asked-for keyframe
+    for f in out:
+        if f.repeat:
+            assert f.data == b"" and not f.keyframe and f.seq in (1, 2)
+    stamps = [f.capture_ns for f in out]
+    assert all(b > a for a, b in itertools.pairwise(stamps))  # every frame a new capture time

@@ -5,7 +5,7 @@ Plain data, tagged by ``type``; the onboard factories import only the driver a c
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 import msgspec
 
@@ -13,11 +13,24 @@ Rate = Annotated[float, msgspec.Meta(gt=0, le=240)]
 Seconds = Annotated[float, msgspec.Meta(ge=0, le=3600)]
 
 
-class CameraBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_field="type"):
-    """Settings every camera driver shares: JPEG quality and an optional downscale before encoding."""
+Codec = Literal["jpeg", "h264", "hevc"]
 
+
+class CameraBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_field="type"):
+    """Settings every camera driver shares: how its frames are coded, and an optional downscale first.
+
+    ``encoding``: ``h264`` or ``hevc`` (inter-coded, no B-frames, for a radio link; ``bitrate_mbps`` is
+    the most the stream is given, the link controller sets less when the link carries less) or ``jpeg``
+    (every frame on its own, at ``jpeg_quality``). A keyframe comes every ``gop_s`` seconds and whenever
+    the ground asks for one; ``intra_refresh`` spreads each over a GOP's pictures instead (no spikes).
+    """
+
+    encoding: Codec = "h264"
     jpeg_quality: Annotated[int, msgspec.Meta(ge=1, le=100)] = 85
     scale: Annotated[float, msgspec.Meta(gt=0, le=1)] = 1.0
+    bitrate_mbps: Annotated[float, msgspec.Meta(ge=0.05, le=100)] = 4.0
+    gop_s: Annotated[float, msgspec.Meta(ge=0.1, le=60)] = 2.0
+    intra_refresh: bool = False
 
 
 class SimCamera(CameraBase, frozen=True, tag="sim"):
@@ -98,7 +111,7 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """The onboard service's devices. The defaults run the simulated rig."""
 
     ptz: CameraConfig = SimCamera(fps=30.0)
-    omni: CameraConfig = SimCamera(fps=15.0)
+    omni: CameraConfig = SimCamera(fps=15.0, bitrate_mbps=2.0)
     gimbal: GimbalConfig = SimGimbal()
     limits: GimbalLimits = GimbalLimits()
     command_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 0.5

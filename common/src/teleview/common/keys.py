@@ -14,9 +14,20 @@ def check_id(vehicle: str) -> str:
     return vehicle
 
 
-def camera(vehicle: str, name: str) -> str:
-    """``teleview/{v}/cam/{ptz|omni}/jpeg``"""
-    return f"teleview/{check_id(vehicle)}/cam/{name}/jpeg"
+#: What a camera's frames may be coded as; each travels on a key of its own.
+CODECS = ("jpeg", "h264", "hevc")
+
+
+def camera(vehicle: str, name: str, codec: str = "jpeg") -> str:
+    """``teleview/{v}/cam/{ptz|omni}/{jpeg|h264|hevc}``"""
+    if codec not in CODECS:
+        raise ValueError(f"unknown codec {codec!r} (one of {', '.join(CODECS)})")
+    return f"teleview/{check_id(vehicle)}/cam/{name}/{codec}"
+
+
+def keyframe_request(vehicle: str, name: str) -> str:
+    """``teleview/{v}/cam/{ptz|omni}/keyframe``: the ground asks for an IDR picture now."""
+    return f"teleview/{check_id(vehicle)}/cam/{name}/keyframe"
 
 
 def gimbal_attitude(vehicle: str) -> str:

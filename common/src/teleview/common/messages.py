@@ -11,7 +11,7 @@ from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
-SCHEMA: tuple[int, int] = (1, 1)
+SCHEMA: tuple[int, int] = (1, 2)
 MAX_MESSAGE_BYTES = 64 * 1024
 Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
 
@@ -38,21 +38,36 @@ class _Envelope(msgspec.Struct):
 
 
 class FrameHeader(Message, kw_only=True):
-    """Travels in the attachment of a JPEG frame."""
+    """Travels in the attachment of a camera frame: a JPEG, or one H.264/H.265 access unit (Annex B, the
+    parameter sets with every keyframe). ``seq`` counts the stream's coded frames without a gap, so a
+    missing one shows; ``crc32`` is the coded bytes' (zlib.crc32), so a damaged one does too."""
 
     camera: str
     capture_ns: int
     publish_ns: int
     width: int
     height: int
-    encoding: Literal["jpeg"] = "jpeg"
+    codec: Literal["jpeg", "h264", "hevc"] = "jpeg"
+    keyframe: bool = True  # decodable on its own: every JPEG, an IDR access unit
+    crc32: int | None = None
+    # The picture of coded frame ``seq`` again, captured anew (a still camera): no payload, not decoded.
+    repeat: bool = False
     focal_mm: float | None = None
+    # A simulated camera's true pointing for the picture (w, x, y, z): for tests that render the truth.
+    sim_q: tuple[float, float, float, float] | None = None
     drops: int = 0
     # A frame sent in pieces (:mod:`teleview.common.chunks`): this is piece ``chunk`` of ``chunks``, of a
-    # JPEG of ``size`` bytes. Whole frames keep the defaults.
+    # frame of ``size`` bytes. Whole frames keep the defaults.
     chunk: int = 0
     chunks: int = 1
     size: int = 0
+
+
+class KeyframeRequest(Message, kw_only=True):
+    """The ground asks a camera's encoder for an IDR picture now (a gap, a decode error, a late join)."""
+
+    sent_ns: int
+    reason: str = ""
 
 
 class AttitudeSample(Message, kw_only=True):

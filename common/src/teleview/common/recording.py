@@ -1,9 +1,11 @@
 """How teleview stores its traffic in MCAP, so Foxglove opens it and ``teleview replay`` restores it exactly.
 
-Frames and composites are ``foxglove.CompressedImage``, attitudes ``foxglove.FrameTransform``, everything
-else JSON, all in Foxglove's JSON encoding (bytes as base64). Each message also keeps what went over
-Zenoh: the attachment (``teleview_attachment``) and, where the Foxglove fields do not hold the payload
-itself, the payload (``teleview_payload``), both base64; Foxglove ignores the extra fields.
+JPEG frames and composites are ``foxglove.CompressedImage``, H.264/H.265 frames
+``foxglove.CompressedVideo`` (one access unit per message, Annex B, as Foxglove plays it), attitudes
+``foxglove.FrameTransform``, everything else JSON, all in Foxglove's JSON encoding (bytes as base64).
+Each message also keeps what went over Zenoh: the attachment (``teleview_attachment``) and, where the
+Foxglove fields do not hold the payload itself, the payload (``teleview_payload``), both base64;
+Foxglove ignores the extra fields.
 """
 
 from __future__ import annotations
@@ -55,6 +57,27 @@ def read_compressed_image(data: bytes) -> tuple[int, bytes, dict[str, Any]]:
         dict(message.get("teleview_header") or {}),
     )
 
+
+COMPRESSED_VIDEO = "foxglove.CompressedVideo"
+COMPRESSED_VIDEO_SCHEMA: dict[str, Any] = {
+    **COMPRESSED_IMAGE_SCHEMA,
+    "title": COMPRESSED_VIDEO,
+}
+#: Foxglove's name for each codec teleview sends.
+VIDEO_FORMAT = {"h264": "h264", "hevc": "h265"}
+
+
+def compressed_video(
+    *, capture_ns: int, data: bytes, codec: str, frame_id: str, header: dict[str, Any] | None = None
+) -> bytes:
+    """One ``foxglove.CompressedVideo`` message (JSON bytes): one access unit of ``codec``."""
+    message = json.loads(compressed_image(capture_ns=capture_ns, jpeg=data, frame_id=frame_id, header=header))
+    message["format"] = VIDEO_FORMAT[codec]
+    return json.dumps(message).encode()
+
+
+#: Reading a CompressedVideo message is reading a CompressedImage one: the same fields.
+read_compressed_video = read_compressed_image
 
 FRAME_TRANSFORM = "foxglove.FrameTransform"
 FRAME_TRANSFORM_SCHEMA: dict[str, Any] = {

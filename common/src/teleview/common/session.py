@@ -84,12 +84,13 @@ def session_config(
     # drone and the ground are different hosts; nothing of ours gains from it.
     cfg.insert_json5("transport/shared_memory/enabled", "false")
     # A link that drops (a radio outage) comes back on its own: keep trying the connect endpoints, at
-    # most a second apart, for ever, and start even when the other side is not up yet.
+    # most half a second apart (the video is back within a second of the radio), for ever, and start even
+    # when the other side is not up yet.
     cfg.insert_json5("connect/timeout_ms", "-1")
     cfg.insert_json5("connect/exit_on_failure", "false")
     cfg.insert_json5(
         "connect/retry",
-        json.dumps({"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}),
+        json.dumps({"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 2}),
     )
     return cfg
 

@@ -108,6 +108,26 @@ def register(groups: Groups) -> None:
         run_bench_compositor,
         group_help=BENCH_HELP,
     )
+    bv = groups.command(
+        "bench",
+        "codec",
+        "H.264, H.265 and JPEG on the simulated PTZ during a 30 deg/s pan: bytes, ms, PSNR, SSIM",
+        run_bench_codec,
+        group_help=BENCH_HELP,
+    )
+    bv.add_argument(
+        "--seconds", type=float, default=4.0, metavar="S", help="seconds of the pan coded (at 30 fps)"
+    )
+    bv.add_argument(
+        "--bitrates",
+        type=float,
+        nargs="+",
+        default=[1.0, 2.0, 4.0],
+        metavar="MBPS",
+        help="video bitrates to code at, Mbit/s",
+    )
+    bv.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE")
+    bv.add_argument("--no-progress", action="store_true", help="no progress bar")
     bg = groups.command(
         "bench",
         "ground",
@@ -184,6 +204,24 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
             },
         }
         ev.write_json(args.json, scores, settings)
+        print(f"wrote {os.path.abspath(args.json)}")
+    return 0
+
+
+def run_bench_codec(args: argparse.Namespace) -> int:
+    import json
+
+    from teleview.ground import bench_codec as bv
+
+    if not 0.5 <= args.seconds <= 60:
+        raise SystemExit(f"teleview: error: --seconds must be within 0.5..60, got {args.seconds}")
+    if any(not 0.05 <= b <= 100 for b in args.bitrates):
+        raise SystemExit(f"teleview: error: --bitrates must be within 0.05..100 Mbit/s, got {args.bitrates}")
+    results = bv.run_bench(seconds=args.seconds, bitrates=args.bitrates, progress=not args.no_progress)
+    print(bv.format_results(results))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(bv.as_json(results), fh, indent=2)
         print(f"wrote {os.path.abspath(args.json)}")
     return 0
 

@@ -25,9 +25,15 @@ from teleview.common.recording import b64, stamp, unb64
 log = logging.getLogger("teleview.record")
 
 
+#: The keys whose payloads are camera frames (and may come in pieces).
+FRAME_SUFFIXES = ("/jpeg", "/h264", "/hevc")
+
+
 def _schema_for(key: str) -> str:
     if key.endswith("/jpeg") or "/view/" in key:
         return recording.COMPRESSED_IMAGE
+    if key.endswith(("/h264", "/hevc")):
+        return recording.COMPRESSED_VIDEO
     if key.endswith("/attitude"):
         return recording.FRAME_TRANSFORM
     return "teleview.Message"
@@ -36,7 +42,7 @@ def _schema_for(key: str) -> str:
 def encode_sample(key: str, payload: bytes, attachment: bytes | None) -> tuple[str, bytes, int]:
     """(schema name, JSON message, publish time ns) for one Zenoh sample."""
     kind = _schema_for(key)
-    if kind == recording.COMPRESSED_IMAGE:
+    if kind in (recording.COMPRESSED_IMAGE, recording.COMPRESSED_VIDEO):
         header: dict[str, Any] = {}
         capture_ns = time.time_ns()
         if attachment is not None:
@@ -45,9 +51,16 @@ def encode_sample(key: str, payload: bytes, attachment: bytes | None) -> tuple[s
                 capture_ns = int(header.get("capture_ns") or header.get("display_ns") or capture_ns)
             except (msgspec.DecodeError, TypeError, ValueError):
                 header = {}
-        message = json.loads(
-            recording.compressed_image(capture_ns=capture_ns, jpeg=payload, frame_id=key, header=header)
-        )
+        if kind == recording.COMPRESSED_VIDEO:
+            codec = key.rsplit("/", 1)[1]
+            coded = recording.compressed_video(
+                capture_ns=capture_ns, data=payload, codec=codec, frame_id=key, header=header
+            )
+        else:
+            coded = recording.compressed_image(
+                capture_ns=capture_ns, jpeg=payload, frame_id=key, header=header
+            )
+        message = json.loads(coded)
         message["teleview_attachment"] = b64(attachment)
         return kind, json.dumps(message).encode(), capture_ns
     if kind == recording.FRAME_TRANSFORM:
@@ -102,6 +115,7 @@ class Recorder:
             if schema not in self._schemas:
                 body = {
                     recording.COMPRESSED_IMAGE: recording.COMPRESSED_IMAGE_SCHEMA,
+                    recording.COMPRESSED_VIDEO: recording.COMPRESSED_VIDEO_SCHEMA,
                     recording.FRAME_TRANSFORM: recording.FRAME_TRANSFORM_SCHEMA,
                 }.get(schema, recording.JSON_SCHEMA)
                 self._schemas[schema] = self._writer.register_schema(
@@ -115,7 +129,7 @@ class Recorder:
         key = str(sample.key_expr)
         attachment = None if sample.attachment is None else sample.attachment.to_bytes()
         payload = sample.payload.to_bytes()
-        if key.endswith("/jpeg") and attachment is not None:
+        if key.endswith(FRAME_SUFFIXES) and attachment is not None:
             whole = self._whole_frame(key, attachment, payload)
             if whole is None:
                 return  # a piece of a frame still being put together
@@ -130,7 +144,7 @@ class Recorder:
             self.counts[key] += 1
 
     def _whole_frame(self, key: str, attachment: bytes, payload: bytes) -> tuple[bytes, bytes] | None:
-        """A frame sent in pieces is recorded once, whole (as Foxglove expects an image)."""
+        """A frame sent in pieces is recorded once, whole (as Foxglove expects an image or access unit)."""
         try:
             header = messages.decode(attachment, messages.FrameHeader)
         except messages.MessageError:
@@ -160,7 +174,7 @@ def recorded_bytes(data: bytes) -> tuple[bytes, bytes | None]:
     """The Zenoh payload and attachment that a recorded message carried."""
     message = json.loads(data)
     payload = unb64(message.get("teleview_payload"))
-    if payload is None:  # a CompressedImage: the picture is the payload
+    if payload is None:  # a CompressedImage or CompressedVideo: the picture is the payload
         payload = unb64(message.get("data")) or b""
     return payload, unb64(message.get("teleview_attachment"))
 

@@ -9,10 +9,12 @@ experimental condition); attitude is never held.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import threading
 import time
+import zlib
 from collections import Counter, deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,20 +25,30 @@ import msgspec
 import numpy as np
 import zenoh
 
-from teleview.common import chunks, keys, messages
+from teleview.common import annexb, chunks, keys, messages
 from teleview.common.clock import ClockOffsetEstimator
 from teleview.common.devices import SimGimbal
 from teleview.common.geometry import euler_from_quat
 from teleview.common.memory import MemoryReturner
 from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
-from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
+from teleview.common.session import (
+    ATTITUDE,
+    COMMANDS,
+    FRAMES,
+    HOUSEKEEPING,
+    close_session,
+    open_session,
+    publisher,
+)
 from teleview.ground.composite import Composite, Compositor, Frame, FrameError
+from teleview.ground.frame_queue import FrameQueue, Received
 from teleview.ground.handoff import Handoff
 from teleview.ground.history import AttitudeHistory, Commanded, HistoryError
 from teleview.ground.link_report import ReceptionStats
 from teleview.ground.pacing import CpuPressure, DisplayClock, RenderPacer
 from teleview.ground.stages import FrameTimes, StageCpu, StageStats
+from teleview.ground.video_decoder import StreamDecoder
 
 if TYPE_CHECKING:
     from teleview.ground.rerun_log import RerunLogger
@@ -55,42 +67,6 @@ FUTURE_TOLERANCE_NS = 2_000_000_000
 #: Attitude samples remembered to recognise a repeat (a few seconds at 100 Hz).
 RECENT_ATTITUDE = 512
 STALE_AFTER_S = 2.0
-
-
-@dataclass(frozen=True)
-class _Received:
-    header: messages.FrameHeader
-    capture_ns: int  # ground clock
-    jpeg: bytes
-    publish_ns: int = 0  # onboard publication, ground clock
-    arrival_ns: int = 0
-
-
-class _FrameQueue:
-    """The frames of one camera not yet shown, newest last, bounded; the display takes the newest that is
-    old enough (``delay_ns``)."""
-
-    def __init__(self, limit: int) -> None:
-        self._items: deque[_Received] = deque(maxlen=limit)
-        self._lock = threading.Lock()
-        self.dropped = 0
-
-    def put(self, item: _Received) -> None:
-        with self._lock:
-            if self._items and item.capture_ns <= self._items[-1].capture_ns:
-                self.dropped += 1  # older than what is already waiting: out of order
-                return
-            if len(self._items) == self._items.maxlen:
-                self.dropped += 1
-            self._items.append(item)
-
-    def due(self, now_ns: int, delay_ns: int) -> _Received | None:
-        """The newest frame captured at least ``delay_ns`` ago; older ones are discarded."""
-        with self._lock:
-            best = None
-            while self._items and self._items[0].capture_ns <= now_ns - delay_ns:
-                best = self._items.popleft()
-            return best
 
 
 #: How far past the time it is made a composite predicts the gimbal: the time from composing to the
@@ -163,7 +139,11 @@ class GroundService:
         self.body = AttitudeHistory(duration_s=max(10.0, delay_s + 5.0))
         self.clock = ClockOffsetEstimator()
         limit = max(4, math.ceil(delay_s * 60 * 1.5) + 4)
-        self._queues = {"ptz": _FrameQueue(limit), "omni": _FrameQueue(limit)}
+        self._queues = {"ptz": FrameQueue(limit), "omni": FrameQueue(limit)}
+        self._decoders = {
+            cam: StreamDecoder(cam, functools.partial(self._request_keyframe, cam)) for cam in ("ptz", "omni")
+        }
+        self._pub_keyframe: dict[str, zenoh.Publisher] = {}
         self.reception = {"ptz": ReceptionStats(), "omni": ReceptionStats()}
         self.attitude_reception = ReceptionStats()
         self._recent_attitude: set[tuple[int, int]] = set()
@@ -200,10 +180,18 @@ class GroundService:
         self._pub_delayed = publisher(session, f"teleview/{v}/view/delayed", FRAMES)
         self._pub_health = publisher(session, keys.health(v, "ground"), HOUSEKEEPING)
         self._pub_feedback = publisher(session, keys.link_feedback(v), ATTITUDE)
+        self._pub_keyframe = {
+            cam: publisher(session, keys.keyframe_request(v, cam), COMMANDS) for cam in ("ptz", "omni")
+        }
         self._declared += [
             session.liveliness().declare_token(keys.health(v, "ground")),
-            session.declare_subscriber(keys.camera(v, "ptz"), lambda s: self._on_frame("ptz", s)),
-            session.declare_subscriber(keys.camera(v, "omni"), lambda s: self._on_frame("omni", s)),
+            *(
+                session.declare_subscriber(
+                    keys.camera(v, cam, codec), functools.partial(self._on_frame, cam, codec)
+                )
+                for cam in ("ptz", "omni")
+                for codec in keys.CODECS
+            ),
             session.declare_subscriber(keys.gimbal_attitude(v), self._on_attitude),
             session.declare_subscriber(keys.body_attitude(v), self._on_body),
             session.declare_subscriber(keys.gimbal_cmd(v), self._on_command),
@@ -247,11 +235,11 @@ class GroundService:
     def _to_ground(self, onboard_ns: int) -> int:
         return self.clock.to_local(onboard_ns)
 
-    def _on_frame(self, camera: str, sample: zenoh.Sample) -> None:
+    def _on_frame(self, camera: str, codec: str, sample: zenoh.Sample) -> None:
         with self.cpu.stage("ingest"):
-            self._take_frame(camera, sample)
+            self._take_frame(camera, codec, sample)
 
-    def _take_frame(self, camera: str, sample: zenoh.Sample) -> None:
+    def _take_frame(self, camera: str, codec: str, sample: zenoh.Sample) -> None:
         arrival = time.time_ns()
         payload = sample.payload.to_bytes()
         attachment = sample.attachment
@@ -266,7 +254,7 @@ class GroundService:
         except messages.MessageError as exc:
             self.rejected[f"{camera}_{exc.reason}"] += 1
             return
-        if header.camera != camera:
+        if header.camera != camera or header.codec != codec:  # the key says which camera and codec
             self.rejected[f"{camera}_malformed"] += 1
             return
         try:
@@ -277,13 +265,17 @@ class GroundService:
         if whole is None:
             return  # more pieces to come
         header, payload = whole
-        if (
-            header.width <= 0
-            or header.height <= 0
-            or len(payload) > MAX_FRAME_BYTES
-            or not payload.startswith(b"\xff\xd8")
-        ):
+        if header.repeat:  # a still camera's picture again: a new capture time and nothing else
+            looks_right = codec != "jpeg" and not payload
+        elif codec == "jpeg":
+            looks_right = payload.startswith(b"\xff\xd8")
+        else:
+            looks_right = annexb.starts_with_start_code(payload)
+        if header.width <= 0 or header.height <= 0 or len(payload) > MAX_FRAME_BYTES or not looks_right:
             self.rejected[f"{camera}_malformed"] += 1
+            return
+        if header.crc32 is not None and zlib.crc32(payload) != header.crc32:
+            self.rejected[f"{camera}_damaged"] += 1  # the decoder sees the gap this leaves
             return
         capture = self._to_ground(header.capture_ns)
         if self._from_the_future(capture):
@@ -295,7 +287,7 @@ class GroundService:
         self.received[camera] += 1
         self.reception[camera].add(time.time_ns(), capture, len(payload), header.seq)
         self._queues[camera].put(
-            _Received(header, capture, payload, self._to_ground(header.publish_ns), arrival)
+            Received(header, capture, payload, self._to_ground(header.publish_ns), arrival)
         )
         if self.rerun is not None:
             self.rerun.frame(camera, payload, capture)
@@ -423,56 +415,84 @@ class GroundService:
                 self._new_frame = False
             now = time.time_ns()
             for camera, queue in self._queues.items():
-                item = queue.due(now, self.delay_ns)
-                if item is not None:
+                items = queue.due(now, self.delay_ns)
+                if items:
                     with self.cpu.stage("decode"):
-                        self._decode(camera, item)
+                        self._decode(camera, items)
 
     def _older_than_shown(self, camera: str, capture_ns: int) -> bool:
         with self._lock:
             shown = self._frames[camera]
         return shown is not None and capture_ns <= shown.capture_ns
 
-    def _decode(self, camera: str, item: _Received) -> None:
+    def _decode(self, camera: str, items: list[Received]) -> None:
+        """Decode what is due, in order; show the newest picture that decoded cleanly."""
         taken = time.time_ns()
         with self._lock:
             previous, previous_jpeg = self._frames[camera], self._jpegs.get(camera)
+        item = items[-1]
         if previous is not None and item.capture_ns <= previous.capture_ns:
             self.rejected[f"{camera}_out_of_order"] += 1
             return
-        if (
-            previous is not None and previous_jpeg == item.jpeg
-        ):  # the same picture again: only the time is new
-            with self._lock:
-                self._frames[camera] = Frame(previous.image, item.capture_ns, item.header.focal_mm)
-                self._frame_headers[camera] = item.header
-                self._times[camera] = self._frame_times(item, taken, taken)
+        if item.coded:
+            decoder = self._decoders[camera]
+            units = [it for it in items if not it.header.repeat]
+            for earlier in units[:-1]:  # each needed by the ones after it; no picture made of it
+                decoder.feed(earlier.header, earlier.data)
+            if not units:  # only repeats: the picture on display again, if it is the one they repeat
+                if decoder.shows(item.header.seq) and previous is not None:
+                    self._show_again(camera, previous, item, taken)
+                return
+            last = units[-1]
+            image = decoder.feed(last.header, last.data, size=self._decode_size(camera, last.header))
+            if image is None:
+                return  # waiting for a keyframe, or an error (counted): the last good picture stays
+            if item is not last and not decoder.shows(item.header.seq):
+                item = last  # a repeat of another picture: not this one
+        elif previous is not None and previous_jpeg == item.data:  # the same picture again: a new time only
+            self._show_again(camera, previous, item, taken)
             return
-        flags = cv2.IMREAD_COLOR
-        if camera == "omni" and self._omni_reduction() == 2:
-            flags = cv2.IMREAD_REDUCED_COLOR_2
-        elif (
-            camera == "ptz"
-            and item.header.width >= 2 * self.size[0]
-            and item.header.height >= 2 * self.size[1]
-        ):
-            flags = cv2.IMREAD_REDUCED_COLOR_2  # the output needs no more than half the camera's pixels
-        image = cv2.imdecode(np.frombuffer(item.jpeg, np.uint8), flags)
-        if image is None:
-            self.rejected[f"{camera}_undecodable"] += 1
-            return
-        frame = Frame(np.asarray(image, np.uint8), item.capture_ns, item.header.focal_mm)
+        else:
+            reduced = self._decode_size(camera, item.header) != (item.header.width, item.header.height)
+            flags = cv2.IMREAD_REDUCED_COLOR_2 if reduced else cv2.IMREAD_COLOR
+            decoded = cv2.imdecode(np.frombuffer(item.data, np.uint8), flags)
+            if decoded is None:
+                self.rejected[f"{camera}_undecodable"] += 1
+                return
+            image = np.asarray(decoded, np.uint8)
+        frame = Frame(image, item.capture_ns, item.header.focal_mm)
         times = self._frame_times(item, taken, time.time_ns())
         with self._lock:
             self._frames[camera] = frame
             self._frame_headers[camera] = item.header
             self._times[camera] = times
-            self._jpegs[camera] = item.jpeg
+            self._jpegs[camera] = b"" if item.coded else item.data
         with self._wake:
             self._wake.notify_all()
 
+    def _show_again(self, camera: str, previous: Frame, item: Received, taken: int) -> None:
+        """The picture on display, captured again at ``item``'s time (a still camera)."""
+        with self._lock:
+            self._frames[camera] = Frame(previous.image, item.capture_ns, item.header.focal_mm)
+            self._frame_headers[camera] = item.header
+            self._times[camera] = self._frame_times(item, taken, taken)
+
+    def _decode_size(self, camera: str, header: messages.FrameHeader) -> tuple[int, int]:
+        """The size to decode a frame at: half the camera's where the output needs no more."""
+        if camera == "omni":
+            half = self._omni_reduction() == 2
+        else:  # the output needs no more than half the camera's pixels
+            half = header.width >= 2 * self.size[0] and header.height >= 2 * self.size[1]
+        return (-(-header.width // 2), -(-header.height // 2)) if half else (header.width, header.height)
+
+    def _request_keyframe(self, camera: str, reason: str) -> None:
+        """Ask the camera's encoder for a keyframe (the decoder rate-limits its asking)."""
+        publisher_ = self._pub_keyframe.get(camera)
+        if publisher_ is not None:
+            publisher_.put(messages.encode(messages.KeyframeRequest(sent_ns=time.time_ns(), reason=reason)))
+
     @staticmethod
-    def _frame_times(item: _Received, taken_ns: int, decoded_ns: int) -> FrameTimes:
+    def _frame_times(item: Received, taken_ns: int, decoded_ns: int) -> FrameTimes:
         return FrameTimes(item.capture_ns, item.publish_ns, item.arrival_ns, taken_ns, decoded_ns)
 
     def _omni_reduction(self) -> int:
@@ -674,6 +694,9 @@ class GroundService:
                 **{f"error_{k}": v for k, v in self.errors.items()},
                 **{f"dropped_{k}": q.dropped for k, q in self._queues.items()},
                 **{f"incomplete_{k}": a.incomplete for k, a in self._assemblers.items()},
+                **{
+                    f"decoder_{cam}_{k}": v for cam, d in self._decoders.items() for k, v in d.stats().items()
+                },
             },
             peers=self.peers.health(),
         )

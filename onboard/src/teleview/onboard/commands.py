@@ -37,10 +37,26 @@ def register(groups: Groups) -> None:
         help="niceness added to the camera threads, 0-19 (default: the config's, 10)",
     )
     p.add_argument(
+        "--encoding",
+        choices=("jpeg", "h264", "hevc"),
+        help="how both cameras' frames are coded (default: the config's; the built-in rig's is h264)",
+    )
+    p.add_argument(
+        "--ptz-encoding",
+        choices=("jpeg", "h264", "hevc"),
+        help="how the PTZ camera's frames are coded (overrides --encoding for it)",
+    )
+    p.add_argument(
+        "--omni-encoding",
+        choices=("jpeg", "h264", "hevc"),
+        help="how the omni camera's frames are coded (overrides --encoding for it)",
+    )
+    p.add_argument(
         "--adapt-to-link",
         action=argparse.BooleanOptionalAction,
         default=None,
-        help="fit JPEG quality, size and rate to the ground's reports (default: the config's, on)",
+        help="fit JPEG quality, size and rate, or the video bitrate, to the ground's reports "
+        "(default: the config's, on)",
     )
 
     g = groups.command(
@@ -113,6 +129,11 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
             if not 0 < fps <= 240:
                 raise SystemExit(f"teleview: error: --{name}-fps must be within 0..240, got {fps}")
             onboard = msgspec.structs.replace(onboard, **{name: msgspec.structs.replace(cam, fps=fps)})
+    for name in ("ptz", "omni"):
+        encoding = getattr(args, f"{name}_encoding", None) or getattr(args, "encoding", None)
+        if encoding is not None:
+            cam = msgspec.structs.replace(getattr(onboard, name), encoding=encoding)
+            onboard = msgspec.structs.replace(onboard, **{name: cam})
     if getattr(args, "adapt_to_link", None) is not None:
         onboard = msgspec.structs.replace(onboard, adapt_to_link=args.adapt_to_link)
     if getattr(args, "video_nice", None) is not None:

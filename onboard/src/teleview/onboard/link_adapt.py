@@ -1,4 +1,4 @@
-"""Fitting the video to the link: JPEG quality, size and frame rate follow the ground's feedback.
+"""Fitting the video to the link: JPEG quality, size and rate, or a bitrate, follow the ground's reports.
 
 Twice a second the ground reports how each stream reached it over the last second: frames per second and
 their age on arrival (median, p95, least). The attitude stream is the probe: its samples are tiny and
@@ -13,6 +13,9 @@ After a step down the controller waits for the queue it built to drain before ju
 does not send it to the bottom. It starts at :data:`START_LEVEL` when the first report comes, a rate any
 useful link carries, and climbs from there.
 
+Inter-coded cameras (H.264/H.265) do not use the ladder: the same reports drive their bitrate target
+(:mod:`teleview.onboard.rate_control`), at their configured size and rate.
+
 Without feedback (no ground, or an older one) a camera keeps its configured settings.
 """
 
@@ -24,6 +27,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from teleview.common.messages import CameraFeedback, LinkFeedback
+from teleview.onboard.rate_control import BitrateController
 
 
 @dataclass(frozen=True)
@@ -62,21 +66,23 @@ MIN_HOLD_S = 1.0
 
 @dataclass(frozen=True)
 class Applied:
-    """What a stream encodes with now."""
+    """What a stream encodes with now (``bitrate_bps``: an inter-coded stream's target)."""
 
     level: int
     quality: int
     scale: float
     max_fps: float
+    bitrate_bps: int = 0
 
 
 @dataclass(frozen=True)
 class Configured:
-    """A camera's own settings: level 0."""
+    """A camera's own settings: level 0. ``bitrate_bps`` > 0: an inter-coded stream, at most that."""
 
     quality: int
     scale: float
     fps: float
+    bitrate_bps: int = 0
 
 
 class LinkAdapter:
@@ -92,7 +98,16 @@ class LinkAdapter:
         self._hold_until = 0.0
         self._ages: deque[tuple[float, float, float]] = deque()  # (when, attitude p50, p95 age s)
         self._congested_at: dict[int, float] = {}  # level -> when it last congested the link
+        coded = {name: c.bitrate_bps for name, c in self.cameras.items() if c.bitrate_bps > 0}
+        # Inter-coded streams follow a bitrate target, not the ladder (teleview.onboard.rate_control).
+        self.bitrate = BitrateController(coded) if coded else None
+        self._split = self.bitrate.split() if self.bitrate else {}
         self._lock = threading.Lock()
+
+    def split_now(self) -> dict[str, int]:
+        """Each inter-coded stream's bitrate now."""
+        with self._lock:
+            return dict(self._split)
 
     def applied(self, camera: str) -> Applied:
         with self._lock:
@@ -100,6 +115,8 @@ class LinkAdapter:
 
     def _at(self, camera: str, level: int) -> Applied:
         base, step = self.cameras[camera], LADDER[level]
+        if base.bitrate_bps > 0:  # every picture the camera takes: the bitrate is what adapts
+            return Applied(level, base.quality, base.scale, LADDER[0].max_fps, self._split[camera])
         fps = min(base.fps, step.max_fps * (OMNI_RATE_SHARE if camera == "omni" and level > 0 else 1.0))
         return Applied(level, min(base.quality, step.quality), base.scale * step.scale, fps)
 
@@ -115,6 +132,20 @@ class LinkAdapter:
             queue = 0.0 if attitude is None else self._queueing(attitude, now)
             self.queue_s = queue
             lossy = any(cam.lost > 0 for name, cam in report.cameras.items() if name in self.cameras)
+            if self.bitrate is not None:
+                delivered = sum(
+                    8 * cam.bytes_per_s
+                    for name, cam in report.cameras.items()
+                    if name in self.bitrate.max_bps
+                )
+                self.bitrate.update(
+                    now,
+                    queue_s=queue,
+                    overuse=queue > QUEUE_HIGH_S or lossy,
+                    at_floor=queue < QUEUE_LOW_S,
+                    delivered_bps=delivered,
+                )
+                self._split = self.bitrate.split()
             if now < self._hold_until:
                 return self.level
             if queue > SEVERE_QUEUE_S:

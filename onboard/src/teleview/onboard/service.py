@@ -13,6 +13,7 @@ import logging
 import math
 import threading
 import time
+import zlib
 from collections import Counter, deque
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -110,8 +111,9 @@ class OnboardService:
         self.session = session = open_session(connect=self._connect, listen=self._listen)
         v = self.vehicle
         self._pub = {
-            "ptz": publisher(session, keys.camera(v, "ptz"), FRAMES),
-            "omni": publisher(session, keys.camera(v, "omni"), FRAMES),
+            (name, cfg.encoding): publisher(session, keys.camera(v, name, cfg.encoding), FRAMES)
+            for name, cfg in (("ptz", self.config.ptz), ("omni", self.config.omni))
+        } | {
             "attitude": publisher(session, keys.gimbal_attitude(v), ATTITUDE),
             "body": publisher(session, keys.body_attitude(v), ATTITUDE),
             "health": publisher(session, keys.health(v, "onboard"), HOUSEKEEPING),
@@ -121,6 +123,12 @@ class OnboardService:
             session.declare_queryable(keys.clock(v), self._on_clock),
             session.declare_subscriber(keys.gimbal_cmd(v), self._on_command),
             session.declare_subscriber(keys.link_feedback(v), self._on_feedback),
+            *(
+                session.declare_subscriber(
+                    keys.keyframe_request(v, name), functools.partial(self._on_keyframe, name)
+                )
+                for name in ("ptz", "omni")
+            ),
         ]
         self.peers = PeerWatch(session, self._connect, name=f"onboard {v}", log=log)
         self.peers.start()
@@ -139,7 +147,12 @@ class OnboardService:
         if self.config.adapt_to_link:
             self.link = LinkAdapter(
                 {
-                    name: Configured(cfg.jpeg_quality, cfg.scale, getattr(cfg, "fps", 30.0))
+                    name: Configured(
+                        cfg.jpeg_quality,
+                        cfg.scale,
+                        getattr(cfg, "fps", 30.0),
+                        0 if cfg.encoding == "jpeg" else round(cfg.bitrate_mbps * 1e6),
+                    )
                     for name, cfg in (("ptz", self.config.ptz), ("omni", self.config.omni))
                 }
             )
@@ -188,18 +201,26 @@ class OnboardService:
             publish_ns=time.time_ns(),
             width=frame.width,
             height=frame.height,
+            codec=frame.codec,
+            keyframe=frame.keyframe,
+            crc32=None if frame.repeat else zlib.crc32(frame.data),
+            repeat=frame.repeat,
+            sim_q=frame.sim_q,
             focal_mm=frame.focal_mm,
             drops=frame.drops,
         )
-        pub = self._pub[frame.camera]
+        pub = self._pub[(frame.camera, frame.codec)]
         link = self.link
-        if link is None or not link.engaged or link.level == 0:
-            pub.put(frame.jpeg, attachment=messages.encode(header))
+        constrained = frame.codec != "jpeg" or (link is not None and link.level > 0)
+        if link is None or not link.engaged or not constrained or len(frame.data) <= chunks.CHUNK_BYTES:
+            pub.put(frame.data, attachment=messages.encode(header))
             return
-        # A constrained link: the frame in pieces, spread over part of its interval, so that attitude
-        # and commands pass between them rather than queue behind a whole frame (teleview.common.chunks).
-        pieces = chunks.split(header, frame.jpeg)
-        spacing = PACING_SHARE / link.applied(frame.camera).max_fps / len(pieces)
+        # A constrained link (or a large access unit, a keyframe): the frame in pieces, spread over part of
+        # its interval, so that attitude and commands pass between them rather than queue behind a whole
+        # frame (teleview.common.chunks).
+        pieces = chunks.split(header, frame.data)
+        camera_fps = getattr(getattr(self.config, frame.camera), "fps", 30.0)
+        spacing = PACING_SHARE / min(link.applied(frame.camera).max_fps, camera_fps) / len(pieces)
         for i, (piece_header, piece) in enumerate(pieces):
             if i and self._stop.wait(min(spacing, MAX_PIECE_SPACING_S)):  # the pacing rate; ends on stop
                 return
@@ -265,6 +286,17 @@ class OnboardService:
                 self.zoom_mm = cmd.zoom_mm
         self.commands[cmd.mode] += 1
 
+    def _on_keyframe(self, camera: str, sample: zenoh.Sample) -> None:
+        """The ground asks for a keyframe; the stream honours it unless it made one just now (counted)."""
+        try:
+            request = messages.decode(sample.payload.to_bytes(), messages.KeyframeRequest)
+        except messages.MessageError as exc:
+            self.rejected[f"keyframe_{exc.reason}"] += 1
+            return
+        stream = self.streams.get(camera)
+        if stream is not None and stream.request_keyframe():
+            log.debug("camera %s: keyframe requested (%s)", camera, request.reason)
+
     def _on_feedback(self, sample: zenoh.Sample) -> None:
         try:
             report = messages.decode(sample.payload.to_bytes(), messages.LinkFeedback)
@@ -274,7 +306,19 @@ class OnboardService:
         if self.link is None:
             return
         before = self.link.level
+        bitrate = self.link.bitrate
+        target_before = 0.0 if bitrate is None else bitrate.target_bps
         level = self.link.update(report)
+        if bitrate is not None and abs(bitrate.target_bps - target_before) > 0.1 * max(target_before, 1.0):
+            split = self.link.applied("ptz").bitrate_bps, self.link.applied("omni").bitrate_bps
+            log.info(
+                "video bitrate %.2f -> %.2f Mbit/s (ptz %.2f, omni %.2f; queueing %.0f ms)",
+                target_before / 1e6,
+                bitrate.target_bps / 1e6,
+                split[0] / 1e6,
+                split[1] / 1e6,
+                self.link.queue_s * 1000,
+            )
         if level != before:
             ptz = self.link.applied("ptz")
             log.info(

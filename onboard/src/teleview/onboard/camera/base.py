@@ -2,7 +2,9 @@
 
 A driver delivers frames one by one from :meth:`Camera.read`, each stamped with its capture time on this
 host's clock (ns) as close to exposure as the driver can tell (each driver documents how). Frames come
-either decoded (``image``) or as the JPEG the device produced (``jpeg``), which is passed on untouched.
+decoded (``image``), as the JPEG the device produced (``jpeg``), or as one H.264/H.265 access unit a
+hardware encoder or a recording produced (``coded``, in ``codec``); a JPEG or access unit in the stream's
+own encoding is passed on untouched.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import abc
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from teleview.common.annexb import VideoCodec
 from teleview.common.devices import CameraConfig
 from teleview.common.images import Image
 
@@ -30,6 +33,10 @@ class CapturedFrame:
     image: Image | None = None
     jpeg: bytes | None = None
     focal_mm: float | None = None
+    coded: bytes | None = None
+    codec: VideoCodec | None = None
+    #: The simulator's true pointing for this picture (w, x, y, z): what a test renders to compare with.
+    sim_q: tuple[float, float, float, float] | None = None
 
 
 class Camera(abc.ABC):

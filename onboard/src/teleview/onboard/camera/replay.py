@@ -1,4 +1,6 @@
-"""Frames of one camera from an MCAP recording (``foxglove.CompressedImage``).
+"""Frames of one camera from an MCAP recording: ``foxglove.CompressedImage`` (JPEG) or
+``foxglove.CompressedVideo`` (H.264/H.265 access units, passed through untouched to a stream of the same
+encoding; its keyframes are the recording's, so a ground that joins waits for the next one).
 
 Frames keep their recorded spacing (``realtime``) or come as fast as they are read. Capture time: the
 replay instant on this host's clock, so a replayed stream looks live to the ground; the recorded
@@ -19,7 +21,8 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from teleview.common.devices import ReplayCamera
-from teleview.common.recording import COMPRESSED_IMAGE, read_compressed_image
+from teleview.common.keys import CODECS
+from teleview.common.recording import COMPRESSED_IMAGE, COMPRESSED_VIDEO, read_compressed_image
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
 
 
@@ -27,24 +30,26 @@ class ReplayCameraDriver(Camera):
     def __init__(self, name: str, config: ReplayCamera) -> None:
         super().__init__(name)
         self.config = config
+        self.stream_codec = config.encoding
         self._file: IO[bytes] | None = None
-        self._messages: Iterator[tuple[int, bytes, dict[str, Any]]] | None = None
+        self._messages: Iterator[tuple[int, bytes, dict[str, Any], str]] | None = None
         self._stop = threading.Event()
         self._first_recorded: int | None = None
         self._first_wall = 0.0
 
-    def _iter(self) -> Iterator[tuple[int, bytes, dict[str, Any]]]:
+    def _iter(self) -> Iterator[tuple[int, bytes, dict[str, Any], str]]:
+        """(recorded capture ns, data, teleview header, codec) of each of this camera's frames."""
         assert self._file is not None
         reader = make_reader(self._file)
         topics = [self.config.topic] if self.config.topic else None
+        ours = tuple(f"/cam/{self.name}/{codec}" for codec in CODECS)
         try:
             for schema, channel, message in reader.iter_messages(topics=topics):
-                if (
-                    schema is not None
-                    and schema.name == COMPRESSED_IMAGE
-                    and (self.config.topic or channel.topic.endswith(f"/cam/{self.name}/jpeg"))
-                ):
-                    yield read_compressed_image(message.data)
+                if schema is None or schema.name not in (COMPRESSED_IMAGE, COMPRESSED_VIDEO):
+                    continue
+                if self.config.topic or channel.topic.endswith(ours):
+                    stamp, data, header = read_compressed_image(message.data)
+                    yield stamp, data, header, channel.topic.rsplit("/", 1)[1]
         except (McapError, ValueError, KeyError) as exc:
             raise CameraError(f"{self.name}: recording {self.config.path} is unreadable: {exc}") from exc
 
@@ -70,7 +75,7 @@ class ReplayCameraDriver(Camera):
             self.disconnect()
             self.connect()
             return self.read()
-        recorded_ns, jpeg, header = item
+        recorded_ns, jpeg, header, codec = item
         if self._first_recorded is None:
             self._first_recorded, self._first_wall = recorded_ns, time.monotonic()
         elif self.config.realtime:
@@ -78,6 +83,15 @@ class ReplayCameraDriver(Camera):
             if self._stop.wait(max(0.0, due - time.monotonic())):  # keeps the recorded spacing
                 return None
         width, height = int(header.get("width", 0)), int(header.get("height", 0))
+        focal = header.get("focal_mm")
+        focal_mm = None if focal is None else float(focal)
+        if codec in ("h264", "hevc"):
+            if self.stream_codec != codec:
+                raise CameraError(
+                    f"{self.name}: recording {self.config.path} holds {codec} video; "
+                    f"replay it with encoding: {codec}"
+                )
+            return CapturedFrame(time.time_ns(), width, height, focal_mm=focal_mm, coded=jpeg, codec=codec)  # type: ignore[arg-type]
         if not (width and height):  # an older recording without the header: look at the JPEG once
             decoded = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_REDUCED_GRAYSCALE_8)
             if decoded is None:
@@ -85,10 +99,7 @@ class ReplayCameraDriver(Camera):
                     f"{self.name}: recording {self.config.path} holds a frame that is not a JPEG"
                 )
             height, width = decoded.shape[0] * 8, decoded.shape[1] * 8
-        focal = header.get("focal_mm")
-        return CapturedFrame(
-            time.time_ns(), width, height, jpeg=jpeg, focal_mm=None if focal is None else float(focal)
-        )
+        return CapturedFrame(time.time_ns(), width, height, jpeg=jpeg, focal_mm=focal_mm)
 
     def disconnect(self) -> None:
         if self._file is not None:

@@ -419,7 +419,10 @@ class SimCameraDriver(Camera):
             if self._ptz_cache is None or self._ptz_cache[0] != ptz_key:
                 self._ptz_cache = (ptz_key, render_ptz_fast(world, self.sources.rig.ptz.model(), q, focal))
             image = self._ptz_cache[1]
-            return CapturedFrame(capture_ns, image.shape[1], image.shape[0], image=image, focal_mm=focal)
+            truth = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+            return CapturedFrame(
+                capture_ns, image.shape[1], image.shape[0], image=image, focal_mm=focal, sim_q=truth
+            )
         q_wb = self.sources.body()
         capture_ns = time.time_ns()
         key = np.round(q_wb, 9).tobytes()

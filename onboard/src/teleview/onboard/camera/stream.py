@@ -19,16 +19,24 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from teleview.common.devices import CameraConfig
+from teleview.common import annexb
+from teleview.common.devices import CameraConfig, Codec
 from teleview.common.images import Image, as_image
 from teleview.common.priority import BULK_NICE, run_as_bulk
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
+from teleview.onboard.camera.video_encoder import EncoderError, VideoEncoder
 from teleview.onboard.link_adapt import Applied, LinkAdapter
 
 log = logging.getLogger("teleview.onboard.camera")
 
 BACKOFF_START_S = 0.5
 BACKOFF_MAX_S = 8.0
+
+
+#: How many access units a device coded itself may wait for the encoder thread (2 s at 30 fps).
+CODED_BACKLOG = 60
+#: The fewest seconds between two keyframes made because the ground asked (more requests are counted).
+KEYFRAME_MIN_INTERVAL_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -38,20 +46,39 @@ class EncodedFrame:
     capture_ns: int
     width: int
     height: int
-    jpeg: bytes
+    data: bytes  # a JPEG, or one access unit
     focal_mm: float | None
     drops: int
+    codec: Codec = "jpeg"
+    keyframe: bool = True
+    repeat: bool = False  # the picture of frame ``seq`` again, at a new capture time: no bytes
+    sim_q: tuple[float, float, float, float] | None = None
 
 
 class _Slot:
-    """Holds the newest item only; :meth:`put` reports whether it overwrote one never taken."""
+    """Between capture and encoding: the newest picture only (:meth:`put` reports whether it overwrote one
+    never taken) — but access units a device coded itself in order, every one (each needs the ones before
+    it), up to :data:`CODED_BACKLOG`; past that the oldest go, counted, and the stream waits for the device's
+    next keyframe, as the ground's decoder would."""
 
     def __init__(self) -> None:
         self._item: CapturedFrame | None = None
+        self._coded: deque[CapturedFrame] = deque()
+        self._resync = False  # dropped access units: none passes until the device's next keyframe
         self._cond = threading.Condition()
 
     def put(self, item: CapturedFrame) -> bool:
         with self._cond:
+            if item.coded is not None and item.codec is not None:
+                if len(self._coded) >= CODED_BACKLOG:
+                    self._coded.clear()  # what is left could not be decoded without the dropped one
+                    self._resync = True
+                if self._resync and not annexb.is_keyframe(item.coded, item.codec):
+                    return True
+                self._resync = False
+                self._coded.append(item)
+                self._cond.notify()
+                return False
             dropped = self._item is not None
             self._item = item
             self._cond.notify()
@@ -59,8 +86,10 @@ class _Slot:
 
     def take(self, timeout: float) -> CapturedFrame | None:
         with self._cond:
-            if self._item is None:
+            if self._item is None and not self._coded:
                 self._cond.wait(timeout)
+            if self._coded:
+                return self._coded.popleft()
             item, self._item = self._item, None
             return item
 
@@ -103,6 +132,12 @@ class CameraStream:
         self.errors = 0
         self._encode_ms: deque[float] = deque(maxlen=60)
         self._last_coded: tuple[Image, bytes, int, int, Applied] | None = None
+        self._encoder: VideoEncoder | None = None
+        self._last_picture: tuple[Image | None, Applied] | None = None  # the picture last encoded
+        self._keyframe_wanted = False
+        self._keyframe_forced_at = -KEYFRAME_MIN_INTERVAL_S
+        self.keyframe_requests = 0
+        self.keyframe_requests_limited = 0
         self.adapter: LinkAdapter | None = None  # set by a service that gets the ground's feedback
         self.skipped = 0
         self._last_encoded_at = 0.0
@@ -210,12 +245,135 @@ class CameraStream:
                 self._emit(encoded)
 
     def setting(self) -> Applied:
-        """The quality, scale and rate to encode with: the link adapter's, or the configured ones."""
+        """The quality, scale, rate and bitrate to encode with: the link adapter's, or the configured ones."""
         if self.adapter is not None and self.adapter.engaged:
             return self.adapter.applied(self.name)
-        return Applied(0, self.config.jpeg_quality, self.config.scale, 1000.0)
+        bitrate = round(self.config.bitrate_mbps * 1e6)
+        return Applied(0, self.config.jpeg_quality, self.config.scale, 1000.0, bitrate)
+
+    def request_keyframe(self) -> bool:
+        """The ground asks for a keyframe: the next picture is one, unless one was forced within
+        :data:`KEYFRAME_MIN_INTERVAL_S` (then the request is counted as limited). True if honoured."""
+        now = time.monotonic()
+        with self._lock:
+            self.keyframe_requests += 1
+            if now - self._keyframe_forced_at < KEYFRAME_MIN_INTERVAL_S:
+                self.keyframe_requests_limited += 1
+                return False
+            self._keyframe_forced_at = now
+            self._keyframe_wanted = True
+            return True
 
     def _encode(self, frame: CapturedFrame, setting: Applied) -> EncodedFrame | None:
+        if self.config.encoding == "jpeg":
+            return self._encode_jpeg(frame, setting)
+        return self._encode_video(frame, setting, self.config.encoding)
+
+    def _numbered(
+        self, frame: CapturedFrame, data: bytes, size: tuple[int, int], codec: Codec, key: bool
+    ) -> EncodedFrame:
+        with self._lock:
+            self._seq += 1
+            seq, drops = self._seq, self.drops
+        return EncodedFrame(
+            self.name,
+            seq,
+            frame.capture_ns,
+            *size,
+            data,
+            frame.focal_mm,
+            drops,
+            codec,
+            key,
+            sim_q=frame.sim_q,
+        )
+
+    def _picture(self, frame: CapturedFrame, scale: float, *, even: bool = False) -> Image | None:
+        """The frame as a BGR picture at ``scale`` of its size (even sides for a video encoder)."""
+        image = frame.image
+        if image is None:
+            assert frame.jpeg is not None
+            decoded = cv2.imdecode(np.frombuffer(frame.jpeg, np.uint8), cv2.IMREAD_COLOR)
+            if decoded is None:
+                self.errors += 1
+                return None
+            image = as_image(decoded)
+        width, height = max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale))
+        if even:
+            width, height = max(2, width - width % 2), max(2, height - height % 2)
+        if (width, height) != (image.shape[1], image.shape[0]):
+            image = as_image(cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA))
+        return image
+
+    def _encode_video(self, frame: CapturedFrame, setting: Applied, codec: Codec) -> EncodedFrame | None:
+        """One access unit: a coded frame the camera delivered in this codec passes through untouched;
+        any other is encoded, a keyframe if the ground asked for one. The very picture the driver handed
+        over last time again (the simulator's still camera) is a repeat: no access unit, only the new
+        capture time, numbered as the picture it repeats."""
+        assert codec != "jpeg"
+        if frame.coded is not None and frame.codec == codec:
+            key = annexb.is_keyframe(frame.coded, codec)
+            return self._numbered(frame, frame.coded, (frame.width, frame.height), codec, key)
+        repeat = self._repeat(frame, setting, codec)
+        if repeat is not None:
+            return repeat
+        image = self._picture(frame, setting.scale, even=True)
+        if image is None:
+            return None
+        height, width = image.shape[:2]
+        encoder = self._encoder
+        if encoder is None or (encoder.width, encoder.height, encoder.codec) != (width, height, codec):
+            fps = getattr(self.config, "fps", 30.0)
+            try:
+                encoder = self._encoder = VideoEncoder(
+                    codec,
+                    width,
+                    height,
+                    fps=fps,
+                    bitrate_bps=setting.bitrate_bps,
+                    max_bps=round(self.config.bitrate_mbps * 1e6),
+                    gop_s=self.config.gop_s,
+                    intra_refresh=self.config.intra_refresh,
+                    name=self.name,
+                )
+            except EncoderError as exc:
+                self.errors += 1
+                self._set_state(f"failed ({exc})")
+                return None
+        elif setting.bitrate_bps != encoder.bitrate_bps:
+            encoder.set_bitrate(setting.bitrate_bps)
+        with self._lock:
+            key, self._keyframe_wanted = self._keyframe_wanted, False
+        try:
+            units = encoder.encode(image, frame.capture_ns, keyframe=key)
+        except EncoderError as exc:
+            self.errors += 1
+            self._encoder = None
+            log.warning("camera %s: %s", self.name, exc)
+            return None
+        if not units:
+            return None
+        data = b"".join(u.data for u in units)
+        self._last_picture = (frame.image, setting)
+        return self._numbered(frame, data, (width, height), codec, any(u.keyframe for u in units))
+
+    def _repeat(self, frame: CapturedFrame, setting: Applied, codec: Codec) -> EncodedFrame | None:
+        """A repeat of the last picture encoded, if this is that very picture and no keyframe is wanted."""
+        last, encoder = self._last_picture, self._encoder
+        if frame.image is None or last is None or last[0] is not frame.image or last[1] != setting:
+            return None
+        if encoder is None or encoder.codec != codec:
+            return None
+        with self._lock:
+            if self._keyframe_wanted:
+                return None
+            seq, drops = self._seq, self.drops
+        size = (encoder.width, encoder.height)
+        return EncodedFrame(
+            self.name, seq, frame.capture_ns, *size, b"", frame.focal_mm, drops, codec, False, True
+        )
+
+    def _encode_jpeg(self, frame: CapturedFrame, setting: Applied) -> EncodedFrame | None:
         scale, quality = setting.scale, setting.quality
         if frame.jpeg is not None and scale == 1.0 and setting.level == 0:
             jpeg, width, height = frame.jpeg, frame.width, frame.height  # passed through untouched
@@ -229,17 +387,9 @@ class CameraStream:
             # body): the same bytes, without coding them again.
             _, jpeg, width, height, _ = self._last_coded
         else:
-            image = frame.image
+            image = self._picture(frame, scale)
             if image is None:
-                assert frame.jpeg is not None
-                decoded = cv2.imdecode(np.frombuffer(frame.jpeg, np.uint8), cv2.IMREAD_COLOR)
-                if decoded is None:
-                    self.errors += 1
-                    return None
-                image = as_image(decoded)
-            if scale != 1.0:
-                size = (max(1, round(image.shape[1] * scale)), max(1, round(image.shape[0] * scale)))
-                image = as_image(cv2.resize(image, size, interpolation=cv2.INTER_AREA))
+                return None
             ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
             if not ok:
                 self.errors += 1
@@ -247,10 +397,7 @@ class CameraStream:
             jpeg, width, height = buf.tobytes(), image.shape[1], image.shape[0]
             if frame.image is not None:
                 self._last_coded = (frame.image, jpeg, width, height, setting)
-        with self._lock:
-            self._seq += 1
-            seq, drops = self._seq, self.drops
-        return EncodedFrame(self.name, seq, frame.capture_ns, width, height, jpeg, frame.focal_mm, drops)
+        return self._numbered(frame, jpeg, (width, height), "jpeg", True)
 
     def _hold(self, frame: EncodedFrame) -> None:
         """Queue for release at capture + delay; the line holds at most what that delay needs."""
@@ -303,5 +450,8 @@ class CameraStream:
             "errors": self.errors,
             "encode_ms_p50": round(encode[len(encode) // 2], 2) if encode else 0.0,
             "skipped": self.skipped,
+            "codec": self.config.encoding,
+            "keyframe_requests": self.keyframe_requests,
+            "keyframe_requests_limited": self.keyframe_requests_limited,
             **{f"link_{k}": v for k, v in vars(self.setting()).items()},
         }

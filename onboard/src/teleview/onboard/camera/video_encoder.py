@@ -1,0 +1,155 @@
+"""One camera's H.264 or H.265 encoder (FFmpeg's libx264/libx265 through PyAV), tuned for a radio link.
+
+No B-frames and ``zerolatency`` (each picture comes out as it goes in: no frame of delay), a keyframe
+every ``gop_s`` and whenever asked for (an IDR, with the parameter sets in front: Annex B, as Foxglove's
+``CompressedVideo`` wants), optionally periodic intra refresh instead of keyframes, and a bitrate with a
+VBV buffer of :data:`VBV_S` seconds of the stream's most, and a target that can change while the stream
+runs: libx264 takes a new one at the next picture; libx265 cannot, so an H.265 encoder is opened again
+(its next picture an IDR) when the target has moved by more than :data:`HEVC_REOPEN_RATIO`, at most
+every :data:`HEVC_REOPEN_S`.
+"""
+
+from __future__ import annotations
+
+import fractions
+import logging
+import time
+from dataclasses import dataclass
+
+import av
+import cv2
+import numpy as np
+from av.video.frame import PictureType
+
+from teleview.common.annexb import VideoCodec
+from teleview.common.images import Image
+
+log = logging.getLogger("teleview.onboard.camera")
+
+#: The rate controller's buffer, in seconds of the target rate: how far one picture (a keyframe) may
+#: overshoot the average before the encoder lowers its quality.
+VBV_S = 0.25
+HEVC_REOPEN_RATIO = 1.25
+HEVC_REOPEN_S = 2.0
+LIBRARY = {"h264": "libx264", "hevc": "libx265"}
+#: The time base of the pictures' timestamps (90 kHz, as RTP video uses).
+TIME_BASE = fractions.Fraction(1, 90_000)
+
+
+class EncoderError(RuntimeError):
+    """The encoder cannot be opened or failed on a picture; the message says which camera and why."""
+
+
+@dataclass(frozen=True)
+class AccessUnit:
+    """One coded picture."""
+
+    data: bytes
+    keyframe: bool
+
+
+class VideoEncoder:
+    """Encodes one camera's pictures of one size. Not thread-safe: the camera's encoder thread calls it."""
+
+    def __init__(
+        self,
+        codec: VideoCodec,
+        width: int,
+        height: int,
+        *,
+        fps: float,
+        bitrate_bps: int,
+        max_bps: int | None = None,
+        gop_s: float = 2.0,
+        intra_refresh: bool = False,
+        name: str = "",
+        threads: int = 0,
+    ) -> None:
+        if width % 2 or height % 2:
+            raise EncoderError(f"{name}: {codec} needs an even picture size, got {width}x{height}")
+        self.codec, self.width, self.height = codec, width, height
+        self.fps, self.gop_s, self.intra_refresh, self.name = fps, gop_s, intra_refresh, name
+        self.threads = threads  # 0: the library's choice; 1: one thread, the same bytes every run
+        self.bitrate_bps = bitrate_bps
+        self.max_bps = max(bitrate_bps, max_bps or 0)
+        self._opened_bps = bitrate_bps
+        self._opened_at = time.monotonic()
+        self._ctx = self._open(bitrate_bps)
+        self._yuv = np.empty((height * 3 // 2, width), np.uint8)
+        self._pts = -1
+        self.reopened = 0
+
+    def _open(self, bitrate_bps: int) -> av.VideoCodecContext:
+        ctx = av.CodecContext.create(LIBRARY[self.codec], "w")
+        assert isinstance(ctx, av.VideoCodecContext)
+        ctx.width, ctx.height, ctx.pix_fmt = self.width, self.height, "yuv420p"
+        ctx.time_base = TIME_BASE
+        ctx.framerate = fractions.Fraction(round(self.fps * 1000), 1000)
+        ctx.bit_rate = bitrate_bps
+        ctx.gop_size = max(1, round(self.gop_s * self.fps))
+        ctx.max_b_frames = 0
+        if self.threads:
+            ctx.thread_count = self.threads
+        # The VBV at the stream's most (libx264 takes a new average while running, not a new VBV).
+        vbv = str(max(1000, int(self.max_bps * VBV_S)))
+        if self.codec == "h264":
+            ctx.options = {
+                "preset": "ultrafast",
+                "tune": "zerolatency",
+                "maxrate": str(self.max_bps),
+                "bufsize": vbv,
+                "forced-idr": "1",
+                **({"intra-refresh": "1"} if self.intra_refresh else {}),
+            }
+        else:
+            params = [
+                "repeat-headers=1",
+                "log-level=error",
+                f"vbv-maxrate={self.max_bps // 1000}",
+                f"vbv-bufsize={int(vbv) // 1000}",
+                *(["intra-refresh=1"] if self.intra_refresh else []),
+            ]
+            ctx.options = {"preset": "ultrafast", "tune": "zerolatency", "x265-params": ":".join(params)}
+        try:
+            ctx.open()
+        except av.error.FFmpegError as exc:
+            raise EncoderError(f"{self.name}: cannot open {LIBRARY[self.codec]}: {exc}") from exc
+        return ctx
+
+    def set_bitrate(self, bitrate_bps: int) -> None:
+        """The target from the next picture on (H.265: when the encoder is next opened again)."""
+        self.bitrate_bps = max(10_000, int(bitrate_bps))
+        if self.codec == "h264":  # libx264 reconfigures itself when it changes between pictures
+            self._ctx.bit_rate = self.bitrate_bps
+
+    def _reopen_if_due(self) -> bool:
+        """H.265: open the encoder again at the new target if it has moved far enough, long enough ago."""
+        if self.codec != "hevc":
+            return False
+        ratio = max(self.bitrate_bps, self._opened_bps) / max(1, min(self.bitrate_bps, self._opened_bps))
+        now = time.monotonic()
+        if ratio <= HEVC_REOPEN_RATIO or now - self._opened_at < HEVC_REOPEN_S:
+            return False
+        self._ctx = self._open(self.bitrate_bps)
+        self._opened_bps, self._opened_at = self.bitrate_bps, now
+        self.reopened += 1
+        return True
+
+    def encode(self, image: Image, capture_ns: int, *, keyframe: bool = False) -> list[AccessUnit]:
+        """The access units for one BGR picture of the encoder's size (one, with ``zerolatency``)."""
+        if image.shape[:2] != (self.height, self.width):
+            size = f"{image.shape[1]}x{image.shape[0]}"
+            raise EncoderError(f"{self.name}: picture {size} for a {self.width}x{self.height} encoder")
+        reopened = self._reopen_if_due()
+        cv2.cvtColor(image, cv2.COLOR_BGR2YUV_I420, dst=self._yuv)
+        frame = av.VideoFrame.from_ndarray(self._yuv, format="yuv420p")
+        # Timestamps from the capture time, always increasing (the encoder's rate control reads them).
+        self._pts = max(self._pts + 1, capture_ns * 90 // 1_000_000)
+        frame.pts = self._pts
+        if keyframe or reopened:
+            frame.pict_type = PictureType.I
+        try:
+            packets = self._ctx.encode(frame)
+        except av.error.FFmpegError as exc:
+            raise EncoderError(f"{self.name}: {LIBRARY[self.codec]} failed: {exc}") from exc
+        return [AccessUnit(bytes(p), bool(p.is_keyframe)) for p in packets]
