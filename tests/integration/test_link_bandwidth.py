@@ -81,8 +81,13 @@ def psnr_of_sent_pictures(drone: Probe, since: float) -> list[float]:
 def run(toxiproxy: ToxiproxyServer, measure_s: float) -> None:
     link_profile = PROFILES["wifi-bad"]
     worst_latency_ms = link_profile.latency_ms + link_profile.jitter_ms  # one way, at the jitter's top
-    # PTZ 30, omni 15 fps, H.264: the onboard service's defaults.
-    with onboard_and_ground(toxiproxy, "radio-1mbs", link_profile) as cell:
+    # PTZ 30, omni 15 fps, H.264: the onboard service's defaults. One machine for the drone, the ground
+    # and the test: the camera threads at the ground's priority, as in the demo (on a drone they have its
+    # computer to themselves; at the default nice 10 a busy ground holds each picture back before it is
+    # sent, and that reads as the link's age).
+    with onboard_and_ground(
+        toxiproxy, "radio-1mbs", link_profile, onboard_args=["--video-nice", "0"]
+    ) as cell:
         probe = Probe([cell.ground_endpoint])
         drone = Probe([cell.onboard_endpoint])  # beside the drone, not through the radio
         stop_pan = threading.Event()

@@ -43,7 +43,9 @@ PTZ = keys.camera(V, "ptz", "h264")
 #: What a link that comes back may allocate anew beside 5 % of a small process: Zenoh's transmit queues
 #: (16 data batches of 64 KB, two per other priority) and reassembly buffers in both directions, and
 #: the allocator's arenas between two of the services' returns of freed memory (teleview.common.memory).
-#: 15 s of video held on to would be far more: PTZ at 15 fps x ~100 KB and omni at 10 fps x ~600 KB.
+#: 15 s of coded video held on to would be more (both streams at their 6 Mbit/s most: 11 MB), and so
+#: would the pictures a decoder kept (3.1 MB each at 1080p); what a 3 s outage could queue (2 MB) is
+#: below it, so there the pictures after the return are checked for being new instead.
 LINK_BUFFERS_MB = 5.0
 #: What the ground's H.264 decoders may allocate once, at the keyframe after the gap: FFmpeg's picture
 #: pool for a 1080p stream (a few pictures of 3.1 MB each, kept for reuse). Measured: +16 MB once after a

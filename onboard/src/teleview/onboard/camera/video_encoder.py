@@ -26,9 +26,12 @@ from teleview.common.images import Image
 
 log = logging.getLogger("teleview.onboard.camera")
 
-#: The rate controller's buffer, in seconds of the target rate: how far one picture (a keyframe) may
-#: overshoot the average before the encoder lowers its quality.
-VBV_S = 0.25
+#: The rate controller's buffer, in seconds of the stream's most: how far one picture (a keyframe) may
+#: overshoot the average before the encoder lowers its quality. On a link that carries just that rate, a
+#: keyframe holds the pictures behind it back by at most this long. 0.1 s keeps a 1080p keyframe at 3
+#: Mbit/s near 35 dB at about 45 KB, where 0.25 s let it take 70 KB (70 ms on a 1 MB/s radio, and the
+#: two pictures behind it late with it) for 1 dB more (``teleview bench codec``).
+VBV_S = 0.1
 HEVC_REOPEN_RATIO = 1.25
 HEVC_REOPEN_S = 2.0
 LIBRARY = {"h264": "libx264", "hevc": "libx265"}
