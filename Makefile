@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint typecheck pytest demo clean browser toxiproxy
+.PHONY: install test test-slow lint typecheck pytest demo clean browser toxiproxy gstreamer
 
 install: $(STAMP)
 
@@ -26,6 +26,20 @@ typecheck: install
 browser:
 	@test -x /usr/bin/chromium || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; }
 
+# GStreamer and its Python binding (PyGObject, built against the system's introspection library): the
+# gstreamer camera driver (Jetson pipelines, hardware JPEG and H.264) and its tests use real pipelines.
+GST_PACKAGES := gstreamer1.0-tools gstreamer1.0-plugins-base gstreamer1.0-plugins-good \
+	gstreamer1.0-plugins-ugly gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0 libgirepository1.0-dev \
+	libcairo2-dev pkg-config
+GST_STAMP := $(VENV)/.gstreamer
+gstreamer: $(GST_STAMP)
+
+$(GST_STAMP): $(STAMP)
+	@{ gst-inspect-1.0 x264enc && pkg-config --exists gobject-introspection-1.0 cairo; } >/dev/null 2>&1 || \
+	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(GST_PACKAGES); }
+	$(BIN)/python -m pip install --quiet -e '.[gstreamer]'
+	@touch $@
+
 # Toxiproxy injects latency and faults into the Zenoh links (the kernel here has no netem).
 TOXIPROXY := .tools/bin/toxiproxy-server
 toxiproxy: $(TOXIPROXY)
@@ -36,11 +50,11 @@ $(TOXIPROXY):
 	@mkdir -p .tools/bin && mv .tools/gobin/server $(TOXIPROXY)
 
 # pytest exits 5 when it collected no test; that is a failure here, as any non-zero exit is.
-pytest: install browser toxiproxy
+pytest: install browser toxiproxy gstreamer
 	$(BIN)/pytest -m "not slow"
 
 # The soak variants: longer outages and bandwidth runs.
-test-slow: install browser toxiproxy
+test-slow: install browser toxiproxy gstreamer
 	$(BIN)/pytest -m slow
 
 test: lint typecheck pytest

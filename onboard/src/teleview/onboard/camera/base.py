@@ -57,6 +57,15 @@ class Camera(abc.ABC):
     def disconnect(self) -> None:
         """Release the device; safe to call twice."""
 
+    def request_keyframe(self) -> bool:
+        """A camera that codes its own stream: make its next access unit a keyframe. False: it cannot."""
+        return False
+
+    def set_bitrate(self, bitrate_bps: int) -> bool:
+        """A camera that codes its own stream: code at this rate from now. False: it cannot."""
+        del bitrate_bps
+        return False
+
     def stop(self) -> None:  # noqa: B027 - optional hook: drivers that block in read() override it
         """Make a blocked :meth:`read` return soon (called from another thread)."""
 

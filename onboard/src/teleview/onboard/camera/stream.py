@@ -312,6 +312,7 @@ class CameraStream:
         capture time, numbered as the picture it repeats."""
         assert codec != "jpeg"
         if frame.coded is not None and frame.codec == codec:
+            self._steer_device(setting)
             key = annexb.is_keyframe(frame.coded, codec)
             return self._numbered(frame, frame.coded, (frame.width, frame.height), codec, key)
         repeat = self._repeat(frame, setting, codec)
@@ -356,6 +357,19 @@ class CameraStream:
         data = b"".join(u.data for u in units)
         self._last_picture = (frame.image, setting)
         return self._numbered(frame, data, (width, height), codec, any(u.keyframe for u in units))
+
+    def _steer_device(self, setting: Applied) -> None:
+        """A camera that codes its own stream gets the keyframe the ground asked for and the link's
+        bitrate, if it can take them (a recording cannot: its keyframes come at its own interval)."""
+        camera = self._camera
+        if camera is None:
+            return
+        with self._lock:
+            key, self._keyframe_wanted = self._keyframe_wanted, False
+        if key:
+            camera.request_keyframe()
+        if setting.bitrate_bps > 0:
+            camera.set_bitrate(setting.bitrate_bps)
 
     def _repeat(self, frame: CapturedFrame, setting: Applied, codec: Codec) -> EncodedFrame | None:
         """A repeat of the last picture encoded, if this is that very picture and no keyframe is wanted."""
