@@ -121,7 +121,7 @@ def test_a_keyframe_request_and_the_bitrate_reach_the_pipelines_encoder() -> Non
         asked.set()
         assert stream.request_keyframe()
         keyed.wait(5)
-        encoder = cameras[0]._pipeline.get_by_name("encoder")  # noqa: SLF001 - the element the test made
+        encoder = cameras[0]._pipeline.get_by_name("encoder")
         bitrate_kbps = encoder.get_property("bitrate")
     finally:
         stream.stop()
