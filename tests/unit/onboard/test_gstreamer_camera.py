@@ -135,7 +135,7 @@ def test_a_keyframe_request_and_the_bitrate_reach_the_pipelines_encoder() -> Non
 @pytest.mark.parametrize(
     ("pipe", "config", "message"),
     [
-        ("videotestsrc ! nosuchelement ! appsink", {}, "no element \"nosuchelement\""),
+        ("videotestsrc ! nosuchelement ! appsink", {}, 'no element "nosuchelement"'),
         (pipeline("videoconvert ! video/x-raw,format=BGR"), {"encoding": "h264"}, None),
         (pipeline("jpegenc ! image/jpeg"), {"encoding": "h264"}, "delivers image/jpeg but the camera's"),
         (pipeline(H264), {"encoding": "jpeg"}, "set encoding: h264"),
