@@ -26,19 +26,39 @@ def test_it_starts_at_half_the_streams_most_and_grows_eight_percent_a_second() -
 def test_overuse_cuts_to_what_arrived_then_holds_while_the_queue_drains() -> None:
     c = BitrateController({"ptz": 4 * MBPS, "omni": 2 * MBPS})
     c.update(0.0, queue_s=0.0, overuse=False, at_floor=True, delivered_bps=0)
-    c.update(0.5, queue_s=0.3, overuse=True, delivered_bps=2 * MBPS, at_floor=False)
+    c.update(0.5, queue_s=0.05, overuse=True, delivered_bps=2.5 * MBPS, at_floor=False)
+    assert c.target_bps == 3 * MBPS  # one report over the mark is not overuse yet
+    c.update(1.0, queue_s=0.05, overuse=True, delivered_bps=2 * MBPS, at_floor=False)
     assert c.target_bps == pytest.approx(DECREASE * 2 * MBPS)
     cut = c.target_bps
-    # Still queueing within the hold (2 x the queue): no second cut for the same queue.
-    c.update(1.0, queue_s=0.3, overuse=True, delivered_bps=1 * MBPS, at_floor=False)
+    # Still queueing within the hold (2 x the queue, at least 1 s): no second cut for the same queue.
+    c.update(1.5, queue_s=0.05, overuse=True, delivered_bps=1 * MBPS, at_floor=False)
     assert c.target_bps == cut
-    c.update(1.2, queue_s=0.0, overuse=False, at_floor=True, delivered_bps=cut)  # drained, still held
+    c.update(1.8, queue_s=0.0, overuse=False, at_floor=True, delivered_bps=cut)  # drained, still held
     assert c.target_bps == cut
-    c.update(2.0, queue_s=0.0, overuse=False, at_floor=True, delivered_bps=cut)
+    c.update(2.5, queue_s=0.0, overuse=False, at_floor=True, delivered_bps=cut)
     assert c.target_bps > cut
     for i in range(50):  # a link that never lets anything through still gets a picture now and then
         c.update(3.0 + i * 2.0, queue_s=0.5, overuse=True, delivered_bps=0.0, at_floor=False)
     assert c.target_bps == MIN_TOTAL_BPS
+
+
+@pytest.mark.parametrize(
+    ("queue_s", "lossy", "cut"),
+    [(0.05, False, False), (0.15, False, True), (0.0, True, True)],
+)
+def test_loss_or_a_severe_queue_cuts_at_once_one_late_report_does_not(
+    queue_s: float, lossy: bool, cut: bool
+) -> None:
+    c = BitrateController({"ptz": 4 * MBPS, "omni": 2 * MBPS})
+    c.update(0.0, queue_s=0.0, overuse=False, at_floor=False, delivered_bps=0)
+    c.update(
+        0.5, queue_s=queue_s, overuse=queue_s > 0.02, at_floor=False, delivered_bps=2 * MBPS, lossy=lossy
+    )
+    assert c.target_bps == (pytest.approx(DECREASE * 2 * MBPS) if cut else 3 * MBPS)
+    c.update(1.0, queue_s=0.0, overuse=False, at_floor=False, delivered_bps=2 * MBPS)
+    c.update(1.5, queue_s=0.05, overuse=True, at_floor=False, delivered_bps=2 * MBPS)
+    assert c.decreases == int(cut)  # the run of overuse reports starts again after a good one
 
 
 @pytest.mark.parametrize(

@@ -84,13 +84,14 @@ def session_config(
     # drone and the ground are different hosts; nothing of ours gains from it.
     cfg.insert_json5("transport/shared_memory/enabled", "false")
     # A link that drops (a radio outage) comes back on its own: keep trying the connect endpoints, at
-    # most half a second apart (the video is back within a second of the radio), for ever, and start even
-    # when the other side is not up yet.
+    # most a quarter second apart, for ever, and start even when the other side is not up yet. The video
+    # is to be back within a second of the radio: the wait for the next attempt, the handshake over the
+    # radio and a keyframe all fit in it (half a second apart, a loaded host took 1.2 s).
     cfg.insert_json5("connect/timeout_ms", "-1")
     cfg.insert_json5("connect/exit_on_failure", "false")
     cfg.insert_json5(
         "connect/retry",
-        json.dumps({"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 2}),
+        json.dumps({"period_init_ms": 100, "period_max_ms": 250, "period_increase_factor": 1.5}),
     )
     return cfg
 

@@ -141,9 +141,10 @@ class LinkAdapter:
                 self.bitrate.update(
                     now,
                     queue_s=queue,
-                    overuse=queue > QUEUE_HIGH_S or lossy,
+                    overuse=queue > QUEUE_HIGH_S,
                     at_floor=queue < QUEUE_LOW_S,
                     delivered_bps=delivered,
+                    lossy=lossy,
                 )
                 self._split = self.bitrate.split()
             if now < self._hold_until:

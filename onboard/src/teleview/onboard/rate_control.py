@@ -10,6 +10,11 @@ BBR needs the bottleneck's bandwidth and round trip from every packet's acknowle
 publisher on Zenoh does not see; GCC needs only what the ground already reports twice a second, and
 reacts to a radio's queue before it overflows. Loss (gaps in the frame numbers) counts as overuse too.
 
+Overuse must last :data:`OVERUSE_REPORTS` reports in a row (GCC too waits for the signal to persist
+before it calls overuse): one late report, a keyframe's burst or a busy host's pause, does not cut, and a
+cut lands at the rate the link carries rather than at what a moment's burst left. Loss, or a queue above
+:data:`SEVERE_QUEUE_S`, cuts at once.
+
 The budget goes to the PTZ first: the omni stream gets :data:`OMNI_SHARE` of it, or what the PTZ cannot
 use below its own maximum, whichever is more, within its own maximum.
 """
@@ -25,6 +30,8 @@ MIN_TOTAL_BPS = 150_000
 #: Where the target starts when the first report comes: this share of the streams' maxima.
 START_SHARE = 0.5
 OMNI_SHARE = 0.2
+OVERUSE_REPORTS = 2
+SEVERE_QUEUE_S = 0.1
 
 
 @dataclass
@@ -36,6 +43,7 @@ class BitrateController:
     hold_until: float = 0.0
     last_s: float | None = None
     decreases: int = 0
+    overuse_run: int = 0  # overuse reports in a row
 
     def __post_init__(self) -> None:
         self.target_bps = max(MIN_TOTAL_BPS, START_SHARE * sum(self.max_bps.values()))
@@ -45,13 +53,22 @@ class BitrateController:
         return sum(self.max_bps.values())
 
     def update(
-        self, now_s: float, *, queue_s: float, overuse: bool, at_floor: bool, delivered_bps: float
+        self,
+        now_s: float,
+        *,
+        queue_s: float,
+        overuse: bool,
+        at_floor: bool,
+        delivered_bps: float,
+        lossy: bool = False,
     ) -> float:
-        """One report: ``overuse`` (queueing above the high mark, or loss) cuts; ``at_floor`` (the
-        queueing delay at its floor) grows; ``delivered_bps``: what the ground received of these streams."""
+        """One report: ``overuse`` (queueing above the high mark) in :data:`OVERUSE_REPORTS` reports in a
+        row, ``lossy`` (frames lost) or a severe queue cuts; ``at_floor`` (the queueing delay at its floor)
+        grows; ``delivered_bps``: what the ground received of these streams."""
         dt = 0.0 if self.last_s is None else max(0.0, min(now_s - self.last_s, 2.0))
         self.last_s = now_s
-        if overuse:
+        self.overuse_run = self.overuse_run + 1 if overuse else 0
+        if lossy or queue_s > SEVERE_QUEUE_S or self.overuse_run >= OVERUSE_REPORTS:
             if now_s >= self.hold_until:
                 cut = DECREASE * delivered_bps if delivered_bps > 0 else DECREASE * self.target_bps
                 self.target_bps = max(MIN_TOTAL_BPS, min(self.target_bps, cut))
