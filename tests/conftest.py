@@ -9,7 +9,7 @@ import pytest
 from teleview.common import testing
 from teleview.common.rig import RigConfig
 from teleview.common.testing import Process
-from teleview.onboard.camera.sim_world import World, default_world
+from teleview.sim.world import World, default_world
 
 
 @pytest.fixture(scope="session")

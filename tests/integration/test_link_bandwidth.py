@@ -19,8 +19,8 @@ from teleview.common.netem import PROFILES, ToxiproxyServer
 from teleview.common.rig import RigConfig
 from teleview.common.testing import Probe, onboard_and_ground
 from teleview.ground.video_decoder import StreamDecoder
-from teleview.onboard.camera.sim import render_ptz_fast
-from teleview.onboard.camera.sim_world import default_world
+from teleview.sim.render import render_ptz_fast
+from teleview.sim.world import default_world
 
 V = "uav1"
 HEALTH = keys.health(V, "ground")

@@ -32,8 +32,8 @@ from teleview.common.testing import (
     proxied_link,
 )
 from teleview.ground.video_decoder import StreamDecoder
-from teleview.onboard.camera.sim import render_ptz_fast
-from teleview.onboard.camera.sim_world import default_world
+from teleview.sim.render import render_ptz_fast
+from teleview.sim.world import default_world
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"

@@ -14,8 +14,8 @@ from teleview.common.rig import OmniConfig, RigConfig
 from teleview.ground.composite import MODES, Compositor, Frame, FrameError
 from teleview.ground.history import NS, AttitudeHistory, HistoryEmpty, TimeTooOld
 from teleview.ground.predict import InspectionPlane
-from teleview.onboard.camera.sim import render_omni, render_ptz
-from teleview.onboard.camera.sim_world import Plane, World, default_world
+from teleview.sim.render import render_omni, render_ptz
+from teleview.sim.world import Plane, World, default_world
 
 SIZE = (640, 360)
 

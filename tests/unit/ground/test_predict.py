@@ -12,8 +12,8 @@ from teleview.common.geometry import optical_rotation, quat_from_euler
 from teleview.common.grid import cell_box, cell_pixels, grid_points, upsample
 from teleview.common.rig import RigConfig
 from teleview.ground.predict import apply_homography, border_distance, mixed_cells, ptz_homography
-from teleview.onboard.camera.sim import render_ptz
-from teleview.onboard.camera.sim_world import World
+from teleview.sim.render import render_ptz
+from teleview.sim.world import World
 
 SIZE = (960, 540)
 

@@ -15,8 +15,8 @@ from teleview.common.rig import RigConfig
 from teleview.ground.composite import Compositor, Frame
 from teleview.ground.history import NS, AttitudeHistory
 from teleview.ground.predictive import _merge_runs
-from teleview.onboard.camera.sim import render_omni, render_ptz
-from teleview.onboard.camera.sim_world import World
+from teleview.sim.render import render_omni, render_ptz
+from teleview.sim.world import World
 
 SIZE = (640, 360)
 

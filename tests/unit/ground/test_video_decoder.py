@@ -11,8 +11,8 @@ import pytest
 
 from teleview.common import annexb
 from teleview.common.messages import FrameHeader
+from teleview.common.video_encoder import EncoderError, VideoEncoder
 from teleview.ground.video_decoder import StreamDecoder
-from teleview.onboard.camera.video_encoder import EncoderError, VideoEncoder
 
 W, H = 320, 192
 

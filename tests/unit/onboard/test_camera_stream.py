@@ -18,8 +18,8 @@ from teleview.common.geometry import IDENTITY_QUAT, quat_from_euler
 from teleview.common.rig import RigConfig
 from teleview.onboard.camera.base import CameraError, make_camera
 from teleview.onboard.camera.sim import SimSources
-from teleview.onboard.camera.sim_world import World
 from teleview.onboard.camera.stream import CameraStream, EncodedFrame
+from teleview.sim.world import World
 
 
 def write_recording(

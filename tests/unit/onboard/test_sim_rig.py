@@ -15,9 +15,11 @@ from teleview.common.cameras import DualFisheye, ZoomPinhole, insta360_air_lens
 from teleview.common.devices import SimCamera, SimGimbal
 from teleview.common.geometry import R_BODY_OPTICAL, quat_from_euler, rotation_angle
 from teleview.common.rig import RigConfig
-from teleview.onboard.camera.sim import SimCameraDriver, SimSources, render_omni, render_ptz
-from teleview.onboard.camera.sim_world import World, default_world, load_texture, procedural_texture
-from teleview.onboard.gimbal.sim import GimbalDynamics, GimbalDynamicsConfig, SimGimbalDriver, measure
+from teleview.onboard.camera.sim import SimCameraDriver, SimSources
+from teleview.onboard.gimbal.sim import SimGimbalDriver
+from teleview.sim.gimbal_dynamics import GimbalDynamics, GimbalDynamicsConfig, measure
+from teleview.sim.render import render_omni, render_ptz
+from teleview.sim.world import World, default_world, load_texture, procedural_texture
 
 
 def test_procedural_texture_is_deterministic() -> None:

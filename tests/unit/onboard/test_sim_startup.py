@@ -19,10 +19,12 @@ from teleview.common.devices import SimCamera
 from teleview.common.geometry import IDENTITY_QUAT, quat_from_euler, quat_to_matrix
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
-from teleview.onboard.camera import disk_cache, sim_world
 from teleview.onboard.camera.base import CameraError, make_camera
-from teleview.onboard.camera.sim import SimSources, render_omni, render_omni_fast, render_ptz, render_ptz_fast
-from teleview.onboard.camera.sim_world import Plane, World, cached_texture, texture_key
+from teleview.onboard.camera.sim import SimSources
+from teleview.sim import disk_cache
+from teleview.sim import world as sim_world
+from teleview.sim.render import render_omni, render_omni_fast, render_ptz, render_ptz_fast
+from teleview.sim.world import Plane, World, cached_texture, texture_key
 
 SMALL = (256, 128, 3)  # width, height, seed: a texture made in a few milliseconds
 
@@ -105,7 +107,7 @@ def test_a_damaged_cache_is_logged_and_made_again(
     good = cached_texture(*SMALL, directory=tmp_path)
     path = disk_cache.cache_path("bridge-256x128-seed3", texture_key(*SMALL), tmp_path)
     path.write_bytes(damage(path.read_bytes()))  # type: ignore[operator]
-    with caplog.at_level(logging.INFO, logger="teleview.onboard.cache"):
+    with caplog.at_level(logging.INFO, logger="teleview.sim.cache"):
         again = cached_texture(*SMALL, directory=tmp_path)
     assert len(builds) == 2 and np.array_equal(good, again)
     assert any("unusable" in r.getMessage() and r.levelno == logging.WARNING for r in caplog.records)
@@ -126,7 +128,7 @@ def test_an_unwritable_cache_still_gives_the_texture(
 ) -> None:
     blocked = tmp_path / "file"
     blocked.write_text("a file where the cache directory would be")
-    with caplog.at_level(logging.INFO, logger="teleview.onboard.cache"):
+    with caplog.at_level(logging.INFO, logger="teleview.sim.cache"):
         image = cached_texture(*SMALL, directory=blocked / "teleview")
     assert image.shape == (128, 256, 3) and len(builds) == 1
     assert any("cannot cache it" in r.getMessage() for r in caplog.records)
@@ -148,7 +150,7 @@ def test_the_world_is_made_in_the_background_and_reports_progress(
         release.wait(10)
         return World(panorama=cached_texture(*SMALL, directory=tmp_path, progress=sim_world._log_progress))
 
-    with caplog.at_level(logging.INFO, logger="teleview.onboard"):
+    with caplog.at_level(logging.INFO, logger="teleview.sim"):
         future = sim_world.world_in_background(build)
         assert not future.done()  # the caller goes on at once
         release.set()
@@ -161,7 +163,7 @@ def test_the_world_is_made_in_the_background_and_reports_progress(
     def broken() -> World:
         raise ValueError("no texture here")
 
-    with caplog.at_level(logging.ERROR, logger="teleview.onboard"):
+    with caplog.at_level(logging.ERROR, logger="teleview.sim"):
         failed = sim_world.world_in_background(broken)
         with pytest.raises(ValueError, match="no texture here"):
             failed.result(10)

@@ -26,10 +26,10 @@ from teleview.common.geometry import quat_from_euler
 from teleview.common.images import Image
 from teleview.common.messages import FrameHeader
 from teleview.common.rig import RigConfig
+from teleview.common.video_encoder import VideoEncoder
 from teleview.ground.video_decoder import StreamDecoder
-from teleview.onboard.camera.sim import render_ptz
-from teleview.onboard.camera.sim_world import default_world
-from teleview.onboard.camera.video_encoder import VideoEncoder
+from teleview.sim.render import render_ptz
+from teleview.sim.world import default_world
 
 PAN_DEG_S = 30.0
 FPS = 30.0

@@ -24,8 +24,8 @@ from teleview.common.images import Image
 from teleview.common.rig import RigConfig
 from teleview.ground.composite import Compositor, Frame
 from teleview.ground.history import NS, AttitudeHistory
-from teleview.onboard.camera.sim import render_omni, render_ptz
-from teleview.onboard.camera.sim_world import default_world
+from teleview.sim.render import render_omni, render_ptz
+from teleview.sim.world import default_world
 
 SIZES = ((1280, 720), (1920, 1080))
 MODES = ("predictive", "paper")

@@ -157,8 +157,8 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
     from teleview.common.rig import load_rig
     from teleview.ground import eval_prediction as ev
     from teleview.ground.predict import InspectionPlane
-    from teleview.onboard.camera.sim_world import default_world, load_texture
-    from teleview.onboard.gimbal.sim import GimbalDynamicsConfig
+    from teleview.sim.gimbal_dynamics import GimbalDynamicsConfig
+    from teleview.sim.world import default_world, load_texture
 
     rig = load_rig(args.config)
     if args.plane_distance is not None and not args.plane_distance > 0:

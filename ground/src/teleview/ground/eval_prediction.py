@@ -24,9 +24,9 @@ from teleview.common.rig import RigConfig
 from teleview.ground.composite import MODES, Compositor, Frame
 from teleview.ground.history import NS, AttitudeHistory
 from teleview.ground.predict import InspectionPlane
-from teleview.onboard.camera.sim import render_omni, render_ptz
-from teleview.onboard.camera.sim_world import World
-from teleview.onboard.gimbal.sim import GimbalDynamics, GimbalDynamicsConfig, measure
+from teleview.sim.gimbal_dynamics import GimbalDynamics, GimbalDynamicsConfig, measure
+from teleview.sim.render import render_omni, render_ptz
+from teleview.sim.world import World
 
 DELAYS_S = (0.1, 0.5, 1.0, 1.5)
 RATES_DEG_S = (10.0, 30.0, 60.0)

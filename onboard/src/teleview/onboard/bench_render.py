@@ -19,8 +19,8 @@ import numpy as np
 
 from teleview.common.geometry import Quat, quat_from_euler, quat_to_matrix
 from teleview.common.rig import RigConfig
-from teleview.onboard.camera.sim import render_omni_fast, render_ptz_fast
-from teleview.onboard.camera.sim_world import World
+from teleview.sim.render import render_omni_fast, render_ptz_fast
+from teleview.sim.world import World
 
 #: A homography like a small turn of the view: a warp of a picture onto itself.
 _TURN = np.array([[1.01, 0.02, 3.0], [-0.01, 0.99, 2.0], [1e-6, 2e-6, 1.0]])

@@ -177,8 +177,8 @@ def run_sim_gimbal(args: argparse.Namespace) -> int:
     from teleview.common import lifeline
     from teleview.common.devices import parse_udp_endpoint
     from teleview.onboard.gimbal.mavlink_link import load_signing_key
-    from teleview.onboard.gimbal.sim import GimbalDynamicsConfig
     from teleview.onboard.gimbal.sim_device import SimGimbalDevice
+    from teleview.sim.gimbal_dynamics import GimbalDynamicsConfig
 
     try:
         listen = parse_udp_endpoint(args.listen)
@@ -221,8 +221,8 @@ def run_bench_onboard(args: argparse.Namespace) -> int:
     from teleview.common.devices import SimCamera
     from teleview.common.logs import setup_logging
     from teleview.onboard.bench_render import render_costs
-    from teleview.onboard.camera.sim_world import default_world
     from teleview.onboard.service import OnboardService
+    from teleview.sim.world import default_world
 
     if not 2 <= args.duration <= 600:
         raise SystemExit(f"teleview: error: --duration must be within 2..600 s, got {args.duration}")

@@ -34,7 +34,7 @@ from teleview.onboard.link_adapt import Configured, LinkAdapter
 
 if TYPE_CHECKING:
     from teleview.onboard.camera.sim import SimSources
-    from teleview.onboard.camera.sim_world import World
+    from teleview.sim.world import World
 
 log = logging.getLogger("teleview.onboard")
 WATCHDOG_PERIOD_S = 0.01
@@ -159,7 +159,7 @@ class OnboardService:
         sources: SimSources | None = None
         if any(isinstance(c, SimCamera) for c in (self.config.ptz, self.config.omni)):
             from teleview.onboard.camera.sim import SimSources  # noqa: PLC0415 - only sim cameras need it
-            from teleview.onboard.camera.sim_world import world_in_background  # noqa: PLC0415
+            from teleview.sim.world import world_in_background  # noqa: PLC0415
 
             self._world = world_in_background()
             sources = SimSources(

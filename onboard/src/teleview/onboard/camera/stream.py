@@ -23,8 +23,8 @@ from teleview.common import annexb
 from teleview.common.devices import CameraConfig, Codec
 from teleview.common.images import Image, as_image
 from teleview.common.priority import BULK_NICE, run_as_bulk
+from teleview.common.video_encoder import EncoderError, VideoEncoder
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
-from teleview.onboard.camera.video_encoder import EncoderError, VideoEncoder
 from teleview.onboard.link_adapt import Applied, LinkAdapter
 
 log = logging.getLogger("teleview.onboard.camera")

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from teleview.onboard.gimbal.mavlink_link import MavlinkLink, mavlink2
-from teleview.onboard.gimbal.sim import GimbalDynamics, GimbalDynamicsConfig, measure
+from teleview.sim.gimbal_dynamics import GimbalDynamics, GimbalDynamicsConfig, measure
 
 MAV_COMP_ID_GIMBAL = 154
 EARTH = mavlink2.GIMBAL_DEVICE_FLAGS_YAW_LOCK | mavlink2.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME

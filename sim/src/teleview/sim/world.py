@@ -23,10 +23,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from teleview.common.images import Image, as_image
-from teleview.onboard.camera.disk_cache import cached_image
+from teleview.sim.disk_cache import cached_image
 
 F64 = NDArray[np.float64]
-log = logging.getLogger("teleview.onboard.world")
+log = logging.getLogger("teleview.sim.world")
 
 #: The generator's version, part of the texture cache's key; raise it when the picture it makes changes.
 #: (The key also holds a digest of the generator's source code, so an edit invalidates the cache anyway.)
@@ -192,7 +192,7 @@ def texture_key(width: int, height: int, seed: int) -> dict[str, str | int | flo
 def cached_texture(
     width: int, height: int, seed: int, *, directory: Path | None = None, progress: Progress | None = None
 ) -> Image:
-    """The procedural texture from the disk cache (:mod:`~teleview.onboard.camera.disk_cache`), made and
+    """The procedural texture from the disk cache (:mod:`~teleview.sim.disk_cache`), made and
     cached there on the first run. Read-only."""
     image = cached_image(
         f"bridge-{width}x{height}-seed{seed}",

@@ -24,7 +24,7 @@ import numpy as np
 
 from teleview.common.images import Image, as_image
 
-log = logging.getLogger("teleview.onboard.cache")
+log = logging.getLogger("teleview.sim.cache")
 
 Key = Mapping[str, str | int | float]
 #: Files kept per name: the one just written and the one before it.
