@@ -30,6 +30,22 @@ def keyframe_request(vehicle: str, name: str) -> str:
     return f"teleview/{check_id(vehicle)}/cam/{name}/keyframe"
 
 
+#: The ground's two views of a vehicle: the predictive composite and the plain delayed PTZ picture.
+VIEWS = ("composite", "delayed")
+
+
+def view(vehicle: str, name: str = "composite") -> str:
+    """``teleview/{v}/view/{composite|delayed}``: what the ground shows, as JPEG frames."""
+    if name not in VIEWS:
+        raise ValueError(f"unknown view {name!r} (one of {', '.join(VIEWS)})")
+    return f"teleview/{check_id(vehicle)}/view/{name}"
+
+
+def everything(vehicle: str) -> str:
+    """``teleview/{v}/**``: every key of one vehicle or cell (what a recording takes)."""
+    return f"teleview/{check_id(vehicle)}/**"
+
+
 def gimbal_attitude(vehicle: str) -> str:
     return f"teleview/{check_id(vehicle)}/gimbal/attitude"
 

@@ -80,7 +80,7 @@ def run_bench(
         viewer = Probe(
             [f"tcp/{LOOPBACK}:{ground_port}"]
         )  # a display receiving the composites, as the operator
-        viewer.watch("teleview/uav1/view/composite")
+        viewer.watch(keys.view("uav1"))
         warm = threading.Event()
         deadline = time.monotonic() + 120
         while ground.published < 60 and time.monotonic() < deadline:
@@ -90,7 +90,7 @@ def run_bench(
         ground.latencies_ms.clear()
         ground.compose_ms.clear()
         start_pub, start_rx = ground.published, dict(ground.received)
-        start_view = viewer.count("teleview/uav1/view/composite")
+        start_view = viewer.count(keys.view("uav1"))
         t0, cpu0, stages0 = time.monotonic(), _cpu_s(), ground.cpu.totals_ns()
         halves: list[list[float]] = [[], []]
         pacing: list[tuple[float, float, float]] = []
@@ -123,9 +123,7 @@ def run_bench(
             received_ptz_fps=round((ground.received["ptz"] - start_rx.get("ptz", 0)) / elapsed, 2),
             received_omni_fps=round((ground.received["omni"] - start_rx.get("omni", 0)) / elapsed, 2),
             dropped_frames=sum(q.dropped for q in ground._queues.values()),
-            viewer_composites_per_s=round(
-                (viewer.count("teleview/uav1/view/composite") - start_view) / elapsed, 2
-            ),
+            viewer_composites_per_s=round((viewer.count(keys.view("uav1")) - start_view) / elapsed, 2),
             cpu_percent_by_stage=by_stage,
             render_cost_ms=round(float(np.mean([p[0] for p in pacing])), 2),
             compose_p50_ms=round(float(np.percentile(list(ground.compose_ms), 50)), 2),

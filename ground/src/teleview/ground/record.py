@@ -19,7 +19,7 @@ import zenoh
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from teleview.common import chunks, messages, recording
+from teleview.common import chunks, keys, messages, recording
 from teleview.common.recording import b64, stamp, unb64
 
 log = logging.getLogger("teleview.record")
@@ -108,7 +108,7 @@ class Recorder:
         self.counts: Counter[str] = Counter()
         self._closed = False
         self._assemblers: dict[str, chunks.Assembler] = {}
-        self._sub = session.declare_subscriber(f"teleview/{vehicle}/**", self._on_sample)
+        self._sub = session.declare_subscriber(keys.everything(vehicle), self._on_sample)
 
     def _channel(self, key: str, schema: str) -> int:
         if key not in self._channels:

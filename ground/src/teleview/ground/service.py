@@ -176,8 +176,8 @@ class GroundService:
     def start(self) -> None:
         self.session = session = open_session(connect=self._connect, listen=self._listen)
         v = self.vehicle
-        self._pub_composite = publisher(session, f"teleview/{v}/view/composite", FRAMES)
-        self._pub_delayed = publisher(session, f"teleview/{v}/view/delayed", FRAMES)
+        self._pub_composite = publisher(session, keys.view(v, "composite"), FRAMES)
+        self._pub_delayed = publisher(session, keys.view(v, "delayed"), FRAMES)
         self._pub_health = publisher(session, keys.health(v, "ground"), HOUSEKEEPING)
         self._pub_feedback = publisher(session, keys.link_feedback(v), ATTITUDE)
         self._pub_keyframe = {

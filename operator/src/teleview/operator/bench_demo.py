@@ -18,11 +18,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from teleview.common import messages
+from teleview.common import keys, messages
 from teleview.common.testing import Probe, Process, descendants
 from teleview.operator.bench_rig import headless_page, pct, start_demo
 
-COMPOSITE = "teleview/{v}/view/composite"
 TICKS = os.sysconf("SC_CLK_TCK")
 
 
@@ -105,7 +104,7 @@ def run_bench(
     live = start_demo(delay_s=delay_s, size=size, rate_hz=rate_hz)
     demo = live.demo
     probe = Probe([live.ground_endpoint])
-    run = _Run(probe, COMPOSITE.format(v=vehicle), demo, duration_s, delay_s, rate_hz, progress)
+    run = _Run(probe, keys.view(vehicle), demo, duration_s, delay_s, rate_hz, progress)
     probe.watch(run.key)
     try:
         progress("waiting for the first composites")

@@ -138,7 +138,7 @@ class _Session:
         self.page = page
         self.attitude = keys.gimbal_attitude(vehicle)
         self.cmd = keys.gimbal_cmd(vehicle)
-        self.view_key = {v: f"teleview/{vehicle}/view/{v}" for v in ("composite", "delayed")}
+        self.view_key = {v: keys.view(vehicle, v) for v in keys.VIEWS}
         self.probe = Probe([live.onboard_endpoint, live.ground_endpoint, operator_endpoint])
         for key in (self.attitude, self.cmd, self.view_key["composite"]):
             self.probe.watch(key)

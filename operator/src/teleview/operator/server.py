@@ -269,7 +269,7 @@ class OperatorServer:
 
     def _subscribe(self, view: str) -> zenoh.Subscriber[None]:
         assert self.session is not None
-        key = f"teleview/{self.vehicle}/view/{view}"
+        key = keys.view(self.vehicle, view)
         return self.session.declare_subscriber(key, functools.partial(self._on_view, view))
 
     def _follow_views(self) -> None:
