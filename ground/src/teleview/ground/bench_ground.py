@@ -122,7 +122,7 @@ def run_bench(
             cpu_percent=round(100 * cpu / elapsed, 1),
             received_ptz_fps=round((ground.received["ptz"] - start_rx.get("ptz", 0)) / elapsed, 2),
             received_omni_fps=round((ground.received["omni"] - start_rx.get("omni", 0)) / elapsed, 2),
-            dropped_frames=sum(q.dropped for q in ground._queues.values()),
+            dropped_frames=sum(q.dropped for q in ground.queues.values()),
             viewer_composites_per_s=round((viewer.count(keys.view("uav1")) - start_view) / elapsed, 2),
             cpu_percent_by_stage=by_stage,
             render_cost_ms=round(float(np.mean([p[0] for p in pacing])), 2),

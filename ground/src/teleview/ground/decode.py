@@ -1,0 +1,181 @@
+"""Pictures from what the delay lines release: every access unit decoded in order (an inter frame needs
+its predecessors), JPEGs decoded at the size the output needs, and only the newest clean picture of each
+camera kept for the display (:class:`Shown`). Off the render thread."""
+
+from __future__ import annotations
+
+import functools
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from teleview.common import messages
+from teleview.common.rig import RigConfig
+from teleview.ground.composite import Frame
+from teleview.ground.frame_queue import FrameQueue, Received
+from teleview.ground.ingest import Arrivals
+from teleview.ground.stages import FrameTimes, StageCpu
+from teleview.ground.video_decoder import StreamDecoder
+
+CAMERAS = ("ptz", "omni")
+
+
+@dataclass
+class Shown:
+    """The picture of each camera the display composes from, with its header and stage times. Thread-safe."""
+
+    frames: dict[str, Frame | None] = field(default_factory=lambda: dict.fromkeys(CAMERAS))
+    headers: dict[str, messages.FrameHeader | None] = field(default_factory=lambda: dict.fromkeys(CAMERAS))
+    times: dict[str, FrameTimes | None] = field(default_factory=lambda: dict.fromkeys(CAMERAS))
+    jpegs: dict[str, bytes] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def older_than_shown(self, camera: str, capture_ns: int) -> bool:
+        with self.lock:
+            shown = self.frames[camera]
+        return shown is not None and capture_ns <= shown.capture_ns
+
+    def current(self, camera: str) -> tuple[Frame | None, bytes | None]:
+        with self.lock:
+            return self.frames[camera], self.jpegs.get(camera)
+
+    def snapshot(self) -> tuple[Frame | None, Frame | None, dict[str, FrameTimes | None]]:
+        """The PTZ and omni pictures and their times, as one consistent set."""
+        with self.lock:
+            return self.frames["ptz"], self.frames["omni"], dict(self.times)
+
+    def header(self, camera: str) -> messages.FrameHeader | None:
+        with self.lock:
+            return self.headers[camera]
+
+    def show(
+        self, camera: str, frame: Frame, header: messages.FrameHeader, times: FrameTimes, data: bytes | None
+    ) -> None:
+        """``data``: the JPEG shown (to know the same picture again), or None to keep the one recorded."""
+        with self.lock:
+            self.frames[camera], self.headers[camera], self.times[camera] = frame, header, times
+            if data is not None:
+                self.jpegs[camera] = data
+
+
+class Decoding:
+    """The decode loop: what each camera's delay line releases, decoded; the newest clean picture shown."""
+
+    def __init__(
+        self,
+        rig: RigConfig,
+        *,
+        queues: dict[str, FrameQueue],
+        shown: Shown,
+        arrivals: Arrivals,
+        size: tuple[int, int],
+        delay_ns: int,
+        request_keyframe: Callable[[str, str], None],
+        cpu: StageCpu,
+        rejected: Counter[str],
+    ) -> None:
+        self.rig, self.queues, self.shown, self.arrivals = rig, queues, shown, arrivals
+        self.size, self.delay_ns, self.cpu, self.rejected = size, delay_ns, cpu, rejected
+        self.decoders = {cam: StreamDecoder(cam, functools.partial(request_keyframe, cam)) for cam in CAMERAS}
+
+    def loop(self, stop: threading.Event) -> None:
+        # Decoding runs at the render thread's priority: the composite is only as fresh as its frames, and
+        # a decoder that yields to a display loop that is always runnable never gets the CPU (the omni
+        # fill once arrived 20 s late that way). The render loop keeps its own share (RenderPacer).
+        arrivals = self.arrivals
+        while not stop.is_set():
+            with arrivals.cond:
+                arrivals.cond.wait(0.02)  # new frames wake us; the timeout releases held (delayed) frames
+                arrivals.new_frame = False
+            now = time.time_ns()
+            for camera, queue in self.queues.items():
+                items = queue.due(now, self.delay_ns)
+                if items:
+                    with self.cpu.stage("decode"):
+                        self.decode(camera, items)
+
+    def decode(self, camera: str, items: list[Received]) -> None:
+        """Decode what is due, in order; show the newest picture that decoded cleanly."""
+        taken = time.time_ns()
+        previous, previous_jpeg = self.shown.current(camera)
+        item = items[-1]
+        if previous is not None and item.capture_ns <= previous.capture_ns:
+            self.rejected[f"{camera}_out_of_order"] += 1
+            return
+        if item.coded:
+            decoded = self._decode_coded(camera, items, previous, taken)
+            if decoded is None:
+                return
+            image, item = decoded
+        elif previous is not None and previous_jpeg == item.data:  # the same picture again: a new time only
+            self._show_again(camera, previous, item, taken)
+            return
+        else:
+            jpeg = self._decode_jpeg(camera, item)
+            if jpeg is None:
+                return
+            image = jpeg
+        frame = Frame(image, item.capture_ns, item.header.focal_mm)
+        times = frame_times(item, taken, time.time_ns())
+        self.shown.show(camera, frame, item.header, times, b"" if item.coded else item.data)
+        self.arrivals.wake_all()
+
+    def _decode_coded(
+        self, camera: str, items: list[Received], previous: Frame | None, taken: int
+    ) -> tuple[np.ndarray, Received] | None:
+        """Every access unit in order; the newest picture and the item it shows, or None (nothing new)."""
+        decoder = self.decoders[camera]
+        item = items[-1]
+        units = [it for it in items if not it.header.repeat]
+        for earlier in units[:-1]:  # each needed by the ones after it; no picture made of it
+            decoder.feed(earlier.header, earlier.data)
+        if not units:  # only repeats: the picture on display again, if it is the one they repeat
+            if decoder.shows(item.header.seq) and previous is not None:
+                self._show_again(camera, previous, item, taken)
+            return None
+        last = units[-1]
+        image = decoder.feed(last.header, last.data, size=self.decode_size(camera, last.header))
+        if image is None:
+            return None  # waiting for a keyframe, or an error (counted): the last good picture stays
+        if item is not last and not decoder.shows(item.header.seq):
+            item = last  # a repeat of another picture: not this one
+        return image, item
+
+    def _decode_jpeg(self, camera: str, item: Received) -> np.ndarray | None:
+        reduced = self.decode_size(camera, item.header) != (item.header.width, item.header.height)
+        flags = cv2.IMREAD_REDUCED_COLOR_2 if reduced else cv2.IMREAD_COLOR
+        decoded = cv2.imdecode(np.frombuffer(item.data, np.uint8), flags)
+        if decoded is None:
+            self.rejected[f"{camera}_undecodable"] += 1
+            return None
+        return np.asarray(decoded, np.uint8)
+
+    def _show_again(self, camera: str, previous: Frame, item: Received, taken: int) -> None:
+        """The picture on display, captured again at ``item``'s time (a still camera)."""
+        frame = Frame(previous.image, item.capture_ns, item.header.focal_mm)
+        self.shown.show(camera, frame, item.header, frame_times(item, taken, taken), None)
+
+    def decode_size(self, camera: str, header: messages.FrameHeader) -> tuple[int, int]:
+        """The size to decode a frame at: half the camera's where the output needs no more."""
+        if camera == "omni":
+            half = self.omni_reduction() == 2
+        else:  # the output needs no more than half the camera's pixels
+            half = header.width >= 2 * self.size[0] and header.height >= 2 * self.size[1]
+        return (-(-header.width // 2), -(-header.height // 2)) if half else (header.width, header.height)
+
+    def omni_reduction(self) -> int:
+        """2 when the output's angular resolution is at most half the omni's, else 1."""
+        header = self.shown.header("ptz")
+        focal = self.rig.ptz.focal_min_mm if header is None or header.focal_mm is None else header.focal_mm
+        out_px_per_rad = self.rig.ptz.model().focal_px(focal) * self.size[0] / self.rig.ptz.width
+        omni_px_per_rad = self.rig.omni.front.fx
+        return 2 if out_px_per_rad * 2 <= omni_px_per_rad else 1
+
+
+def frame_times(item: Received, taken_ns: int, decoded_ns: int) -> FrameTimes:
+    return FrameTimes(item.capture_ns, item.publish_ns, item.arrival_ns, taken_ns, decoded_ns)

@@ -1,0 +1,300 @@
+"""What reaches the ground from the vehicle, checked and put on the ground's clock: frames (whole again,
+validated, in each camera's delay line), gimbal and body attitude (de-duplicated, into the histories),
+the gimbal commands heard on their way (the feed-forward), and the clock offset (the ``clock``
+queryable, asked quickly until the estimate has its fill)."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+import zlib
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import zenoh
+
+from teleview.common import annexb, chunks, keys, messages
+from teleview.common.clock import ClockOffsetEstimator
+from teleview.ground.frame_queue import FrameQueue, Received
+from teleview.ground.history import AttitudeHistory, Commanded
+from teleview.ground.link_report import ReceptionStats
+from teleview.ground.stages import StageCpu
+
+if TYPE_CHECKING:
+    from teleview.ground.decode import Shown
+    from teleview.ground.rerun_log import RerunLogger
+
+log = logging.getLogger("teleview.ground")
+MAX_FRAME_BYTES = 8 * 1024 * 1024
+CLOCK_PERIOD_S = 0.5
+#: Longer than any link's round trip (a satellite link's is over a second): a late reply still counts.
+CLOCK_TIMEOUT_S = 5.0
+#: The query period until the clock estimate has all the exchanges it averages.
+CLOCK_START_S = 0.05
+#: How far ahead of the ground clock a capture stamp may be before it is refused as a bad stamp.
+FUTURE_TOLERANCE_NS = 2_000_000_000
+#: Attitude samples remembered to recognise a repeat (a few seconds at 100 Hz).
+RECENT_ATTITUDE = 512
+
+
+@dataclass
+class Arrivals:
+    """What the display waits on: a new frame, a command, the newest attitude sample. ``cond`` guards it."""
+
+    cond: threading.Condition = field(default_factory=threading.Condition)
+    new_frame: bool = False
+    new_command: bool = False
+    last_attitude: tuple[int, int, int] = (0, 0, 0)  # seq, arrival ns (ground), capture ns (ground)
+    attitude_mono_ns: int = 0  # when the newest attitude sample arrived (monotonic)
+
+    def frame(self) -> None:
+        with self.cond:
+            self.new_frame = True
+            self.cond.notify_all()
+
+    def command(self) -> None:
+        with self.cond:
+            self.new_command = True
+            self.cond.notify_all()
+
+    def attitude(self, seq: int, arrival_ns: int, capture_ns: int) -> None:
+        with self.cond:
+            if capture_ns >= self.last_attitude[2]:
+                self.last_attitude = (seq, arrival_ns, capture_ns)
+                self.attitude_mono_ns = time.monotonic_ns()
+                self.cond.notify_all()
+
+    def wake_all(self) -> None:
+        with self.cond:
+            self.cond.notify_all()
+
+
+@dataclass(frozen=True)
+class CommandModel:
+    """How the gimbal answers a rate command, for the views between the command and the samples showing
+    it; ``enabled`` False: commands are not followed (no feed-forward)."""
+
+    enabled: bool
+    lag_s: float
+    rate_limit_deg_s: float
+    hold_ns: int
+
+
+class Ingest:
+    """The ground's inputs. Zenoh calls the ``on_*`` methods on its threads; ``clock_loop`` runs on one
+    of the service's."""
+
+    def __init__(
+        self,
+        *,
+        queues: dict[str, FrameQueue],
+        shown: Shown,
+        arrivals: Arrivals,
+        history: AttitudeHistory,
+        body: AttitudeHistory,
+        commands: CommandModel,
+        cpu: StageCpu,
+        rejected: Counter[str],
+        rerun: RerunLogger | None = None,
+    ) -> None:
+        self.queues, self.shown, self.arrivals = queues, shown, arrivals
+        self.history, self.body, self.commands = history, body, commands
+        self.cpu, self.rejected, self.rerun = cpu, rejected, rerun
+        self.clock = ClockOffsetEstimator()
+        self.received: Counter[str] = Counter()
+        self.errors: Counter[str] = Counter()
+        self.reception = {"ptz": ReceptionStats(), "omni": ReceptionStats()}
+        self.attitude_reception = ReceptionStats()
+        self.assemblers = {"ptz": chunks.Assembler(), "omni": chunks.Assembler()}
+        self._recent_attitude: set[tuple[int, int]] = set()
+        self._recent_order: deque[tuple[int, int]] = deque()
+
+    def arrivals_by_stream(self) -> dict[str, ReceptionStats]:
+        return {**self.reception, "attitude": self.attitude_reception}
+
+    # -- frames ----------------------------------------------------------------------------------------
+    def on_frame(self, camera: str, codec: str, sample: zenoh.Sample) -> None:
+        with self.cpu.stage("ingest"):
+            self._take_frame(camera, codec, sample)
+
+    def _header(self, camera: str, codec: str, sample: zenoh.Sample) -> messages.FrameHeader | None:
+        """The frame header in the attachment, if the key's camera and codec are what it says."""
+        if sample.attachment is None:
+            self.rejected[f"{camera}_no_header"] += 1
+            return None
+        try:
+            header = messages.decode(sample.attachment.to_bytes(), messages.FrameHeader)
+        except messages.MessageError as exc:
+            self.rejected[f"{camera}_{exc.reason}"] += 1
+            return None
+        if header.camera != camera or header.codec != codec:  # the key says which camera and codec
+            self.rejected[f"{camera}_malformed"] += 1
+            return None
+        return header
+
+    def _whole(
+        self, camera: str, codec: str, sample: zenoh.Sample
+    ) -> tuple[messages.FrameHeader, bytes] | None:
+        """The frame whole again (None while pieces are missing, or when it is refused: counted)."""
+        payload = sample.payload.to_bytes()
+        if len(payload) > MAX_FRAME_BYTES:
+            self.rejected[f"{camera}_too_large"] += 1
+            return None
+        header = self._header(camera, codec, sample)
+        if header is None:
+            return None
+        try:
+            whole = self.assemblers[camera].add(header, payload)
+        except chunks.ChunkError as exc:
+            self.rejected[f"{camera}_{exc.reason}"] += 1
+            return None
+        if whole is None:
+            return None  # more pieces to come
+        header, payload = whole
+        if header.repeat:  # a still camera's picture again: a new capture time and nothing else
+            looks_right = codec != "jpeg" and not payload
+        elif codec == "jpeg":
+            looks_right = payload.startswith(b"\xff\xd8")
+        else:
+            looks_right = annexb.starts_with_start_code(payload)
+        if header.width <= 0 or header.height <= 0 or len(payload) > MAX_FRAME_BYTES or not looks_right:
+            self.rejected[f"{camera}_malformed"] += 1
+            return None
+        if header.crc32 is not None and zlib.crc32(payload) != header.crc32:
+            self.rejected[f"{camera}_damaged"] += 1  # the decoder sees the gap this leaves
+            return None
+        return header, payload
+
+    def _take_frame(self, camera: str, codec: str, sample: zenoh.Sample) -> None:
+        arrival = time.time_ns()
+        whole = self._whole(camera, codec, sample)
+        if whole is None:
+            return
+        header, payload = whole
+        capture = self.clock.to_local(header.capture_ns)
+        if from_the_future(capture):
+            self.rejected[f"{camera}_future"] += 1  # it would hold back every real frame behind it
+            return
+        if self.shown.older_than_shown(camera, capture):
+            self.rejected[f"{camera}_out_of_order"] += 1  # late: a newer frame is already on display
+            return
+        self.received[camera] += 1
+        self.reception[camera].add(time.time_ns(), capture, len(payload), header.seq)
+        publish = self.clock.to_local(header.publish_ns)
+        self.queues[camera].put(Received(header, capture, payload, publish, arrival))
+        if self.rerun is not None:
+            self.rerun.frame(camera, payload, capture)
+        self.arrivals.frame()
+
+    # -- attitude and commands -------------------------------------------------------------------------
+    def _attitude(self, sample: zenoh.Sample, kind: str) -> messages.AttitudeSample | None:
+        try:
+            return messages.decode(sample.payload.to_bytes(), messages.AttitudeSample)
+        except messages.MessageError as exc:
+            self.rejected[f"{kind}_{exc.reason}"] += 1
+            return None
+
+    def on_command(self, sample: zenoh.Sample) -> None:
+        """A gimbal command heard on its way to the vehicle: the view follows the gimbal's response to it
+        before the attitude samples show it (a rate set-point; an angle one clears it)."""
+        try:
+            cmd = messages.decode(sample.payload.to_bytes(), messages.GimbalCommand)
+        except messages.MessageError as exc:
+            self.rejected[f"command_{exc.reason}"] += 1
+            return
+        model = self.commands
+        if cmd.mode != "rate" or not model.enabled:
+            self.history.command(None)
+            return
+        limit = model.rate_limit_deg_s
+        self.history.command(
+            Commanded(
+                t_ns=time.time_ns(),
+                yaw_deg_s=max(-limit, min(limit, cmd.yaw)),
+                pitch_deg_s=max(-limit, min(limit, cmd.pitch)),
+                lag_s=model.lag_s,
+                hold_ns=model.hold_ns,
+            )
+        )
+        self.arrivals.command()  # shown at once
+
+    def on_attitude(self, sample: zenoh.Sample) -> None:
+        with self.cpu.stage("ingest"):
+            self._take_attitude(sample)
+
+    def _is_repeat(self, msg: messages.AttitudeSample) -> bool:
+        """A repeat is the same sample from the sender (its number and stamp), whatever the clock offset
+        estimate has become since the first copy came: compared before mapping to the ground clock."""
+        identity = (msg.seq, msg.capture_ns)
+        if identity in self._recent_attitude:
+            return True
+        self._recent_attitude.add(identity)
+        self._recent_order.append(identity)
+        if len(self._recent_order) > RECENT_ATTITUDE:
+            self._recent_attitude.discard(self._recent_order.popleft())
+        return False
+
+    def _take_attitude(self, sample: zenoh.Sample) -> None:
+        arrival = time.time_ns()
+        msg = self._attitude(sample, "attitude")
+        if msg is None:
+            return
+        if self._is_repeat(msg):
+            self.rejected["attitude_duplicate"] += 1
+            return
+        capture = self.clock.to_local(msg.capture_ns)
+        if from_the_future(capture):
+            self.rejected["attitude_future"] += 1  # it would push every real sample out of the history
+            return
+        self.attitude_reception.add(arrival, capture, 0)
+        if not self.history.add(capture, msg.q, msg.rate):
+            return  # counted by the history (nan, zero, non_unit, duplicate, too_old)
+        self.received["attitude"] += 1
+        if self.rerun is not None:
+            self.rerun.attitude(capture, np.asarray(msg.q))
+        self.arrivals.attitude(msg.seq, arrival, capture)
+
+    def on_body(self, sample: zenoh.Sample) -> None:
+        msg = self._attitude(sample, "body")
+        if msg is None:
+            return
+        capture = self.clock.to_local(msg.capture_ns)
+        if from_the_future(capture):
+            self.rejected["body_future"] += 1
+        elif self.body.add(capture, msg.q, msg.rate):
+            self.received["body"] += 1
+
+    # -- the clock -------------------------------------------------------------------------------------
+    def clock_period(self) -> float:
+        return CLOCK_START_S if len(self.clock) < self.clock.best_count else CLOCK_PERIOD_S
+
+    def clock_loop(self, session: zenoh.Session, vehicle: str, stop: threading.Event) -> None:
+        """Asks the vehicle's clock: quickly at first, until the estimate has its fill of exchanges (the
+        first seconds' stamps need it), then every :data:`CLOCK_PERIOD_S`."""
+        key = keys.clock(vehicle)
+        while not stop.wait(self.clock_period()):
+            t0 = time.time_ns()
+            try:
+                replies = session.get(
+                    key, payload=messages.encode(messages.ClockRequest(sent_ns=t0)), timeout=CLOCK_TIMEOUT_S
+                )
+                for reply in replies:
+                    t3 = time.time_ns()
+                    if reply.ok is None:
+                        continue
+                    r = messages.decode(reply.ok.payload.to_bytes(), messages.ClockReply)
+                    if r.request_sent_ns == t0:
+                        self.clock.add(t0, r.received_ns, r.replied_ns, t3)
+            except messages.MessageError as exc:
+                self.rejected[f"clock_{exc.reason}"] += 1
+            except zenoh.ZError as exc:
+                self.errors["clock_query"] += 1
+                log.debug("clock query failed: %s", exc)
+
+
+def from_the_future(capture_ns: int) -> bool:
+    """Stamped later than now by more than two clocks that were synchronised can disagree."""
+    return capture_ns > time.time_ns() + FUTURE_TOLERANCE_NS
