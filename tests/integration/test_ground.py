@@ -13,6 +13,7 @@ from pathlib import Path
 import cv2
 import msgspec
 import numpy as np
+import zenoh
 
 from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, ToxiproxyServer
@@ -21,6 +22,56 @@ from teleview.common.testing import LOOPBACK, Probe, Process, free_port, onboard
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
 GROUND_HEALTH = keys.health(V, "ground")
+
+
+def put_bad_input(s: zenoh.Session) -> None:
+    """Three of each bad frame, sample and access unit the ground must refuse, on every subscription."""
+    jpeg = cv2.imencode(".jpg", np.zeros((108, 192, 3), np.uint8))[1].tobytes()
+    good = messages.FrameHeader(camera="ptz", capture_ns=time.time_ns(), publish_ns=0, width=192, height=108)
+    future = msgspec.msgpack.encode({**msgspec.structs.asdict(good), "schema": [7, 0]})
+    nan = messages.AttitudeSample(capture_ns=time.time_ns(), q=(math.nan, 0.0, 0.0, 0.0))
+    inf_rate = messages.AttitudeSample(
+        capture_ns=time.time_ns(), q=(1.0, 0.0, 0.0, 0.0), rate=(math.inf, 0, 0)
+    )
+    hour_ns = 3600 * 10**9
+    ahead = messages.AttitudeSample(capture_ns=time.time_ns() + hour_ns, q=(1.0, 0.0, 0.0, 0.0))
+    ahead_frame = messages.FrameHeader(
+        camera="ptz", capture_ns=time.time_ns() + hour_ns, publish_ns=0, width=192, height=108
+    )
+    for i in range(3):
+        # Three distinct bad samples (a repeat of one would be counted as a repeat).
+        nan, inf_rate, ahead = (msgspec.structs.replace(m, seq=i + 1) for m in (nan, inf_rate, ahead))
+        s.put(keys.camera(V, "ptz"), b"\x00not a jpeg")  # no header at all
+        s.put(keys.camera(V, "ptz"), jpeg, attachment=b"\xc1garbage")
+        s.put(keys.camera(V, "ptz"), jpeg, attachment=future)
+        s.put(
+            keys.camera(V, "omni"),
+            b"\xff\xd8" + b"\x00" * (9 * 1024 * 1024),
+            attachment=messages.encode(good),
+        )
+        s.put(keys.gimbal_attitude(V), b"\x93\x01\x02")
+        s.put(keys.gimbal_attitude(V), messages.encode(nan))
+        s.put(keys.gimbal_attitude(V), messages.encode(inf_rate))
+        # Stamps an hour ahead would push the real samples out of the history and hold every real
+        # frame back behind them; an hour behind is older than anything kept.
+        s.put(keys.gimbal_attitude(V), messages.encode(ahead))
+        s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(ahead_frame))
+        # Access units: truncated (its CRC says so), garbage with no start code behind a valid header,
+        # a codec the key does not carry, and one no key does.
+        unit = b"\x00\x00\x00\x01\x65" + bytes(range(200))
+        coded = msgspec.structs.replace(
+            good, camera="omni", codec="h264", keyframe=False, seq=1000 + i, crc32=zlib.crc32(unit)
+        )
+        s.put(keys.camera(V, "omni", "h264"), unit[:50], attachment=messages.encode(coded))
+        garbage = b"garbage " * 20
+        s.put(
+            keys.camera(V, "omni", "h264"),
+            garbage,
+            attachment=messages.encode(msgspec.structs.replace(coded, crc32=zlib.crc32(garbage))),
+        )
+        s.put(keys.camera(V, "omni", "hevc"), unit, attachment=messages.encode(coded))  # says h264
+        unknown = msgspec.msgpack.encode({**msgspec.structs.asdict(coded), "codec": "vp9"})
+        s.put(keys.camera(V, "omni", "h264"), unit, attachment=unknown)
 
 
 def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
@@ -45,55 +96,7 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
         probe.watch(COMPOSITE)
         probe.watch(GROUND_HEALTH)
         probe.wait_count(COMPOSITE, 30, 60)
-        jpeg = cv2.imencode(".jpg", np.zeros((108, 192, 3), np.uint8))[1].tobytes()
-        good = messages.FrameHeader(
-            camera="ptz", capture_ns=time.time_ns(), publish_ns=0, width=192, height=108
-        )
-        future = msgspec.msgpack.encode({**msgspec.structs.asdict(good), "schema": [7, 0]})
-        nan = messages.AttitudeSample(capture_ns=time.time_ns(), q=(math.nan, 0.0, 0.0, 0.0))
-        inf_rate = messages.AttitudeSample(
-            capture_ns=time.time_ns(), q=(1.0, 0.0, 0.0, 0.0), rate=(math.inf, 0, 0)
-        )
-        hour_ns = 3600 * 10**9
-        ahead = messages.AttitudeSample(capture_ns=time.time_ns() + hour_ns, q=(1.0, 0.0, 0.0, 0.0))
-        ahead_frame = messages.FrameHeader(
-            camera="ptz", capture_ns=time.time_ns() + hour_ns, publish_ns=0, width=192, height=108
-        )
-        s = probe.session
-        for i in range(3):
-            # Three distinct bad samples (a repeat of one would be counted as a repeat).
-            nan, inf_rate, ahead = (msgspec.structs.replace(m, seq=i + 1) for m in (nan, inf_rate, ahead))
-            s.put(keys.camera(V, "ptz"), b"\x00not a jpeg")  # no header at all
-            s.put(keys.camera(V, "ptz"), jpeg, attachment=b"\xc1garbage")
-            s.put(keys.camera(V, "ptz"), jpeg, attachment=future)
-            s.put(
-                keys.camera(V, "omni"),
-                b"\xff\xd8" + b"\x00" * (9 * 1024 * 1024),
-                attachment=messages.encode(good),
-            )
-            s.put(keys.gimbal_attitude(V), b"\x93\x01\x02")
-            s.put(keys.gimbal_attitude(V), messages.encode(nan))
-            s.put(keys.gimbal_attitude(V), messages.encode(inf_rate))
-            # Stamps an hour ahead would push the real samples out of the history and hold every real
-            # frame back behind them; an hour behind is older than anything kept.
-            s.put(keys.gimbal_attitude(V), messages.encode(ahead))
-            s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(ahead_frame))
-            # Access units: truncated (its CRC says so), garbage with no start code behind a valid header,
-            # a codec the key does not carry, and one no key does.
-            unit = b"\x00\x00\x00\x01\x65" + bytes(range(200))
-            coded = msgspec.structs.replace(
-                good, camera="omni", codec="h264", keyframe=False, seq=1000 + i, crc32=zlib.crc32(unit)
-            )
-            s.put(keys.camera(V, "omni", "h264"), unit[:50], attachment=messages.encode(coded))
-            garbage = b"garbage " * 20
-            s.put(
-                keys.camera(V, "omni", "h264"),
-                garbage,
-                attachment=messages.encode(msgspec.structs.replace(coded, crc32=zlib.crc32(garbage))),
-            )
-            s.put(keys.camera(V, "omni", "hevc"), unit, attachment=messages.encode(coded))  # says h264
-            unknown = msgspec.msgpack.encode({**msgspec.structs.asdict(coded), "codec": "vp9"})
-            s.put(keys.camera(V, "omni", "h264"), unit, attachment=unknown)
+        put_bad_input(probe.session)
 
         def health() -> dict[str, float | int | str]:
             got = probe.since(GROUND_HEALTH, 0.0) if probe else []

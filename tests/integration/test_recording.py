@@ -40,7 +40,11 @@ def consecutive_ports(n: int) -> int:
             return base
 
 
-def test_record_replay_round_trip(tmp_path: Path) -> None:
+Recorded = dict[str, list[tuple[int, bytes, bytes | None]]]
+
+
+def record_the_demo(out: Path) -> None:
+    """Ten seconds of the demo's keys into ``out``, once every stream flows."""
     zport = consecutive_ports(3)
     demo = Process(
         [
@@ -53,7 +57,6 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
             str(free_port(socket.SOCK_DGRAM)),
         ]
     )
-    out = tmp_path / "demo.mcap"
     try:
         demo.wait_for(r"onboard uav1: up", 60)
         demo.wait_for(r"ground uav1: up", 60)
@@ -83,8 +86,10 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
     finally:
         assert demo.stop(30) == 0
 
-    # The file reads back with CRC checks on; every key is there with its Foxglove schema.
-    recorded: dict[str, list[tuple[int, bytes, bytes | None]]] = {}
+
+def read_back(out: Path) -> Recorded:
+    """The file read back with CRC checks on; every key is there with its Foxglove schema."""
+    recorded: Recorded = {}
     with out.open("rb") as fh:
         reader = make_reader(fh, validate_crcs=True)
         for schema, channel, message in reader.iter_messages(log_time_order=True):
@@ -95,6 +100,10 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
             recorded.setdefault(channel.topic, []).append((message.log_time, payload, attachment))
             json.loads(message.data)
     assert set(EXPECTED) <= set(recorded), set(recorded)
+    return recorded
+
+
+def check_what_was_kept(recorded: Recorded) -> None:
     span = {k: (v[-1][0] - v[0][0]) / 1e9 for k, v in recorded.items()}
     assert 9.0 <= span[f"teleview/{V}/gimbal/attitude"] <= 10.5
     assert len(recorded[f"teleview/{V}/gimbal/attitude"]) >= 500
@@ -112,6 +121,8 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
         assert len(set(seqs)) == len(seqs), f"{keys_}: a frame recorded twice"
         assert len(seqs) >= 0.95 * (seqs[-1] - seqs[0] + 1), f"{keys_}: frames missing from the file"
 
+
+def check_the_video_plays(recorded: Recorded) -> None:
     # The recorded video plays as Foxglove would play it: from its first keyframe, every access unit decodes.
     ptz = [
         (messages.decode(a or b"", messages.FrameHeader), p)
@@ -126,6 +137,8 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
     assert len(shown) == decoder.counts["decoded"] == len(pictures) - decoder.counts["skipped_waiting"]
     assert len(shown) >= 0.8 * len(pictures) and not decoder.counts["decode_errors"], decoder.stats()
 
+
+def check_the_replay(out: Path, recorded: Recorded) -> None:
     # Replay onto a fresh Zenoh endpoint with a probe listening: same keys, counts, bytes and timing.
     rport = free_port()
     probe = Probe(listen=[f"tcp/{LOOPBACK}:{rport}"])
@@ -153,3 +166,12 @@ def test_record_replay_round_trip(tmp_path: Path) -> None:
     finally:
         probe.close()
         replayer.stop()
+
+
+def test_record_replay_round_trip(tmp_path: Path) -> None:
+    out = tmp_path / "demo.mcap"
+    record_the_demo(out)
+    recorded = read_back(out)
+    check_what_was_kept(recorded)
+    check_the_video_plays(recorded)
+    check_the_replay(out, recorded)

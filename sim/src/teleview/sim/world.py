@@ -83,16 +83,36 @@ def build_texture(width: int, height: int, seed: int, *, progress: Progress | No
     report = progress or (lambda _done, _stage: None)
     report(0.0, "noise")
     rng = np.random.default_rng(seed)
+    img = _base(rng, width, height)
+    unit = max(8, width // 64)
+    report(0.45, "girders and stiffeners")
+    _girders(img, unit)
+    report(0.47, "bolts and bracing")
+    _bolts_and_bracing(img, rng, unit)
+    report(0.48, "rust")
+    img = _rust(img, rng, unit)
+    _crack(img, rng)
+    report(0.97, "marks and labels")
+    _marks(img, rng, unit)
+    img.setflags(write=False)
+    report(1.0, "done")
+    return img
+
+
+def _base(rng: np.random.Generator, width: int, height: int) -> Image:
+    """Steel: noise at three scales and grain, very slightly warm."""
     base = 128 + 30 * _smooth_noise(rng, width, height, 24) + 14 * _smooth_noise(rng, width, height, 160)
     base += 10 * _smooth_noise(rng, width, height, 1024)  # pitting, fine enough to tell a sharp view
     base += rng.standard_normal((height, width), dtype=np.float32) * np.float32(7.0)
     grey = np.asarray(cv2.convertScaleAbs(base))
-    img = as_image(
+    return as_image(
         cv2.merge([cv2.convertScaleAbs(grey, alpha=0.97), grey, cv2.convertScaleAbs(grey, alpha=1.02)])
     )
-    unit = max(8, width // 64)
-    report(0.45, "girders and stiffeners")
-    # Girders: horizontal bands with flanges; stiffeners: vertical members every few units.
+
+
+def _girders(img: Image, unit: int) -> None:
+    """Girders: horizontal bands with flanges; stiffeners: vertical members every few units."""
+    height, width = img.shape[:2]
     for gy in range(unit * 2, height - unit, unit * 5):
         h = unit
         cv2.rectangle(img, (0, gy), (width, gy + h), (92, 84, 78), -1)
@@ -106,7 +126,10 @@ def build_texture(width: int, height: int, seed: int, *, progress: Progress | No
             cv2.ellipse(
                 img, (sx + w, wy), (max(1, unit // 40), max(2, unit // 20)), 0, 0, 360, (120, 116, 112), -1
             )
-    report(0.47, "bolts and bracing")
+
+
+def _bolts_and_bracing(img: Image, rng: np.random.Generator, unit: int) -> None:
+    height, width = img.shape[:2]
     # Bolt rows along every flange.
     pitch, radius = max(4, unit // 5), max(1, unit // 24)
     for gy in range(unit * 2, height - unit, unit * 5):
@@ -124,8 +147,11 @@ def build_texture(width: int, height: int, seed: int, *, progress: Progress | No
         cx = int(rng.integers(unit, width - unit))
         cy = int(rng.integers(unit, height - unit))
         _draw_gusset(img, rng, cx, cy, int(rng.integers(unit // 2, unit + unit // 2)))
-    report(0.48, "rust")
-    # Rust stains, drawn and blurred at an eighth of the resolution.
+
+
+def _rust(img: Image, rng: np.random.Generator, unit: int) -> Image:
+    """Rust stains, drawn and blurred at an eighth of the resolution."""
+    height, width = img.shape[:2]
     small = (max(8, width // 8), max(8, height // 8))
     rust = np.zeros((small[1], small[0]), np.float32)
     for _ in range(60):
@@ -139,30 +165,28 @@ def build_texture(width: int, height: int, seed: int, *, progress: Progress | No
         cv2.resize(cv2.GaussianBlur(rust, (0, 0), max(1.0, unit / 32)), (width, height)), np.float32
     )
     colour = np.full_like(img, (40, 80, 150))
-    img = as_image(cv2.blendLinear(img, colour, np.float32(1.0) - rust, rust))
-    # A crack: a jagged random walk across a girder.
+    return as_image(cv2.blendLinear(img, colour, np.float32(1.0) - rust, rust))
+
+
+def _crack(img: Image, rng: np.random.Generator) -> None:
+    """A crack: a jagged random walk across a girder."""
+    height, width = img.shape[:2]
     pts = [(width // 3, height // 2)]
     for _ in range(200):
         x, y = pts[-1]
         pts.append((x + int(rng.integers(2, 9)), y + int(rng.integers(-6, 7))))
     cv2.polylines(img, [np.array(pts, np.int32)], False, (20, 20, 25), 2, cv2.LINE_AA)
-    report(0.97, "marks and labels")
-    # Small stencils: member marks readable only in a sharp view.
+
+
+def _marks(img: Image, rng: np.random.Generator, unit: int) -> None:
+    """Small stencils (member marks readable only in a sharp view), and text at several sizes."""
+    height, width = img.shape[:2]
     for _ in range(600):
         mark = f"{chr(65 + int(rng.integers(0, 26)))}-{int(rng.integers(1, 99))}"
         org = (int(rng.integers(0, width - unit)), int(rng.integers(unit // 2, height)))
         ink = (235, 235, 240) if rng.uniform() < 0.5 else (20, 20, 25)
-        cv2.putText(
-            img,
-            mark,
-            org,
-            cv2.FONT_HERSHEY_PLAIN,
-            float(rng.uniform(0.5, 1.0)) * width / 8192,
-            ink,
-            1,
-            cv2.LINE_AA,
-        )
-    # Text at several sizes.
+        size = float(rng.uniform(0.5, 1.0)) * width / 8192
+        cv2.putText(img, mark, org, cv2.FONT_HERSHEY_PLAIN, size, ink, 1, cv2.LINE_AA)
     labels = ["PIER 7", "G-12", "SPAN 3 N", "INSPECT 2026-05", "BOLT ROW C", "WELD 44", "teleview"]
     for _ in range(40):
         label = labels[int(rng.integers(0, len(labels)))]
@@ -170,14 +194,25 @@ def build_texture(width: int, height: int, seed: int, *, progress: Progress | No
         org = (int(rng.integers(0, width - unit * 4)), int(rng.integers(unit, height - unit)))
         ink = (230, 230, 235) if rng.uniform() < 0.5 else (25, 25, 30)
         cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, max(scale, 0.4), ink, 2, cv2.LINE_AA)
-    img.setflags(write=False)
-    report(1.0, "done")
-    return img
+
+
+#: Every function the texture is made by: their code is part of its cache key.
+_MAKERS = (
+    _smooth_noise,
+    _draw_gusset,
+    build_texture,
+    _base,
+    _girders,
+    _bolts_and_bracing,
+    _rust,
+    _crack,
+    _marks,
+)
 
 
 def texture_key(width: int, height: int, seed: int) -> dict[str, str | int | float]:
     """What the texture depends on: its parameters, the generator's version and code, OpenCV and NumPy."""
-    code = "".join(inspect.getsource(f) for f in (_smooth_noise, _draw_gusset, build_texture))
+    code = "".join(inspect.getsource(f) for f in _MAKERS)
     return {
         "width": width,
         "height": height,

@@ -277,10 +277,45 @@ def _read_image(path: str) -> NDArray[np.uint8]:
     return np.asarray(image, np.uint8)
 
 
+def _teach_arguments(args: argparse.Namespace) -> tuple[tuple[int, int], list[list[float]] | None]:
+    """The taught pixel and the optional desired points; ValueError naming the flag that is wrong."""
+    try:
+        x, y = (int(v) for v in args.at.split(","))
+    except ValueError:
+        raise ValueError(f"--at {args.at!r}: expected X,Y pixel coordinates") from None
+    points = None
+    if args.points:
+        try:
+            points = [[float(v) for v in p.split(",")] for p in args.points.split(";")]
+        except ValueError:
+            raise ValueError(f"--points {args.points!r}: expected three X,Y,Z separated by ';'") from None
+        if len(points) != 3 or any(len(p) != 3 for p in points):
+            raise ValueError("--points: three points of three coordinates")
+    if args.right and (args.side_by_side or len(args.images) > 1):
+        raise ValueError("--right goes with one left IMAGE, not with --side-by-side or several images")
+    if len(args.images) > 1 and not args.side_by_side:
+        raise ValueError("several images are several pairs: give --side-by-side")
+    return (x, y), points
+
+
+def _teach_pairs(args: argparse.Namespace) -> list[tuple[NDArray[np.uint8], NDArray[np.uint8] | None]]:
+    """The images to teach from, as (left, right or None) pairs."""
+    from teleview.ground.servo.camera.base import split
+
+    pairs: list[tuple[NDArray[np.uint8], NDArray[np.uint8] | None]] = []
+    for path in args.images:
+        image = _read_image(path)
+        if args.side_by_side:
+            pairs.append(split(image))
+        else:
+            pairs.append((image, _read_image(args.right) if args.right else None))
+    return pairs
+
+
 def run_teach(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from teleview.ground.servo.camera.base import StereoCameraError, split
+    from teleview.ground.servo.camera.base import StereoCameraError
     from teleview.ground.servo.stereo import StereoError
     from teleview.ground.servo.vision import teach
 
@@ -288,29 +323,8 @@ def run_teach(args: argparse.Namespace) -> int:
         return command_error("servo teach", message)
 
     try:
-        x, y = (int(v) for v in args.at.split(","))
-    except ValueError:
-        return fail(f"--at {args.at!r}: expected X,Y pixel coordinates")
-    points = None
-    if args.points:
-        try:
-            points = [[float(v) for v in p.split(",")] for p in args.points.split(";")]
-        except ValueError:
-            return fail(f"--points {args.points!r}: expected three X,Y,Z separated by ';'")
-        if len(points) != 3 or any(len(p) != 3 for p in points):
-            return fail("--points: three points of three coordinates")
-    if args.right and (args.side_by_side or len(args.images) > 1):
-        return fail("--right goes with one left IMAGE, not with --side-by-side or several images")
-    if len(args.images) > 1 and not args.side_by_side:
-        return fail("several images are several pairs: give --side-by-side")
-    try:
-        pairs: list[tuple[NDArray[np.uint8], NDArray[np.uint8] | None]] = []
-        for path in args.images:
-            image = _read_image(path)
-            if args.side_by_side:
-                pairs.append(split(image))
-            else:
-                pairs.append((image, _read_image(args.right) if args.right else None))
+        (x, y), points = _teach_arguments(args)
+        pairs = _teach_pairs(args)
         left0 = pairs[0][0]
         stereo = pairs[0][1] is not None
         geometry = pair_geometry(args, (left0.shape[1], left0.shape[0])) if stereo else None
