@@ -17,8 +17,9 @@ from teleview.common.devices import GstreamerCamera, ReplayCamera, SimCamera, V4
 from teleview.common.geometry import IDENTITY_QUAT, quat_from_euler
 from teleview.common.rig import RigConfig
 from teleview.onboard.camera.base import CameraError, make_camera
+from teleview.onboard.camera.frames import EncodedFrame
 from teleview.onboard.camera.sim import SimSources
-from teleview.onboard.camera.stream import CameraStream, EncodedFrame
+from teleview.onboard.camera.stream import CameraStream
 from teleview.sim.world import World
 
 

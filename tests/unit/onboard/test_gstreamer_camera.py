@@ -18,8 +18,9 @@ from teleview.common.devices import GstreamerCamera
 from teleview.common.messages import FrameHeader
 from teleview.ground.video_decoder import StreamDecoder
 from teleview.onboard.camera.base import CameraError, make_camera
+from teleview.onboard.camera.frames import EncodedFrame
 from teleview.onboard.camera.gstreamer import GstreamerCameraDriver
-from teleview.onboard.camera.stream import CameraStream, EncodedFrame
+from teleview.onboard.camera.stream import CameraStream
 
 SOURCE = "videotestsrc is-live=true pattern=ball ! video/x-raw,width={w},height={h},framerate=30/1"
 H264 = (

@@ -14,7 +14,6 @@ import pytest
 from teleview.ground.servo.camera.base import StereoCameraError, make_stereo_camera, side_by_side, split
 from teleview.ground.servo.camera.sim import SimStereoCamera
 from teleview.ground.servo.camera.v4l2 import V4l2StereoCamera
-from teleview.ground.servo.delay_line import DelayLine
 from teleview.ground.servo.sim_cell import SimCell
 
 
@@ -63,31 +62,6 @@ def test_v4l2_names_the_missing_device() -> None:
         camera.connect()
     assert camera.read() is None  # nothing opened, nothing read
     camera.disconnect()
-
-
-def test_the_delay_line_emits_in_order_no_earlier_than_due() -> None:
-    out: list[tuple[int, int]] = []
-    done = threading.Event()
-
-    def emit(item: int) -> None:
-        out.append((item, time.time_ns()))
-        if len(out) == 3:
-            done.set()
-
-    line: DelayLine[int] = DelayLine(0.2, emit)
-    try:
-        now = time.time_ns()
-        stamps = [now, now + 10_000_000, now + 20_000_000]
-        for i, stamp in enumerate(stamps):
-            line.put(i, stamp)
-        assert done.wait(3.0)
-        assert [i for i, _ in out] == [0, 1, 2]
-        assert all(at >= stamp + 200_000_000 for (_, at), stamp in zip(out, stamps, strict=True))
-        assert out[-1][1] - stamps[-1] < 1_000_000_000  # and not much later
-    finally:
-        line.close()
-    with pytest.raises(ValueError, match="cannot be negative"):
-        DelayLine(-1.0, emit)
 
 
 def write_video(path: Path, frames: list[np.ndarray]) -> None:

@@ -28,7 +28,8 @@ from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
 from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.onboard.camera.base import make_camera
-from teleview.onboard.camera.stream import CameraStream, EncodedFrame
+from teleview.onboard.camera.frames import EncodedFrame
+from teleview.onboard.camera.stream import CameraStream
 from teleview.onboard.gimbal.base import AttitudeReading, make_gimbal
 from teleview.onboard.link_adapt import Configured, LinkAdapter
 

@@ -21,10 +21,10 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
+from teleview.common.delay_line import DelayLine
 from teleview.common.peers import PeerWatch
 from teleview.common.session import COMMANDS, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.ground.servo.camera.base import StereoCameraError, split
-from teleview.ground.servo.delay_line import DelayLine
 from teleview.ground.servo.loop import ServoConfig, ServoLoop
 from teleview.ground.servo.robot.base import F64, Robot
 from teleview.ground.servo.vision import JumpGate, StereoVision

@@ -18,11 +18,11 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
+from teleview.common.delay_line import DelayLine
 from teleview.common.peers import PeerWatch
 from teleview.common.session import FRAMES, close_session, open_session, publisher
 from teleview.ground.servo.camera.base import StereoCamera, StereoCameraError, side_by_side
 from teleview.ground.servo.camera.sim import SimStereoCamera
-from teleview.ground.servo.delay_line import DelayLine
 
 log = logging.getLogger("teleview.stereo")
 Encoded = tuple[bytes, messages.FrameHeader]

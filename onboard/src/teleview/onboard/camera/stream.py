@@ -14,17 +14,18 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from teleview.common import annexb
+from teleview.common.delay_line import DelayLine
 from teleview.common.devices import CameraConfig, Codec
 from teleview.common.images import Image, as_image
 from teleview.common.priority import BULK_NICE, run_as_bulk
 from teleview.common.video_encoder import EncoderError, VideoEncoder
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
+from teleview.onboard.camera.frames import EncodedFrame, FrameSlot
 from teleview.onboard.link_adapt import Applied, LinkAdapter
 
 log = logging.getLogger("teleview.onboard.camera")
@@ -33,69 +34,8 @@ BACKOFF_START_S = 0.5
 BACKOFF_MAX_S = 8.0
 
 
-#: How many access units a device coded itself may wait for the encoder thread (2 s at 30 fps).
-CODED_BACKLOG = 60
 #: The fewest seconds between two keyframes made because the ground asked (more requests are counted).
 KEYFRAME_MIN_INTERVAL_S = 0.25
-
-
-@dataclass(frozen=True)
-class EncodedFrame:
-    camera: str
-    seq: int
-    capture_ns: int
-    width: int
-    height: int
-    data: bytes  # a JPEG, or one access unit
-    focal_mm: float | None
-    drops: int
-    codec: Codec = "jpeg"
-    keyframe: bool = True
-    repeat: bool = False  # the picture of frame ``seq`` again, at a new capture time: no bytes
-    sim_q: tuple[float, float, float, float] | None = None
-
-
-class _Slot:
-    """Between capture and encoding: the newest picture only (:meth:`put` reports whether it overwrote one
-    never taken) — but access units a device coded itself in order, every one (each needs the ones before
-    it), up to :data:`CODED_BACKLOG`; past that the oldest go, counted, and the stream waits for the device's
-    next keyframe, as the ground's decoder would."""
-
-    def __init__(self) -> None:
-        self._item: CapturedFrame | None = None
-        self._coded: deque[CapturedFrame] = deque()
-        self._resync = False  # dropped access units: none passes until the device's next keyframe
-        self._cond = threading.Condition()
-
-    def put(self, item: CapturedFrame) -> bool:
-        with self._cond:
-            if item.coded is not None and item.codec is not None:
-                if len(self._coded) >= CODED_BACKLOG:
-                    self._coded.clear()  # what is left could not be decoded without the dropped one
-                    self._resync = True
-                if self._resync and not annexb.is_keyframe(item.coded, item.codec):
-                    return True
-                self._resync = False
-                self._coded.append(item)
-                self._cond.notify()
-                return False
-            dropped = self._item is not None
-            self._item = item
-            self._cond.notify()
-            return dropped
-
-    def take(self, timeout: float) -> CapturedFrame | None:
-        with self._cond:
-            if self._item is None and not self._coded:
-                self._cond.wait(timeout)
-            if self._coded:
-                return self._coded.popleft()
-            item, self._item = self._item, None
-            return item
-
-    def wake(self) -> None:
-        with self._cond:
-            self._cond.notify_all()
 
 
 class CameraStream:
@@ -118,11 +58,10 @@ class CameraStream:
         self._publish = publish
         self.delay_s = delay_s
         self._stop = threading.Event()
-        self._slot = _Slot()
+        self._slot = FrameSlot()
         self._camera: Camera | None = None
         self._threads: list[threading.Thread] = []
-        self._delay_line: deque[EncodedFrame] = deque()
-        self._delay_cond = threading.Condition()
+        self._delay_line: DelayLine[EncodedFrame] | None = None
         self._lock = threading.Lock()
         self._seq = 0
         self.state = "starting"
@@ -146,9 +85,17 @@ class CameraStream:
         self.ended = threading.Event()
 
     def start(self) -> None:
+        if self.delay_s > 0:  # the line holds at most what that delay needs
+            fps = getattr(self.config, "fps", 30.0)
+            self._delay_line = DelayLine(
+                self.delay_s,
+                self._emit,
+                name=f"{self.name}-delay",
+                limit=max(2, math.ceil(self.delay_s * fps * 1.5) + 2),
+                on_drop=lambda _frame: self._count_drop(),
+                on_start=self._as_bulk,
+            )
         targets = [(self._capture_loop, "capture"), (self._encode_loop, "encode")]
-        if self.delay_s > 0:
-            targets.append((self._release_loop, "delay"))
         for target, role in targets:
             thread = threading.Thread(target=target, name=f"{self.name}-{role}", daemon=True)
             thread.start()
@@ -166,17 +113,20 @@ class CameraStream:
         if camera is not None:
             camera.stop()
         self._slot.wake()
-        with self._delay_cond:
-            self._delay_cond.notify_all()
 
     def join(self, timeout: float = 5.0) -> None:
         for thread in self._threads:
             thread.join(timeout)
+        if self._delay_line is not None:
+            self._delay_line.close()  # what it still holds is dropped, as a stopped camera's last frames
 
     def _set_state(self, state: str) -> None:
         if state != self.state:
             log.info("camera %s: %s", self.name, state)
             self.state = state
+
+    def _as_bulk(self) -> None:
+        run_as_bulk(self.nice)
 
     def _capture_loop(self) -> None:
         run_as_bulk(self.nice)  # video yields the CPU to commands and attitude
@@ -239,8 +189,8 @@ class CameraStream:
             self._encode_ms.append((time.perf_counter() - started) * 1e3)
             if encoded is None:
                 continue
-            if self.delay_s > 0:
-                self._hold(encoded)
+            if self._delay_line is not None:
+                self._delay_line.put(encoded, encoded.capture_ns)
             else:
                 self._emit(encoded)
 
@@ -412,33 +362,6 @@ class CameraStream:
             if frame.image is not None:
                 self._last_coded = (frame.image, jpeg, width, height, setting)
         return self._numbered(frame, jpeg, (width, height), "jpeg", True)
-
-    def _hold(self, frame: EncodedFrame) -> None:
-        """Queue for release at capture + delay; the line holds at most what that delay needs."""
-        fps = getattr(self.config, "fps", 30.0)
-        limit = max(2, math.ceil(self.delay_s * fps * 1.5) + 2)
-        with self._delay_cond:
-            self._delay_line.append(frame)
-            while len(self._delay_line) > limit:
-                self._delay_line.popleft()
-                self._count_drop()
-            self._delay_cond.notify()
-
-    def _release_loop(self) -> None:
-        run_as_bulk(self.nice)
-        delay_ns = int(self.delay_s * 1e9)
-        while not self._stop.is_set():
-            with self._delay_cond:
-                if not self._delay_line:
-                    self._delay_cond.wait(0.2)
-                    continue
-                due_ns = self._delay_line[0].capture_ns + delay_ns
-                wait_s = (due_ns - time.time_ns()) / 1e9
-                if wait_s > 0:
-                    self._delay_cond.wait(wait_s)  # until the head is due, or a stop
-                    continue
-                frame = self._delay_line.popleft()
-            self._emit(frame)
 
     def _emit(self, frame: EncodedFrame) -> None:
         self._publish(frame)
