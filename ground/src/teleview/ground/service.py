@@ -72,12 +72,7 @@ class GroundService:
         ahead_s: float = AHEAD_S,
         feed_forward: bool = True,
     ) -> None:
-        if not 0 <= ahead_s <= 0.2:
-            raise ValueError(f"look-ahead must be within 0..0.2 s, got {ahead_s}")
-        if not 0 <= delay_s <= 10:
-            raise ValueError(f"display delay must be within 0..10 s, got {delay_s}")
-        if not 1 <= rate_hz <= 240:
-            raise ValueError(f"display rate must be within 1..240 Hz, got {rate_hz}")
+        check_settings(ahead_s=ahead_s, delay_s=delay_s, rate_hz=rate_hz)
         self.rig, self.vehicle, self.rerun, self.rate_hz = rig, rig.vehicle, rerun, rate_hz
         self._connect, self._listen = list(connect), list(listen)
         self.delay_ns = int(delay_s * 1e9)
@@ -102,20 +97,28 @@ class GroundService:
             rerun=rerun,
         )
         self._pub_keyframe: dict[str, zenoh.Publisher] = {}
+        settings = DisplaySettings(size, mode, jpeg_quality, self.ahead_ns, self.delay_ns, on_attitude)
+        self._make_decoding_and_display(settings, shown, arrivals)
+        self._arrivals = arrivals
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._declared: list[Any] = []
+        self.session: zenoh.Session | None = None
+
+    def _make_decoding_and_display(self, settings: DisplaySettings, shown: Shown, arrivals: Arrivals) -> None:
         self.decoding = Decoding(
-            rig,
+            self.rig,
             queues=self.queues,
             shown=shown,
             arrivals=arrivals,
-            size=size,
+            size=settings.size,
             delay_ns=self.delay_ns,
             request_keyframe=self._request_keyframe,
             cpu=self.cpu,
             rejected=self.rejected,
         )
-        settings = DisplaySettings(size, mode, jpeg_quality, self.ahead_ns, self.delay_ns, on_attitude)
         self.display = Display(
-            rig,
+            self.rig,
             settings,
             shown=shown,
             arrivals=arrivals,
@@ -123,13 +126,8 @@ class GroundService:
             body=self.body,
             pacer=self.pacer,
             cpu=self.cpu,
-            rerun=rerun,
+            rerun=self.rerun,
         )
-        self._arrivals = arrivals
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
-        self._declared: list[Any] = []
-        self.session: zenoh.Session | None = None
 
     # What benchmarks and tests read.
     @property
@@ -296,3 +294,12 @@ def command_model(rig: RigConfig, feed_forward: bool) -> CommandModel:
         rate_limit_deg_s=gimbal.rate_limit_deg_s,
         hold_ns=int(rig.onboard.command_timeout_s * 1e9),
     )
+
+
+def check_settings(*, ahead_s: float, delay_s: float, rate_hz: float) -> None:
+    if not 0 <= ahead_s <= 0.2:
+        raise ValueError(f"look-ahead must be within 0..0.2 s, got {ahead_s}")
+    if not 0 <= delay_s <= 10:
+        raise ValueError(f"display delay must be within 0..10 s, got {delay_s}")
+    if not 1 <= rate_hz <= 240:
+        raise ValueError(f"display rate must be within 1..240 Hz, got {rate_hz}")

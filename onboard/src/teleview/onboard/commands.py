@@ -22,6 +22,12 @@ if TYPE_CHECKING:
 
 
 def register(groups: Groups) -> None:
+    _register_onboard(groups)
+    _register_sim_gimbal(groups)
+    _register_bench_onboard(groups)
+
+
+def _register_onboard(groups: Groups) -> None:
     p = groups.command(None, "onboard", "cameras and gimbal of one vehicle, published on Zenoh", run_onboard)
     add_config_argument(p)
     add_network_arguments(p)
@@ -59,6 +65,8 @@ def register(groups: Groups) -> None:
         "(default: the config's, on)",
     )
 
+
+def _register_sim_gimbal(groups: Groups) -> None:
     g = groups.command(
         None, "sim-gimbal", "a simulated gimbal device speaking MAVLink 2 over UDP", run_sim_gimbal
     )
@@ -79,6 +87,8 @@ def register(groups: Groups) -> None:
     )
     g.add_argument("--status-s", type=float, default=1.0, metavar="S", help="seconds between status lines")
 
+
+def _register_bench_onboard(groups: Groups) -> None:
     b = groups.command(
         "bench",
         "onboard",

@@ -15,6 +15,13 @@ from teleview.common.cli import (
 
 
 def register(groups: Groups) -> None:
+    _register_operator(groups)
+    _register_demo(groups)
+    _register_bench_demo(groups)
+    _register_bench_motion_to_photon(groups)
+
+
+def _register_operator(groups: Groups) -> None:
     o = groups.command(
         None, "operator", "the operator's web page: composite, HUD, keyboard and gamepad", run_operator
     )
@@ -22,6 +29,8 @@ def register(groups: Groups) -> None:
     add_network_arguments(o)
     o.add_argument("--http", default="127.0.0.1:8080", metavar="HOST:PORT", help="where to serve the page")
 
+
+def _register_demo(groups: Groups) -> None:
     d = groups.command(None, "demo", "the whole system on simulated hardware, on this machine", run_demo)
     add_config_argument(d)
     d.add_argument(
@@ -65,6 +74,8 @@ def register(groups: Groups) -> None:
         "there hears its gimbal commands (repeatable)",
     )
 
+
+def _register_bench_demo(groups: Groups) -> None:
     b = groups.command(
         "bench",
         "demo",
@@ -79,6 +90,8 @@ def register(groups: Groups) -> None:
     b.add_argument("--no-browser", action="store_true", help="no headless Chromium (no paint figures)")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
 
+
+def _register_bench_motion_to_photon(groups: Groups) -> None:
     m = groups.command(
         "bench",
         "motion-to-photon",

@@ -44,107 +44,25 @@ class Demo:
             # the fill.
             (
                 "onboard",
-                [
-                    "onboard",
-                    *cfg,
-                    "--listen",
-                    onboard_ep,
-                    "--gimbal",
-                    f"udp:{LOOP}:{gimbal_port}",
-                    "--ptz-fps",
-                    str(ptz_fps),
-                    "--omni-fps",
-                    str(omni_fps),
-                    # One machine, loopback: no radio to fit the video to, and a busy CPU's delays
-                    # would read as a congested link.
-                    "--no-adapt-to-link",
-                    # ... and the video is what this machine is for: the cameras' threads are not made to
-                    # yield to the display's processes, which need their frames.
-                    "--video-nice",
-                    "0",
-                ],
+                onboard_args(cfg, onboard_ep, gimbal_port, ptz_fps, omni_fps),
             ),
             (
                 "ground",
-                [
-                    "ground",
-                    *cfg,
-                    "--connect",
-                    onboard_ep,
-                    "--listen",
-                    ground_ep,
-                    "--delay",
-                    str(delay_s),
-                    "--size",
-                    size,
-                    # Two cores render the cameras, compose and paint the page here: a 30 Hz display
-                    # leaves the cameras the CPU that keeps the content fresh (a ground station of its own
-                    # composes at 60 Hz).
-                    "--rate",
-                    str(rate_hz),
-                ],
+                ground_args(cfg, onboard_ep, ground_ep, delay_s=delay_s, size=size, rate_hz=rate_hz),
             ),
             # Zenoh peers do not forward for each other: the operator reaches the ground for the composite
             # and the onboard service for its commands directly.
             (
                 "operator",
-                [
-                    "operator",
-                    *cfg,
-                    "--connect",
-                    ground_ep,
-                    "--connect",
-                    onboard_ep,
-                    "--http",
-                    f"{http[0]}:{http[1]}",
-                    *(arg for endpoint in operator_listen for arg in ("--listen", endpoint)),
-                ],
+                operator_args(cfg, (ground_ep, onboard_ep), http, operator_listen),
             ),
         ]
         # Commands run to the end before the services start.
         self.setup: list[list[str]] = []
         if servo:
-            # The robot cell, on a Zenoh port of its own: first the teaching stage on a pair of the
-            # simulated cell at the goal, then the servo loop with the simulated arm measuring its pose from
-            # the simulated stereo camera's pairs, which reach it 2.5 s late.
-            servo_ep = f"tcp/{LOOP}:{zenoh_port + 2}"
-            pair, teach = os.path.join(servo_dir, "goal-pair.png"), os.path.join(servo_dir, "teach.yaml")
-            # The camera 2x2 binned (640x480, 800 px focal length): the display's processes share the cores.
-            goal, camera = "0.3,0.1,0.4,0,0,0", ["--size", "640x480", "--focal-px", "800"]
-            self.setup += [
-                ["stereo", "snapshot", "--pose", goal, *camera, "--out", pair],
-                [
-                    "servo",
-                    "teach",
-                    pair,
-                    "--side-by-side",
-                    "--at",
-                    "320,240",
-                    "--focal-px",
-                    "800",
-                    "--tcp",
-                    goal,
-                    "--out",
-                    teach,
-                ],
-            ]
-            self.specs += [
-                (
-                    "servo",
-                    [
-                        "servo",
-                        "--listen",
-                        servo_ep,
-                        "--teach",
-                        teach,
-                        "--focal-px",
-                        "800",
-                        "--vision-timeout",
-                        "1",
-                    ],
-                ),
-                ("stereo-source", ["stereo", "source", "--connect", servo_ep, "--delay", "2.5", *camera]),
-            ]
+            setup, specs = servo_cell(f"tcp/{LOOP}:{zenoh_port + 2}", servo_dir)
+            self.setup += setup
+            self.specs += specs
         self.servo_dir = servo_dir
         self.lifeline = Lifeline()
         self._reported: set[str] = set()
@@ -204,3 +122,110 @@ class Demo:
                 worst = worst or 1
         self.lifeline.close()
         return worst
+
+
+def servo_cell(servo_ep: str, servo_dir: str) -> tuple[list[list[str]], list[tuple[str, list[str]]]]:
+    """The robot cell's setup commands and services, on a Zenoh endpoint of its own."""
+    # The robot cell, on a Zenoh port of its own: first the teaching stage on a pair of the
+    # simulated cell at the goal, then the servo loop with the simulated arm measuring its pose from
+    # the simulated stereo camera's pairs, which reach it 2.5 s late.
+    pair, teach = os.path.join(servo_dir, "goal-pair.png"), os.path.join(servo_dir, "teach.yaml")
+    # The camera 2x2 binned (640x480, 800 px focal length): the display's processes share the cores.
+    goal, camera = "0.3,0.1,0.4,0,0,0", ["--size", "640x480", "--focal-px", "800"]
+    setup = [
+        ["stereo", "snapshot", "--pose", goal, *camera, "--out", pair],
+        [
+            "servo",
+            "teach",
+            pair,
+            "--side-by-side",
+            "--at",
+            "320,240",
+            "--focal-px",
+            "800",
+            "--tcp",
+            goal,
+            "--out",
+            teach,
+        ],
+    ]
+    specs: list[tuple[str, list[str]]] = [
+        (
+            "servo",
+            [
+                "servo",
+                "--listen",
+                servo_ep,
+                "--teach",
+                teach,
+                "--focal-px",
+                "800",
+                "--vision-timeout",
+                "1",
+            ],
+        ),
+        ("stereo-source", ["stereo", "source", "--connect", servo_ep, "--delay", "2.5", *camera]),
+    ]
+    return setup, specs
+
+
+def onboard_args(
+    cfg: list[str], onboard_ep: str, gimbal_port: int, ptz_fps: float, omni_fps: float
+) -> list[str]:
+    return [
+        "onboard",
+        *cfg,
+        "--listen",
+        onboard_ep,
+        "--gimbal",
+        f"udp:{LOOP}:{gimbal_port}",
+        "--ptz-fps",
+        str(ptz_fps),
+        "--omni-fps",
+        str(omni_fps),
+        # One machine, loopback: no radio to fit the video to, and a busy CPU's delays
+        # would read as a congested link.
+        "--no-adapt-to-link",
+        # ... and the video is what this machine is for: the cameras' threads are not made to
+        # yield to the display's processes, which need their frames.
+        "--video-nice",
+        "0",
+    ]
+
+
+def ground_args(
+    cfg: list[str], onboard_ep: str, ground_ep: str, *, delay_s: float, size: str, rate_hz: float
+) -> list[str]:
+    return [
+        "ground",
+        *cfg,
+        "--connect",
+        onboard_ep,
+        "--listen",
+        ground_ep,
+        "--delay",
+        str(delay_s),
+        "--size",
+        size,
+        # Two cores render the cameras, compose and paint the page here: a 30 Hz display
+        # leaves the cameras the CPU that keeps the content fresh (a ground station of its own
+        # composes at 60 Hz).
+        "--rate",
+        str(rate_hz),
+    ]
+
+
+def operator_args(
+    cfg: list[str], endpoints: tuple[str, str], http: tuple[str, int], operator_listen: Sequence[str]
+) -> list[str]:
+    return [
+        "operator",
+        *cfg,
+        "--connect",
+        endpoints[0],
+        "--connect",
+        endpoints[1],
+        "--http",
+        f"{http[0]}:{http[1]}",
+        *(arg for endpoint in operator_listen for arg in ("--listen", endpoint)),
+    ]

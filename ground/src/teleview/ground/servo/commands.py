@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from teleview.common.cli import Groups, command_error
+from teleview.common.cli import Groups, add_network_arguments, command_error
 from teleview.ground.servo.cli_args import (
     add_mount_argument,
     add_pair_arguments,
@@ -94,8 +94,11 @@ def run_bench_vision(args: argparse.Namespace) -> int:
 
 
 def register_service(groups: Groups) -> None:
-    from teleview.common.cli import add_network_arguments
+    _register_servo(groups)
+    _register_servo_sim_vision(groups)
 
+
+def _register_servo(groups: Groups) -> None:
     s = groups.command(
         None,
         "servo",
@@ -133,6 +136,12 @@ def register_service(groups: Groups) -> None:
         metavar="X,Y,Z,RX,RY,RZ",
         help="the simulated arm's initial TCP pose: metres, degrees",
     )
+    _add_controller_arguments(s)
+    _register_teach(s.add_subparsers(title="commands", metavar="COMMAND", required=False))
+
+
+def _add_controller_arguments(s: argparse.ArgumentParser) -> None:
+    """The controller and its tuning (seed 001: the cascaded Smith predictor)."""
     s.add_argument("--controller", choices=("smith", "p"), default="smith")
     s.add_argument("--lam", type=float, default=2.0, help="λ, the set-point time constant, s")
     s.add_argument("--t-d", type=float, default=2.5, help="the vision dead time the tuning assumes, s")
@@ -147,7 +156,9 @@ def register_service(groups: Groups) -> None:
     s.add_argument(
         "--vision-timeout", type=float, default=0.5, help="stop when no pose came for this long, s"
     )
-    sub = s.add_subparsers(title="commands", metavar="COMMAND", required=False)
+
+
+def _register_teach(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     t = sub.add_parser(
         "teach",
         help="the teaching stage: store the target's descriptors and desired points from a view",
@@ -177,6 +188,9 @@ def register_service(groups: Groups) -> None:
     add_pair_arguments(t)
     t.add_argument("--t-color", type=float, default=0.15, help="classifier threshold (2.2)")
     t.add_argument("--t-sigma", type=float, default=0.65, help="online-correction threshold (2.4)")
+
+
+def _register_servo_sim_vision(groups: Groups) -> None:
     v = groups.command(
         None, "servo-sim-vision", "the simulated cell's vision: the arm's pose, t_d late", run_sim_vision
     )

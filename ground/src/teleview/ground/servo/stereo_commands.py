@@ -16,6 +16,12 @@ if TYPE_CHECKING:
 
 
 def register(groups: Groups) -> None:
+    _register_stereo_disparity(groups)
+    _register_stereo_source(groups)
+    _register_stereo_snapshot(groups)
+
+
+def _register_stereo_disparity(groups: Groups) -> None:
     d = groups.command(
         "stereo",
         "disparity",
@@ -40,6 +46,8 @@ def register(groups: Groups) -> None:
     )
     d.add_argument("--block", type=int, default=15, help="block size, odd, >= 5")
 
+
+def _register_stereo_source(groups: Groups) -> None:
     src = groups.command(
         "stereo",
         "source",
@@ -59,6 +67,9 @@ def register(groups: Groups) -> None:
     src.add_argument("--quality", type=int, default=90, help="JPEG quality, 1-100")
     src.add_argument("--fps", type=float, default=10.0, help="v4l2: frame rate asked of the device(s)")
     add_scene_arguments(src)
+
+
+def _register_stereo_snapshot(groups: Groups) -> None:
     snap = groups.command(
         "stereo",
         "snapshot",
