@@ -183,18 +183,34 @@ class Compositor:
         job.k_cap = self.ptz_model.intrinsics(focal_capture, (ptz_img.shape[1], ptz_img.shape[0]))
         job.k_out = self.ptz_model.intrinsics(focal_display, size)
         job.size = size
+        image, fractions = self._render_mode(mode, job, ptz_img, omni, omni_img)
+        meta = self._meta(mode, job, ptz=ptz, omni=omni, display_ns=display_ns, fractions=fractions)
+        return Composite(image, meta)
+
+    def _render_mode(
+        self, mode: str, job: View, ptz_img: Image, omni: Frame | None, omni_img: Image | None
+    ) -> tuple[Image, tuple[float, float, float]]:
         if mode == "delayed":
-            image = as_image(cv2.resize(ptz_img, size, interpolation=cv2.INTER_AREA))
-            fractions = (1.0, 0.0, 0.0)
-        elif mode == "warp-only":
-            image, fractions = self._warp_only(job)
-        elif mode == "paper":
-            image, fractions = self._paper_mode(job, omni)
-        else:
-            model = None if omni_img is None else self._omni_at(omni_img.shape[1])
-            image, fractions = self._predictive.render(job, omni_img, model)
+            return as_image(cv2.resize(ptz_img, job.size, interpolation=cv2.INTER_AREA)), (1.0, 0.0, 0.0)
+        if mode == "warp-only":
+            return self._warp_only(job)
+        if mode == "paper":
+            return self._paper_mode(job, omni)
+        model = None if omni_img is None else self._omni_at(omni_img.shape[1])
+        return self._predictive.render(job, omni_img, model)
+
+    def _meta(
+        self,
+        mode: str,
+        job: View,
+        *,
+        ptz: Frame,
+        omni: Frame | None,
+        display_ns: int,
+        fractions: tuple[float, float, float],
+    ) -> CompositeMeta:
         gain = self._predictive.gain
-        meta = CompositeMeta(
+        return CompositeMeta(
             mode=mode,
             display_ns=int(display_ns),
             ptz_capture_ns=int(ptz.capture_ns),
@@ -210,7 +226,6 @@ class Compositor:
             gain=(float(gain[0]), float(gain[1]), float(gain[2])),
             q_display=job.q_display,
         )
-        return Composite(image, meta)
 
     def _view(
         self,

@@ -279,11 +279,20 @@ def run_bench_onboard(args: argparse.Namespace) -> int:
         costs = render_costs(default_world(), rig, zoom_mm=rig.onboard.zoom_mm)
         for name in sim:
             cameras[name].update(costs[name].as_dict())
+    _print_onboard_figures(figures)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(figures, fh, indent=2)
+        print(f"wrote {os.path.abspath(args.json)}")
+    return 0
+
+
+def _print_onboard_figures(figures: dict[str, Any]) -> None:
     print(
         f"{'camera':<6} {'resolution':>11} {'fps':>7} {'encode ms p50':>14} {'drops':>6}"
         f" {'render cpu ms':>14} {'warp cpu ms':>12} {'render/warp':>12}"
     )
-    for name, f in cameras.items():
+    for name, f in figures["cameras"].items():
         render = (
             f" {f['render_ms_p50']:14.2f} {f['warp_ms_p50']:12.2f} {f['render_per_warp']:12.2f}"
             if "render_ms_p50" in f
@@ -292,11 +301,6 @@ def run_bench_onboard(args: argparse.Namespace) -> int:
         figures_line = f"{f['fps']:7.2f} {f['encode_ms_p50']:14.2f} {f['drops']:6d}"
         print(f"{name:<6} {f['resolution']:>11} {figures_line}{render}")
     print(f"attitude {figures['attitude_hz']} Hz")
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(figures, fh, indent=2)
-        print(f"wrote {os.path.abspath(args.json)}")
-    return 0
 
 
 def _resolution(rig: RigConfig, name: str) -> str:

@@ -231,8 +231,26 @@ class _Session:
         if not shown:
             out.missed = f"the {view} view did not show it within {SHOWN_WITHIN_S:g} s"
             return out
-        h = shown[0]
-        out.points = {
+        out.points = self._points(
+            shown[0], view, pressed=pressed, key_ns=key_ns, gimbal_ref=gimbal_ref, deadline=deadline
+        )
+        if out.points["paint"] is None:
+            out.missed = f"the page did not paint the {view} view that showed it within {SHOWN_WITHIN_S:g} s"
+        return out
+
+    def _points(
+        self,
+        h: messages.CompositeHeader,
+        view: View,
+        *,
+        pressed: float,
+        key_ns: int,
+        gimbal_ref: float,
+        deadline: float,
+    ) -> dict[str, int | None]:
+        """When the press reached each stage: the command sent, the gimbal moving, its attitude, the
+        composite that showed it, the page's paint of that composite."""
+        return {
             "operator": next(
                 (
                     c.sent_ns
@@ -256,9 +274,6 @@ class _Session:
             "compose": h.publish_ns,
             "paint": self._painted(view, h.seq, deadline),
         }
-        if out.points["paint"] is None:
-            out.missed = f"the page did not paint the {view} view that showed it within {SHOWN_WITHIN_S:g} s"
-        return out
 
     def _painted(self, view: View, seq: int, deadline: float) -> int | None:
         """When the page painted view ``seq`` or a newer one (it may skip to a newer), if by ``deadline``."""

@@ -117,6 +117,24 @@ def _pinhole_panorama_coords(m: Mat3, pixels: F64, width: int, height: int) -> t
     return _panorama_coords32(np.asarray(cv2.transform(uv1, m), np.float32)[:, 0], width, height)
 
 
+def _exact_pixels(
+    map_x: F64, map_y: F64, m: Mat3, size: tuple[int, int], pano_size: tuple[int, int]
+) -> tuple[NDArray[np.intp], NDArray[np.intp], F32, F32]:
+    """The output pixels of the grid cells that straddle the panorama's seam or come near a pole, in row
+    order (so each strip's are one slice), and their exact texture coordinates."""
+    (width, height), (pw, ph) = size, pano_size
+    corners = np.stack([map_x[:-1, :-1], map_x[:-1, 1:], map_x[1:, :-1], map_x[1:, 1:]])
+    near_pole = (map_y < ph * 0.03) | (map_y > ph * 0.97)
+    pole_cells = near_pole[:-1, :-1] | near_pole[:-1, 1:] | near_pole[1:, :-1] | near_pole[1:, 1:]
+    bad = (corners.max(axis=0) - corners.min(axis=0) > pw / 16) | pole_cells
+    if not bad.any():
+        empty = np.zeros(0, np.intp)
+        return empty, empty, np.zeros(0, np.float32), np.zeros(0, np.float32)
+    pixels = cell_pixels(bad, width, height)
+    ex, ey = _pinhole_panorama_coords(m, pixels, pw, ph)
+    return pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp), ex, ey
+
+
 def render_ptz_fast(
     world: World,
     camera: ZoomPinhole,
@@ -145,17 +163,8 @@ def render_ptz_fast(
     # the remap wraps coordinates beyond the texture's width.
     centre = map_x[map_x.shape[0] // 2, map_x.shape[1] // 2]
     map_x = centre + (map_x - centre + pw / 2) % pw - pw / 2
-    corners = np.stack([map_x[:-1, :-1], map_x[:-1, 1:], map_x[1:, :-1], map_x[1:, 1:]])
-    near_pole = (map_y < ph * 0.03) | (map_y > ph * 0.97)
-    pole_cells = near_pole[:-1, :-1] | near_pole[:-1, 1:] | near_pole[1:, :-1] | near_pole[1:, 1:]
-    bad = (corners.max(axis=0) - corners.min(axis=0) > pw / 16) | pole_cells
     coarse_x, coarse_y = map_x.astype(np.float32), map_y.astype(np.float32)
-    rows = cols = np.zeros(0, np.intp)
-    ex = ey = np.zeros(0, np.float32)
-    if bad.any():  # in row order, so each strip's exact pixels are one slice
-        pixels = cell_pixels(bad, width, height)
-        ex, ey = _pinhole_panorama_coords(r @ np.linalg.inv(k), pixels, pw, ph)
-        rows, cols = pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)
+    rows, cols, ex, ey = _exact_pixels(map_x, map_y, r @ np.linalg.inv(k), (width, height), (pw, ph))
     maps = _strip_maps(width)
     grid_rows = (map_x.shape[0] - 1) / (height - 1)  # grid rows per output row
     starts = list(range(0, height, STRIP_ROWS))
