@@ -22,8 +22,6 @@ from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, Link, ToxiproxyServer
 from teleview.common.rig import RigConfig
 from teleview.common.testing import (
-    CHROMIUM,
-    CHROMIUM_ARGS,
     LOOPBACK,
     Probe,
     Process,
@@ -32,6 +30,7 @@ from teleview.common.testing import (
     proxied_link,
 )
 from teleview.ground.video_decoder import StreamDecoder
+from teleview.operator.browser import CHROMIUM, CHROMIUM_ARGS
 from teleview.sim.render import render_ptz_fast
 from teleview.sim.world import default_world
 

@@ -19,14 +19,12 @@ from playwright.sync_api import Page, sync_playwright
 from teleview.common import keys, messages
 from teleview.common.geometry import euler_from_quat
 from teleview.common.testing import (
-    CHROMIUM,
-    CHROMIUM_ARGS,
     LOOPBACK,
     Probe,
     Process,
     free_port,
-    normal_priority_for_children,
 )
+from teleview.operator.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"

@@ -220,7 +220,7 @@ class Probe:
             return time.monotonic()
 
 
-def _parent(pid: int) -> int:
+def parent_pid(pid: int) -> int:
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
@@ -242,50 +242,6 @@ def descendants(pid: int) -> list[int]:
             found += children
             todo += children
     return found
-
-
-def normal_priority_for_children(name: str) -> int:
-    """Set every thread of this process's descendants called ``name`` that runs above normal priority
-    back to niceness 0; the number of threads changed.
-
-    Chromium run as root gives its display threads niceness -8. On an operator's own machine that is
-    harmless; here, sharing two cores with the services the browser would be on another machine from,
-    it takes their CPU first and the test would measure the browser's priority rather than the system.
-    """
-    me, changed = os.getpid(), 0
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit():
-            continue
-        try:
-            if proc.joinpath("comm").read_text().strip() != name:
-                continue
-        except OSError:
-            continue
-        pid = ancestor = int(proc.name)
-        while ancestor not in (0, 1, me):
-            ancestor = _parent(ancestor)
-        if ancestor != me:
-            continue
-        for task in Path(f"/proc/{pid}/task").glob("*"):
-            try:
-                tid = int(task.name)
-                if os.getpriority(os.PRIO_PROCESS, tid) < 0:
-                    os.setpriority(os.PRIO_PROCESS, tid, 0)
-                    changed += 1
-            except (OSError, ValueError):
-                continue  # the thread ended meanwhile
-    return changed
-
-
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-]
 
 
 def toxiproxy_server() -> Iterator[ToxiproxyServer]:

@@ -12,14 +12,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from teleview.common.testing import (
-    CHROMIUM,
-    CHROMIUM_ARGS,
     LOOPBACK,
     Process,
     free_port,
     free_ports,
-    normal_priority_for_children,
 )
+from teleview.operator.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
 
 if TYPE_CHECKING:
     from playwright.sync_api import Page
