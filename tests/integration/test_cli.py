@@ -86,7 +86,7 @@ def test_any_picture_and_an_inspection_plane(tmp_path: Path) -> None:
 
 def test_bad_arguments_are_named(tmp_path: Path) -> None:
     missing = run("eval", "prediction", "--scene-image", str(tmp_path / "nope.png"), "--no-progress")
-    assert missing.returncode != 0 and "nope.png" in missing.stderr
+    assert missing.returncode == 2 and "nope.png" in missing.stderr
     rig = tmp_path / "rig.yaml"
     rig.write_text("ptz:\n  focal_max_mm: -1\n")
     bad_rig = run("eval", "prediction", "--config", str(rig), "--no-progress")
@@ -94,9 +94,9 @@ def test_bad_arguments_are_named(tmp_path: Path) -> None:
     size = run("eval", "prediction", "--output", "big")
     assert size.returncode == 2 and "WIDTHxHEIGHT" in size.stderr
     plane = run("eval", "prediction", "--plane-distance", "-3", "--no-progress")
-    assert plane.returncode != 0 and "--plane-distance must be positive" in plane.stderr
+    assert plane.returncode == 2 and "--plane-distance must be positive" in plane.stderr
     noise = run("eval", "prediction", "--imu-noise-deg", "-1", "--no-progress")
-    assert noise.returncode != 0 and "imu_noise_deg must be >= 0" in noise.stderr
+    assert noise.returncode == 2 and "imu_noise_deg must be >= 0" in noise.stderr
 
 
 def test_bench_compositor_writes_its_figures(tmp_path: Path) -> None:
@@ -108,7 +108,7 @@ def test_bench_compositor_writes_its_figures(tmp_path: Path) -> None:
     assert {("predictive", "1280x720"), ("paper", "1920x1080"), ("warp", "1280x720")} <= seen
     for r in results:
         assert r["p95_ms"] >= r["p50_ms"] > 0 and r["ratio_to_warp"] > 0
-    assert run("bench", "compositor", "--iterations", "1").returncode != 0
+    assert run("bench", "compositor", "--iterations", "1").returncode == 2
 
 
 def test_bench_codec_writes_its_figures(tmp_path: Path) -> None:
@@ -138,7 +138,7 @@ def test_bench_codec_writes_its_figures(tmp_path: Path) -> None:
     assert video["keyframe_bytes"] > video["bytes_per_frame"]  # inter pictures cost a fraction of a keyframe
     assert jpeg["bytes_per_frame"] > 5 * video["bytes_per_frame"]
     bad = run("bench", "codec", "--bitrates", "500")
-    assert bad.returncode != 0 and "--bitrates must be within" in bad.stderr
+    assert bad.returncode == 2 and "--bitrates must be within" in bad.stderr
 
 
 def test_bench_onboard_prints_camera_and_attitude_figures(tmp_path: Path) -> None:
@@ -155,7 +155,7 @@ def test_bench_onboard_prints_camera_and_attitude_figures(tmp_path: Path) -> Non
         assert cam["render_per_warp"] == pytest.approx(cam["render_ms_p50"] / cam["warp_ms_p50"], rel=0.02)
     assert figures["attitude_hz"] > 50
     assert "attitude" in out.stdout and "encode ms" in out.stdout and "render/warp" in out.stdout
-    assert run("bench", "onboard", "--duration", "0.5").returncode != 0
+    assert run("bench", "onboard", "--duration", "0.5").returncode == 2
 
 
 def test_bench_ground_prints_latency_and_rate(tmp_path: Path) -> None:
@@ -177,4 +177,4 @@ def test_bench_ground_prints_latency_and_rate(tmp_path: Path) -> None:
     assert 0 <= figures["cpu_pressure"] <= 1
     assert "latency_p50_ms" in out.stdout and "render_share" in out.stdout
     bad = run("bench", "ground", "--pan", "500")
-    assert bad.returncode != 0 and "--pan must be within 0..120" in bad.stderr
+    assert bad.returncode == 2 and "--pan must be within 0..120" in bad.stderr

@@ -15,7 +15,7 @@ import threading
 from collections.abc import Callable, Sequence
 
 from teleview.common import lifeline
-from teleview.common.config import ConfigError
+from teleview.common.config import ConfigError, UsageError
 
 #: Modules whose ``register`` adds subcommands, in the order they appear in ``--help``.
 COMMAND_MODULES = (
@@ -170,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.run(args))
-    except ConfigError as exc:
+    except (ConfigError, UsageError) as exc:
         print(f"teleview: error: {exc}", file=sys.stderr)
         return 2
     except ThreadFailed as exc:

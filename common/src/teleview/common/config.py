@@ -11,6 +11,12 @@ import yaml
 T = TypeVar("T")
 
 
+class UsageError(ValueError):
+    """Bad input on the command line: the message names the flag, key or file. ``teleview`` prints it
+    and exits with 2 (defined here, not in ``cli``, so that it is one class when ``cli`` runs as
+    ``__main__``)."""
+
+
 class ConfigError(ValueError):
     """A configuration that cannot be used; the message names the file and the offending key."""
 

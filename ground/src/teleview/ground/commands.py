@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 
 from teleview.common.cli import (
     Groups,
+    UsageError,
     add_config_argument,
     add_network_arguments,
     block_until,
@@ -164,7 +165,7 @@ def run_record(args: argparse.Namespace) -> int:
     setup_logging(verbose=args.verbose)
     vehicle = args.vehicle or load_rig(args.config).vehicle
     if args.duration is not None and not 0 < args.duration <= 86400:
-        raise SystemExit(f"teleview: error: --duration must be within 0..86400 s, got {args.duration}")
+        raise UsageError(f"--duration must be within 0..86400 s, got {args.duration}")
     stop = wait_for_signal()
     session = _session_for(args)
     try:
@@ -197,7 +198,7 @@ def run_replay(args: argparse.Namespace) -> int:
 
     setup_logging(verbose=args.verbose)
     if args.speed < 0:
-        raise SystemExit(f"teleview: error: --speed must be >= 0, got {args.speed}")
+        raise UsageError(f"--speed must be >= 0, got {args.speed}")
     stop = wait_for_signal()
     session = _session_for(args)
     try:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from teleview.common.cli import Groups, add_config_argument, size_argument
+from teleview.common.cli import Groups, UsageError, add_config_argument, size_argument
 
 EVAL_HELP = "offline evaluations on the simulated rig"
 BENCH_HELP = "benchmarks that print figures"
@@ -105,21 +105,21 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
 
     rig = load_rig(args.config)
     if args.plane_distance is not None and not args.plane_distance > 0:
-        raise SystemExit(f"teleview: error: --plane-distance must be positive, got {args.plane_distance}")
+        raise UsageError(f"--plane-distance must be positive, got {args.plane_distance}")
     for name in ("delays", "rates"):
         values = getattr(args, name) or []
         if any(not v > 0 for v in values):
-            raise SystemExit(f"teleview: error: --{name} must be positive numbers, got {values}")
+            raise UsageError(f"--{name} must be positive numbers, got {values}")
     try:
         texture = load_texture(args.scene_image) if args.scene_image else None
     except ValueError as exc:
-        raise SystemExit(f"teleview: error: --scene-image: {exc}") from None
+        raise UsageError(f"--scene-image: {exc}") from None
     try:
         dynamics = GimbalDynamicsConfig(
             rate_limit_deg_s=args.rate_limit_deg_s, lag_s=args.gimbal_lag_s, imu_noise_deg=args.imu_noise_deg
         )
     except ValueError as exc:
-        raise SystemExit(f"teleview: error: gimbal dynamics: {exc}") from None
+        raise UsageError(f"gimbal dynamics: {exc}") from None
     world = default_world(texture=texture, plane_distance_m=args.plane_distance)
     plane = InspectionPlane(distance_m=args.plane_distance) if args.plane_distance else None
     cases = ev.standard_cases(tuple(args.delays or ev.DELAYS_S), tuple(args.rates or ev.RATES_DEG_S))
@@ -157,9 +157,9 @@ def run_bench_codec(args: argparse.Namespace) -> int:
     from teleview.ground import bench_codec as bv
 
     if not 0.5 <= args.seconds <= 60:
-        raise SystemExit(f"teleview: error: --seconds must be within 0.5..60, got {args.seconds}")
+        raise UsageError(f"--seconds must be within 0.5..60, got {args.seconds}")
     if any(not 0.05 <= b <= 100 for b in args.bitrates):
-        raise SystemExit(f"teleview: error: --bitrates must be within 0.05..100 Mbit/s, got {args.bitrates}")
+        raise UsageError(f"--bitrates must be within 0.05..100 Mbit/s, got {args.bitrates}")
     results = bv.run_bench(seconds=args.seconds, bitrates=args.bitrates, progress=not args.no_progress)
     print(bv.format_results(results))
     if args.json:
@@ -175,7 +175,7 @@ def run_bench_compositor(args: argparse.Namespace) -> int:
     from teleview.ground import bench_compositor as bc
 
     if args.iterations < 5:
-        raise SystemExit(f"teleview: error: --iterations must be at least 5, got {args.iterations}")
+        raise UsageError(f"--iterations must be at least 5, got {args.iterations}")
     results = bc.run_bench(iterations=args.iterations, progress=not args.no_progress)
     print(bc.format_results(results))
     if args.json:
@@ -197,11 +197,9 @@ def run_bench_ground(args: argparse.Namespace) -> int:
     from teleview.ground.bench_ground import run_bench
 
     if not 5 <= args.duration <= 3600:
-        raise SystemExit(f"teleview: error: --duration must be within 5..3600 s, got {args.duration}")
+        raise UsageError(f"--duration must be within 5..3600 s, got {args.duration}")
     if not 0 <= args.pan <= 120:
-        raise SystemExit(
-            f"teleview: error: --pan must be within 0..120 deg/s (the rig's limit), got {args.pan}"
-        )
+        raise UsageError(f"--pan must be within 0..120 deg/s (the rig's limit), got {args.pan}")
     setup_logging()
     figures = run_bench(
         duration_s=args.duration, size=args.size, pan_deg_s=args.pan, progress=not args.no_progress

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from teleview.common.cli import (
     Groups,
+    UsageError,
     add_config_argument,
     add_network_arguments,
     block_until,
@@ -122,7 +123,7 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
         )
     if getattr(args, "delay", None) is not None:
         if not 0 <= args.delay <= 5:
-            raise SystemExit(f"teleview: error: --delay must be within 0..5 s, got {args.delay}")
+            raise UsageError(f"--delay must be within 0..5 s, got {args.delay}")
         onboard = msgspec.structs.replace(
             onboard,
             ptz=msgspec.structs.replace(onboard.ptz, delay_s=args.delay)
@@ -137,7 +138,7 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
         cam = getattr(onboard, name)
         if fps is not None and isinstance(cam, SimCamera):
             if not 0 < fps <= 240:
-                raise SystemExit(f"teleview: error: --{name}-fps must be within 0..240, got {fps}")
+                raise UsageError(f"--{name}-fps must be within 0..240, got {fps}")
             onboard = msgspec.structs.replace(onboard, **{name: msgspec.structs.replace(cam, fps=fps)})
     for name in ("ptz", "omni"):
         encoding = getattr(args, f"{name}_encoding", None) or getattr(args, "encoding", None)
@@ -148,7 +149,7 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
         onboard = msgspec.structs.replace(onboard, adapt_to_link=args.adapt_to_link)
     if getattr(args, "video_nice", None) is not None:
         if not 0 <= args.video_nice <= 19:
-            raise SystemExit(f"teleview: error: --video-nice must be within 0..19, got {args.video_nice}")
+            raise UsageError(f"--video-nice must be within 0..19, got {args.video_nice}")
         onboard = msgspec.structs.replace(onboard, video_nice=args.video_nice)
     vehicle = getattr(args, "vehicle", None) or rig.vehicle
     return msgspec.structs.replace(rig, onboard=onboard, vehicle=vehicle)
@@ -235,7 +236,7 @@ def run_bench_onboard(args: argparse.Namespace) -> int:
     from teleview.sim.world import default_world
 
     if not 2 <= args.duration <= 600:
-        raise SystemExit(f"teleview: error: --duration must be within 2..600 s, got {args.duration}")
+        raise UsageError(f"--duration must be within 2..600 s, got {args.duration}")
     setup_logging()
     rig = _rig_for(args)
     service = OnboardService(rig)
@@ -244,9 +245,8 @@ def run_bench_onboard(args: argparse.Namespace) -> int:
         # Warm up until both cameras stream, then measure over the duration.
         for stream in service.streams.values():
             if not stream.first_frame.wait(60):
-                raise SystemExit(
-                    f"teleview: error: camera {stream.name} gave no frame in 60 s ({stream.state})"
-                )
+                state = stream.state
+                raise SystemExit(f"teleview: error: camera {stream.name} gave no frame in 60 s ({state})")
         # A panning gimbal, so every PTZ frame is a new picture to render and encode (a still one's
         # picture is rendered once and its JPEG reused).
         service.gimbal.set_rates(BENCH_PAN_DEG_S, 0.0)

@@ -7,6 +7,7 @@ import sys
 
 from teleview.common.cli import (
     Groups,
+    UsageError,
     add_config_argument,
     add_network_arguments,
     command_error,
@@ -122,9 +123,9 @@ def run_bench_demo(args: argparse.Namespace) -> int:
     from teleview.operator.bench_demo import format_figures, run_bench
 
     if not 5 <= args.duration <= 3600:
-        raise SystemExit(f"teleview: error: --duration must be within 5..3600 s, got {args.duration}")
+        raise UsageError(f"--duration must be within 5..3600 s, got {args.duration}")
     if not 0 <= args.delay <= 10:
-        raise SystemExit(f"teleview: error: --delay must be within 0..10 s, got {args.delay}")
+        raise UsageError(f"--delay must be within 0..10 s, got {args.delay}")
     figures = run_bench(
         duration_s=args.duration,
         delay_s=args.delay,
@@ -149,11 +150,11 @@ def run_bench_motion(args: argparse.Namespace) -> int:
 
     delays = args.delay if args.delay is not None else [0.0, 1.0]
     if not 1 <= args.presses <= 1000:
-        raise SystemExit(f"teleview: error: --presses must be within 1..1000, got {args.presses}")
+        raise UsageError(f"--presses must be within 1..1000, got {args.presses}")
     if not all(0 <= d <= 10 for d in delays):
-        raise SystemExit(f"teleview: error: --delay must be within 0..10 s, got {delays}")
+        raise UsageError(f"--delay must be within 0..10 s, got {delays}")
     if not 0.05 <= args.hold <= 2:
-        raise SystemExit(f"teleview: error: --hold must be within 0.05..2 s, got {args.hold}")
+        raise UsageError(f"--hold must be within 0.05..2 s, got {args.hold}")
     load_before = os.getloadavg()
     runs = run_bench(
         delays_s=delays,
@@ -184,7 +185,7 @@ def run_bench_motion(args: argparse.Namespace) -> int:
 def _host_port(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")
     if not host or not port.isdigit():
-        raise SystemExit(f"teleview: error: --http must be HOST:PORT, got {text!r}")
+        raise UsageError(f"--http must be HOST:PORT, got {text!r}")
     return host, int(port)
 
 
