@@ -1,4 +1,4 @@
-"""The package layout of DESIGN §3: PEP 420 portions, no ``teleview/__init__.py`` anywhere."""
+"""The package layout of design §3: PEP 420 portions, no ``teleview/__init__.py`` anywhere."""
 
 from __future__ import annotations
 

@@ -122,7 +122,7 @@ def test_streams_rates_commands_and_watchdog(rig: Rig) -> None:
         headers = [messages.decode(a or b"", messages.FrameHeader) for _, _, a in p.since(key, t0)]
         stamps = [h.capture_ns for h in headers]
         assert all(b > a for a, b in itertools.pairwise(stamps)), f"{key}: capture times not monotonic"
-        seqs = [h.seq for h in headers]  # numbered as encoded; a congested link drops some (DESIGN §2)
+        seqs = [h.seq for h in headers]  # numbered as encoded; a congested link drops some (design §2)
         assert len(seqs) >= 0.95 * (seqs[-1] - seqs[0] + 1), f"{key}: frames lost between encoder and us"
         assert {(h.width, h.height) for h in headers} == {size}
         assert all(h.schema == messages.SCHEMA and h.codec == "h264" for h in headers)  # the default

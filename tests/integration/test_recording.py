@@ -116,7 +116,7 @@ def check_what_was_kept(recorded: Recorded) -> None:
     ):
         seqs = sorted(messages.decode(a or b"", kind).seq for k in keys_ for _, _, a in recorded.get(k, []))
         assert len(seqs) >= 10, (keys_, len(seqs))
-        # Frames are dropped rather than queued on a congested link (DESIGN §2), which a loaded machine's
+        # Frames are dropped rather than queued on a congested link (design §2), which a loaded machine's
         # loopback can be for a moment: a few may be missing, never many, never out of order.
         assert len(set(seqs)) == len(seqs), f"{keys_}: a frame recorded twice"
         assert len(seqs) >= 0.95 * (seqs[-1] - seqs[0] + 1), f"{keys_}: frames missing from the file"

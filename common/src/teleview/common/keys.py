@@ -1,4 +1,4 @@
-"""Zenoh key expressions (DESIGN §2). ``{v}`` is the vehicle or cell id."""
+"""Zenoh key expressions (design §2). ``{v}`` is the vehicle or cell id."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Wire messages, defined once (DESIGN §2). MessagePack maps via msgspec, each with a schema version.
+"""Wire messages, defined once (design §2). MessagePack maps via msgspec, each with a schema version.
 
 A peer whose major version differs is refused with :class:`SchemaMismatch` before its fields are read,
 so a message is never mis-decoded. Times are integer nanoseconds of the capturing host's clock.

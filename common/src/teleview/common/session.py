@@ -1,4 +1,4 @@
-"""Zenoh sessions with explicit endpoints and scouting off, and the QoS of each kind of key (DESIGN §2)."""
+"""Zenoh sessions with explicit endpoints and scouting off, and the QoS of each kind of key (design §2)."""
 
 from __future__ import annotations
 
@@ -73,7 +73,7 @@ def session_config(
     cfg.insert_json5("listen/endpoints", json.dumps([check_endpoint(e, role="listen") for e in listen]))
     # A 3008x1504 JPEG is ~600 KB, ten 64 KB batches: with the defaults (2 batches queued per priority,
     # 50 ms to queue all fragments) a busy sender drops whole frames. Queue more, wait longer, still drop
-    # rather than block when the link really is too slow (DESIGN §2: frames DROP).
+    # rather than block when the link really is too slow (design §2: frames DROP).
     cfg.insert_json5("transport/link/tx/queue/size/data", "16")
     cfg.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop", "5000")
     cfg.insert_json5(

@@ -1,4 +1,4 @@
-"""The compositor: the predicted PTZ view at display time, filled from the omni camera (DESIGN §4).
+"""The compositor: the predicted PTZ view at display time, filled from the omni camera (design §4).
 
 Modes:
   ``predictive`` PTZ homography + direct fisheye remap on a coarse grid, feathered seam, gain match.

@@ -1,4 +1,4 @@
-"""Prediction geometry (DESIGN §4): the PTZ homography, the direct omni map, and coarse-grid helpers.
+"""Prediction geometry (design §4): the PTZ homography, the direct omni map, and coarse-grid helpers.
 
 ``G = K(z_T) R_wp(T)^T R_wp(t_c) K(z_c)^-1`` moves captured PTZ pixels to where they appear at display
 time T (a rotation about the camera centre). For the omni fill, each output pixel's ray is cast into the

@@ -1,4 +1,4 @@
-"""``teleview ground``: the live predictive display (DESIGN §2, §4).
+"""``teleview ground``: the live predictive display (design §2, §4).
 
 The parts, along the data flow: :mod:`~teleview.ground.ingest` (subscriptions, validation,
 de-duplication, clock mapping, the delay lines), :mod:`~teleview.ground.decode` (pictures off the render

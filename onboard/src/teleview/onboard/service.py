@@ -1,4 +1,4 @@
-"""``teleview onboard``: cameras and gimbal of one vehicle, published on Zenoh (DESIGN §2).
+"""``teleview onboard``: cameras and gimbal of one vehicle, published on Zenoh (design §2).
 
 Publishes PTZ and omni JPEG frames (header in the attachment), gimbal and body attitude; answers the
 clock queryable; follows gimbal commands within limits, with a watchdog that stops the gimbal when

@@ -1,1 +1,1 @@
-"""Position-based visual servoing of a UR5 through vision dead time (seed 001, DESIGN §5)."""
+"""Position-based visual servoing of a UR5 through vision dead time (seed 001, design §5)."""

@@ -1,5 +1,5 @@
 """The servo loop: one controller per pose axis (cascaded Smith predictor, or the P baseline) between the
-late vision pose and the arm's TCP velocity, with the safety rules of DESIGN §5: TCP speed and acceleration
+late vision pose and the arm's TCP velocity, with the safety rules of design §5: TCP speed and acceleration
 limits (in the robot driver), a workspace box, a vision watchdog, and a stop command. Every stop is logged
 with its reason.
 
