@@ -1,31 +1,25 @@
 """The ``teleview`` command: one entry point, a subcommand per job.
 
-Each component registers its subcommands in a ``commands`` module exposing ``register(groups)``; heavy
+Each portion registers its subcommands through an entry point of the ``teleview.commands`` group (a
+``register(groups)`` function, named in ``pyproject.toml``), so ``common`` lists none of them; heavy
 imports happen inside each command's ``run`` so ``teleview --help`` stays quick.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import logging
 import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
+from importlib.metadata import entry_points
 
 from teleview.common import lifeline
 from teleview.common.config import ConfigError, UsageError
 
-#: Modules whose ``register`` adds subcommands, in the order they appear in ``--help``.
-COMMAND_MODULES = (
-    "teleview.onboard.commands",
-    "teleview.ground.commands",
-    "teleview.operator.commands",
-    "teleview.ground.servo.commands",
-    "teleview.ground.servo.stereo_commands",
-    "teleview.common.commands",
-)
+#: The entry-point group in which each portion names its ``register(groups)`` (see ``pyproject.toml``).
+COMMANDS_GROUP = "teleview.commands"
 
 Runner = Callable[[argparse.Namespace], int]
 log = logging.getLogger("teleview")
@@ -157,8 +151,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     root = parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
     groups = Groups(root)
-    for module in COMMAND_MODULES:
-        importlib.import_module(module).register(groups)
+    registers = sorted(entry_points(group=COMMANDS_GROUP), key=lambda ep: ep.name)
+    if not registers:
+        raise SystemExit(
+            f"teleview: error: no commands registered under the entry points {COMMANDS_GROUP!r}: "
+            "is teleview installed (pip install -e .)?"
+        )
+    for entry in registers:
+        entry.load()(groups)
     return parser
 
 
