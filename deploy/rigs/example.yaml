@@ -55,3 +55,5 @@ onboard:
     pitch_max_deg: 30
   command_timeout_s: 0.5   # the watchdog stops the gimbal when commands stop
   zoom_mm: 5.0
+operator:
+  full_stick_deg_s: 60     # the gimbal rate a full stick or a held arrow key commands (at most onboard.limits)

@@ -9,7 +9,7 @@ import time
 
 import aiohttp
 
-from teleview.common import messages
+from teleview.common import keys, messages
 from teleview.common.session import FRAMES, open_session, publisher
 from teleview.common.testing import LOOPBACK, free_port
 from teleview.operator.server import MAX_IN_FLIGHT, OperatorServer
@@ -86,3 +86,38 @@ async def _scenario() -> None:
 
 def test_a_slow_page_gets_the_newest_frame_not_a_queue() -> None:
     asyncio.run(_scenario())
+
+
+async def _full_stick(full_stick_deg_s: float) -> list[messages.GimbalCommand]:
+    zenoh_port, http = free_port(), free_port()
+    session = open_session(listen=[f"tcp/{LOOPBACK}:{zenoh_port}"])
+    got: list[messages.GimbalCommand] = []
+    sub = session.declare_subscriber(
+        keys.gimbal_cmd("uav1"),
+        lambda s: got.append(messages.decode(s.payload.to_bytes(), messages.GimbalCommand)),
+    )
+    server = OperatorServer(
+        vehicle="uav1", connect=[f"tcp/{LOOPBACK}:{zenoh_port}"], port=http, full_stick_deg_s=full_stick_deg_s
+    )
+    await server.start()
+    try:
+        async with aiohttp.ClientSession() as client, client.ws_connect(f"http://{LOOPBACK}:{http}/ws") as ws:
+            assert json.loads((await ws.receive(timeout=10)).data)["type"] == "hello"
+            deadline = time.monotonic() + 30
+            while not got:  # until the operator's publisher has met our subscriber
+                assert time.monotonic() < deadline, "no command reached the vehicle's key"
+                await ws.send_str(json.dumps({"type": "input", "yaw": 1.0, "pitch": -1.0}))
+                await asyncio.sleep(0.1)  # the page sends input at 10 Hz; resent until one arrives
+    finally:
+        await server.close()
+        sub.undeclare()
+        session.close()
+    return got
+
+
+def test_a_full_stick_commands_the_rigs_full_stick_rate() -> None:
+    """The rate comes from the rig's ``operator.full_stick_deg_s``, not a constant of the page's."""
+    for rate in (30.0, 90.0):
+        commands = asyncio.run(_full_stick(rate))
+        assert all(c.mode == "rate" for c in commands)
+        assert (commands[0].yaw, commands[0].pitch) == (rate, -rate), (rate, commands[0])

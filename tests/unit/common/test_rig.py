@@ -30,7 +30,7 @@ def test_defaults_are_the_seed_rig() -> None:
 def test_example_rig_file_loads_to_the_defaults() -> None:
     rig = load_rig(EXAMPLE)
     default = RigConfig()
-    assert rig.ptz == default.ptz
+    assert rig.ptz == default.ptz and rig.operator == default.operator
     assert np.allclose(rig.omni.t_bo(), default.omni.t_bo())
     assert rig.omni.front.fx == pytest.approx(default.omni.front.fx, rel=1e-5)
 
@@ -45,6 +45,12 @@ def test_example_rig_file_loads_to_the_defaults() -> None:
         ("omni:\n  model: mirror\n", "omni", "'mirror' is not one of dual_fisheye, fisheye"),
         ("omni:\n  front:\n    k: [-0.5, 0, 0, 0]\n", "omni.front", "not monotonic"),
         ("vehicle: [1]\n", "vehicle", "Expected `str`"),
+        ("operator:\n  full_stick_deg_s: 0\n", "operator.full_stick_deg_s", "> 0"),
+        (
+            "operator:\n  full_stick_deg_s: 200\n",
+            "(top level)",
+            "operator.full_stick_deg_s 200 is beyond the onboard rate limits",
+        ),
     ],
 )
 def test_bad_values_name_the_file_and_key(tmp_path: Path, text: str, key: str, problem: str) -> None:

@@ -102,6 +102,13 @@ class OmniConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
         return np.array(self.t_bo_m, dtype=np.float64)
 
 
+class OperatorConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The operator page: the gimbal rate a full stick (or a held arrow key) commands, within the
+    onboard service's rate limits."""
+
+    full_stick_deg_s: Positive = 60.0
+
+
 class RigConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """A vehicle's camera rig. The defaults are the seed's rig."""
 
@@ -109,9 +116,17 @@ class RigConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     ptz: PtzConfig = PtzConfig()
     omni: OmniConfig = OmniConfig()
     onboard: OnboardConfig = OnboardConfig()
+    operator: OperatorConfig = OperatorConfig()
 
     def __post_init__(self) -> None:
         check_id(self.vehicle)
+        limits = self.onboard.limits
+        most = min(limits.yaw_rate_deg_s, limits.pitch_rate_deg_s)
+        if self.operator.full_stick_deg_s > most:
+            raise ValueError(
+                f"operator.full_stick_deg_s {self.operator.full_stick_deg_s:g} is beyond the onboard rate "
+                f"limits (onboard.limits: {limits.yaw_rate_deg_s:g} yaw, {limits.pitch_rate_deg_s:g} pitch)"
+            )
 
 
 def load_rig(path: str | Path | None) -> RigConfig:

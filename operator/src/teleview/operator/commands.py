@@ -211,6 +211,7 @@ def run_operator(args: argparse.Namespace) -> int:
             host=host,
             port=port,
             zoom_range_mm=(rig.ptz.focal_min_mm, rig.ptz.focal_max_mm),
+            full_stick_deg_s=rig.operator.full_stick_deg_s,
         )
         await server.start()
         lifeline.notify_ready()

@@ -29,7 +29,6 @@ from teleview.common.peers import PeerWatch
 from teleview.common.session import COMMANDS, EndpointError, check_endpoint, open_session, publisher
 
 log = logging.getLogger("teleview.operator")
-MAX_RATE_DEG_S = 60.0
 INPUT_PERIOD_S = 0.05
 #: Frames sent to one page and not yet painted there: a page that paints slower than frames come gets the
 #: newest frame when it is ready for one, instead of a queue in the socket and the browser.
@@ -81,8 +80,10 @@ class OperatorServer:
         host: str = "127.0.0.1",
         port: int = 8080,
         zoom_range_mm: tuple[float, float] = (5.0, 50.0),
+        full_stick_deg_s: float = 60.0,
     ) -> None:
         self.vehicle = vehicle
+        self.full_stick_deg_s = full_stick_deg_s  # the rig's operator.full_stick_deg_s
         self.zoom_min_mm, self.zoom_max_mm = zoom_range_mm
         self.zoom_mm = zoom_range_mm[0]
         self.connect = [check_endpoint(e, role="connect") for e in connect]  # bad input before any start
@@ -230,8 +231,8 @@ class OperatorServer:
             if self.controller is None:
                 self.controller = viewer.name
                 log.info("operator: %s took control", viewer.name)
-            yaw = shape_input(float(msg.get("yaw", 0.0))) * MAX_RATE_DEG_S
-            pitch = shape_input(float(msg.get("pitch", 0.0))) * MAX_RATE_DEG_S
+            yaw = shape_input(float(msg.get("yaw", 0.0))) * self.full_stick_deg_s
+            pitch = shape_input(float(msg.get("pitch", 0.0))) * self.full_stick_deg_s
             step = msg.get("zoom")
             if step is not None:  # zoom keys: one step of 25 % in or out, within the lens range
                 self.zoom_mm = min(
