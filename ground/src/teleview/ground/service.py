@@ -12,10 +12,9 @@ from __future__ import annotations
 import functools
 import logging
 import math
-import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 import msgspec
@@ -23,16 +22,12 @@ import zenoh
 
 from teleview.common import keys, messages
 from teleview.common.devices import SimGimbal
-from teleview.common.memory import MemoryReturner
-from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
+from teleview.common.service import ServiceBase
 from teleview.common.session import (
     ATTITUDE,
     COMMANDS,
     FRAMES,
-    HOUSEKEEPING,
-    close_session,
-    open_session,
     publisher,
 )
 from teleview.ground.decode import CAMERAS, Decoding, Shown
@@ -55,7 +50,7 @@ FEEDBACK_PERIOD_S = 0.5
 AHEAD_S = 0.03
 
 
-class GroundService:
+class GroundService(ServiceBase):
     def __init__(
         self,
         rig: RigConfig,
@@ -73,8 +68,8 @@ class GroundService:
         feed_forward: bool = True,
     ) -> None:
         check_settings(ahead_s=ahead_s, delay_s=delay_s, rate_hz=rate_hz)
+        super().__init__("ground", rig.vehicle, connect=connect, listen=listen)
         self.rig, self.vehicle, self.rerun, self.rate_hz = rig, rig.vehicle, rerun, rate_hz
-        self._connect, self._listen = list(connect), list(listen)
         self.delay_ns = int(delay_s * 1e9)
         self.ahead_ns = int(ahead_s * 1e9)
         self.pacer = RenderPacer(rate_hz, pressure=CpuPressure())
@@ -100,10 +95,6 @@ class GroundService:
         settings = DisplaySettings(size, mode, jpeg_quality, self.ahead_ns, self.delay_ns, on_attitude)
         self._make_decoding_and_display(settings, shown, arrivals)
         self._arrivals = arrivals
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
-        self._declared: list[Any] = []
-        self.session: zenoh.Session | None = None
 
     def _make_decoding_and_display(self, settings: DisplaySettings, shown: Shown, arrivals: Arrivals) -> None:
         self.decoding = Decoding(
@@ -148,20 +139,18 @@ class GroundService:
 
     # -- wiring ----------------------------------------------------------------------------------------
     def start(self) -> None:
-        self.session = session = open_session(connect=self._connect, listen=self._listen)
+        session = self.open()
         v = self.vehicle
         self.display.bind(
             publisher(session, keys.view(v, "composite"), FRAMES),
             publisher(session, keys.view(v, "delayed"), FRAMES),
         )
-        self._pub_health = publisher(session, keys.health(v, "ground"), HOUSEKEEPING)
         self._pub_feedback = publisher(session, keys.link_feedback(v), ATTITUDE)
         self._pub_keyframe = {
             cam: publisher(session, keys.keyframe_request(v, cam), COMMANDS) for cam in CAMERAS
         }
         ingest = self.ingest
-        self._declared += [
-            session.liveliness().declare_token(keys.health(v, "ground")),
+        self.declare(
             *(
                 session.declare_subscriber(
                     keys.camera(v, cam, codec), functools.partial(ingest.on_frame, cam, codec)
@@ -172,41 +161,22 @@ class GroundService:
             session.declare_subscriber(keys.gimbal_attitude(v), ingest.on_attitude),
             session.declare_subscriber(keys.body_attitude(v), ingest.on_body),
             session.declare_subscriber(keys.gimbal_cmd(v), ingest.on_command),
-        ]
-        self.peers = PeerWatch(session, self._connect, name=f"ground {v}", log=log)
-        self.peers.start()
-        loops: list[tuple[Callable[[], None], str]] = [
-            (functools.partial(ingest.clock_loop, session, v, self._stop), "clock"),
-            (functools.partial(self.decoding.loop, self._stop), "decode"),
-            (functools.partial(self.display.render_loop, self._stop), "render"),
-            (self.display.encode_loop, "encode"),
-            (self._health_loop, "health"),
-        ]
-        for target, name in loops:
-            thread = threading.Thread(target=target, name=f"ground-{name}", daemon=True)
-            thread.start()
-            self._threads.append(thread)
-        log.info(
-            "ground %s: up (listen %s, connect %s, delay %.2f s)",
-            v,
-            self._listen or "-",
-            self._connect or "-",
-            self.delay_ns / 1e9,
         )
+        stop = self.stopping
+        self.spawn(functools.partial(ingest.clock_loop, session, v, stop), "ground-clock")
+        self.spawn(functools.partial(self.decoding.loop, stop), "ground-decode")
+        self.spawn(functools.partial(self.display.render_loop, stop), "ground-render")
+        self.spawn(self.display.encode_loop, "ground-encode")
+        self.spawn(functools.partial(self.health_loop, FEEDBACK_PERIOD_S, self._report), "ground-health")
+        self.announce_up(f"delay {self.delay_ns / 1e9:.2f} s")
 
     def close(self) -> None:
-        self._stop.set()
+        self.request_stop()
         self._arrivals.wake_all()
         self.display.close()
-        for thread in self._threads:
-            thread.join(3.0)
-        if self.session is not None:
-            self.peers.close()
-        close_session(self.session, self._declared)
-        self.session = None
+        self.close_base()
         if self.rerun is not None:  # after the threads that log to it have stopped
             self.rerun.close()
-        log.info("ground %s: stopped", self.vehicle)
 
     def _request_keyframe(self, camera: str, reason: str) -> None:
         """Ask the camera's encoder for a keyframe (the decoder rate-limits its asking)."""
@@ -266,22 +236,18 @@ class GroundService:
                 **{f"history_rejected_{k}": v for k, v in self.history.rejected.items()},
             },
             commands=self._counters(),
-            peers=self.peers.health(),
+            peers=self.peers.health() if self.peers is not None else {},
         )
 
-    def _health_loop(self) -> None:
-        ticks = 0
-        memory = MemoryReturner()
-        while not self._stop.wait(FEEDBACK_PERIOD_S):  # the feedback period; health every other tick
-            now = time.time_ns()
-            arrivals = self.ingest.arrivals_by_stream()
-            cameras = {c: r for c, stats in arrivals.items() if (r := stats.report(now)) is not None}
-            if cameras:
-                self._pub_feedback.put(messages.encode(messages.LinkFeedback(stamp_ns=now, cameras=cameras)))
-            ticks += 1
-            if ticks % 2 == 0:
-                memory.release()  # what a burst of frames left in the allocator (after an outage) goes back
-                self._pub_health.put(messages.encode(self.health()))
+    def _report(self, tick: int) -> None:
+        """Every feedback period the link report to the onboard service; every other one, health."""
+        now = time.time_ns()
+        arrivals = self.ingest.arrivals_by_stream()
+        cameras = {c: r for c, stats in arrivals.items() if (r := stats.report(now)) is not None}
+        if cameras:
+            self._pub_feedback.put(messages.encode(messages.LinkFeedback(stamp_ns=now, cameras=cameras)))
+        if tick % 2 == 0:
+            self.publish_health(messages.encode(self.health()))
 
 
 def command_model(rig: RigConfig, feed_forward: bool) -> CommandModel:

@@ -16,17 +16,16 @@ import time
 import zlib
 from collections import Counter, deque
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import zenoh
 
 from teleview.common import chunks, keys, messages
 from teleview.common.devices import OnboardConfig, SimCamera
 from teleview.common.geometry import IDENTITY_QUAT, Quat
-from teleview.common.memory import MemoryReturner
-from teleview.common.peers import PeerWatch
 from teleview.common.rig import RigConfig
-from teleview.common.session import ATTITUDE, FRAMES, HOUSEKEEPING, close_session, open_session, publisher
+from teleview.common.service import ServiceBase
+from teleview.common.session import ATTITUDE, FRAMES, publisher
 from teleview.onboard.camera.base import make_camera
 from teleview.onboard.camera.frames import EncodedFrame
 from teleview.onboard.camera.stream import CameraStream
@@ -76,16 +75,12 @@ def check_command(cmd: messages.GimbalCommand, config: OnboardConfig, rig: RigCo
         )
 
 
-class OnboardService:
+class OnboardService(ServiceBase):
     def __init__(self, rig: RigConfig, *, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> None:
+        super().__init__("onboard", rig.vehicle, connect=connect, listen=listen)
         self.rig = rig
         self.config = rig.onboard
         self.vehicle = rig.vehicle
-        self._connect, self._listen = list(connect), list(listen)
-        self.session: zenoh.Session | None = None
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
-        self._declared: list[Any] = []
         self.streams: dict[str, CameraStream] = {}
         self._world: concurrent.futures.Future[World] | None = None  # the simulated world, being made
         self.link: LinkAdapter | None = None  # fits the video to the ground's reports (config adapt_to_link)
@@ -101,7 +96,6 @@ class OnboardService:
         self._moving = False
         self._cmd_lock = threading.Lock()
         self.watchdog_stops = 0
-        self._up = False
 
     def _next_seq(self, key: str) -> int:
         with self._seq_lock:
@@ -109,7 +103,7 @@ class OnboardService:
             return self._seq[key]
 
     def start(self) -> None:
-        self.session = session = open_session(connect=self._connect, listen=self._listen)
+        session = self.open()
         v = self.vehicle
         self._pub = {
             (name, cfg.encoding): publisher(session, keys.camera(v, name, cfg.encoding), FRAMES)
@@ -117,10 +111,8 @@ class OnboardService:
         } | {
             "attitude": publisher(session, keys.gimbal_attitude(v), ATTITUDE),
             "body": publisher(session, keys.body_attitude(v), ATTITUDE),
-            "health": publisher(session, keys.health(v, "onboard"), HOUSEKEEPING),
         }
-        self._declared += [
-            session.liveliness().declare_token(keys.health(v, "onboard")),
+        self.declare(
             session.declare_queryable(keys.clock(v), self._on_clock),
             session.declare_subscriber(keys.gimbal_cmd(v), self._on_command),
             session.declare_subscriber(keys.link_feedback(v), self._on_feedback),
@@ -130,19 +122,16 @@ class OnboardService:
                 )
                 for name in ("ptz", "omni")
             ),
-        ]
-        self.peers = PeerWatch(session, self._connect, name=f"onboard {v}", log=log)
-        self.peers.start()
+        )
         self.gimbal.on_attitude(self._publish_attitude)
         self.gimbal.on_body(self._publish_body)
         self.gimbal.connect()
         self._start_cameras()
-        for target, name in [(self._watchdog_loop, "watchdog"), (self._health_loop, "health")]:
-            thread = threading.Thread(target=target, name=name, daemon=True)
-            thread.start()
-            self._threads.append(thread)
-        self._up = True
-        log.info("onboard %s: up (listen %s, connect %s)", v, self._listen or "-", self._connect or "-")
+        self.spawn(self._watchdog_loop, "watchdog")
+        self.spawn(
+            functools.partial(self.health_loop, self.config.health_period_s, self._publish_health), "health"
+        )
+        self.announce_up()
 
     def _start_cameras(self) -> None:
         if self.config.adapt_to_link:
@@ -361,31 +350,21 @@ class OnboardService:
                 "watchdog_stops": self.watchdog_stops,
                 "zoom_mm": self.zoom_mm,
             },
-            peers=self.peers.health(),
+            peers=self.peers.health() if self.peers is not None else {},
         )
 
-    def _health_loop(self) -> None:
-        memory = MemoryReturner()
-        while not self._stop.wait(self.config.health_period_s):  # the health period
-            memory.release()  # what a burst of frames left in the allocator (after an outage) goes back
-            self._pub["health"].put(messages.encode(self.health()))
+    def _publish_health(self, _tick: int) -> None:
+        self.publish_health(messages.encode(self.health()))
 
     def close(self) -> None:
-        self._stop.set()
+        self.request_stop()
         for stream in self.streams.values():
             stream.request_stop()  # all cameras at once: each may be in the middle of a frame
         self.gimbal.close()
         for stream in self.streams.values():
             stream.join()
-        for thread in self._threads:
-            thread.join(2.0)
-        if self.session is not None:
-            self.peers.close()
         if self._world is not None and not self._world.done():
             # The world's thread runs OpenCV; a process that exits under it aborts ("terminate called
             # without an active exception"). Read from the cache it is done in a fraction of a second.
             concurrent.futures.wait([self._world], timeout=WORLD_WAIT_S)
-        close_session(self.session, self._declared)
-        self.session = None
-        if self._up:  # a start that failed says why instead
-            log.info("onboard %s: stopped", self.vehicle)
+        self.close_base(join_s=2.0)

@@ -1,0 +1,102 @@
+"""The shape every long-running teleview service shares: a Zenoh session on its endpoints, the entities it
+declared, its threads, a liveliness token and a health publisher on ``teleview/{id}/health/{role}``, the
+"up" and "stopped" log lines, and an orderly close (threads first, then what was declared, then the
+session). A service subclasses :class:`ServiceBase`, declares in its ``start`` after :meth:`open`, and
+calls :meth:`close_base` at the end of its ``close``."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import zenoh
+
+from teleview.common import keys
+from teleview.common.memory import MemoryReturner
+from teleview.common.peers import PeerWatch
+from teleview.common.session import HOUSEKEEPING, close_session, open_session, publisher
+
+
+class ServiceBase:
+    """``role``: the service's name in keys and logs (``onboard``, ``ground``); ``entity``: the vehicle
+    or cell it serves."""
+
+    def __init__(
+        self, role: str, entity: str, *, connect: Sequence[str] = (), listen: Sequence[str] = ()
+    ) -> None:
+        self.role, self.entity = role, keys.check_id(entity)
+        self._connect, self._listen = list(connect), list(listen)
+        self._log = logging.getLogger(f"teleview.{role}")
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._declared: list[Any] = []
+        self.session: zenoh.Session | None = None
+        self.peers: PeerWatch | None = None
+        self._pub_health: zenoh.Publisher | None = None
+        self._up = False
+
+    def open(self) -> zenoh.Session:
+        """The session, the watch on the ``--connect`` peers, the liveliness token and health publisher."""
+        self.session = session = open_session(connect=self._connect, listen=self._listen)
+        health = keys.health(self.entity, self.role)
+        self._pub_health = publisher(session, health, HOUSEKEEPING)
+        self._declared.append(session.liveliness().declare_token(health))
+        self.peers = PeerWatch(session, self._connect, name=f"{self.role} {self.entity}", log=self._log)
+        self.peers.start()
+        return session
+
+    def declare(self, *entities: Any) -> None:
+        """Subscribers, queryables and tokens undeclared at close, in order."""
+        self._declared.extend(entities)
+
+    def spawn(self, target: Callable[[], None], name: str) -> threading.Thread:
+        """A thread of the service's, joined at close (``target`` ends when :attr:`stopping` is set)."""
+        thread = threading.Thread(target=target, name=name, daemon=True)
+        thread.start()
+        self._threads.append(thread)
+        return thread
+
+    @property
+    def stopping(self) -> threading.Event:
+        return self._stop
+
+    def publish_health(self, health: bytes) -> None:
+        if self._pub_health is not None:
+            self._pub_health.put(health)
+
+    def health_loop(self, period_s: float, tick: Callable[[int], None]) -> None:
+        """Calls ``tick(n)`` every ``period_s`` until the service stops, returning what a burst of frames
+        left in the allocator (after an outage) between ticks; ``tick`` publishes what it will."""
+        memory, n = MemoryReturner(), 0
+        while not self._stop.wait(period_s):
+            n += 1
+            memory.release()
+            tick(n)
+
+    def announce_up(self, detail: str = "") -> None:
+        self._up = True
+        self._log.info(
+            "%s %s: up (listen %s, connect %s%s)",
+            self.role,
+            self.entity,
+            self._listen or "-",
+            self._connect or "-",
+            f", {detail}" if detail else "",
+        )
+
+    def request_stop(self) -> None:
+        self._stop.set()
+
+    def close_base(self, join_s: float = 3.0) -> None:
+        """Threads first (asked to stop), then what was declared, then the session; says so if it was up."""
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(join_s)
+        if self.peers is not None:
+            self.peers.close()
+        close_session(self.session, self._declared)
+        self.session = None
+        if self._up:  # a start that failed says why instead
+            self._log.info("%s %s: stopped", self.role, self.entity)
