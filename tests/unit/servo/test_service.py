@@ -47,6 +47,7 @@ def test_a_pair_becomes_a_pose_and_a_failing_measurement_is_survived() -> None:
     try:
         probe.watch(keys.servo_pose("cell1"))
         probe.watch(keys.servo_state("cell1"))
+        probe.watch(keys.health("cell1", "servo"))
         probe.wait_count(keys.servo_state("cell1"), 1, 10)
         ok, jpeg = cv2.imencode(".jpg", side_by_side(*cell.render(START)), [cv2.IMWRITE_JPEG_QUALITY, 90])
         assert ok
@@ -68,6 +69,18 @@ def test_a_pair_becomes_a_pose_and_a_failing_measurement_is_survived() -> None:
         pose = messages.decode(probe.since(keys.servo_pose("cell1"), 0)[0][1], messages.ServoPose)
         assert np.linalg.norm(np.array(pose.pose[:3]) - START[:3]) < 0.004
         assert service.engaged and service.vision_error is None
+        # Its health, as every service's: what vision did, counted.
+        health = keys.health("cell1", "servo")
+        probe.wait_until(
+            lambda: any(
+                int(messages.decode(b, messages.Health).commands["pairs_measured"]) >= 1
+                for _, b, _ in probe.since(health, 0)
+            ),
+            10,
+            "the servo's health counting the measured pair",
+        )
+        last = messages.decode(probe.since(health, 0)[-1][1], messages.Health)
+        assert last.service == "servo" and int(last.commands["engaged"]) == 1, last
         pub.undeclare()
     finally:
         probe.close()

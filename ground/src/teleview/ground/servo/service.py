@@ -10,6 +10,7 @@ controller per axis at the control rate on its own thread, drives the arm, publi
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
@@ -22,7 +23,7 @@ import zenoh
 
 from teleview.common import keys, messages
 from teleview.common.delay_line import DelayLine
-from teleview.common.peers import PeerWatch
+from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, HOUSEKEEPING, close_session, open_session, publisher
 from teleview.ground.servo.camera.base import StereoCameraError, split
 from teleview.ground.servo.loop import ServoConfig, ServoLoop
@@ -39,11 +40,15 @@ def _six(v: F64) -> tuple[float, float, float, float, float, float]:
     return a, b, c, d, e, f
 
 
+#: How often the servo's health (its counters, its peers) is published, beside its 10 Hz state.
+HEALTH_PERIOD_S = 1.0
+
+
 def _ms(value: float | None) -> str:
     return "-" if value is None else f"{value:.0f}"
 
 
-class ServoService:
+class ServoService(ServiceBase):
     def __init__(
         self,
         cell: str,
@@ -55,6 +60,7 @@ class ServoService:
         listen: Sequence[str] = (),
         vision: StereoVision | None = None,
     ) -> None:
+        super().__init__("servo", cell, connect=connect, listen=listen)
         self.cell = keys.check_id(cell)
         self.vision = vision
         self._gate = JumpGate(robot.limits.speed, robot.limits.angular_speed)
@@ -66,34 +72,43 @@ class ServoService:
         self.robot, self.config = robot, config
         self.goal = np.asarray(goal, np.float64)
         self.loop = ServoLoop(robot, self.goal, config)
-        self._connect, self._listen = list(connect), list(listen)
-        self._stop = threading.Event()
         self._lock = threading.Lock()
-        self._declared: list[Any] = []
-        self._threads: list[threading.Thread] = []
-        self.session: zenoh.Session | None = None
         self.rejected = 0
         self.engaged = False  # until vision's first pose
 
     def start(self) -> None:
         self.robot.connect()
-        self.session = s = open_session(connect=self._connect, listen=self._listen)
-        self.peers = PeerWatch(s, self._connect, name=f"servo {self.cell}", log=log)
-        self.peers.start()
+        s = self.open()
         self._pub_state = publisher(s, keys.servo_state(self.cell), HOUSEKEEPING)
-        self._declared.append(s.declare_subscriber(keys.servo_cmd(self.cell), self._on_cmd))
-        loops = [(self._control_loop, "servo-control"), (self._state_loop, "servo-state")]
+        self.declare(s.declare_subscriber(keys.servo_cmd(self.cell), self._on_cmd))
         if self.vision is None:
-            self._declared.append(s.declare_subscriber(keys.servo_pose(self.cell), self._on_pose))
+            self.declare(s.declare_subscriber(keys.servo_pose(self.cell), self._on_pose))
         else:
             self._pub_pose = publisher(s, keys.servo_pose(self.cell), COMMANDS)
-            self._declared.append(s.declare_subscriber(keys.stereo(self.cell), self._on_pair))
-            loops.append((self._vision_loop, "servo-vision"))
-        for target, name in loops:
-            thread = threading.Thread(target=target, name=name, daemon=True)
-            thread.start()
-            self._threads.append(thread)
-        log.info("servo %s: up (listen %s, connect %s)", self.cell, self._listen or "-", self._connect or "-")
+            self.declare(s.declare_subscriber(keys.stereo(self.cell), self._on_pair))
+            self.spawn(self._vision_loop, "servo-vision")
+        self.spawn(self._control_loop, "servo-control")
+        self.spawn(self._state_loop, "servo-state")
+        self.spawn(functools.partial(self.health_loop, HEALTH_PERIOD_S, self._publish_health), "servo-health")
+        self.announce_up()
+
+    def health(self) -> messages.Health:
+        return messages.Health(
+            service="servo",
+            stamp_ns=time.time_ns(),
+            commands={
+                "poses": self.poses,
+                "pairs_received": self.pairs_received,
+                "pairs_measured": self.pairs_measured,
+                "rejected": self.rejected,
+                "engaged": int(self.engaged),
+                "vision_error": self.vision_error or "",
+            },
+            peers=self.peers.health() if self.peers is not None else {},
+        )
+
+    def _publish_health(self, _tick: int) -> None:
+        self.publish_health(messages.encode(self.health()))
 
     def _on_pose(self, sample: zenoh.Sample) -> None:
         try:
@@ -265,17 +280,11 @@ class ServoService:
                 )
 
     def close(self) -> None:
-        self._stop.set()
+        self.request_stop()
         with self._pair_ready:
             self._pair_ready.notify_all()
-        for thread in self._threads:
-            thread.join(2.0)
+        self.close_base(join_s=2.0)  # the loops end before the arm is let go
         self.robot.close()
-        if self.session is not None:
-            self.peers.close()
-        close_session(self.session, self._declared)
-        self.session = None
-        log.info("servo %s: stopped", self.cell)
 
 
 class SimVision:
