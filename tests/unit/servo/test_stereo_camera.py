@@ -11,10 +11,13 @@ import cv2
 import numpy as np
 import pytest
 
+from teleview.common import keys, messages
+from teleview.common.testing import LOOPBACK, Probe, free_port
 from teleview.ground.servo.camera.base import StereoCameraError, make_stereo_camera, side_by_side, split
 from teleview.ground.servo.camera.sim import SimStereoCamera
 from teleview.ground.servo.camera.v4l2 import V4l2StereoCamera
 from teleview.ground.servo.sim_cell import SimCell
+from teleview.ground.servo.stereo_source import StereoSource
 
 
 def test_side_by_side_round_trips_and_refuses_odd_shapes() -> None:
@@ -123,3 +126,28 @@ def test_the_factory_picks_the_driver_the_spec_names() -> None:
     for bad in ("usb", "v4l2:", "v4l2:a,", "v4l2:a,b,c"):
         with pytest.raises(StereoCameraError):
             make_stereo_camera(bad)
+
+
+def test_the_stereo_source_reports_its_pairs_in_its_health() -> None:
+    """The source on the service skeleton: its health counts what it captured and published."""
+    camera = SimStereoCamera(SimCell(size=(160, 120), focal_px=200.0))
+    endpoint = f"tcp/{LOOPBACK}:{free_port()}"
+    source = StereoSource("cell3", camera, listen=[endpoint])
+    source.start()
+    probe = Probe([endpoint])
+    health = keys.health("cell3", "stereo-source")
+    try:
+        probe.watch(health)
+        camera.arm_at(np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0]), time.time_ns())
+
+        def published() -> bool:
+            return any(
+                int(messages.decode(b, messages.Health).commands["published"]) >= 1
+                for _, b, _ in probe.since(health, 0)
+            )
+
+        probe.wait_until(published, 10, "the source's health counting a published pair")
+    finally:
+        probe.close()
+        source.close()
+    assert source.session is None and source.captured == source.published == 1

@@ -20,15 +20,21 @@ from teleview.common.session import HOUSEKEEPING, close_session, open_session, p
 
 
 class ServiceBase:
-    """``role``: the service's name in keys and logs (``onboard``, ``ground``); ``entity``: the vehicle
-    or cell it serves."""
+    """``role``: the service's name in its health key (``onboard``, ``ground``); ``entity``: the vehicle
+    or cell it serves; ``label``: its name in the log lines (default: the role)."""
 
     def __init__(
-        self, role: str, entity: str, *, connect: Sequence[str] = (), listen: Sequence[str] = ()
+        self,
+        role: str,
+        entity: str,
+        *,
+        connect: Sequence[str] = (),
+        listen: Sequence[str] = (),
+        label: str | None = None,
     ) -> None:
-        self.role, self.entity = role, keys.check_id(entity)
+        self.role, self.entity, self.label = keys.check_id(role), keys.check_id(entity), label or role
         self._connect, self._listen = list(connect), list(listen)
-        self._log = logging.getLogger(f"teleview.{role}")
+        self._log = logging.getLogger(f"teleview.{role.split('-', maxsplit=1)[0]}")
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._declared: list[Any] = []
@@ -43,7 +49,7 @@ class ServiceBase:
         health = keys.health(self.entity, self.role)
         self._pub_health = publisher(session, health, HOUSEKEEPING)
         self._declared.append(session.liveliness().declare_token(health))
-        self.peers = PeerWatch(session, self._connect, name=f"{self.role} {self.entity}", log=self._log)
+        self.peers = PeerWatch(session, self._connect, name=f"{self.label} {self.entity}", log=self._log)
         self.peers.start()
         return session
 
@@ -79,7 +85,7 @@ class ServiceBase:
         self._up = True
         self._log.info(
             "%s %s: up (listen %s, connect %s%s)",
-            self.role,
+            self.label,
             self.entity,
             self._listen or "-",
             self._connect or "-",
@@ -89,14 +95,20 @@ class ServiceBase:
     def request_stop(self) -> None:
         self._stop.set()
 
-    def close_base(self, join_s: float = 3.0) -> None:
-        """Threads first (asked to stop), then what was declared, then the session; says so if it was up."""
+    def join_threads(self, join_s: float = 3.0) -> None:
+        """Stop and join the service's threads (a service that must do more before its entities go, such
+        as draining a delay line into a publisher, calls this first)."""
         self._stop.set()
         for thread in self._threads:
             thread.join(join_s)
+        self._threads.clear()
+
+    def close_base(self, join_s: float = 3.0, detail: str = "") -> None:
+        """Threads first (asked to stop), then what was declared, then the session; says so if it was up."""
+        self.join_threads(join_s)
         if self.peers is not None:
             self.peers.close()
         close_session(self.session, self._declared)
         self.session = None
         if self._up:  # a start that failed says why instead
-            self._log.info("%s %s: stopped", self.role, self.entity)
+            self._log.info("%s %s: stopped%s", self.label, self.entity, f" ({detail})" if detail else "")

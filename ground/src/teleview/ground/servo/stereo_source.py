@@ -7,11 +7,10 @@ The simulated camera renders the arm's pose from the servo state; a V4L2 camera 
 
 from __future__ import annotations
 
+import functools
 import logging
-import threading
 import time
 from collections.abc import Sequence
-from typing import Any
 
 import cv2
 import numpy as np
@@ -19,16 +18,19 @@ import zenoh
 
 from teleview.common import keys, messages
 from teleview.common.delay_line import DelayLine
-from teleview.common.peers import PeerWatch
-from teleview.common.session import FRAMES, close_session, open_session, publisher
+from teleview.common.service import ServiceBase
+from teleview.common.session import FRAMES, publisher
 from teleview.ground.servo.camera.base import StereoCamera, StereoCameraError, side_by_side
 from teleview.ground.servo.camera.sim import SimStereoCamera
 
 log = logging.getLogger("teleview.stereo")
 Encoded = tuple[bytes, messages.FrameHeader]
 
+#: How often the source's health (pairs captured and published, a failure) is published.
+HEALTH_PERIOD_S = 1.0
 
-class StereoSource:
+
+class StereoSource(ServiceBase):
     def __init__(
         self,
         cell: str,
@@ -41,22 +43,16 @@ class StereoSource:
     ) -> None:
         if not 1 <= quality <= 100:
             raise ValueError(f"JPEG quality must be 1-100, got {quality}")
+        super().__init__("stereo-source", cell, connect=connect, listen=listen, label="stereo source")
         self.cell = keys.check_id(cell)
         self.camera, self.delay_s, self.quality = camera, delay_s, quality
-        self._connect, self._listen = list(connect), list(listen)
-        self._stop = threading.Event()
-        self._declared: list[Any] = []
-        self._thread: threading.Thread | None = None
         self._line: DelayLine[Encoded] | None = None
-        self.session: zenoh.Session | None = None
         self.captured = self.published = 0
         self.failure: str | None = None
 
     def start(self) -> None:
         self.camera.connect()
-        self.session = s = open_session(connect=self._connect, listen=self._listen)
-        self.peers = PeerWatch(s, self._connect, name=f"stereo source {self.cell}", log=log)
-        self.peers.start()
+        s = self.open()
         pub = publisher(s, keys.stereo(self.cell), FRAMES)
 
         def emit(item: Encoded) -> None:
@@ -67,17 +63,21 @@ class StereoSource:
 
         self._line = DelayLine(self.delay_s, emit, name="stereo-delay")
         if isinstance(self.camera, SimStereoCamera):
-            self._declared.append(s.declare_subscriber(keys.servo_state(self.cell), self._on_state))
-        self._thread = threading.Thread(target=self._capture_loop, name="stereo-capture", daemon=True)
-        self._thread.start()
-        log.info(
-            "stereo source %s: up (%s, dead time %.2f s, listen %s, connect %s)",
-            self.cell,
-            type(self.camera).__name__,
-            self.delay_s,
-            self._listen or "-",
-            self._connect or "-",
+            self.declare(s.declare_subscriber(keys.servo_state(self.cell), self._on_state))
+        self.spawn(self._capture_loop, "stereo-capture")
+        self.spawn(
+            functools.partial(self.health_loop, HEALTH_PERIOD_S, self._publish_health), "stereo-health"
         )
+        self.announce_up(f"{type(self.camera).__name__}, dead time {self.delay_s:.2f} s")
+
+    def _publish_health(self, _tick: int) -> None:
+        health = messages.Health(
+            service="stereo-source",
+            stamp_ns=time.time_ns(),
+            commands={"captured": self.captured, "published": self.published, "failure": self.failure or ""},
+            peers=self.peers.health() if self.peers is not None else {},
+        )
+        self.publish_health(messages.encode(health))
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         try:
@@ -117,20 +117,10 @@ class StereoSource:
             self._line.put((jpeg.tobytes(), header), pair.capture_ns)
 
     def close(self) -> None:
-        self._stop.set()
+        self.request_stop()
         self.camera.stop()
-        if self._thread is not None:
-            self._thread.join(5.0)
+        self.join_threads(5.0)  # the capture thread, before the line it feeds and the camera it reads
         if self._line is not None:
             self._line.close()
         self.camera.disconnect()
-        if self.session is not None:
-            self.peers.close()
-        close_session(self.session, self._declared)
-        self.session = None
-        log.info(
-            "stereo source %s: stopped (%d pairs captured, %d published)",
-            self.cell,
-            self.captured,
-            self.published,
-        )
+        self.close_base(detail=f"{self.captured} pairs captured, {self.published} published")
