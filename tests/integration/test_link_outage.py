@@ -59,6 +59,15 @@ def rss_mb(proc: Process) -> float:
     raise AssertionError(f"no VmRSS for {proc.args}")
 
 
+def settled_rss(rss: RssSampler, procs: dict[str, Process], *, since: float) -> dict[str, float]:
+    """Each process's least resident memory from ``since`` to now (now, if no sample fell in it)."""
+    now = time.monotonic()
+    return {
+        name: low if (low := rss.low(name, since, now)) is not None else rss_mb(p)
+        for name, p in procs.items()
+    }
+
+
 class RssSampler:
     """Resident memory of some processes, sampled four times a second on a thread of its own: the
     figures during the outage, which a before/after pair would not show."""
@@ -78,6 +87,10 @@ class RssSampler:
 
     def peak(self, name: str, start: float, end: float) -> float:
         return max((s[name] for t, s in self.samples if start <= t <= end), default=0.0)
+
+    def low(self, name: str, start: float, end: float) -> float | None:
+        """The least over a window: memory held on to is in every sample; a burst being freed is not."""
+        return min((s[name] for t, s in self.samples if start <= t <= end), default=None)
 
     def close(self) -> None:
         self._stop.set()
@@ -258,7 +271,9 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
         # Settle, then compare memory: what the outage queued must have been let go.
         r.viewer.wait_until(lambda: time.monotonic() - up >= 3.0, 5, "three seconds of normal running")
         decoder = ground_decoder(r.viewer, "ptz")
-        rss_after = {name: rss_mb(p) for name, p in (("onboard", r.onboard), ("ground", r.ground))}
+        # What stays through the third second after the return (the decoders' burst of pictures right
+        # after it, which the allocator hands back at the next health tick, is no holding on).
+        rss_after = settled_rss(rss, {"onboard": r.onboard, "ground": r.ground}, since=up + 2.0)
     finally:
         stop.set()
         stick.join(5)
