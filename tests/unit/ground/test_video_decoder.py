@@ -24,25 +24,28 @@ def pictures(n: int, seed: int = 0, blur: float = 2.0) -> list[np.ndarray]:
     return [np.ascontiguousarray(wide[:, 4 * i : 4 * i + W]) for i in range(n)]
 
 
+def unit_header(seq: int, codec: str, data: bytes, keyframe: bool) -> FrameHeader:
+    """The header the onboard service sends with access unit ``seq``."""
+    return FrameHeader(
+        seq=seq,
+        camera="ptz",
+        capture_ns=seq - 1,
+        publish_ns=seq - 1,
+        width=W,
+        height=H,
+        codec=codec,  # type: ignore[arg-type]
+        keyframe=keyframe,
+        crc32=zlib.crc32(data),
+    )
+
+
 def stream(codec: str, n: int, *, keyframes: tuple[int, ...] = ()) -> list[tuple[FrameHeader, bytes]]:
     enc = VideoEncoder(codec, W, H, fps=30.0, bitrate_bps=1_000_000, gop_s=10.0)  # type: ignore[arg-type]
     out = []
     for i, img in enumerate(pictures(n)):
         units = enc.encode(img, 1_000_000_000 + i * 33_333_333, keyframe=i in keyframes)
         data = b"".join(u.data for u in units)
-        key = any(u.keyframe for u in units)
-        header = FrameHeader(
-            seq=i + 1,
-            camera="ptz",
-            capture_ns=i,
-            publish_ns=i,
-            width=W,
-            height=H,
-            codec=codec,
-            keyframe=key,
-            crc32=zlib.crc32(data),  # type: ignore[arg-type]
-        )
-        out.append((header, data))
+        out.append((unit_header(i + 1, codec, data, any(u.keyframe for u in units)), data))
     return out
 
 
@@ -147,18 +150,7 @@ def test_intra_refresh_spreads_the_keyframe_over_the_gop() -> None:
             data = b"".join(u.data for u in units)
             sizes[name].append(len(data))
             if name == "refresh":
-                key = any(u.keyframe for u in units)
-                header = FrameHeader(
-                    seq=i + 1,
-                    camera="ptz",
-                    capture_ns=i,
-                    publish_ns=i,
-                    width=W,
-                    height=H,
-                    codec="h264",
-                    keyframe=key,
-                    crc32=zlib.crc32(data),
-                )
+                header = unit_header(i + 1, "h264", data, any(u.keyframe for u in units))
                 assert dec.feed(header, data, size=(W, H)) is not None
     median = {name: float(np.median(s[1:])) for name, s in sizes.items()}
     assert max(sizes["gop"][1:]) > 3 * median["gop"]  # the keyframes every 0.5 s stand out
