@@ -227,7 +227,7 @@ def test_operator_ground_and_onboard_stop_at_once_while_they_work() -> None:
     try:
         onboard.wait_for("onboard uav1: up", START_S)
         ground.wait_for("ground uav1: up", START_S)
-        operator.wait_for("operator: serving", START_S)
+        operator.wait_for("operator uav1: up", START_S)
         viewer = Viewer(f"http://{LOOPBACK}:{http}/ws")
         assert viewer.frame.wait(START_S), "no composite reached the page"
         for name, proc in (("operator", operator), ("ground", ground), ("onboard", onboard)):
@@ -308,7 +308,7 @@ def test_killed_demo_leaves_no_orphans() -> None:
         ]
     )
     try:
-        for line in ("sim-gimbal: listening", "onboard uav1: up", "ground uav1: up", "operator: serving"):
+        for line in ("sim-gimbal: listening", "onboard uav1: up", "ground uav1: up", "operator uav1: up"):
             demo.wait_for(line, START_S)
         children = children_of(demo.proc.pid)
         assert len(children) == 4, children

@@ -125,7 +125,7 @@ def radio(toxiproxy: ToxiproxyServer) -> Iterator[Radio]:
         web = Process(["operator", "--connect", cell.ground_endpoint, "--http", f"{LOOPBACK}:{http}"])
         viewer = operator = None
         try:
-            web.wait_for("operator: serving", 60)
+            web.wait_for("operator uav1: up", 60)
             viewer = Probe([cell.ground_endpoint])
             viewer.watch(COMPOSITE)
             viewer.watch(GROUND_HEALTH)

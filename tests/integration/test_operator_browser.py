@@ -60,7 +60,7 @@ class DemoRig:
                 "15",
             ]
         )
-        self.demo.wait_for(r"operator: serving", 60)
+        self.demo.wait_for(r"operator \S+: up", 60)
         self.demo.wait_for(r"onboard uav1: up", 60)
         self.probe = Probe([f"tcp/{LOOPBACK}:{self.zenoh}", f"tcp/{LOOPBACK}:{self.zenoh + 1}"])
         for key in (COMPOSITE, DELAYED, ATTITUDE):

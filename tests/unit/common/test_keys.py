@@ -21,8 +21,8 @@ def test_views_and_a_vehicles_whole_tree() -> None:
     [
         (lambda: keys.view("uav1", "raw"), "unknown view 'raw'"),
         (lambda: keys.camera("uav1", "ptz", "vp9"), "unknown codec 'vp9'"),
-        (lambda: keys.view("uav/1"), "vehicle id 'uav/1'"),
-        (lambda: keys.everything("*"), r"vehicle id '\*'"),
+        (lambda: keys.view("uav/1"), "id 'uav/1'"),
+        (lambda: keys.everything("*"), r"id '\*'"),
     ],
 )
 def test_a_bad_chunk_is_refused_by_name(make: object, message: str) -> None:

@@ -50,7 +50,7 @@ def test_keys_follow_the_design() -> None:
     assert keys.gimbal_cmd("uav1") == "teleview/uav1/gimbal/cmd"
     assert keys.clock("uav1") == "teleview/uav1/clock"
     assert keys.health("uav1", "onboard") == "teleview/uav1/health/onboard"
-    with pytest.raises(ValueError, match="vehicle id"):
+    with pytest.raises(ValueError, match="must be 1-64 letters"):
         keys.camera("uav/1", "ptz")
 
 

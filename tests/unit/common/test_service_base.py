@@ -59,5 +59,5 @@ def test_the_skeleton_opens_reports_and_closes_in_order(caplog: pytest.LogCaptur
 
 
 def test_a_bad_entity_id_is_refused_before_anything_opens() -> None:
-    with pytest.raises(ValueError, match="vehicle id 'a/b'"):
+    with pytest.raises(ValueError, match="id 'a/b'"):
         ServiceBase("ticker", "a/b")

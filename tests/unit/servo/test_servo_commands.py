@@ -103,8 +103,11 @@ def test_bad_input_is_named(tmp_path: Path) -> None:
         (("servo", "--teach", str(tmp_path / "no.yaml")), "no.yaml: cannot read"),
         (("servo",), "--vision stereo needs --teach"),
         (("stereo", "source", "--camera", "v4l2:/dev/video-teleview-missing"), "does not exist"),
-        (("stereo", "source", "--camera", "usb"), "--camera: camera 'usb': sim, v4l2:DEV or v4l2:LEFT,RIGHT"),
-        (("stereo", "source", "--camera", "v4l2:a,b,c"), "v4l2:a,b,c: one or two devices"),
+        (
+            ("stereo", "source", "--camera", "usb"),
+            "argument --camera: 'usb': sim, v4l2:DEV or v4l2:LEFT,RIGHT",
+        ),
+        (("stereo", "source", "--camera", "v4l2:a,b,c"), "argument --camera: 'v4l2:a,b,c': sim, v4l2:DEV"),
         (("stereo", "snapshot", "--out", str(tmp_path / "pair.unknown")), "cannot write"),
     ]
     for args, message in cases:

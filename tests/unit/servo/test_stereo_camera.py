@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 from teleview.common import keys, messages
+from teleview.common.cell_devices import StereoCameraConfig, V4l2StereoConfig, stereo_camera_flag
+from teleview.common.config import ConfigError, convert
 from teleview.common.testing import LOOPBACK, Probe, free_port
 from teleview.ground.servo.camera.base import StereoCameraError, make_stereo_camera, side_by_side, split
 from teleview.ground.servo.camera.sim import SimStereoCamera
@@ -117,15 +119,20 @@ def test_the_v4l2_driver_splits_one_device_and_pairs_two(tmp_path: Path) -> None
     mismatched.disconnect()
 
 
-def test_the_factory_picks_the_driver_the_spec_names() -> None:
-    assert isinstance(make_stereo_camera("sim"), SimStereoCamera)
-    one = make_stereo_camera("v4l2:/dev/video4", size=(640, 480))
+def test_the_factory_picks_the_driver_the_config_names() -> None:
+    """One factory shape: the tagged config's ``type`` picks the driver; ``--camera`` spells a config."""
+    assert isinstance(make_stereo_camera(stereo_camera_flag("sim")), SimStereoCamera)
+    one = make_stereo_camera(V4l2StereoConfig(left="/dev/video4", width=640, height=480))
     assert isinstance(one, V4l2StereoCamera) and one.devices == ["/dev/video4"] and one.width == 640
-    two = make_stereo_camera("v4l2:/dev/video4,/dev/video6")
+    two = make_stereo_camera(stereo_camera_flag("v4l2:/dev/video4,/dev/video6"))
     assert isinstance(two, V4l2StereoCamera) and two.devices == ["/dev/video4", "/dev/video6"]
+    typed = convert({"type": "v4l2", "left": "/dev/video2", "fps": 5}, StereoCameraConfig)
+    assert isinstance(typed, V4l2StereoConfig) and typed.fps == 5 and typed.right is None
     for bad in ("usb", "v4l2:", "v4l2:a,", "v4l2:a,b,c"):
-        with pytest.raises(StereoCameraError):
-            make_stereo_camera(bad)
+        with pytest.raises(ValueError, match="sim, v4l2:DEV or v4l2:LEFT,RIGHT"):
+            stereo_camera_flag(bad)
+    with pytest.raises(ConfigError, match="type"):
+        convert({"type": "usb"}, StereoCameraConfig)
 
 
 def test_the_stereo_source_reports_its_pairs_in_its_health() -> None:
@@ -151,3 +158,31 @@ def test_the_stereo_source_reports_its_pairs_in_its_health() -> None:
         probe.close()
         source.close()
     assert source.session is None and source.captured == source.published == 1
+
+
+def test_a_camera_that_stops_delivering_is_reopened_with_backoff(tmp_path: Path) -> None:
+    """The V4L2 driver over a three-frame file (no device exists here): at its end the camera "stops
+    delivering"; the source closes it, waits and opens it again, and goes on publishing, counting each
+    reopening in its health."""
+    cell = SimCell(size=(160, 120), focal_px=200.0, noise=0.0)
+    write_video(tmp_path / "sbs.avi", [side_by_side(left, right) for left, right in frames_of(cell, 3)])
+    camera = V4l2StereoCamera(str(tmp_path / "sbs.avi"), width=160, height=120, capture=read_files)
+    endpoint = f"tcp/{LOOPBACK}:{free_port()}"
+    source = StereoSource("cell4", camera, listen=[endpoint], retry_s=(0.05, 0.2))
+    source.start()
+    probe = Probe([endpoint])
+    health = keys.health("cell4", "stereo-source")
+    try:
+        probe.watch(health)
+
+        def reopened_twice() -> bool:
+            return any(
+                int(messages.decode(b, messages.Health).commands["reconnects"]) >= 2
+                for _, b, _ in probe.since(health, 0)
+            )
+
+        probe.wait_until(reopened_twice, 20, "the source's health counting two reopenings")
+    finally:
+        probe.close()
+        source.close()
+    assert source.reconnects >= 2 and source.published >= 3 * source.reconnects  # each opening: 3 pairs

@@ -14,6 +14,7 @@ import sys
 import threading
 from collections.abc import Callable, Sequence
 from importlib.metadata import entry_points
+from typing import TypedDict
 
 from teleview.common import lifeline
 from teleview.common.config import ConfigError, UsageError
@@ -23,6 +24,15 @@ COMMANDS_GROUP = "teleview.commands"
 
 Runner = Callable[[argparse.Namespace], int]
 log = logging.getLogger("teleview")
+
+
+class _Help(argparse.ArgumentDefaultsHelpFormatter):
+    """Defaults in the help, except "None" and "[]": a flag whose default is the config's says so."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None or action.default == []:
+            return action.help
+        return super()._get_help_string(action)
 
 
 class Groups:
@@ -46,19 +56,32 @@ class Groups:
             name,
             help=help_text,
             description=help_text,
-            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+            formatter_class=_Help,
         )
         parser.set_defaults(run=runner)
         return parser
 
 
-def add_config_argument(parser: argparse.ArgumentParser) -> None:
-    """``--config FILE``: the rig YAML (no file: the simulated seed rig)."""
-    parser.add_argument("--config", metavar="FILE", help="rig YAML (default: the built-in simulated rig)")
+def add_config_argument(parser: argparse.ArgumentParser, section: str | None = None) -> None:
+    """``--config FILE``: the rig YAML (no file: the simulated seed rig), with ``section`` the part of it
+    whose keys this command's flags override."""
+    where = f"; this command reads its {section}: section, which its flags override" if section else ""
+    parser.add_argument(
+        "--config", metavar="FILE", help=f"rig YAML (default: the built-in simulated rig){where}"
+    )
 
 
-def add_network_arguments(parser: argparse.ArgumentParser) -> None:
-    """The Zenoh endpoints and the vehicle id, as every networked service takes them."""
+def config_default(section: object, field: str) -> str:
+    """``(default: the config's, VALUE)`` for the help of a flag that overrides ``section.field``."""
+    value = getattr(section, field)
+    if isinstance(value, tuple):
+        value = "x".join(map(str, value)) if len(value) == 2 else ",".join(f"{v:g}" for v in value)
+    return f"(default: the config's, {value})"
+
+
+def add_network_arguments(parser: argparse.ArgumentParser, *, serves: str = "vehicle") -> None:
+    """The Zenoh endpoints, a Zenoh configuration file and the id of what the service serves (``serves``:
+    "vehicle" or "cell"), as every networked command takes them."""
     parser.add_argument(
         "--connect",
         action="append",
@@ -74,9 +97,30 @@ def add_network_arguments(parser: argparse.ArgumentParser) -> None:
         help="Zenoh endpoint to listen on (repeatable)",
     )
     parser.add_argument(
-        "--vehicle", metavar="ID", help="vehicle id in the key expressions (default: the config's)"
+        "--zenoh-config",
+        metavar="FILE",
+        help="a Zenoh JSON5 configuration (TLS, access, tuning) under teleview's own settings: the "
+        "endpoints and mode above win when given, scouting stays off",
+    )
+    parser.add_argument(
+        "--id",
+        metavar="ID",
+        help=f"the {serves}'s id in the key expressions (default: the config's)",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+class Network(TypedDict):
+    """The Zenoh settings of :func:`add_network_arguments`, as every service takes them."""
+
+    connect: list[str]
+    listen: list[str]
+    zenoh_config: str | None
+
+
+def network(args: argparse.Namespace) -> Network:
+    """The Zenoh settings of :func:`add_network_arguments`, as a service's keyword arguments."""
+    return Network(connect=args.connect, listen=args.listen, zenoh_config=args.zenoh_config)
 
 
 class ThreadFailed(RuntimeError):
@@ -127,10 +171,16 @@ def block_until(stop: threading.Event) -> None:
         raise ThreadFailed(stop.failure)
 
 
-def command_error(command: str, message: str) -> int:
-    """Print ``teleview COMMAND: error: MESSAGE`` to stderr; the exit status for bad input (2)."""
-    print(f"teleview {command}: error: {message}", file=sys.stderr)
-    return 2
+def device_flag(parse: Callable[[str], object]) -> Callable[[str], object]:
+    """An argparse ``type`` of a device flag's parser (``--robot ur:HOST``): its ValueError is the flag's."""
+
+    def flag(text: str) -> object:
+        try:
+            return parse(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    return flag
 
 
 def size_argument(text: str) -> tuple[int, int]:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from teleview.common.cli import Groups, block_until, command_error, wait_for_signal
+from teleview.common.cli import Groups, UsageError, block_until, wait_for_signal
 
 if TYPE_CHECKING:
     from teleview.common.netem import Link, Profile
@@ -67,10 +67,6 @@ def _profile(args: argparse.Namespace) -> Profile:
     return profile(args.profile, latency_ms=args.latency_ms, jitter_ms=args.jitter_ms, rate_bytes_s=rate)
 
 
-def _fail(message: str) -> int:
-    return command_error("netem", message)
-
-
 def run_proxy(args: argparse.Namespace) -> int:
     from teleview.common.netem import NetemError, Toxiproxy, ToxiproxyServer
 
@@ -79,7 +75,7 @@ def run_proxy(args: argparse.Namespace) -> int:
         name, sep, rest = text.partition("=")
         listen, comma, upstream = rest.partition(",")
         if not (sep and comma and name and ":" in listen and ":" in upstream):
-            return _fail(f"--link {text!r}: expected NAME=LISTEN_HOST:PORT,UPSTREAM_HOST:PORT")
+            raise UsageError(f"--link {text!r}: expected NAME=LISTEN_HOST:PORT,UPSTREAM_HOST:PORT")
         specs.append((name, listen, upstream))
     stop = wait_for_signal()
     server = None
@@ -105,7 +101,7 @@ def run_proxy(args: argparse.Namespace) -> int:
             for link in links:
                 api.call("DELETE", f"/proxies/{link.name}")
     except NetemError as exc:
-        return _fail(str(exc))
+        raise UsageError(str(exc)) from None
     finally:
         if server is not None:
             server.stop()
@@ -135,7 +131,7 @@ def run_set(args: argparse.Namespace) -> int:
             link.apply(chosen)
             print(f"teleview netem: {link.name}: {chosen.describe()}", file=sys.stderr, flush=True)
     except NetemError as exc:
-        return _fail(str(exc))
+        raise UsageError(str(exc)) from None
     return 0
 
 
@@ -143,7 +139,7 @@ def run_outage(args: argparse.Namespace) -> int:
     from teleview.common.netem import NetemError
 
     if args.seconds < 0:
-        return _fail(f"outage of {args.seconds} s: must not be negative")
+        raise UsageError(f"outage of {args.seconds} s: must not be negative")
     stop = wait_for_signal()
     try:
         links = _chosen_links(args)
@@ -156,7 +152,7 @@ def run_outage(args: argparse.Namespace) -> int:
             link.set_enabled(True)
         print(f"teleview netem: {names} down for {args.seconds:g} s, up again", file=sys.stderr, flush=True)
     except NetemError as exc:
-        return _fail(str(exc))
+        raise UsageError(str(exc)) from None
     return 0
 
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TypeVar
+from typing import Any, TypeVar
 
 import msgspec
 import yaml
@@ -54,3 +54,36 @@ def load_yaml(path: str | Path, kind: type[T]) -> T:
     if data is not None and not isinstance(data, dict):
         raise ConfigError(f"{p}: (top level): expected a mapping, got {type(data).__name__}")
     return convert(data, kind, source=str(p))
+
+
+S = TypeVar("S", bound=msgspec.Struct)
+
+
+def overlay(section: S, flags: Any, *, name: str) -> S:
+    """``section`` (of the config file, called ``name`` in it) with each flag given on the command line
+    put over it: every attribute of ``flags`` (an ``argparse.Namespace``) named after one of the section's
+    fields and not None. The result is checked by the section's own constraints; a bad flag is named
+    (:class:`UsageError`), a bad file key as :func:`convert` names it."""
+    given = {
+        field: getattr(flags, field)
+        for field in section.__struct_fields__
+        if getattr(flags, field, None) is not None
+    }
+    if not given:
+        return section
+    data = msgspec.to_builtins(section) | msgspec.to_builtins(given)
+    try:
+        return msgspec.convert(data, type(section))
+    except msgspec.ValidationError as exc:
+        key, problem = _key_of(exc)
+        field = key.split(".", maxsplit=1)[0].split("[", maxsplit=1)[0]
+        if field in given:
+            flag = "--" + field.replace("_", "-")
+            raise UsageError(f"{flag} {_spelled(given[field])}: {problem}") from None
+        raise ConfigError(f"{name}: {key}: {problem}") from exc
+
+
+def _spelled(value: object) -> str:
+    if isinstance(value, tuple | list):
+        return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)
+    return str(msgspec.to_builtins(value))

@@ -10,7 +10,7 @@ _ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 def check_id(vehicle: str) -> str:
     """A vehicle or cell id usable as one key chunk (letters, digits, ``_`` and ``-``)."""
     if not _ID.match(vehicle):
-        raise ValueError(f"vehicle id {vehicle!r} must be 1-64 letters, digits, '_' or '-'")
+        raise ValueError(f"id {vehicle!r} must be 1-64 letters, digits, '_' or '-'")
     return vehicle
 
 

@@ -10,16 +10,17 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import msgspec
 import numpy as np
 
 from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, insta360_air_lens
-from teleview.common.config import load_yaml
+from teleview.common.config import UsageError, load_yaml, overlay
 from teleview.common.devices import OnboardConfig
 from teleview.common.geometry import R_BODY_OPTICAL, quat_from_euler, quat_to_matrix
 from teleview.common.keys import check_id
+from teleview.common.sections import GroundConfig, OperatorConfig, ServoConfig, StereoSourceConfig
 
 Positive = Annotated[float, msgspec.Meta(gt=0)]
 PositiveInt = Annotated[int, msgspec.Meta(gt=0, le=16384)]
@@ -102,24 +103,23 @@ class OmniConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
         return np.array(self.t_bo_m, dtype=np.float64)
 
 
-class OperatorConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
-    """The operator page: the gimbal rate a full stick (or a held arrow key) commands, within the
-    onboard service's rate limits."""
-
-    full_stick_deg_s: Positive = 60.0
-
-
 class RigConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
-    """A vehicle's camera rig. The defaults are the seed's rig."""
+    """A vehicle's camera rig, and each service's section (:mod:`teleview.common.sections`). The
+    defaults are the seed's rig."""
 
     vehicle: str = "uav1"
     ptz: PtzConfig = PtzConfig()
     omni: OmniConfig = OmniConfig()
     onboard: OnboardConfig = OnboardConfig()
     operator: OperatorConfig = OperatorConfig()
+    ground: GroundConfig = GroundConfig()
+    servo: ServoConfig = ServoConfig()
+    stereo_source: StereoSourceConfig = StereoSourceConfig()
 
     def __post_init__(self) -> None:
         check_id(self.vehicle)
+        check_id(self.servo.cell)
+        check_id(self.stereo_source.cell)
         limits = self.onboard.limits
         most = min(limits.yaw_rate_deg_s, limits.pitch_rate_deg_s)
         if self.operator.full_stick_deg_s > most:
@@ -132,3 +132,31 @@ class RigConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 def load_rig(path: str | Path | None) -> RigConfig:
     """The rig in ``path``, or the default (simulated seed) rig when ``path`` is None."""
     return RigConfig() if path is None else load_yaml(path, RigConfig)
+
+
+#: The sections whose service serves a cell (``--id`` names the cell), not the vehicle.
+CELL_SECTIONS = ("servo", "stereo_source")
+
+
+def rig_for_command(args: Any, section: str | None = None) -> RigConfig:
+    """The rig in ``--config`` (or the built-in one) with the command's flags put over its ``section``
+    (fields named after the flags; :func:`~teleview.common.config.overlay`) and ``--id`` over the
+    vehicle's id, or the cell's for a cell's service."""
+    path = getattr(args, "config", None)
+    rig = load_rig(path)
+    changes: dict[str, Any] = {}
+    if section is not None:
+        changes[section] = overlay(
+            getattr(rig, section), args, name=f"{path or 'the built-in rig'}: {section}"
+        )
+    ident = getattr(args, "id", None)
+    if ident is not None:
+        try:
+            check_id(ident)
+        except ValueError as exc:
+            raise UsageError(f"--id: {exc}") from None
+        if section in CELL_SECTIONS:
+            changes[section] = msgspec.structs.replace(changes[section], cell=ident)
+        else:
+            changes["vehicle"] = ident
+    return msgspec.structs.replace(rig, **changes) if changes else rig

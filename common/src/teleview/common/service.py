@@ -21,7 +21,8 @@ from teleview.common.session import HOUSEKEEPING, close_session, open_session, p
 
 class ServiceBase:
     """``role``: the service's name in its health key (``onboard``, ``ground``); ``entity``: the vehicle
-    or cell it serves; ``label``: its name in the log lines (default: the role)."""
+    or cell it serves; ``zenoh_config``: a Zenoh JSON5 file under our settings (``--zenoh-config``);
+    ``label``: its name in the log lines (default: the role)."""
 
     def __init__(
         self,
@@ -30,10 +31,12 @@ class ServiceBase:
         *,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
+        zenoh_config: str | None = None,
         label: str | None = None,
     ) -> None:
         self.role, self.entity, self.label = keys.check_id(role), keys.check_id(entity), label or role
         self._connect, self._listen = list(connect), list(listen)
+        self._zenoh_config = zenoh_config
         self._log = logging.getLogger(f"teleview.{role.split('-', maxsplit=1)[0]}")
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -45,7 +48,9 @@ class ServiceBase:
 
     def open(self) -> zenoh.Session:
         """The session, the watch on the ``--connect`` peers, the liveliness token and health publisher."""
-        self.session = session = open_session(connect=self._connect, listen=self._listen)
+        self.session = session = open_session(
+            connect=self._connect, listen=self._listen, zenoh_config=self._zenoh_config
+        )
         health = keys.health(self.entity, self.role)
         self._pub_health = publisher(session, health, HOUSEKEEPING)
         self._declared.append(session.liveliness().declare_token(health))

@@ -61,16 +61,38 @@ def check_endpoint(endpoint: str, *, role: str = "endpoint") -> str:
     return endpoint
 
 
+def base_config(path: str | None) -> zenoh.Config:
+    """Zenoh's defaults, or the JSON5 file ``path`` (``--zenoh-config``); :class:`ConfigError` naming it."""
+    if path is None:
+        return zenoh.Config()
+    try:
+        return zenoh.Config.from_file(path)
+    except (zenoh.ZError, OSError) as exc:  # a missing file, bad JSON5 or a key Zenoh does not know
+        reason = _RUST_LOCATION.sub("", str(exc)).strip()
+        raise ConfigError(f"--zenoh-config {path}: {reason}") from None
+
+
 def session_config(
-    *, connect: Sequence[str] = (), listen: Sequence[str] = (), mode: str = "peer"
+    *,
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    mode: str = "peer",
+    zenoh_config: str | None = None,
 ) -> zenoh.Config:
-    """A peer configuration that talks only to the given endpoints: multicast and gossip scouting off."""
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", json.dumps(mode))
+    """A configuration that talks only to the given endpoints: multicast and gossip scouting off.
+
+    ``zenoh_config`` (a Zenoh JSON5 file: TLS, access, tuning) lies under our settings: what we set
+    below wins, the endpoints and mode given here win when given, and the rest of the file stays."""
+    cfg = base_config(zenoh_config)
+    defaults = zenoh.Config()
+    if zenoh_config is None or cfg.get_json("mode") == defaults.get_json("mode"):
+        cfg.insert_json5("mode", json.dumps(mode))
+    for role, endpoints in (("connect", connect), ("listen", listen)):
+        key = f"{role}/endpoints"
+        if endpoints or zenoh_config is None or cfg.get_json(key) == defaults.get_json(key):
+            cfg.insert_json5(key, json.dumps([check_endpoint(e, role=role) for e in endpoints]))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
-    cfg.insert_json5("connect/endpoints", json.dumps([check_endpoint(e, role="connect") for e in connect]))
-    cfg.insert_json5("listen/endpoints", json.dumps([check_endpoint(e, role="listen") for e in listen]))
     # A 3008x1504 JPEG is ~600 KB, ten 64 KB batches: with the defaults (2 batches queued per priority,
     # 50 ms to queue all fragments) a busy sender drops whole frames. Queue more, wait longer, still drop
     # rather than block when the link really is too slow (design §2: frames DROP).
@@ -96,10 +118,12 @@ def session_config(
     return cfg
 
 
-def open_session(*, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> zenoh.Session:
+def open_session(
+    *, connect: Sequence[str] = (), listen: Sequence[str] = (), zenoh_config: str | None = None
+) -> zenoh.Session:
     """A session on these endpoints, or :class:`EndpointError` naming the one Zenoh refused (a port in
     use, an address not of this host, a host name that does not resolve)."""
-    config = session_config(connect=connect, listen=listen)
+    config = session_config(connect=connect, listen=listen, zenoh_config=zenoh_config)
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:

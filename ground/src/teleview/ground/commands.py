@@ -12,6 +12,8 @@ from teleview.common.cli import (
     add_config_argument,
     add_network_arguments,
     block_until,
+    config_default,
+    network,
     size_argument,
     wait_for_signal,
 )
@@ -29,21 +31,30 @@ def register(groups: Groups) -> None:
 
 
 def _register_ground(groups: Groups) -> None:
+    from teleview.common.sections import GroundConfig
+
     g = groups.command(
         None, "ground", "the live predictive display: composites published on Zenoh", run_ground
     )
-    add_config_argument(g)
+    add_config_argument(g, "ground")
     add_network_arguments(g)
+    section = GroundConfig()
+
+    def default(field: str) -> str:
+        return config_default(section, field)
+
     g.add_argument(
-        "--delay", type=float, default=0.0, metavar="S", help="hold frames until they are S seconds old"
+        "--delay",
+        type=float,
+        metavar="S",
+        help=f"display delay: hold frames until they are S seconds old {default('delay')}",
     )
-    g.add_argument("--rate", type=float, default=60.0, metavar="HZ", help="display rate")
-    g.add_argument("--size", type=size_argument, default=(1280, 720), metavar="WxH", help="composite size")
+    g.add_argument("--rate", type=float, metavar="HZ", help=f"display rate {default('rate')}")
+    g.add_argument("--size", type=size_argument, metavar="WxH", help=f"composite size {default('size')}")
     g.add_argument(
         "--mode",
-        default="predictive",
         choices=["predictive", "paper", "warp-only", "delayed"],
-        help="compositor mode of view/composite",
+        help=f"compositor mode of view/composite {default('mode')}",
     )
     g.add_argument("--record", metavar="OUT.mcap", help="also record every teleview key of the vehicle")
     g.add_argument(
@@ -52,21 +63,21 @@ def _register_ground(groups: Groups) -> None:
     g.add_argument(
         "--look-ahead",
         type=float,
-        default=None,
         metavar="S",
         help="predict the gimbal this far past the time a composite is made: the time until the operator "
-        "sees it (default 0.03; 0 predicts for the time it is made)",
+        f"sees it; 0 predicts for the time it is made {default('look_ahead')}",
     )
     g.add_argument(
-        "--no-feed-forward",
-        action="store_true",
-        help="predict from the attitude samples only, not also from the gimbal commands the ground hears",
+        "--feed-forward",
+        action=argparse.BooleanOptionalAction,
+        help="predict from the gimbal commands the ground hears as well as from the attitude samples "
+        f"{default('feed_forward')}",
     )
     g.add_argument(
-        "--no-attitude-trigger",
-        action="store_true",
-        help="render on the display clock only: not moved (by up to 5 ms) to start just after an attitude "
-        "sample arrives, nor at once on a gimbal command",
+        "--attitude-trigger",
+        action=argparse.BooleanOptionalAction,
+        help="move a render (by up to 5 ms) to start just after an attitude sample arrives, and render at "
+        f"once on a gimbal command; without, on the display clock only {default('attitude_trigger')}",
     )
 
 
@@ -87,19 +98,13 @@ def _register_recording(groups: Groups) -> None:
 
 
 def run_ground(args: argparse.Namespace) -> int:
-    import sys
-
-    import msgspec
-
     from teleview.common.logs import setup_logging
-    from teleview.common.rig import load_rig
+    from teleview.common.rig import rig_for_command
     from teleview.common.session import EndpointError
-    from teleview.ground.service import AHEAD_S, GroundService
+    from teleview.ground.service import GroundService
 
     setup_logging(verbose=args.verbose)
-    rig = load_rig(args.config)
-    if args.vehicle:
-        rig = msgspec.structs.replace(rig, vehicle=args.vehicle)
+    rig = rig_for_command(args, "ground")
     stop = wait_for_signal()
     rerun = None
     if args.rerun:
@@ -108,26 +113,24 @@ def run_ground(args: argparse.Namespace) -> int:
         try:
             rerun = RerunLogger(args.rerun, rig=rig)
         except ValueError as exc:
-            print(f"teleview: error: {exc}", file=sys.stderr)
-            return 2
+            raise UsageError(f"--rerun: {exc}") from None
     try:
+        ground = rig.ground
         service = GroundService(
             rig,
             rerun=rerun,
-            connect=args.connect,
-            listen=args.listen,
-            delay_s=args.delay,
-            rate_hz=args.rate,
-            size=args.size,
-            on_attitude=not args.no_attitude_trigger,
-            mode=args.mode,
-            ahead_s=AHEAD_S if args.look_ahead is None else args.look_ahead,
-            feed_forward=not args.no_feed_forward,
+            delay_s=ground.delay,
+            rate_hz=ground.rate,
+            size=ground.size,
+            on_attitude=ground.attitude_trigger,
+            mode=ground.mode,
+            ahead_s=ground.look_ahead,
+            feed_forward=ground.feed_forward,
+            **network(args),
         )
         service.start()
     except (EndpointError, ValueError) as exc:
-        print(f"teleview: error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(str(exc)) from None
     recorder = None
     if args.record:
         from teleview.ground.record import Recorder
@@ -137,8 +140,7 @@ def run_ground(args: argparse.Namespace) -> int:
             recorder = Recorder(service.session, vehicle=rig.vehicle, path=args.record)
         except ValueError as exc:
             service.close()
-            print(f"teleview: error: {exc}", file=sys.stderr)
-            return 2
+            raise UsageError(f"--record: {exc}") from None
     try:
         block_until(stop)
     finally:
@@ -151,7 +153,7 @@ def run_ground(args: argparse.Namespace) -> int:
 def _session_for(args: argparse.Namespace) -> zenoh.Session:
     from teleview.common.session import open_session
 
-    return open_session(connect=args.connect, listen=args.listen)
+    return open_session(connect=args.connect, listen=args.listen, zenoh_config=args.zenoh_config)
 
 
 def run_record(args: argparse.Namespace) -> int:
@@ -159,11 +161,11 @@ def run_record(args: argparse.Namespace) -> int:
     import time
 
     from teleview.common.logs import setup_logging
-    from teleview.common.rig import load_rig
+    from teleview.common.rig import rig_for_command
     from teleview.ground.record import Recorder
 
     setup_logging(verbose=args.verbose)
-    vehicle = args.vehicle or load_rig(args.config).vehicle
+    vehicle = rig_for_command(args).vehicle
     if args.duration is not None and not 0 < args.duration <= 86400:
         raise UsageError(f"--duration must be within 0..86400 s, got {args.duration}")
     stop = wait_for_signal()
@@ -172,8 +174,7 @@ def run_record(args: argparse.Namespace) -> int:
         recorder = Recorder(session, vehicle=vehicle, path=args.out)
     except ValueError as exc:
         session.close()
-        print(f"teleview: error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.out}: {exc}") from None
     print(f"teleview record: recording teleview/{vehicle}/** to {args.out}", file=sys.stderr, flush=True)
     deadline = None if args.duration is None else time.monotonic() + args.duration
     try:
@@ -205,8 +206,7 @@ def run_replay(args: argparse.Namespace) -> int:
         print(f"teleview replay: publishing {args.recording}", file=sys.stderr, flush=True)
         counts = replay(args.recording, session, speed=args.speed, stop=stop)
     except (ValueError, McapError) as exc:
-        print(f"teleview: error: replay: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.recording}: {exc}") from None
     finally:
         session.close()
     print(

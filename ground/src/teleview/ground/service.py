@@ -23,6 +23,7 @@ import zenoh
 from teleview.common import keys, messages
 from teleview.common.devices import SimGimbal
 from teleview.common.rig import RigConfig
+from teleview.common.sections import GroundConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import (
     ATTITUDE,
@@ -47,7 +48,7 @@ FEEDBACK_PERIOD_S = 0.5
 #: How far past the time it is made a composite predicts the gimbal: the time from composing to the
 #: operator's page painting it (encode, publish, the page's decode and paint: ~30 ms on loopback,
 #: ``teleview bench motion-to-photon``), so the view shows where the camera points when it is seen.
-AHEAD_S = 0.03
+AHEAD_S = GroundConfig().look_ahead
 
 
 class GroundService(ServiceBase):
@@ -57,6 +58,7 @@ class GroundService(ServiceBase):
         *,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
+        zenoh_config: str | None = None,
         delay_s: float = 0.0,
         rate_hz: float = 60.0,
         size: tuple[int, int] = (1280, 720),
@@ -68,7 +70,7 @@ class GroundService(ServiceBase):
         feed_forward: bool = True,
     ) -> None:
         check_settings(ahead_s=ahead_s, delay_s=delay_s, rate_hz=rate_hz)
-        super().__init__("ground", rig.vehicle, connect=connect, listen=listen)
+        super().__init__("ground", rig.vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.rig, self.vehicle, self.rerun, self.rate_hz = rig, rig.vehicle, rerun, rate_hz
         self.delay_ns = int(delay_s * 1e9)
         self.ahead_ns = int(ahead_s * 1e9)

@@ -15,6 +15,7 @@ from teleview.common.cli import (
     add_config_argument,
     add_network_arguments,
     block_until,
+    network,
     wait_for_signal,
 )
 
@@ -30,7 +31,7 @@ def register(groups: Groups) -> None:
 
 def _register_onboard(groups: Groups) -> None:
     p = groups.command(None, "onboard", "cameras and gimbal of one vehicle, published on Zenoh", run_onboard)
-    add_config_argument(p)
+    add_config_argument(p, "onboard")
     add_network_arguments(p)
     p.add_argument("--gimbal", metavar="udp:HOST:PORT", help="use the MAVLink gimbal at this UDP endpoint")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file for the gimbal link")
@@ -107,9 +108,9 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
     import msgspec
 
     from teleview.common.devices import MavlinkGimbal, SimCamera
-    from teleview.common.rig import load_rig
+    from teleview.common.rig import rig_for_command
 
-    rig = load_rig(args.config)
+    rig = rig_for_command(args)
     onboard = rig.onboard
     if getattr(args, "gimbal", None) or getattr(args, "signing_key", None):
         base = onboard.gimbal if isinstance(onboard.gimbal, MavlinkGimbal) else MavlinkGimbal()
@@ -151,8 +152,7 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
         if not 0 <= args.video_nice <= 19:
             raise UsageError(f"--video-nice must be within 0..19, got {args.video_nice}")
         onboard = msgspec.structs.replace(onboard, video_nice=args.video_nice)
-    vehicle = getattr(args, "vehicle", None) or rig.vehicle
-    return msgspec.structs.replace(rig, onboard=onboard, vehicle=vehicle)
+    return msgspec.structs.replace(rig, onboard=onboard)
 
 
 def run_onboard(args: argparse.Namespace) -> int:
@@ -165,16 +165,14 @@ def run_onboard(args: argparse.Namespace) -> int:
     rig = _rig_for(args)
     stop = wait_for_signal()
     try:
-        service = OnboardService(rig, connect=args.connect, listen=args.listen)
+        service = OnboardService(rig, **network(args))
     except ValueError as exc:
-        print(f"teleview: error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(str(exc)) from None
     try:
         service.start()
     except (EndpointError, GimbalError, ValueError) as exc:
         service.close()  # what did start (a session, cameras) ends before the exit
-        print(f"teleview: error: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(str(exc)) from None
     try:
         block_until(stop)
     finally:
@@ -210,8 +208,7 @@ def run_sim_gimbal(args: argparse.Namespace) -> int:
             status_s=args.status_s,
         )
     except (ValueError, OSError) as exc:
-        print(f"teleview: error: sim-gimbal: {exc}", file=sys.stderr)
-        return 2
+        raise UsageError(f"sim-gimbal: {exc}") from None
     stop: threading.Event = wait_for_signal()
     host, port = device.link.address
     print(

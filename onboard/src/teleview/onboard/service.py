@@ -76,8 +76,15 @@ def check_command(cmd: messages.GimbalCommand, config: OnboardConfig, rig: RigCo
 
 
 class OnboardService(ServiceBase):
-    def __init__(self, rig: RigConfig, *, connect: Sequence[str] = (), listen: Sequence[str] = ()) -> None:
-        super().__init__("onboard", rig.vehicle, connect=connect, listen=listen)
+    def __init__(
+        self,
+        rig: RigConfig,
+        *,
+        connect: Sequence[str] = (),
+        listen: Sequence[str] = (),
+        zenoh_config: str | None = None,
+    ) -> None:
+        super().__init__("onboard", rig.vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.rig = rig
         self.config = rig.onboard
         self.vehicle = rig.vehicle

@@ -313,7 +313,7 @@ def run_bench(
         )
         try:
             progress(f"delay {delay_s:g} s: starting the demo")
-            for up in (r"onboard \S+: up", r"ground \S+: up", r"operator: serving"):
+            for up in (r"onboard \S+: up", r"ground \S+: up", r"operator \S+: up"):
                 live.demo.wait_for(up, 180)
             with headless_page(live.http_port) as page:
                 session = _Session(live, operator_endpoint, page, vehicle)

@@ -10,7 +10,8 @@ from teleview.common.cli import (
     UsageError,
     add_config_argument,
     add_network_arguments,
-    command_error,
+    config_default,
+    network,
     wait_for_signal,
 )
 
@@ -23,12 +24,18 @@ def register(groups: Groups) -> None:
 
 
 def _register_operator(groups: Groups) -> None:
+    from teleview.common.sections import OperatorConfig
+
     o = groups.command(
         None, "operator", "the operator's web page: composite, HUD, keyboard and gamepad", run_operator
     )
-    add_config_argument(o)
+    add_config_argument(o, "operator")
     add_network_arguments(o)
-    o.add_argument("--http", default="127.0.0.1:8080", metavar="HOST:PORT", help="where to serve the page")
+    o.add_argument(
+        "--http",
+        metavar="HOST:PORT",
+        help=f"where to serve the page {config_default(OperatorConfig(), 'http')}",
+    )
 
 
 def _register_demo(groups: Groups) -> None:
@@ -185,7 +192,7 @@ def run_bench_motion(args: argparse.Namespace) -> int:
 def _host_port(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")
     if not host or not port.isdigit():
-        raise UsageError(f"--http must be HOST:PORT, got {text!r}")
+        raise UsageError(f"--http (operator.http) must be HOST:PORT, got {text!r}")
     return host, int(port)
 
 
@@ -194,20 +201,19 @@ def run_operator(args: argparse.Namespace) -> int:
 
     from teleview.common import lifeline
     from teleview.common.logs import setup_logging
-    from teleview.common.rig import load_rig
+    from teleview.common.rig import rig_for_command
     from teleview.common.session import EndpointError
     from teleview.operator.server import OperatorServer, ServeError
 
     setup_logging(verbose=args.verbose)
-    rig = load_rig(args.config)
-    host, port = _host_port(args.http)
+    rig = rig_for_command(args, "operator")
+    host, port = _host_port(rig.operator.http)
     stop = wait_for_signal()
 
     async def main() -> None:
         server = OperatorServer(
-            vehicle=args.vehicle or rig.vehicle,
-            connect=args.connect,
-            listen=args.listen,
+            vehicle=rig.vehicle,
+            **network(args),
             host=host,
             port=port,
             zoom_range_mm=(rig.ptz.focal_min_mm, rig.ptz.focal_max_mm),
@@ -224,7 +230,7 @@ def run_operator(args: argparse.Namespace) -> int:
     try:
         asyncio.run(main())
     except (ServeError, EndpointError) as exc:
-        return command_error("operator", str(exc))
+        raise UsageError(str(exc)) from None
     return 0
 
 

@@ -19,14 +19,13 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from importlib import resources
-from typing import Any
 
 import zenoh
 from aiohttp import WSMsgType, web
 
 from teleview.common import keys, messages
-from teleview.common.peers import PeerWatch
-from teleview.common.session import COMMANDS, EndpointError, check_endpoint, open_session, publisher
+from teleview.common.service import ServiceBase
+from teleview.common.session import COMMANDS, EndpointError, check_endpoint, publisher
 
 log = logging.getLogger("teleview.operator")
 INPUT_PERIOD_S = 0.05
@@ -35,6 +34,7 @@ INPUT_PERIOD_S = 0.05
 MAX_IN_FLIGHT = 2
 #: A frame not reported painted within this long counts as lost (a page that never reports, a hidden tab).
 PAINT_TIMEOUT_S = 1.0
+HEALTH_PERIOD_S = 1.0
 
 
 class ServeError(RuntimeError):
@@ -70,18 +70,20 @@ def shape_input(value: float, *, deadzone: float = 0.08, expo: float = 0.5) -> f
     return (1 - expo) * v + expo * v**3
 
 
-class OperatorServer:
+class OperatorServer(ServiceBase):
     def __init__(
         self,
         *,
         vehicle: str,
         connect: Sequence[str],
         listen: Sequence[str] = (),
+        zenoh_config: str | None = None,
         host: str = "127.0.0.1",
         port: int = 8080,
         zoom_range_mm: tuple[float, float] = (5.0, 50.0),
         full_stick_deg_s: float = 60.0,
     ) -> None:
+        super().__init__("operator", vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.vehicle = vehicle
         self.full_stick_deg_s = full_stick_deg_s  # the rig's operator.full_stick_deg_s
         self.zoom_min_mm, self.zoom_max_mm = zoom_range_mm
@@ -96,9 +98,7 @@ class OperatorServer:
         self._latest: dict[str, tuple[bytes, bytes]] = {}
         self._incoming: dict[str, tuple[bytes, bytes]] = {}  # from Zenoh's threads, for the event loop
         self._incoming_lock = threading.Lock()
-        self._declared: list[Any] = []
         self._delayed_sub: zenoh.Subscriber[None] | None = None
-        self.session: zenoh.Session | None = None
         self.commands_sent = 0
         self.runner: web.AppRunner | None = None
         self._tasks: set[asyncio.Future[None]] = set()
@@ -258,15 +258,30 @@ class OperatorServer:
             reason = os.strerror(exc.errno).lower() if exc.errno and exc.errno > 0 else str(exc)
             raise ServeError(f"cannot serve http://{self.host}:{self.port}/: {reason}") from None
         try:
-            self.session = session = open_session(connect=self.connect, listen=self.listen)
+            session = self.open()
         except EndpointError:
             await self.close()
             raise
         self._pub_cmd = publisher(session, keys.gimbal_cmd(self.vehicle), COMMANDS)
-        self._declared.append(self._subscribe("composite"))
-        self.peers = PeerWatch(session, self.connect, name="operator", log=log)
-        self.peers.start()
-        log.info("operator: serving http://%s:%d/", self.host, self.port)
+        self.declare(self._subscribe("composite"))
+        self.spawn(
+            functools.partial(self.health_loop, HEALTH_PERIOD_S, self._publish_health), "operator-health"
+        )
+        self.announce_up(f"serving http://{self.host}:{self.port}/")
+
+    def _publish_health(self, _tick: int) -> None:
+        """Counters only (read from the health thread; the event loop writes them)."""
+        health = messages.Health(
+            service="operator",
+            stamp_ns=time.time_ns(),
+            commands={
+                "sent": self.commands_sent,
+                "viewers": len(self.viewers),
+                "controller": self.controller or "",
+            },
+            peers=self.peers.health() if self.peers is not None else {},
+        )
+        self.publish_health(messages.encode(health))
 
     def _subscribe(self, view: str) -> zenoh.Subscriber[None]:
         assert self.session is not None
@@ -286,16 +301,10 @@ class OperatorServer:
     async def close(self) -> None:
         """Stop what :meth:`start` started, however far it got: Zenoh first, so no frame arrives for a
         loop that is ending, then the viewers and the web server."""
-        for entity in self._declared:
-            entity.undeclare()
-        self._declared.clear()
         if self._delayed_sub is not None:
             self._delayed_sub.undeclare()
             self._delayed_sub = None
-        if self.session is not None:
-            self.peers.close()
-            self.session.close()
-            self.session = None
+        self.close_base()
         for viewer in list(self.viewers.values()):
             await viewer.ws.close()
         if self.runner is not None:

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from teleview.common.cli import config_default
+from teleview.common.sections import ServoConfig
 from teleview.ground.servo.optics import FOCAL_PX
 
 if TYPE_CHECKING:  # the heavy modules are imported when a command runs, not when the CLI is built
@@ -16,20 +19,21 @@ if TYPE_CHECKING:  # the heavy modules are imported when a command runs, not whe
 
 
 def pose_argument(text: str) -> tuple[float, ...]:
-    """``x,y,z,rx,ry,rz`` in metres and degrees (rotation vector components), as a UR pose (radians)."""
+    """``x,y,z,rx,ry,rz`` in metres and degrees (rotation vector components), as given (the config
+    file's spelling; :func:`teleview.ground.servo.pose.ur_pose` makes the UR pose of it)."""
     try:
         values = [float(v) for v in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected six numbers x,y,z,rx,ry,rz, got {text!r}") from None
     if len(values) != 6:
         raise argparse.ArgumentTypeError(f"expected six numbers x,y,z,rx,ry,rz, got {len(values)}")
-    return (*values[:3], *(math.radians(v) for v in values[3:]))
+    return tuple(values)
 
 
-def dead_time_argument(text: str) -> float | None:
-    """``auto`` (None: each pose's measured age) or a fixed dead time in seconds."""
+def dead_time_argument(text: str) -> float | str:
+    """``auto`` (each pose's measured age) or a fixed dead time in seconds."""
     if text == "auto":
-        return None
+        return text
     try:
         value = float(text)
     except ValueError:
@@ -59,25 +63,26 @@ def add_mount_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--camera-mount",
         type=pose_argument,
-        default="0,0,0.05,0,0,0",
         metavar="X,Y,Z,RX,RY,RZ",
-        help="the (rectified) left camera's pose on the TCP (m, degrees; OpenCV axes, z along the view); "
-        "the default is the simulated cell's, 50 mm along the tool axis",
+        help="the (rectified) left camera's pose on the TCP (m, degrees; OpenCV axes, z along the view) "
+        f"{config_default(ServoConfig(), 'camera_mount')}: the simulated cell's, 50 mm along the tool axis",
     )
 
 
-def pair_geometry(args: argparse.Namespace, size: tuple[int, int]) -> Intrinsics | Rectifier:
-    """:class:`Rectifier` from ``--calib``, else the ideal pair; raises StereoError naming the problem."""
+def pair_geometry(
+    args: argparse.Namespace, size: tuple[int, int], *, calib: str | None = None
+) -> Intrinsics | Rectifier:
+    """:class:`Rectifier` from ``calib`` (default ``--calib``), else the ideal pair; raises StereoError
+    naming the problem."""
     from teleview.ground.servo.stereo import Calibration, Intrinsics, Rectifier
 
-    if args.calib:
-        return Rectifier(Calibration.load(args.calib))
+    calib = calib or args.calib
+    if calib:
+        return Rectifier(Calibration.load(calib))
     return Intrinsics.ideal(size, focal_px=args.focal_px, baseline_m=args.baseline)
 
 
-def mount_matrix(args: argparse.Namespace) -> NDArray[np.float64]:
-    import numpy as np
+def mount_matrix(camera_mount: Sequence[float]) -> NDArray[np.float64]:
+    from teleview.ground.servo.pose import pose_matrix, ur_pose
 
-    from teleview.ground.servo.pose import pose_matrix
-
-    return pose_matrix(np.array(args.camera_mount))
+    return pose_matrix(ur_pose(camera_mount))

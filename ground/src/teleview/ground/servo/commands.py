@@ -8,7 +8,16 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from teleview.common.cli import Groups, add_network_arguments, command_error
+from teleview.common.cell_devices import SimRobotConfig, robot_flag
+from teleview.common.cli import (
+    Groups,
+    UsageError,
+    add_config_argument,
+    add_network_arguments,
+    config_default,
+    device_flag,
+)
+from teleview.common.sections import ServoConfig
 from teleview.ground.servo.cli_args import (
     add_mount_argument,
     add_pair_arguments,
@@ -61,7 +70,7 @@ def run_eval_servo(args: argparse.Namespace) -> int:
     try:
         rows, written = evaluate(out_dir=out_dir, progress=progress)
     except OSError as exc:
-        return command_error("eval servo", f"cannot write plots to {out_dir}: {exc.strerror or exc}")
+        raise UsageError(f"cannot write plots to {out_dir}: {exc.strerror or exc}") from None
     finally:
         bar.close()
     print(table(rows))
@@ -71,7 +80,7 @@ def run_eval_servo(args: argparse.Namespace) -> int:
         try:
             write_json(rows, Path(args.json))
         except OSError as exc:
-            return command_error("eval servo", f"cannot write {args.json}: {exc.strerror or exc}")
+            raise UsageError(f"cannot write {args.json}: {exc.strerror or exc}") from None
         print(f"figures: {args.json}")
     return 0
 
@@ -82,7 +91,7 @@ def run_bench_vision(args: argparse.Namespace) -> int:
     from teleview.ground.servo.bench_vision import bench
 
     if args.pairs < 1:
-        return command_error("bench servo-vision", f"--pairs must be at least 1, got {args.pairs}")
+        raise UsageError(f"--pairs must be at least 1, got {args.pairs}")
     with tqdm(total=args.pairs, desc="pairs", disable=args.no_progress, file=sys.stderr) as bar:
 
         def progress(done: int) -> None:
@@ -105,17 +114,19 @@ def _register_servo(groups: Groups) -> None:
         "the servo loop as a Zenoh service (stereo pairs or vision poses in, TCP speed out)",
         run_servo,
     )
-    add_network_arguments(s)
-    s.add_argument("--cell", default="cell1", help="cell id in the key expressions")
+    add_config_argument(s, "servo")
+    add_network_arguments(s, serves="cell")
     s.add_argument(
-        "--robot", default="sim", metavar="sim|ur:HOST", help="the arm: simulated, or a UR via ur_rtde"
+        "--robot",
+        type=device_flag(robot_flag),
+        metavar="sim|ur:HOST",
+        help=f"the arm: simulated, or a UR via ur_rtde {_default('robot')}",
     )
     s.add_argument(
         "--vision",
         choices=("stereo", "pose"),
-        default="stereo",
         help="stereo: measure the pose here from the pairs on stereo/jpeg (needs --teach); pose: take the "
-        "poses another service publishes on servo/pose",
+        f"poses another service publishes on servo/pose {_default('vision')}",
     )
     s.add_argument(
         "--teach", metavar="TEACH.yaml", help="what `teleview servo teach` stored (--vision stereo)"
@@ -126,35 +137,40 @@ def _register_servo(groups: Groups) -> None:
         "--goal",
         type=pose_argument,
         metavar="X,Y,Z,RX,RY,RZ",
-        help="desired TCP pose: metres, degrees (if not given: the teach file's desired_tcp, else "
-        "0.3,0.1,0.4,0,0,0)",
+        help="desired TCP pose: metres, degrees (if not given: the config's, else the teach file's "
+        f"desired_tcp, else {','.join(f'{v:g}' for v in DEFAULT_GOAL)})",
     )
     s.add_argument(
         "--start",
         type=pose_argument,
-        default="0.4,0.1,0.4,0,0,15",
         metavar="X,Y,Z,RX,RY,RZ",
-        help="the simulated arm's initial TCP pose: metres, degrees",
+        help="the simulated arm's initial TCP pose: metres, degrees (default: the config's robot.start, "
+        f"{','.join(f'{v:g}' for v in SimRobotConfig().start)})",
     )
     _add_controller_arguments(s)
     _register_teach(s.add_subparsers(title="commands", metavar="COMMAND", required=False))
 
 
+def _default(field: str) -> str:
+    return config_default(ServoConfig(), field)
+
+
 def _add_controller_arguments(s: argparse.ArgumentParser) -> None:
     """The controller and its tuning (seed 001: the cascaded Smith predictor)."""
-    s.add_argument("--controller", choices=("smith", "p"), default="smith")
-    s.add_argument("--lam", type=float, default=2.0, help="λ, the set-point time constant, s")
-    s.add_argument("--t-d", type=float, default=2.5, help="the vision dead time the tuning assumes, s")
+    s.add_argument("--controller", choices=("smith", "p"), help=f"the controller {_default('controller')}")
+    s.add_argument("--lam", type=float, help=f"λ, the set-point time constant, s {_default('lam')}")
+    s.add_argument("--t-d", type=float, help=f"the vision dead time the tuning assumes, s {_default('t_d')}")
     s.add_argument(
         "--dead-time",
         type=dead_time_argument,
-        default="auto",
         metavar="auto|SECONDS",
         help="the predictor model's dead time t_m: auto, each pose's measured age (its pair's capture to "
-        "the command), or a fixed one",
+        f"the command), or a fixed one {_default('dead_time')}",
     )
     s.add_argument(
-        "--vision-timeout", type=float, default=0.5, help="stop when no pose came for this long, s"
+        "--vision-timeout",
+        type=float,
+        help=f"stop when no pose came for this long, s {_default('vision_timeout')}",
     )
 
 
@@ -194,66 +210,63 @@ def _register_servo_sim_vision(groups: Groups) -> None:
     v = groups.command(
         None, "servo-sim-vision", "the simulated cell's vision: the arm's pose, t_d late", run_sim_vision
     )
-    add_network_arguments(v)
-    v.add_argument("--cell", default="cell1")
-    v.add_argument("--delay", type=float, default=2.5, help="vision dead time, s")
+    add_network_arguments(v, serves="cell")
+    v.add_argument(
+        "--dead-time",
+        type=float,
+        default=2.5,
+        metavar="S",
+        help="vision dead time: each pose is published S seconds after the arm was at it",
+    )
 
 
 DEFAULT_GOAL = (0.3, 0.1, 0.4, 0.0, 0.0, 0.0)
 
 
 def run_servo(args: argparse.Namespace) -> int:
-    import numpy as np
+    import msgspec
 
-    from teleview.common.cli import block_until, wait_for_signal
+    from teleview.common.cli import block_until, network, wait_for_signal
     from teleview.common.config import ConfigError
     from teleview.common.logs import setup_logging
-    from teleview.ground.servo.loop import ServoConfig
-    from teleview.ground.servo.robot.base import Robot
-    from teleview.ground.servo.robot.sim import SimRobot
-    from teleview.ground.servo.robot.ur_rtde import UrRtdeRobot
+    from teleview.common.rig import rig_for_command
+    from teleview.ground.servo.loop import ServoConfig as LoopConfig
+    from teleview.ground.servo.pose import ur_pose
+    from teleview.ground.servo.robot.base import make_robot
     from teleview.ground.servo.service import ServoService
     from teleview.ground.servo.stereo import StereoError
     from teleview.ground.servo.vision import StereoVision, Taught, TeachError
 
-    def fail(message: str) -> int:
-        return command_error("servo", message)
-
     setup_logging(verbose=args.verbose)
-    config = ServoConfig(
-        controller=args.controller,
-        lam=args.lam,
-        t_d=args.t_d,
-        t_m=args.dead_time,
-        vision_timeout_s=args.vision_timeout,
+    servo = rig_for_command(args, "servo").servo
+    if args.start is not None and isinstance(servo.robot, SimRobotConfig):
+        servo = msgspec.structs.replace(servo, robot=SimRobotConfig(start=args.start))
+    config = LoopConfig(
+        controller=servo.controller,
+        lam=servo.lam,
+        t_d=servo.t_d,
+        t_m=None if servo.dead_time == "auto" else servo.dead_time,
+        vision_timeout_s=servo.vision_timeout,
     )
     vision = None
-    goal = np.array(args.goal if args.goal is not None else DEFAULT_GOAL)
-    if args.vision == "stereo":
-        if not args.teach:
-            return fail("--vision stereo needs --teach TEACH.yaml (from `teleview servo teach`)")
+    goal = ur_pose(servo.goal if servo.goal is not None else DEFAULT_GOAL)
+    if servo.vision == "stereo":
+        if not servo.teach:
+            raise UsageError("--vision stereo needs --teach TEACH.yaml (from `teleview servo teach`)")
         try:
-            taught = Taught.load(args.teach)
-            if args.goal is None and taught.desired_tcp is not None:
+            taught = Taught.load(servo.teach)
+            if servo.goal is None and taught.desired_tcp is not None:
                 goal = taught.desired_tcp
             # The pair's size is known once the first arrives; an ideal pair's centre is taken from the
             # teach file's image size.
-            vision = StereoVision(
-                taught, pair_geometry(args, taught.image_size), mount=mount_matrix(args), desired_tcp=goal
-            )
+            geometry = pair_geometry(args, taught.image_size, calib=servo.calib)
+            mount = mount_matrix(servo.camera_mount)
+            vision = StereoVision(taught, geometry, mount=mount, desired_tcp=goal)
         except (ConfigError, TeachError, StereoError) as exc:
-            return fail(str(exc))
-    robot: Robot
-    if args.robot == "sim":
-        robot = SimRobot(np.array(args.start), dt=1.0 / config.control_hz)
-    elif args.robot.startswith("ur:") and len(args.robot) > 3:
-        robot = UrRtdeRobot(args.robot[3:], control_period_s=1.0 / config.control_hz)
-    else:
-        return fail(f"--robot {args.robot!r}: sim or ur:HOST")
+            raise UsageError(str(exc)) from None
+    robot = make_robot(servo.robot, control_hz=config.control_hz)
     stop = wait_for_signal()
-    service = ServoService(
-        args.cell, robot, goal, config, connect=args.connect, listen=args.listen, vision=vision
-    )
+    service = ServoService(servo.cell, robot, goal, config, vision=vision, **network(args))
     service.start()
     try:
         block_until(stop)
@@ -263,13 +276,17 @@ def run_servo(args: argparse.Namespace) -> int:
 
 
 def run_sim_vision(args: argparse.Namespace) -> int:
-    from teleview.common.cli import block_until, wait_for_signal
+    from teleview.common.cli import block_until, network, wait_for_signal
     from teleview.common.logs import setup_logging
+    from teleview.common.rig import rig_for_command
     from teleview.ground.servo.service import SimVision
 
     setup_logging(verbose=args.verbose)
+    if not 0 <= args.dead_time <= 60:
+        raise UsageError(f"--dead-time must be within 0..60 s, got {args.dead_time}")
+    cell = rig_for_command(args, "servo").servo.cell
     stop = wait_for_signal()
-    vision = SimVision(args.cell, delay_s=args.delay, connect=args.connect)
+    vision = SimVision(cell, delay_s=args.dead_time, **network(args))
     vision.start()
     try:
         block_until(stop)
@@ -333,9 +350,6 @@ def run_teach(args: argparse.Namespace) -> int:
     from teleview.ground.servo.stereo import StereoError
     from teleview.ground.servo.vision import teach
 
-    def fail(message: str) -> int:
-        return command_error("servo teach", message)
-
     try:
         (x, y), points = _teach_arguments(args)
         pairs = _teach_pairs(args)
@@ -347,7 +361,7 @@ def run_teach(args: argparse.Namespace) -> int:
             for left, right in pairs
         ]
     except (ValueError, StereoCameraError, StereoError) as exc:
-        return fail(str(exc))
+        raise UsageError(str(exc)) from None
     rec, mask, _ = taught[0]
     extra: dict[str, object] = {
         "pixels": int(mask.sum()),
@@ -357,15 +371,17 @@ def run_teach(args: argparse.Namespace) -> int:
         found = np.mean([p for _, _, p in taught if p is not None], axis=0)
         extra["desired_points"] = np.round(found, 7).tolist()
         if points is not None:
-            return fail("--points goes with a single image: a pair gives its own points")
+            raise UsageError("--points goes with a single image: a pair gives its own points")
     elif points is not None:
         extra["desired_points"] = points
     if args.tcp is not None:
-        extra["desired_tcp"] = [round(v, 7) for v in args.tcp]
+        from teleview.ground.servo.pose import ur_pose
+
+        extra["desired_tcp"] = [round(float(v), 7) for v in ur_pose(args.tcp)]
     try:
         rec.save(args.out, **extra)
     except OSError as exc:
-        return fail(f"cannot write {args.out}: {exc.strerror or exc}")
+        raise UsageError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     print(
         f"taught: intensity {rec.reference.intensity:.1f}, "
         f"sigma {[round(v, 2) for v in rec.reference.sigma]}, {int(mask.sum())} px"

@@ -7,6 +7,7 @@ All transforms are 4x4 homogeneous matrices; points are rows of an (N, 3) array,
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import cv2
@@ -51,6 +52,14 @@ def homogeneous(r: F64, t: F64) -> F64:
 def in_tcp(t_c: F64, t_tcp_c: F64) -> F64:
     """T_TCP = T^c_TCP · T_c (3.20); ``t_tcp_c`` is the camera's pose on the flange (3.21: often [I | t])."""
     return np.asarray(t_tcp_c, np.float64) @ np.asarray(t_c, np.float64)
+
+
+def ur_pose(metres_degrees: Sequence[float]) -> F64:
+    """A pose as the flags and the config file spell it (x, y, z in metres, a rotation vector in degrees)
+    as the UR pose vector (radians)."""
+    v = np.array(metres_degrees, np.float64)
+    v[3:] = np.radians(v[3:])
+    return v
 
 
 def pose_matrix(pose: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -15,7 +15,6 @@ import logging
 import threading
 import time
 from collections.abc import Sequence
-from typing import Any
 
 import cv2
 import numpy as np
@@ -24,7 +23,7 @@ import zenoh
 from teleview.common import keys, messages
 from teleview.common.delay_line import DelayLine
 from teleview.common.service import ServiceBase
-from teleview.common.session import COMMANDS, HOUSEKEEPING, close_session, open_session, publisher
+from teleview.common.session import COMMANDS, HOUSEKEEPING, publisher
 from teleview.ground.servo.camera.base import StereoCameraError, split
 from teleview.ground.servo.loop import ServoConfig, ServoLoop
 from teleview.ground.servo.robot.base import F64, Robot
@@ -58,9 +57,10 @@ class ServoService(ServiceBase):
         *,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
+        zenoh_config: str | None = None,
         vision: StereoVision | None = None,
     ) -> None:
-        super().__init__("servo", cell, connect=connect, listen=listen)
+        super().__init__("servo", cell, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.cell = keys.check_id(cell)
         self.vision = vision
         self._gate = JumpGate(robot.limits.speed, robot.limits.angular_speed)
@@ -287,24 +287,32 @@ class ServoService(ServiceBase):
         self.robot.close()
 
 
-class SimVision:
+class SimVision(ServiceBase):
     """The simulated cell's vision, as a service: each TCP pose the servo state carries (10 Hz, like a
     camera's frames) is published on ``servo/pose`` exactly ``delay_s`` after the arm was at it — the
     vision dead time, on the wire."""
 
-    def __init__(self, cell: str, *, delay_s: float, connect: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        cell: str,
+        *,
+        delay_s: float,
+        connect: Sequence[str] = (),
+        listen: Sequence[str] = (),
+        zenoh_config: str | None = None,
+    ) -> None:
+        super().__init__(
+            "sim-vision", cell, connect=connect, listen=listen, zenoh_config=zenoh_config, label="sim vision"
+        )
         self.cell, self.delay_s = cell, delay_s
-        self._connect = list(connect)
-        self.session: zenoh.Session | None = None
-        self._declared: list[Any] = []
         self._line: DelayLine[messages.ServoPose] | None = None
 
     def start(self) -> None:
-        self.session = s = open_session(connect=self._connect)
+        s = self.open()
         pub = publisher(s, keys.servo_pose(self.cell), COMMANDS)
         self._line = DelayLine(self.delay_s, lambda pose: pub.put(messages.encode(pose)), name="sim-vision")
-        self._declared.append(s.declare_subscriber(keys.servo_state(self.cell), self._on_state))
-        log.info("sim vision %s: up (dead time %.2f s)", self.cell, self.delay_s)
+        self.declare(s.declare_subscriber(keys.servo_state(self.cell), self._on_state))
+        self.announce_up(f"dead time {self.delay_s:.2f} s")
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         try:
@@ -317,4 +325,4 @@ class SimVision:
     def close(self) -> None:
         if self._line is not None:
             self._line.close()
-        close_session(self.session, self._declared)
+        self.close_base()

@@ -7,7 +7,17 @@ import argparse
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from teleview.common.cli import Groups, add_network_arguments, command_error, size_argument
+from teleview.common.cell_devices import stereo_camera_flag
+from teleview.common.cli import (
+    Groups,
+    UsageError,
+    add_config_argument,
+    add_network_arguments,
+    config_default,
+    device_flag,
+    size_argument,
+)
+from teleview.common.sections import StereoSourceConfig
 from teleview.ground.servo.cli_args import pose_argument
 from teleview.ground.servo.optics import FOCAL_PX
 
@@ -54,18 +64,28 @@ def _register_stereo_source(groups: Groups) -> None:
         "a stereo camera as a Zenoh service: side-by-side JPEG pairs on teleview/{c}/stereo/jpeg",
         run_stereo_source,
     )
-    add_network_arguments(src)
-    src.add_argument("--cell", default="cell1", help="cell id in the key expressions")
+    add_config_argument(src, "stereo_source")
+    add_network_arguments(src, serves="cell")
+    section = StereoSourceConfig()
     src.add_argument(
         "--camera",
-        default="sim",
+        type=device_flag(stereo_camera_flag),
         metavar="sim|v4l2:DEV[,DEV]",
         help="sim: the simulated cell on the simulated arm (its pose from the servo state); v4l2:DEV: one "
-        "device giving both halves side by side, v4l2:LEFT,RIGHT: two devices",
+        "device giving both halves side by side, v4l2:LEFT,RIGHT: two devices "
+        f"{config_default(section, 'camera')}",
     )
-    src.add_argument("--delay", type=float, default=0.0, help="publish each pair this late, s (a dead time)")
-    src.add_argument("--quality", type=int, default=90, help="JPEG quality, 1-100")
-    src.add_argument("--fps", type=float, default=10.0, help="v4l2: frame rate asked of the device(s)")
+    src.add_argument(
+        "--dead-time",
+        type=float,
+        metavar="S",
+        help="vision dead time: publish each pair S seconds after its capture "
+        f"{config_default(section, 'dead_time')}",
+    )
+    src.add_argument("--quality", type=int, help=f"JPEG quality, 1-100 {config_default(section, 'quality')}")
+    src.add_argument(
+        "--fps", type=float, help="v4l2: frame rate asked of the device(s) (default: the config's)"
+    )
     add_scene_arguments(src)
 
 
@@ -113,52 +133,62 @@ def _sim_cell(args: argparse.Namespace) -> SimCell:
 
 
 def run_stereo_source(args: argparse.Namespace) -> int:
-    from teleview.common.cli import block_until, wait_for_signal
+    import msgspec
+
+    from teleview.common.cell_devices import SimStereoConfig, V4l2StereoConfig
+    from teleview.common.cli import block_until, network, wait_for_signal
     from teleview.common.logs import setup_logging
+    from teleview.common.rig import rig_for_command
     from teleview.ground.servo.camera.base import StereoCameraError, make_stereo_camera
     from teleview.ground.servo.stereo_source import StereoSource
 
     setup_logging(verbose=args.verbose)
+    source_config = rig_for_command(args, "stereo_source").stereo_source
+    camera_config = source_config.camera
+    if args.fps is not None and isinstance(camera_config, V4l2StereoConfig):
+        if not 0 < args.fps <= 240:
+            raise UsageError(f"--fps must be within 0..240, got {args.fps}")
+        camera_config = msgspec.structs.replace(camera_config, fps=args.fps)
     try:
-        cell = _sim_cell(args) if args.camera == "sim" else None
-        camera = make_stereo_camera(args.camera, sim_cell=cell, size=args.size, fps=args.fps)
-    except (ValueError, StereoCameraError) as exc:
-        return command_error("stereo source", f"--camera: {exc}")
-    if args.delay < 0 or not 1 <= args.quality <= 100:
-        return command_error("stereo source", "--delay must be >= 0 and --quality 1-100")
+        cell = _sim_cell(args) if isinstance(camera_config, SimStereoConfig) else None
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    camera = make_stereo_camera(camera_config, sim_cell=cell)
     stop = wait_for_signal()
     source = StereoSource(
-        args.cell, camera, delay_s=args.delay, quality=args.quality, connect=args.connect, listen=args.listen
+        source_config.cell,
+        camera,
+        delay_s=source_config.dead_time,
+        quality=source_config.quality,
+        **network(args),
     )
     try:
         source.start()
     except StereoCameraError as exc:
-        return command_error("stereo source", str(exc))
+        raise UsageError(str(exc)) from None
     try:
         block_until(stop)
     finally:
         source.close()
-    return 0 if source.failure is None else 1
+    return 0
 
 
 def run_stereo_snapshot(args: argparse.Namespace) -> int:
     import cv2
-    import numpy as np
 
     from teleview.ground.servo.camera.base import side_by_side
+    from teleview.ground.servo.pose import ur_pose
 
     try:
         cell = _sim_cell(args)
     except ValueError as exc:
-        return command_error("stereo snapshot", str(exc))
-    left, right = cell.render(np.array(args.pose))
+        raise UsageError(str(exc)) from None
+    left, right = cell.render(ur_pose(args.pose))
     try:
         if not cv2.imwrite(args.out, side_by_side(left, right)):
-            return command_error(
-                "stereo snapshot", f"cannot write {args.out} (an image name such as pair.png)"
-            )
+            raise UsageError(f"cannot write {args.out} (an image name such as pair.png)")
     except cv2.error as exc:
-        return command_error("stereo snapshot", f"cannot write {args.out}: {exc}")
+        raise UsageError(f"cannot write {args.out}: {exc}") from None
     print(f"pair {left.shape[1]}x{left.shape[0]} x2 -> {args.out}")
     return 0
 
@@ -170,20 +200,19 @@ def run_stereo_disparity(args: argparse.Namespace) -> int:
     from teleview.common.config import ConfigError
     from teleview.ground.servo.stereo import Calibration, Rectifier, StereoError, disparity
 
-    def fail(message: str) -> int:
-        return command_error("stereo disparity", message)
-
     try:
         ranges = tuple((int(lo), int(n)) for lo, n in (r.split(":") for r in args.ranges))
     except ValueError:
-        return fail(f"--ranges {' '.join(args.ranges)}: expected MIN:COUNT pairs such as 0:128")
+        raise UsageError(
+            f"--ranges {' '.join(args.ranges)}: expected MIN:COUNT pairs such as 0:128"
+        ) from None
     images = []
     for path in (args.left, args.right):
         if not Path(path).is_file():
-            return fail(f"{path} does not exist")
+            raise UsageError(f"{path} does not exist")
         img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
         if img is None:
-            return fail(f"{path} is not an image OpenCV can read")
+            raise UsageError(f"{path} is not an image OpenCV can read")
         images.append(np.asarray(img, np.uint8))
     try:
         left, right = images
@@ -192,9 +221,9 @@ def run_stereo_disparity(args: argparse.Namespace) -> int:
         disp = disparity(left, right, ranges=ranges, block=args.block)
         np.save(args.out, disp)
     except (StereoError, ConfigError) as exc:
-        return fail(str(exc))
+        raise UsageError(str(exc)) from None
     except OSError as exc:
-        return fail(f"cannot write {args.out}: {exc.strerror or exc}")
+        raise UsageError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     valid = np.isfinite(disp)
     print(
         f"disparity {disp.shape[1]}x{disp.shape[0]}: {valid.mean() * 100:.1f} % valid, "

@@ -28,6 +28,8 @@ Encoded = tuple[bytes, messages.FrameHeader]
 
 #: How often the source's health (pairs captured and published, a failure) is published.
 HEALTH_PERIOD_S = 1.0
+#: A camera that stops delivering is reopened after this long, doubling up to the second figure.
+RETRY_S = (0.5, 10.0)
 
 
 class StereoSource(ServiceBase):
@@ -40,15 +42,25 @@ class StereoSource(ServiceBase):
         quality: int = 90,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
+        zenoh_config: str | None = None,
+        retry_s: tuple[float, float] = RETRY_S,
     ) -> None:
         if not 1 <= quality <= 100:
             raise ValueError(f"JPEG quality must be 1-100, got {quality}")
-        super().__init__("stereo-source", cell, connect=connect, listen=listen, label="stereo source")
+        super().__init__(
+            "stereo-source",
+            cell,
+            connect=connect,
+            listen=listen,
+            zenoh_config=zenoh_config,
+            label="stereo source",
+        )
         self.cell = keys.check_id(cell)
         self.camera, self.delay_s, self.quality = camera, delay_s, quality
+        self.retry_s = retry_s
         self._line: DelayLine[Encoded] | None = None
-        self.captured = self.published = 0
-        self.failure: str | None = None
+        self.captured = self.published = self.reconnects = 0
+        self.failure: str | None = None  # the camera's last error, while it is being reopened
 
     def start(self) -> None:
         self.camera.connect()
@@ -74,7 +86,12 @@ class StereoSource(ServiceBase):
         health = messages.Health(
             service="stereo-source",
             stamp_ns=time.time_ns(),
-            commands={"captured": self.captured, "published": self.published, "failure": self.failure or ""},
+            commands={
+                "captured": self.captured,
+                "published": self.published,
+                "reconnects": self.reconnects,
+                "failure": self.failure or "",
+            },
             peers=self.peers.health() if self.peers is not None else {},
         )
         self.publish_health(messages.encode(health))
@@ -87,14 +104,35 @@ class StereoSource(ServiceBase):
         assert isinstance(self.camera, SimStereoCamera)
         self.camera.arm_at(np.array(state.tcp), state.stamp_ns)
 
+    def _reopen(self, error: StereoCameraError) -> bool:
+        """After the camera failed: close it, wait (doubling from ``retry_s[0]`` to ``retry_s[1]``) and
+        open it again until it opens or the source stops; False if it stopped first."""
+        self.failure = str(error)
+        wait_s, most_s = self.retry_s
+        while True:
+            log.error("stereo source %s: %s; reopening in %.1f s", self.cell, self.failure, wait_s)
+            self.camera.disconnect()
+            if self._stop.wait(wait_s):
+                return False
+            try:
+                self.camera.connect()
+            except StereoCameraError as exc:
+                self.failure = str(exc)
+                wait_s = min(wait_s * 2, most_s)
+                continue
+            self.reconnects += 1
+            self.failure = None
+            log.info("stereo source %s: camera reopened (%d so far)", self.cell, self.reconnects)
+            return True
+
     def _capture_loop(self) -> None:
         seq = 0
         while not self._stop.is_set():
             try:
                 pair = self.camera.read()
             except StereoCameraError as exc:
-                self.failure = str(exc)
-                log.error("stereo source %s: %s", self.cell, exc)
+                if self._reopen(exc):
+                    continue
                 return
             if pair is None:
                 return

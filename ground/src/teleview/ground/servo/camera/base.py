@@ -14,7 +14,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from teleview.common import cell_devices
+
 if TYPE_CHECKING:
+    from teleview.common.cell_devices import StereoCameraConfig
     from teleview.ground.servo.sim_cell import SimCell
 
 Image = NDArray[np.uint8]
@@ -65,23 +68,16 @@ def split(image: Image) -> tuple[Image, Image]:
     return image[:, :half], image[:, half:]
 
 
-def make_stereo_camera(
-    spec: str, *, sim_cell: SimCell | None = None, size: tuple[int, int] = (1280, 960), fps: float = 10.0
-) -> StereoCamera:
-    """The driver ``spec`` names — ``sim`` (the simulated cell, ``sim_cell`` or the default one),
-    ``v4l2:DEV`` (both halves side by side) or ``v4l2:LEFT,RIGHT`` — imported only now."""
-    if spec == "sim":
+def make_stereo_camera(config: StereoCameraConfig, *, sim_cell: SimCell | None = None) -> StereoCamera:
+    """The driver ``config`` names (``type: sim``: the simulated cell, ``sim_cell`` or the default one;
+    ``type: v4l2``: one device with both halves side by side, or two), imported only now."""
+    if isinstance(config, cell_devices.SimStereoConfig):
         from teleview.ground.servo.camera.sim import SimStereoCamera
         from teleview.ground.servo.sim_cell import SimCell
 
         return SimStereoCamera(sim_cell if sim_cell is not None else SimCell())
-    if spec.startswith("v4l2:") and len(spec) > 5:
-        devices = spec[5:].split(",")
-        if len(devices) > 2 or not all(devices):
-            raise StereoCameraError(f"{spec}: one or two devices, v4l2:DEV or v4l2:LEFT,RIGHT")
-        from teleview.ground.servo.camera.v4l2 import V4l2StereoCamera
+    from teleview.ground.servo.camera.v4l2 import V4l2StereoCamera
 
-        width, height = size
-        right = devices[1] if len(devices) == 2 else None
-        return V4l2StereoCamera(devices[0], right, width=width, height=height, fps=fps)
-    raise StereoCameraError(f"camera {spec!r}: sim, v4l2:DEV or v4l2:LEFT,RIGHT")
+    return V4l2StereoCamera(
+        config.left, config.right, width=config.width, height=config.height, fps=config.fps
+    )

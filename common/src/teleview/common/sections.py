@@ -1,0 +1,75 @@
+"""Each service's section of the configuration file (``--config``), beside the rig's own: ``ground``,
+``operator``, ``servo`` and ``stereo_source`` (``onboard``: :class:`teleview.common.devices.OnboardConfig`).
+
+A field is named after the flag that overrides it (``rate`` ↔ ``--rate``): the file sets what the flags
+leave out (:func:`teleview.common.config.overlay`), the defaults here are the flags' defaults.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+from teleview.common.cell_devices import RobotConfig, SimRobotConfig, SimStereoConfig, StereoCameraConfig
+
+Positive = Annotated[float, msgspec.Meta(gt=0)]
+Side = Annotated[int, msgspec.Meta(ge=16, le=8192)]
+#: A pose as the flags and the file spell it: x, y, z in metres, then a rotation vector in degrees.
+Pose = tuple[float, float, float, float, float, float]
+
+
+class GroundConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The live predictive display (``teleview ground``)."""
+
+    #: Display delay: frames are held until they are this old (the paper's condition), s.
+    delay: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
+    rate: Annotated[float, msgspec.Meta(gt=0, le=240)] = 60.0
+    size: tuple[Side, Side] = (1280, 720)
+    mode: Literal["predictive", "paper", "warp-only", "delayed"] = "predictive"
+    #: Predict the gimbal this far past the time a composite is made: the time until the operator sees it.
+    look_ahead: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.03
+    #: Predict from the gimbal commands the ground hears as well as from the attitude samples.
+    feed_forward: bool = True
+    #: Start a render just after an attitude sample arrives (by up to 5 ms), and at once on a command.
+    attitude_trigger: bool = True
+
+
+class OperatorConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The operator page: where it is served, and the gimbal rate a full stick (or a held arrow key)
+    commands, within the onboard service's rate limits."""
+
+    http: str = "127.0.0.1:8080"
+    full_stick_deg_s: Positive = 60.0
+
+
+class ServoConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The servo loop as a service (``teleview servo``): the cell, its arm, where the poses come from, the
+    controller and its tuning (the cascaded Smith predictor of the visual-servoing thesis)."""
+
+    cell: str = "cell1"
+    robot: RobotConfig = SimRobotConfig()
+    #: ``stereo``: measure the pose here from the pairs (needs ``teach``); ``pose``: take another's.
+    vision: Literal["stereo", "pose"] = "stereo"
+    teach: str | None = None
+    calib: str | None = None
+    #: The (rectified) left camera's pose on the TCP (OpenCV axes, z along the view).
+    camera_mount: Pose = (0.0, 0.0, 0.05, 0.0, 0.0, 0.0)
+    #: The desired TCP pose (none: the teach file's, else the simulated cell's goal).
+    goal: Pose | None = None
+    controller: Literal["smith", "p"] = "smith"
+    lam: Positive = 2.0
+    t_d: Annotated[float, msgspec.Meta(ge=0)] = 2.5
+    #: The predictor model's dead time: ``auto`` (each pose's measured age) or seconds.
+    dead_time: Annotated[float, msgspec.Meta(ge=0)] | Literal["auto"] = "auto"
+    vision_timeout: Positive = 0.5
+
+
+class StereoSourceConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """A stereo camera as a service (``teleview stereo source``)."""
+
+    cell: str = "cell1"
+    camera: StereoCameraConfig = SimStereoConfig()
+    #: Vision dead time: each pair is published this long after its capture, s.
+    dead_time: Annotated[float, msgspec.Meta(ge=0, le=60)] = 0.0
+    quality: Annotated[int, msgspec.Meta(ge=1, le=100)] = 90
