@@ -91,7 +91,7 @@ def test_bad_arguments_are_named(tmp_path: Path) -> None:
     rig.write_text("ptz:\n  focal_max_mm: -1\n")
     bad_rig = run("eval", "prediction", "--config", str(rig), "--no-progress")
     assert bad_rig.returncode == 2 and f"{rig}: ptz.focal_max_mm" in bad_rig.stderr
-    size = run("eval", "prediction", "--output", "big")
+    size = run("eval", "prediction", "--size", "big")
     assert size.returncode == 2 and "WIDTHxHEIGHT" in size.stderr
     plane = run("eval", "prediction", "--plane-distance", "-3", "--no-progress")
     assert plane.returncode == 2 and "--plane-distance must be positive" in plane.stderr

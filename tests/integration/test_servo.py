@@ -200,7 +200,7 @@ def test_servo_on_poses_converges_stops_on_command_and_on_a_silent_vision() -> N
     servo = Process(
         ["servo", "--vision", "pose", "--listen", f"tcp/{LOOPBACK}:{port}", "--vision-timeout", "0.5"]
     )
-    vision = Process(["servo-sim-vision", "--connect", f"tcp/{LOOPBACK}:{port}", "--dead-time", "2.5"])
+    vision = Process(["servo-sim-vision", "--connect", f"tcp/{LOOPBACK}:{port}", "--vision-delay", "2.5"])
     probe = None
     try:
         servo.wait_for("servo cell1: up", 60)

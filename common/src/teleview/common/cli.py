@@ -194,6 +194,20 @@ def size_argument(text: str) -> tuple[int, int]:
     return w, h
 
 
+def within(flag: str, value: float, low: float, high: float, unit: str = "") -> None:
+    """:class:`UsageError` naming ``flag`` unless ``low <= value <= high``."""
+    if not low <= value <= high:
+        raise UsageError(
+            f"{flag} must be within {low:g}..{high:g}{f' {unit}' if unit else ''}, got {value:g}"
+        )
+
+
+def size_text(text: str) -> str:
+    """``WIDTHxHEIGHT`` checked as :func:`size_argument` does, kept as text (passed on to a child)."""
+    width, height = size_argument(text)
+    return f"{width}x{height}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="teleview",

@@ -70,6 +70,6 @@ class StereoSourceConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True
 
     cell: str = "cell1"
     camera: StereoCameraConfig = SimStereoConfig()
-    #: Vision dead time: each pair is published this long after its capture, s.
-    dead_time: Annotated[float, msgspec.Meta(ge=0, le=60)] = 0.0
+    #: The vision dead time: each pair is published this long after its capture, s.
+    vision_delay: Annotated[float, msgspec.Meta(ge=0, le=60)] = 0.0
     quality: Annotated[int, msgspec.Meta(ge=1, le=100)] = 90

@@ -68,7 +68,7 @@ def base_config(path: str | None) -> zenoh.Config:
     try:
         return zenoh.Config.from_file(path)
     except (zenoh.ZError, OSError) as exc:  # a missing file, bad JSON5 or a key Zenoh does not know
-        reason = _RUST_LOCATION.sub("", str(exc)).strip()
+        reason = " ".join(_RUST_LOCATION.sub("", str(exc)).split())  # one line: JSON5's is a drawing
         raise ConfigError(f"--zenoh-config {path}: {reason}") from None
 
 

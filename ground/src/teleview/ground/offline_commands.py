@@ -29,7 +29,7 @@ def _register_eval(groups: Groups) -> None:
     p.add_argument("--json", metavar="FILE", help="also write the scores as JSON to FILE")
     p.add_argument("--scene-image", metavar="PATH", help="use this picture as the world texture (panorama)")
     p.add_argument("--plane-distance", metavar="M", type=float, help="put an inspection plane M metres ahead")
-    p.add_argument("--output", type=size_argument, default=(960, 540), metavar="WxH", help="composite size")
+    p.add_argument("--size", type=size_argument, default=(960, 540), metavar="WxH", help="composite size")
     p.add_argument(
         "--delays", type=float, nargs="+", metavar="S", help="delays in seconds (default 0.1 0.5 1.0 1.5)"
     )
@@ -127,7 +127,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
         rig=rig,
         world=world,
         cases=cases,
-        size=args.output,
+        size=args.size,
         plane=plane,
         dynamics=dynamics,
         seed=args.seed,
@@ -136,7 +136,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
     print(ev.format_table(scores))
     if args.json:
         settings = {
-            "output": list(args.output),
+            "output": list(args.size),
             "scene": args.scene_image or "built-in",
             "plane_distance_m": args.plane_distance,
             "seed": args.seed,

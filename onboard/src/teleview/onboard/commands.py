@@ -35,7 +35,12 @@ def _register_onboard(groups: Groups) -> None:
     add_network_arguments(p)
     p.add_argument("--gimbal", metavar="udp:HOST:PORT", help="use the MAVLink gimbal at this UDP endpoint")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file for the gimbal link")
-    p.add_argument("--delay", type=float, metavar="S", help="hold simulated frames back by S seconds (Δcomp)")
+    p.add_argument(
+        "--camera-delay",
+        type=float,
+        metavar="S",
+        help="a simulated camera's own latency: each frame is held S seconds before it is published (Δcomp)",
+    )
     p.add_argument("--ptz-fps", type=float, metavar="FPS", help="frame rate of a simulated PTZ camera")
     p.add_argument("--omni-fps", type=float, metavar="FPS", help="frame rate of a simulated omni camera")
     p.add_argument(
@@ -122,15 +127,15 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
                 signing_key_file=args.signing_key or base.signing_key_file,
             ),
         )
-    if getattr(args, "delay", None) is not None:
-        if not 0 <= args.delay <= 5:
-            raise UsageError(f"--delay must be within 0..5 s, got {args.delay}")
+    if getattr(args, "camera_delay", None) is not None:
+        if not 0 <= args.camera_delay <= 5:
+            raise UsageError(f"--camera-delay must be within 0..5 s, got {args.camera_delay}")
         onboard = msgspec.structs.replace(
             onboard,
-            ptz=msgspec.structs.replace(onboard.ptz, delay_s=args.delay)
+            ptz=msgspec.structs.replace(onboard.ptz, delay_s=args.camera_delay)
             if isinstance(onboard.ptz, SimCamera)
             else onboard.ptz,
-            omni=msgspec.structs.replace(onboard.omni, delay_s=args.delay)
+            omni=msgspec.structs.replace(onboard.omni, delay_s=args.camera_delay)
             if isinstance(onboard.omni, SimCamera)
             else onboard.omni,
         )

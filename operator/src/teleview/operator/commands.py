@@ -12,7 +12,9 @@ from teleview.common.cli import (
     add_network_arguments,
     config_default,
     network,
+    size_text,
     wait_for_signal,
+    within,
 )
 
 
@@ -55,7 +57,7 @@ def _register_demo(groups: Groups) -> None:
     d.add_argument(
         "--gimbal-port", type=int, default=14560, metavar="PORT", help="UDP port of the simulated gimbal"
     )
-    d.add_argument("--size", default="960x540", metavar="WxH", help="composite size")
+    d.add_argument("--size", type=size_text, default="960x540", metavar="WxH", help="composite size")
     d.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="display rate of the ground")
     d.add_argument(
         "--ptz-fps", type=float, default=25.0, metavar="FPS", help="simulated PTZ camera rate (1920x1080)"
@@ -93,7 +95,7 @@ def _register_bench_demo(groups: Groups) -> None:
     )
     b.add_argument("--duration", type=float, default=30.0, metavar="S", help="seconds to measure")
     b.add_argument("--delay", type=float, default=0.0, metavar="S", help="the demo's display delay")
-    b.add_argument("--size", default="960x540", metavar="WxH", help="composite size")
+    b.add_argument("--size", type=size_text, default="960x540", metavar="WxH", help="composite size")
     b.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="the demo's display rate")
     b.add_argument("--no-browser", action="store_true", help="no headless Chromium (no paint figures)")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
@@ -117,7 +119,7 @@ def _register_bench_motion_to_photon(groups: Groups) -> None:
         "is measured as well",
     )
     m.add_argument("--hold", type=float, default=0.3, metavar="S", help="how long each key is held")
-    m.add_argument("--size", default="960x540", metavar="WxH", help="composite size")
+    m.add_argument("--size", type=size_text, default="960x540", metavar="WxH", help="composite size")
     m.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="the demo's display rate")
     m.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
 
@@ -129,10 +131,8 @@ def run_bench_demo(args: argparse.Namespace) -> int:
 
     from teleview.operator.bench_demo import format_figures, run_bench
 
-    if not 5 <= args.duration <= 3600:
-        raise UsageError(f"--duration must be within 5..3600 s, got {args.duration}")
-    if not 0 <= args.delay <= 10:
-        raise UsageError(f"--delay must be within 0..10 s, got {args.delay}")
+    within("--duration", args.duration, 5, 3600, "s")
+    check_demo_arguments(args)
     figures = run_bench(
         duration_s=args.duration,
         delay_s=args.delay,
@@ -156,12 +156,9 @@ def run_bench_motion(args: argparse.Namespace) -> int:
     from teleview.operator.bench_motion import format_runs, run_bench
 
     delays = args.delay if args.delay is not None else [0.0, 1.0]
-    if not 1 <= args.presses <= 1000:
-        raise UsageError(f"--presses must be within 1..1000, got {args.presses}")
-    if not all(0 <= d <= 10 for d in delays):
-        raise UsageError(f"--delay must be within 0..10 s, got {delays}")
-    if not 0.05 <= args.hold <= 2:
-        raise UsageError(f"--hold must be within 0.05..2 s, got {args.hold}")
+    within("--presses", args.presses, 1, 1000)
+    check_demo_arguments(argparse.Namespace(delay=delays, rate=args.rate))
+    within("--hold", args.hold, 0.05, 2, "s")
     load_before = os.getloadavg()
     runs = run_bench(
         delays_s=delays,
@@ -234,9 +231,20 @@ def run_operator(args: argparse.Namespace) -> int:
     return 0
 
 
+def check_demo_arguments(args: argparse.Namespace) -> None:
+    """What the demo passes on to its children, checked before any starts."""
+    for delay in args.delay if isinstance(args.delay, list) else [args.delay]:
+        within("--delay", delay, 0, 10, "s")
+    within("--rate", args.rate, 1, 240, "Hz")
+    for flag in ("ptz_fps", "omni_fps"):
+        if hasattr(args, flag):
+            within(f"--{flag.replace('_', '-')}", getattr(args, flag), 0.1, 240)
+
+
 def run_demo(args: argparse.Namespace) -> int:
     from teleview.operator.demo import Demo
 
+    check_demo_arguments(args)
     host, port = _host_port(args.http)
     demo = Demo(
         config=args.config,

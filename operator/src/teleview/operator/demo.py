@@ -164,7 +164,7 @@ def servo_cell(servo_ep: str, servo_dir: str) -> tuple[list[list[str]], list[tup
                 "1",
             ],
         ),
-        ("stereo-source", ["stereo", "source", "--connect", servo_ep, "--dead-time", "2.5", *camera]),
+        ("stereo-source", ["stereo", "source", "--connect", servo_ep, "--vision-delay", "2.5", *camera]),
     ]
     return setup, specs
 

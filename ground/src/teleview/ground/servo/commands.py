@@ -212,11 +212,11 @@ def _register_servo_sim_vision(groups: Groups) -> None:
     )
     add_network_arguments(v, serves="cell")
     v.add_argument(
-        "--dead-time",
+        "--vision-delay",
         type=float,
         default=2.5,
         metavar="S",
-        help="vision dead time: each pose is published S seconds after the arm was at it",
+        help="the vision dead time: each pose is published S seconds after the arm was at it",
     )
 
 
@@ -282,11 +282,11 @@ def run_sim_vision(args: argparse.Namespace) -> int:
     from teleview.ground.servo.service import SimVision
 
     setup_logging(verbose=args.verbose)
-    if not 0 <= args.dead_time <= 60:
-        raise UsageError(f"--dead-time must be within 0..60 s, got {args.dead_time}")
+    if not 0 <= args.vision_delay <= 60:
+        raise UsageError(f"--vision-delay must be within 0..60 s, got {args.vision_delay}")
     cell = rig_for_command(args, "servo").servo.cell
     stop = wait_for_signal()
-    vision = SimVision(cell, delay_s=args.dead_time, **network(args))
+    vision = SimVision(cell, delay_s=args.vision_delay, **network(args))
     vision.start()
     try:
         block_until(stop)

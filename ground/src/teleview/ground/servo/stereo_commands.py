@@ -76,11 +76,11 @@ def _register_stereo_source(groups: Groups) -> None:
         f"{config_default(section, 'camera')}",
     )
     src.add_argument(
-        "--dead-time",
+        "--vision-delay",
         type=float,
         metavar="S",
-        help="vision dead time: publish each pair S seconds after its capture "
-        f"{config_default(section, 'dead_time')}",
+        help="the vision dead time: publish each pair S seconds after its capture "
+        f"{config_default(section, 'vision_delay')}",
     )
     src.add_argument("--quality", type=int, help=f"JPEG quality, 1-100 {config_default(section, 'quality')}")
     src.add_argument(
@@ -158,7 +158,7 @@ def run_stereo_source(args: argparse.Namespace) -> int:
     source = StereoSource(
         source_config.cell,
         camera,
-        delay_s=source_config.dead_time,
+        delay_s=source_config.vision_delay,
         quality=source_config.quality,
         **network(args),
     )
