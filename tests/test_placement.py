@@ -11,9 +11,12 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 #: portion -> the portions it must not import
 FORBIDDEN = {
-    "ground": ("teleview.onboard",),
-    "sim": ("teleview.onboard", "teleview.ground", "teleview.operator"),
-    "common": ("teleview.onboard", "teleview.ground", "teleview.operator", "teleview.sim"),
+    "ground": ("teleview.onboard", "teleview.demo"),
+    "sim": ("teleview.onboard", "teleview.ground", "teleview.operator", "teleview.demo"),
+    "common": ("teleview.onboard", "teleview.ground", "teleview.operator", "teleview.sim", "teleview.demo"),
+    # The demo starts every component; no component starts the demo.
+    "onboard": ("teleview.demo",),
+    "operator": ("teleview.demo",),
 }
 
 

@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 
 from teleview.common.testing import run_teleview
-from teleview.operator.bench_motion import STAGES
+from teleview.demo.bench_motion import STAGES
 
 PRESSES = 3
 

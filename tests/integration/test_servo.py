@@ -85,7 +85,7 @@ def run_from_images(tmp: Path, controller: str) -> tuple[Process, Process, Probe
             "source",
             "--connect",
             f"tcp/{LOOPBACK}:{port}",
-            "--dead-time",
+            "--vision-delay",
             "2.5",
             "--brightness",
             "0.6",

@@ -61,6 +61,13 @@ def run_eval_servo(args: argparse.Namespace) -> int:
     from teleview.ground.servo.eval_servo import evaluate, table, write_json
 
     out_dir = None if args.no_plots else Path(args.plots)
+    if out_dir is not None:  # before the simulations, not after
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"cannot write plots to {out_dir}: {exc.strerror or exc}") from None
+    if args.json and not Path(args.json).resolve().parent.is_dir():
+        raise UsageError(f"cannot write {args.json}: no folder {Path(args.json).parent}")
     bar = tqdm(total=0, desc="simulating", unit="run", disable=args.no_progress, file=sys.stderr)
 
     def progress(done: int, total: int) -> None:

@@ -20,7 +20,7 @@ from typing import Any
 
 from teleview.common import keys, messages
 from teleview.common.testing import Probe, Process, descendants
-from teleview.operator.bench_rig import headless_page, pct, start_demo
+from teleview.demo.bench_rig import headless_page, pct, start_demo
 
 TICKS = os.sysconf("SC_CLK_TCK")
 
