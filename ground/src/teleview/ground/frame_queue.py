@@ -8,11 +8,10 @@ keyframe); what does not fit is dropped from the old end and counted, and the de
 
 from __future__ import annotations
 
-import threading
-from collections import deque
 from dataclasses import dataclass
 
 from teleview.common import messages
+from teleview.common.delay_line import DelayQueue
 
 #: How many more access units than JPEG frames a queue holds (4 s at 30 fps).
 CODED_EXTRA = 120
@@ -32,29 +31,25 @@ class Received:
 
 
 class FrameQueue:
-    """One camera's frames not yet decoded, oldest first. Thread-safe."""
+    """One camera's frames not yet decoded, oldest first, on the common :class:`DelayQueue` (its
+    delay is the caller's: :meth:`due` takes it). Thread-safe."""
 
     def __init__(self, limit: int) -> None:
         self.limit = limit
-        self._items: deque[Received] = deque()
-        self._lock = threading.Lock()
-        self.dropped = 0
+        self._queue: DelayQueue[Received] = DelayQueue(limit=limit)
+
+    @property
+    def dropped(self) -> int:
+        return self._queue.dropped
 
     def put(self, item: Received) -> None:
-        with self._lock:
-            if self._items and item.capture_ns <= self._items[-1].capture_ns:
-                self.dropped += 1  # older than what is already waiting: out of order
-                return
-            while len(self._items) >= (self.limit + CODED_EXTRA if item.coded else self.limit):
-                self._items.popleft()
-                self.dropped += 1
-            self._items.append(item)
+        """Refused if older than what is already waiting (out of order)."""
+        self._queue.put(
+            item, item.capture_ns, limit=self.limit + CODED_EXTRA if item.coded else None, in_order=True
+        )
 
     def due(self, now_ns: int, delay_ns: int) -> list[Received]:
         """The frames captured at least ``delay_ns`` ago, in order: every access unit, and of the JPEGs
         only one that is the newest of them all (older JPEGs are discarded)."""
-        with self._lock:
-            taken: list[Received] = []
-            while self._items and self._items[0].capture_ns <= now_ns - delay_ns:
-                taken.append(self._items.popleft())
+        taken = self._queue.take_due(now_ns - delay_ns)
         return [item for i, item in enumerate(taken) if item.coded or i == len(taken) - 1]
