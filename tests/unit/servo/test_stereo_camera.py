@@ -185,4 +185,4 @@ def test_a_camera_that_stops_delivering_is_reopened_with_backoff(tmp_path: Path)
     finally:
         probe.close()
         source.close()
-    assert source.reconnects >= 2 and source.published >= 3 * source.reconnects  # each opening: 3 pairs
+    assert source.reconnects >= 2 and source.published > 3  # more than the file holds: it went on

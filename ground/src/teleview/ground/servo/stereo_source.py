@@ -2,7 +2,10 @@
 JPEG on ``teleview/{c}/stereo/jpeg`` (the :class:`~teleview.common.messages.FrameHeader` in the attachment,
 ``camera="stereo"``, width = both halves), optionally ``delay_s`` late (a vision dead time to test against).
 
-The simulated camera renders the arm's pose from the servo state; a V4L2 camera captures at its own rate.
+The pairs go through the same :class:`~teleview.common.capture_stream.CaptureStream` as the onboard
+cameras' frames: capture, the newest pair to the encoder, the delay line, the publisher; a camera that
+stops delivering is opened again with backoff. The simulated camera renders the arm's pose from the servo
+state; a V4L2 camera captures at its own rate.
 """
 
 from __future__ import annotations
@@ -17,10 +20,10 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
-from teleview.common.delay_line import DelayLine
+from teleview.common.capture_stream import CaptureStream
 from teleview.common.service import ServiceBase
 from teleview.common.session import FRAMES, publisher
-from teleview.ground.servo.camera.base import StereoCamera, StereoCameraError, side_by_side
+from teleview.ground.servo.camera.base import StereoCamera, StereoCameraError, StereoPair, side_by_side
 from teleview.ground.servo.camera.sim import SimStereoCamera
 
 log = logging.getLogger("teleview.stereo")
@@ -28,7 +31,7 @@ Encoded = tuple[bytes, messages.FrameHeader]
 
 #: How often the source's health (pairs captured and published, a failure) is published.
 HEALTH_PERIOD_S = 1.0
-#: A camera that stops delivering is reopened after this long, doubling up to the second figure.
+#: A camera that stops delivering is opened again after this long, doubling up to the second figure.
 RETRY_S = (0.5, 10.0)
 
 
@@ -57,26 +60,50 @@ class StereoSource(ServiceBase):
         )
         self.cell = keys.check_id(cell)
         self.camera, self.delay_s, self.quality = camera, delay_s, quality
-        self.retry_s = retry_s
-        self._line: DelayLine[Encoded] | None = None
-        self.captured = self.published = self.reconnects = 0
-        self.failure: str | None = None  # the camera's last error, while it is being reopened
+        self._seq = 0
+        self._pub: zenoh.Publisher | None = None
+        self.stream: CaptureStream[StereoPair, Encoded] = CaptureStream(
+            f"stereo-{cell}",
+            lambda: camera,
+            self._encode,
+            self._emit,
+            captured_ns=lambda item: item[1].capture_ns,
+            errors=(StereoCameraError,),
+            delay_s=delay_s,
+            backoff_s=retry_s,
+            log=log,
+            label="stereo source",
+        )
+
+    # What the health and the tests read.
+    @property
+    def captured(self) -> int:
+        return self.stream.captured
+
+    @property
+    def published(self) -> int:
+        return self.stream.published
+
+    @property
+    def reconnects(self) -> int:
+        return self.stream.reconnects
+
+    @property
+    def failure(self) -> str | None:
+        """The camera's trouble while it is being opened again; None while it streams."""
+        state = self.stream.state
+        return None if state in ("starting", "streaming", "finished") else state
 
     def start(self) -> None:
+        """Open the camera once here, so that one which is not there is refused (StereoCameraError)
+        before the service starts; later failures are the stream's to retry."""
         self.camera.connect()
+        self.camera.disconnect()
         s = self.open()
-        pub = publisher(s, keys.stereo(self.cell), FRAMES)
-
-        def emit(item: Encoded) -> None:
-            jpeg, header = item
-            header.publish_ns = time.time_ns()
-            pub.put(jpeg, attachment=messages.encode(header))
-            self.published += 1
-
-        self._line = DelayLine(self.delay_s, emit, name="stereo-delay")
+        self._pub = publisher(s, keys.stereo(self.cell), FRAMES)
         if isinstance(self.camera, SimStereoCamera):
             self.declare(s.declare_subscriber(keys.servo_state(self.cell), self._on_state))
-        self.spawn(self._capture_loop, "stereo-capture")
+        self.stream.start()
         self.spawn(
             functools.partial(self.health_loop, HEALTH_PERIOD_S, self._publish_health), "stereo-health"
         )
@@ -104,61 +131,31 @@ class StereoSource(ServiceBase):
         assert isinstance(self.camera, SimStereoCamera)
         self.camera.arm_at(np.array(state.tcp), state.stamp_ns)
 
-    def _reopen(self, error: StereoCameraError) -> bool:
-        """After the camera failed: close it, wait (doubling from ``retry_s[0]`` to ``retry_s[1]``) and
-        open it again until it opens or the source stops; False if it stopped first."""
-        self.failure = str(error)
-        wait_s, most_s = self.retry_s
-        while True:
-            log.error("stereo source %s: %s; reopening in %.1f s", self.cell, self.failure, wait_s)
-            self.camera.disconnect()
-            if self._stop.wait(wait_s):
-                return False
-            try:
-                self.camera.connect()
-            except StereoCameraError as exc:
-                self.failure = str(exc)
-                wait_s = min(wait_s * 2, most_s)
-                continue
-            self.reconnects += 1
-            self.failure = None
-            log.info("stereo source %s: camera reopened (%d so far)", self.cell, self.reconnects)
-            return True
+    def _encode(self, pair: StereoPair) -> Encoded | None:
+        image = side_by_side(pair.left, pair.right)
+        ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
+        if not ok:
+            log.warning("stereo source %s: JPEG encoding failed; pair dropped", self.cell)
+            return None
+        self._seq += 1
+        header = messages.FrameHeader(
+            seq=self._seq,
+            camera="stereo",
+            capture_ns=pair.capture_ns,
+            publish_ns=0,
+            width=image.shape[1],
+            height=image.shape[0],
+        )
+        return jpeg.tobytes(), header
 
-    def _capture_loop(self) -> None:
-        seq = 0
-        while not self._stop.is_set():
-            try:
-                pair = self.camera.read()
-            except StereoCameraError as exc:
-                if self._reopen(exc):
-                    continue
-                return
-            if pair is None:
-                return
-            image = side_by_side(pair.left, pair.right)
-            ok, jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
-            if not ok:
-                log.warning("stereo source %s: JPEG encoding failed; pair dropped", self.cell)
-                continue
-            seq += 1
-            self.captured += 1
-            header = messages.FrameHeader(
-                seq=seq,
-                camera="stereo",
-                capture_ns=pair.capture_ns,
-                publish_ns=0,
-                width=image.shape[1],
-                height=image.shape[0],
-            )
-            assert self._line is not None
-            self._line.put((jpeg.tobytes(), header), pair.capture_ns)
+    def _emit(self, item: Encoded) -> None:
+        jpeg, header = item
+        header.publish_ns = time.time_ns()
+        if self._pub is not None:
+            self._pub.put(jpeg, attachment=messages.encode(header))
 
     def close(self) -> None:
         self.request_stop()
-        self.camera.stop()
-        self.join_threads(5.0)  # the capture thread, before the line it feeds and the camera it reads
-        if self._line is not None:
-            self._line.close()
+        self.stream.stop(5.0)  # capture, encoder and delay line, before the publisher they feed
         self.camera.disconnect()
         self.close_base(detail=f"{self.captured} pairs captured, {self.published} published")

@@ -1,16 +1,13 @@
-"""One camera's pipeline: capture thread, encoder thread, an optional delay line, then the publisher.
-
-Capture and encoding run on their own threads so a slow encoder never delays a capture stamp. Between
-them a one-frame slot keeps only the newest frame (an overwritten frame counts as a drop); the delay
-line, used to hold frames back by a fixed time, is bounded too. A camera that cannot be opened or
-fails is retried with exponential backoff; the other cameras are not affected.
+"""One camera's pipeline on the common :class:`~teleview.common.capture_stream.CaptureStream` (capture
+thread, encoder thread, an optional delay line, the publisher; a camera that fails is opened again with
+backoff): here the camera's coding — JPEG, or H.264/H.265 with keyframes on request — at the rate and
+quality the link adapter sets.
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -19,10 +16,10 @@ import cv2
 import numpy as np
 
 from teleview.common import annexb
-from teleview.common.delay_line import DelayLine
+from teleview.common.capture_stream import CaptureStream
 from teleview.common.devices import CameraConfig, Codec
 from teleview.common.images import Image, as_image
-from teleview.common.priority import BULK_NICE, run_as_bulk
+from teleview.common.priority import BULK_NICE
 from teleview.common.video_encoder import EncoderError, VideoEncoder
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
 from teleview.onboard.camera.frames import EncodedFrame, FrameSlot
@@ -30,15 +27,12 @@ from teleview.onboard.link_adapt import Applied, LinkAdapter
 
 log = logging.getLogger("teleview.onboard.camera")
 
-BACKOFF_START_S = 0.5
-BACKOFF_MAX_S = 8.0
-
 
 #: The fewest seconds between two keyframes made because the ground asked (more requests are counted).
 KEYFRAME_MIN_INTERVAL_S = 0.25
 
 
-class CameraStream:
+class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
     """Runs one camera until :meth:`stop`; hands each encoded frame to ``publish``."""
 
     def __init__(
@@ -51,24 +45,22 @@ class CameraStream:
         delay_s: float = 0.0,
         nice: int = BULK_NICE,
     ) -> None:
-        self.name = name
-        self.nice = nice
-        self._factory = factory
+        fps = getattr(config, "fps", 30.0)
+        super().__init__(
+            name,
+            factory,
+            self._encode_next,
+            publish,
+            captured_ns=lambda frame: frame.capture_ns,
+            errors=(CameraError,),
+            slot=FrameSlot(),
+            delay_s=delay_s,
+            delay_limit=max(2, math.ceil(delay_s * fps * 1.5) + 2),  # what that delay needs
+            nice=nice,
+            log=log,
+        )
         self.config = config
-        self._publish = publish
-        self.delay_s = delay_s
-        self._stop = threading.Event()
-        self._slot = FrameSlot()
-        self._camera: Camera | None = None
-        self._threads: list[threading.Thread] = []
-        self._delay_line: DelayLine[EncodedFrame] | None = None
-        self._lock = threading.Lock()
         self._seq = 0
-        self.state = "starting"
-        self.captured = 0
-        self.published = 0
-        self.drops = 0
-        self.errors = 0
         self._encode_ms: deque[float] = deque(maxlen=60)
         self._last_coded: tuple[Image, bytes, int, int, Applied] | None = None
         self._encoder: VideoEncoder | None = None
@@ -81,118 +73,19 @@ class CameraStream:
         self.skipped = 0
         self._last_encoded_at = 0.0
         self._published_at: deque[float] = deque(maxlen=512)
-        self.first_frame = threading.Event()
-        self.ended = threading.Event()
 
-    def start(self) -> None:
-        if self.delay_s > 0:  # the line holds at most what that delay needs
-            fps = getattr(self.config, "fps", 30.0)
-            self._delay_line = DelayLine(
-                self.delay_s,
-                self._emit,
-                name=f"{self.name}-delay",
-                limit=max(2, math.ceil(self.delay_s * fps * 1.5) + 2),
-                on_drop=lambda _frame: self._count_drop(),
-                on_start=self._as_bulk,
-            )
-        targets = [(self._capture_loop, "capture"), (self._encode_loop, "encode")]
-        for target, role in targets:
-            thread = threading.Thread(target=target, name=f"{self.name}-{role}", daemon=True)
-            thread.start()
-            self._threads.append(thread)
-
-    def stop(self, timeout: float = 5.0) -> None:
-        self.request_stop()
-        self.join(timeout)
-
-    def request_stop(self) -> None:
-        """Wake every thread of the stream to end, without waiting: a service stopping several streams
-        asks them all first, then :meth:`join` s each, so their ends overlap."""
-        self._stop.set()
-        camera = self._camera
-        if camera is not None:
-            camera.stop()
-        self._slot.wake()
-
-    def join(self, timeout: float = 5.0) -> None:
-        for thread in self._threads:
-            thread.join(timeout)
-        if self._delay_line is not None:
-            self._delay_line.close()  # what it still holds is dropped, as a stopped camera's last frames
-
-    def _set_state(self, state: str) -> None:
-        if state != self.state:
-            log.info("camera %s: %s", self.name, state)
-            self.state = state
-
-    def _as_bulk(self) -> None:
-        run_as_bulk(self.nice)
-
-    def _capture_loop(self) -> None:
-        run_as_bulk(self.nice)  # video yields the CPU to commands and attitude
-        try:
-            self._capture()
-        finally:
-            self.ended.set()
-
-    def _capture(self) -> None:
-        backoff = BACKOFF_START_S
-        while not self._stop.is_set():
-            try:
-                camera = self._factory()
-                self._camera = camera
-                camera.connect()
-            except CameraError as exc:
-                self.errors += 1
-                self._set_state(f"unavailable ({exc}); retrying in {backoff:.1f} s")
-                if self._stop.wait(backoff):
-                    break
-                backoff = min(backoff * 2, BACKOFF_MAX_S)
-                continue
-            self._set_state("streaming")
-            backoff = BACKOFF_START_S
-            try:
-                while not self._stop.is_set():
-                    frame = camera.read()
-                    if frame is None:  # stopped, or a recording came to its end
-                        if not self._stop.is_set():
-                            self._set_state("finished")
-                        return
-                    self.captured += 1
-                    if self._slot.put(frame):
-                        self._count_drop()
-            except CameraError as exc:
-                self.errors += 1
-                self._set_state(f"failed ({exc}); reconnecting")
-            finally:
-                camera.disconnect()
-                self._camera = None
-
-    def _count_drop(self) -> None:
-        with self._lock:
-            self.drops += 1
-
-    def _encode_loop(self) -> None:
-        run_as_bulk(self.nice)
-        while not self._stop.is_set():
-            frame = self._slot.take(0.2)
-            if frame is None:
-                continue
-            setting = self.setting()
-            now = time.monotonic()
-            if now - self._last_encoded_at < 1.0 / setting.max_fps - 0.002:
-                self.skipped += 1  # above the rate the link carries now
-                continue
-            self._last_encoded_at = now
-            started = time.perf_counter()
-            encoded = self._encode(frame, setting)
-            self._encode_ms.append((time.perf_counter() - started) * 1e3)
-            if encoded is None:
-                continue
-            if self._delay_line is not None:
-                self._delay_line.put(encoded, encoded.capture_ns)
-            else:
-                self._emit(encoded)
+    def _encode_next(self, frame: CapturedFrame) -> EncodedFrame | None:
+        """The frame coded as the link allows now; None if it is above the rate the link carries."""
+        setting = self.setting()
+        now = time.monotonic()
+        if now - self._last_encoded_at < 1.0 / setting.max_fps - 0.002:
+            self.skipped += 1
+            return None
+        self._last_encoded_at = now
+        started = time.perf_counter()
+        encoded = self._encode(frame, setting)
+        self._encode_ms.append((time.perf_counter() - started) * 1e3)
+        return encoded
 
     def setting(self) -> Applied:
         """The quality, scale, rate and bitrate to encode with: the link adapter's, or the configured ones."""
@@ -289,7 +182,7 @@ class CameraStream:
                 )
             except EncoderError as exc:
                 self.errors += 1
-                self._set_state(f"failed ({exc})")
+                self.set_state(f"failed ({exc})")
                 return None
         elif setting.bitrate_bps != encoder.bitrate_bps:
             encoder.set_bitrate(setting.bitrate_bps)
@@ -311,8 +204,8 @@ class CameraStream:
     def _steer_device(self, setting: Applied) -> None:
         """A camera that codes its own stream gets the keyframe the ground asked for and the link's
         bitrate, if it can take them (a recording cannot: its keyframes come at its own interval)."""
-        camera = self._camera
-        if camera is None:
+        camera = self.source
+        if not isinstance(camera, Camera):
             return
         with self._lock:
             key, self._keyframe_wanted = self._keyframe_wanted, False
@@ -363,10 +256,8 @@ class CameraStream:
                 self._last_coded = (frame.image, jpeg, width, height, setting)
         return self._numbered(frame, jpeg, (width, height), "jpeg", True)
 
-    def _emit(self, frame: EncodedFrame) -> None:
-        self._publish(frame)
-        self.published += 1
-        self.first_frame.set()
+    def _emit(self, item: EncodedFrame) -> None:
+        super()._emit(item)
         self._published_at.append(time.monotonic())
 
     def stats(self) -> dict[str, float | int | str]:

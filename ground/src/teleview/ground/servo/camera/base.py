@@ -39,7 +39,8 @@ class StereoCamera(abc.ABC):
 
     @abc.abstractmethod
     def connect(self) -> None:
-        """Open the device(s); raise :class:`StereoCameraError` naming them if that fails."""
+        """Open the device(s) (again, after :meth:`stop` and :meth:`disconnect`); raise
+        :class:`StereoCameraError` naming them if that fails."""
 
     @abc.abstractmethod
     def read(self) -> StereoPair | None:

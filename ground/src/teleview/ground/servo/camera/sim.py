@@ -23,7 +23,9 @@ class SimStereoCamera(StereoCamera):
         self._stopped = False
 
     def connect(self) -> None:
-        """Nothing to open."""
+        """Nothing to open; a camera stopped before reads again."""
+        with self._cond:
+            self._stopped = False
 
     def arm_at(self, pose: NDArray[np.float64], stamp_ns: int) -> None:
         """The arm's TCP pose at ``stamp_ns`` (host clock); the next :meth:`read` renders it."""

@@ -40,6 +40,7 @@ class V4l2StereoCamera(StereoCamera):
         self._stopped = False
 
     def connect(self) -> None:
+        self._stopped = False  # a camera stopped before reads again once reopened
         for device in self.devices:
             if device.startswith("/dev/") and not os.path.exists(device):
                 self.disconnect()

@@ -1,0 +1,232 @@
+"""One source's pipeline, as the onboard cameras and the servo cell's stereo camera share it: a capture
+thread, an encoder thread, an optional delay line, then the publisher.
+
+Capture and encoding run on their own threads so a slow encoder never delays a capture stamp. Between
+them a slot keeps only the newest capture (an overwritten one counts as a drop); the delay line, which
+holds what was encoded back by a fixed time, is bounded too. A source that cannot be opened or fails is
+opened again with exponential backoff (from the first failure; once it delivers again, the next
+failure starts afresh); other streams are not affected.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from typing import Generic, Protocol, TypeVar
+
+from teleview.common.delay_line import DelayLine
+from teleview.common.priority import run_as_bulk
+
+F = TypeVar("F")  # what the source captures
+E = TypeVar("E")  # what the encoder makes of it
+F_co = TypeVar("F_co", covariant=True)
+
+BACKOFF_START_S = 0.5
+BACKOFF_MAX_S = 8.0
+
+
+class Source(Protocol[F_co]):
+    """A device a stream reads: opened, read from one thread, woken by ``stop`` from another, released."""
+
+    def connect(self) -> None: ...
+    def read(self) -> F_co | None: ...  # None: stopped, or a recording came to its end
+    def stop(self) -> None: ...
+    def disconnect(self) -> None: ...
+
+
+class Slot(Protocol[F]):
+    def put(self, item: F) -> bool: ...  # True: it overwrote (or refused) one never taken
+    def take(self, timeout: float) -> F | None: ...
+    def wake(self) -> None: ...
+
+
+class NewestSlot(Generic[F]):
+    """The newest capture only; :meth:`put` reports whether it overwrote one never taken."""
+
+    def __init__(self) -> None:
+        self._item: F | None = None
+        self._cond = threading.Condition()
+
+    def put(self, item: F) -> bool:
+        with self._cond:
+            dropped, self._item = self._item is not None, item
+            self._cond.notify()
+        return dropped
+
+    def take(self, timeout: float) -> F | None:
+        with self._cond:
+            if self._item is None:
+                self._cond.wait(timeout)
+            item, self._item = self._item, None
+        return item
+
+    def wake(self) -> None:
+        with self._cond:
+            self._cond.notify_all()
+
+
+class CaptureStream(Generic[F, E]):
+    """Runs one source until :meth:`stop`: ``open_source()`` makes it (again after a failure), ``encode``
+    turns a capture into what ``publish`` takes (None: nothing to publish), ``errors`` are the source's
+    failures. ``delay_s`` > 0 holds each encoded item until ``captured_ns(item)`` + ``delay_s``, at most
+    ``delay_limit`` of them; ``label`` names the source in the log lines of its state."""
+
+    def __init__(
+        self,
+        name: str,
+        open_source: Callable[[], Source[F]],
+        encode: Callable[[F], E | None],
+        publish: Callable[[E], None],
+        *,
+        captured_ns: Callable[[E], int],
+        errors: tuple[type[Exception], ...],
+        slot: Slot[F] | None = None,
+        delay_s: float = 0.0,
+        delay_limit: int | None = None,
+        nice: int = 0,
+        backoff_s: tuple[float, float] = (BACKOFF_START_S, BACKOFF_MAX_S),
+        log: logging.Logger | None = None,
+        label: str = "camera",
+    ) -> None:
+        self.name, self.nice, self.delay_s = name, nice, delay_s
+        self._open, self._encode_one, self._publish = open_source, encode, publish
+        self._captured_ns, self._errors = captured_ns, errors
+        self._slot: Slot[F] = slot if slot is not None else NewestSlot()
+        self._delay_limit, self._backoff_s = delay_limit, backoff_s
+        self._log, self._label = log or logging.getLogger("teleview.stream"), label
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._threads: list[threading.Thread] = []
+        self._delay_line: DelayLine[E] | None = None
+        self.source: Source[F] | None = None  # the open source, while there is one
+        self.state = "starting"
+        self.captured = self.published = self.drops = self.errors = self.reconnects = 0
+        self._wait_s = 0.0  # before the next attempt to open the source
+        self.first_frame = threading.Event()
+        self.ended = threading.Event()
+
+    def start(self) -> None:
+        if self.delay_s > 0:
+            self._delay_line = DelayLine(
+                self.delay_s,
+                self._emit,
+                name=f"{self.name}-delay",
+                limit=self._delay_limit,
+                on_drop=lambda _item: self.count_drop(),
+                on_start=self._as_bulk,
+            )
+        for target, role in ((self._capture_loop, "capture"), (self._encode_loop, "encode")):
+            thread = threading.Thread(target=target, name=f"{self.name}-{role}", daemon=True)
+            thread.start()
+            self._threads.append(thread)
+
+    def stop(self, timeout: float = 5.0) -> None:
+        self.request_stop()
+        self.join(timeout)
+
+    def request_stop(self) -> None:
+        """Wake every thread of the stream to end, without waiting: a service stopping several streams
+        asks them all first, then :meth:`join` s each, so their ends overlap."""
+        self._stop.set()
+        source = self.source
+        if source is not None:
+            source.stop()
+        self._slot.wake()
+
+    def join(self, timeout: float = 5.0) -> None:
+        for thread in self._threads:
+            thread.join(timeout)
+        if self._delay_line is not None:
+            self._delay_line.close()  # what it still holds is dropped, as a stopped source's last items
+
+    @property
+    def stopping(self) -> threading.Event:
+        return self._stop
+
+    def set_state(self, state: str) -> None:
+        if state != self.state:
+            self._log.info("%s %s: %s", self._label, self.name, state)
+            self.state = state
+
+    def count_drop(self) -> None:
+        with self._lock:
+            self.drops += 1
+
+    def _as_bulk(self) -> None:
+        run_as_bulk(self.nice)
+
+    def _capture_loop(self) -> None:
+        run_as_bulk(self.nice)  # video yields the CPU to commands and attitude
+        try:
+            self._capture()
+        finally:
+            self.ended.set()
+
+    def _connected(self) -> Source[F] | None:
+        """The source, opened, after the wait the backoff asks for (none at first); None once stopping."""
+        while not self._stop.is_set():
+            if self._wait_s > 0 and self._stop.wait(self._wait_s):
+                return None
+            try:
+                source = self._open()
+                self.source = source
+                source.connect()
+            except self._errors as exc:
+                self._failed(f"unavailable ({exc})")
+                continue
+            return source
+        return None
+
+    def _failed(self, why: str) -> None:
+        """Count a failure and wait longer before the next attempt (reset once a capture comes)."""
+        self.errors += 1
+        start, most = self._backoff_s
+        self._wait_s = start if self._wait_s == 0 else min(self._wait_s * 2, most)
+        self.set_state(f"{why}; retrying in {self._wait_s:.1f} s")
+
+    def _capture(self) -> None:
+        first = True
+        while not self._stop.is_set():
+            source = self._connected()
+            if source is None:
+                return
+            if not first:
+                self.reconnects += 1
+            first = False
+            self.set_state("streaming")
+            try:
+                while not self._stop.is_set():
+                    item = source.read()
+                    if item is None:
+                        if not self._stop.is_set():
+                            self.set_state("finished")
+                        return
+                    self._wait_s = 0.0  # it delivers: a later failure starts the backoff afresh
+                    self.captured += 1
+                    if self._slot.put(item):
+                        self.count_drop()
+            except self._errors as exc:
+                self._failed(f"failed ({exc})")
+            finally:
+                source.disconnect()
+                self.source = None
+
+    def _encode_loop(self) -> None:
+        run_as_bulk(self.nice)
+        while not self._stop.is_set():
+            item = self._slot.take(0.2)
+            if item is None:
+                continue
+            encoded = self._encode_one(item)
+            if encoded is None:
+                continue
+            if self._delay_line is not None:
+                self._delay_line.put(encoded, self._captured_ns(encoded))
+            else:
+                self._emit(encoded)
+
+    def _emit(self, item: E) -> None:
+        self._publish(item)
+        self.published += 1
+        self.first_frame.set()
