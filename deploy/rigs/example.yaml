@@ -55,5 +55,32 @@ onboard:
     pitch_max_deg: 30
   command_timeout_s: 0.5   # the watchdog stops the gimbal when commands stop
   zoom_mm: 5.0
-operator:
+# Each service's own section: its keys are named after the flags that override them (--rate, --http, ...).
+operator:                  # teleview operator
+  http: 127.0.0.1:8080     # where the page is served
   full_stick_deg_s: 60     # the gimbal rate a full stick or a held arrow key commands (at most onboard.limits)
+ground:                    # teleview ground
+  delay: 0.0               # display delay: frames held until they are this old, s (the paper's condition)
+  rate: 60                 # composites per second at most
+  size: [1280, 720]
+  mode: predictive         # predictive | paper | warp-only | delayed
+  look_ahead: 0.03         # predict for the time the operator sees the composite, s
+  feed_forward: true       # predict from the gimbal commands the ground hears too
+  attitude_trigger: true   # start a composite just after an attitude sample arrives
+servo:                     # teleview servo (the robot cell)
+  cell: cell1
+  robot: {type: sim}       # sim | ur: {type: ur, host: 192.168.1.10}
+  vision: stereo           # stereo: poses from the pairs (needs teach) | pose: another's servo/pose
+  # teach: teach.yaml
+  # calib: stereo.yaml
+  camera_mount: [0, 0, 0.05, 0, 0, 0]   # the left camera on the TCP: m, rotation vector in degrees
+  controller: smith        # smith | p
+  lam: 2.0                 # the set-point time constant, s
+  t_d: 2.5                 # the vision dead time the tuning assumes, s
+  dead_time: auto          # the predictor model's: auto (each pose's measured age) or seconds
+  vision_timeout: 0.5      # stop when no pose came for this long, s
+stereo_source:             # teleview stereo source
+  cell: cell1
+  camera: {type: sim}      # sim | v4l2: {type: v4l2, left: /dev/video0, right: /dev/video1, fps: 10}
+  vision_delay: 0.0        # publish each pair this long after its capture, s
+  quality: 90              # JPEG quality

@@ -11,7 +11,7 @@ import pytest
 from teleview.common.cell_devices import SimRobotConfig, UrRobotConfig, V4l2StereoConfig
 from teleview.common.cli import build_parser
 from teleview.common.config import ConfigError, UsageError
-from teleview.common.rig import RigConfig, rig_for_command
+from teleview.common.rig import RigConfig, load_rig, rig_for_command
 
 PARSER = build_parser()
 
@@ -163,3 +163,11 @@ def test_a_bad_key_or_flag_is_named(
     with pytest.raises(error) as caught:
         rig(tmp_path, text, *argv, section=section)
     assert message in str(caught.value)
+
+
+def test_the_example_file_spells_out_the_defaults_of_every_section() -> None:
+    """``deploy/rigs/example.yaml`` documents each service's section: what it says is what the flags'
+    defaults are, so a user who copies it changes only what they mean to."""
+    example = load_rig(Path(__file__).resolve().parents[3] / "deploy" / "rigs" / "example.yaml")
+    for section in ("ground", "operator", "servo", "stereo_source"):
+        assert getattr(example, section) == getattr(RigConfig(), section), section
