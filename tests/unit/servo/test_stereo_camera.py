@@ -147,13 +147,7 @@ def test_the_stereo_source_reports_its_pairs_in_its_health() -> None:
         probe.watch(health)
         camera.arm_at(np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0]), time.time_ns())
 
-        def published() -> bool:
-            return any(
-                int(messages.decode(b, messages.Health).commands["published"]) >= 1
-                for _, b, _ in probe.since(health, 0)
-            )
-
-        probe.wait_until(published, 10, "the source's health counting a published pair")
+        wait_for_count(probe, health, "published", 1, 10)
     finally:
         probe.close()
         source.close()
@@ -175,14 +169,20 @@ def test_a_camera_that_stops_delivering_is_reopened_with_backoff(tmp_path: Path)
     try:
         probe.watch(health)
 
-        def reopened_twice() -> bool:
-            return any(
-                int(messages.decode(b, messages.Health).commands["reconnects"]) >= 2
-                for _, b, _ in probe.since(health, 0)
-            )
-
-        probe.wait_until(reopened_twice, 20, "the source's health counting two reopenings")
+        wait_for_count(probe, health, "reconnects", 2, 20)
     finally:
         probe.close()
         source.close()
     assert source.reconnects >= 2 and source.published > 3  # more than the file holds: it went on
+
+
+def wait_for_count(probe: Probe, health: str, counter: str, at_least: int, timeout_s: float) -> None:
+    """Until a health message on ``health`` counts ``at_least`` in its ``counter``."""
+
+    def counted() -> bool:
+        return any(
+            int(messages.decode(b, messages.Health).commands[counter]) >= at_least
+            for _, b, _ in probe.since(health, 0)
+        )
+
+    probe.wait_until(counted, timeout_s, f"the source's health counting {at_least} {counter}")

@@ -14,6 +14,11 @@ def check_id(vehicle: str) -> str:
     return vehicle
 
 
+def _key(entity: str, *path: str) -> str:
+    """``teleview/{entity}/{path...}``, the entity's id checked."""
+    return "/".join(("teleview", check_id(entity), *path))
+
+
 #: What a camera's frames may be coded as; each travels on a key of its own.
 CODECS = ("jpeg", "h264", "hevc")
 
@@ -22,12 +27,12 @@ def camera(vehicle: str, name: str, codec: str = "jpeg") -> str:
     """``teleview/{v}/cam/{ptz|omni}/{jpeg|h264|hevc}``"""
     if codec not in CODECS:
         raise ValueError(f"unknown codec {codec!r} (one of {', '.join(CODECS)})")
-    return f"teleview/{check_id(vehicle)}/cam/{name}/{codec}"
+    return _key(vehicle, "cam", name, codec)
 
 
 def keyframe_request(vehicle: str, name: str) -> str:
     """``teleview/{v}/cam/{ptz|omni}/keyframe``: the ground asks for an IDR picture now."""
-    return f"teleview/{check_id(vehicle)}/cam/{name}/keyframe"
+    return _key(vehicle, "cam", name, "keyframe")
 
 
 #: The ground's two views of a vehicle: the predictive composite and the plain delayed PTZ picture.
@@ -38,53 +43,53 @@ def view(vehicle: str, name: str = "composite") -> str:
     """``teleview/{v}/view/{composite|delayed}``: what the ground shows, as JPEG frames."""
     if name not in VIEWS:
         raise ValueError(f"unknown view {name!r} (one of {', '.join(VIEWS)})")
-    return f"teleview/{check_id(vehicle)}/view/{name}"
+    return _key(vehicle, "view", name)
 
 
 def everything(vehicle: str) -> str:
     """``teleview/{v}/**``: every key of one vehicle or cell (what a recording takes)."""
-    return f"teleview/{check_id(vehicle)}/**"
+    return _key(vehicle, "**")
 
 
 def gimbal_attitude(vehicle: str) -> str:
-    return f"teleview/{check_id(vehicle)}/gimbal/attitude"
+    return _key(vehicle, "gimbal", "attitude")
 
 
 def body_attitude(vehicle: str) -> str:
-    return f"teleview/{check_id(vehicle)}/body/attitude"
+    return _key(vehicle, "body", "attitude")
 
 
 def gimbal_cmd(vehicle: str) -> str:
-    return f"teleview/{check_id(vehicle)}/gimbal/cmd"
+    return _key(vehicle, "gimbal", "cmd")
 
 
 def link_feedback(vehicle: str) -> str:
     """The ground's reception report, which the onboard service fits its video to."""
-    return f"teleview/{check_id(vehicle)}/link/feedback"
+    return _key(vehicle, "link", "feedback")
 
 
 def clock(vehicle: str) -> str:
-    return f"teleview/{check_id(vehicle)}/clock"
+    return _key(vehicle, "clock")
 
 
 def health(vehicle: str, service: str) -> str:
     """``teleview/{v}/health/{service}``: the service's liveliness token and its periodic stats."""
-    return f"teleview/{check_id(vehicle)}/health/{service}"
+    return _key(vehicle, "health", service)
 
 
 def stereo(cell: str) -> str:
     """``teleview/{c}/stereo/jpeg``: the side-by-side stereo pair."""
-    return f"teleview/{check_id(cell)}/stereo/jpeg"
+    return _key(cell, "stereo", "jpeg")
 
 
 def servo_pose(cell: str) -> str:
     """The TCP pose vision measured (late by the vision dead time)."""
-    return f"teleview/{check_id(cell)}/servo/pose"
+    return _key(cell, "servo", "pose")
 
 
 def servo_state(cell: str) -> str:
-    return f"teleview/{check_id(cell)}/servo/state"
+    return _key(cell, "servo", "state")
 
 
 def servo_cmd(cell: str) -> str:
-    return f"teleview/{check_id(cell)}/servo/cmd"
+    return _key(cell, "servo", "cmd")

@@ -6,14 +6,16 @@ calls :meth:`close_base` at the end of its ``close``."""
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
 
-from teleview.common import keys
+from teleview.common import keys, messages
 from teleview.common.memory import MemoryReturner
 from teleview.common.peers import PeerWatch
 from teleview.common.session import HOUSEKEEPING, close_session, open_session, publisher
@@ -76,6 +78,21 @@ class ServiceBase:
     def publish_health(self, health: bytes) -> None:
         if self._pub_health is not None:
             self._pub_health.put(health)
+
+    def start_health(self, period_s: float, counters: Callable[[], dict[str, float | int | str]]) -> None:
+        """Publish :class:`~teleview.common.messages.Health` every ``period_s`` from a thread of its own:
+        ``counters()`` as its ``commands`` section, with the ``--connect`` peers' state."""
+
+        def tick(_n: int) -> None:
+            health = messages.Health(
+                service=self.role,
+                stamp_ns=time.time_ns(),
+                commands=counters(),
+                peers=self.peers.health() if self.peers is not None else {},
+            )
+            self.publish_health(messages.encode(health))
+
+        self.spawn(functools.partial(self.health_loop, period_s, tick), f"{self.role}-health")
 
     def health_loop(self, period_s: float, tick: Callable[[int], None]) -> None:
         """Calls ``tick(n)`` every ``period_s`` until the service stops, returning what a burst of frames

@@ -264,24 +264,12 @@ class OperatorServer(ServiceBase):
             raise
         self._pub_cmd = publisher(session, keys.gimbal_cmd(self.vehicle), COMMANDS)
         self.declare(self._subscribe("composite"))
-        self.spawn(
-            functools.partial(self.health_loop, HEALTH_PERIOD_S, self._publish_health), "operator-health"
-        )
+        self.start_health(HEALTH_PERIOD_S, self._counters)
         self.announce_up(f"serving http://{self.host}:{self.port}/")
 
-    def _publish_health(self, _tick: int) -> None:
-        """Counters only (read from the health thread; the event loop writes them)."""
-        health = messages.Health(
-            service="operator",
-            stamp_ns=time.time_ns(),
-            commands={
-                "sent": self.commands_sent,
-                "viewers": len(self.viewers),
-                "controller": self.controller or "",
-            },
-            peers=self.peers.health() if self.peers is not None else {},
-        )
-        self.publish_health(messages.encode(health))
+    def _counters(self) -> dict[str, float | int | str]:
+        """Read from the health thread; the event loop writes them."""
+        return {"sent": self.commands_sent, "viewers": len(self.viewers), "controller": self.controller or ""}
 
     def _subscribe(self, view: str) -> zenoh.Subscriber[None]:
         assert self.session is not None

@@ -10,7 +10,6 @@ controller per axis at the control rate on its own thread, drives the arm, publi
 
 from __future__ import annotations
 
-import functools
 import logging
 import threading
 import time
@@ -22,6 +21,7 @@ import zenoh
 
 from teleview.common import keys, messages
 from teleview.common.delay_line import DelayLine
+from teleview.common.messages import M
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, HOUSEKEEPING, publisher
 from teleview.ground.servo.camera.base import StereoCameraError, split
@@ -89,32 +89,30 @@ class ServoService(ServiceBase):
             self.spawn(self._vision_loop, "servo-vision")
         self.spawn(self._control_loop, "servo-control")
         self.spawn(self._state_loop, "servo-state")
-        self.spawn(functools.partial(self.health_loop, HEALTH_PERIOD_S, self._publish_health), "servo-health")
+        self.start_health(HEALTH_PERIOD_S, self._counters)
         self.announce_up()
 
-    def health(self) -> messages.Health:
-        return messages.Health(
-            service="servo",
-            stamp_ns=time.time_ns(),
-            commands={
-                "poses": self.poses,
-                "pairs_received": self.pairs_received,
-                "pairs_measured": self.pairs_measured,
-                "rejected": self.rejected,
-                "engaged": int(self.engaged),
-                "vision_error": self.vision_error or "",
-            },
-            peers=self.peers.health() if self.peers is not None else {},
-        )
+    def _counters(self) -> dict[str, float | int | str]:
+        return {
+            "poses": self.poses,
+            "pairs_received": self.pairs_received,
+            "pairs_measured": self.pairs_measured,
+            "rejected": self.rejected,
+            "engaged": int(self.engaged),
+            "vision_error": self.vision_error or "",
+        }
 
-    def _publish_health(self, _tick: int) -> None:
-        self.publish_health(messages.encode(self.health()))
-
-    def _on_pose(self, sample: zenoh.Sample) -> None:
+    def _decoded(self, sample: zenoh.Sample, kind: type[M]) -> M | None:
+        """The sample's message, or None (counted in ``rejected``) if it is not one."""
         try:
-            msg = messages.decode(sample.payload.to_bytes(), messages.ServoPose)
+            return messages.decode(sample.payload.to_bytes(), kind)
         except messages.MessageError:
             self.rejected += 1
+            return None
+
+    def _on_pose(self, sample: zenoh.Sample) -> None:
+        msg = self._decoded(sample, messages.ServoPose)
+        if msg is None:
             return
         self._take_pose(np.array(msg.pose), msg.capture_ns)
 
@@ -201,10 +199,8 @@ class ServoService(ServiceBase):
         self.vision_error = reason
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
-        try:
-            cmd = messages.decode(sample.payload.to_bytes(), messages.ServoCommand)
-        except messages.MessageError:
-            self.rejected += 1
+        cmd = self._decoded(sample, messages.ServoCommand)
+        if cmd is None:
             return
         now = time.monotonic()
         with self._lock:

@@ -10,7 +10,6 @@ state; a V4L2 camera captures at its own rate.
 
 from __future__ import annotations
 
-import functools
 import logging
 import time
 from collections.abc import Sequence
@@ -104,24 +103,16 @@ class StereoSource(ServiceBase):
         if isinstance(self.camera, SimStereoCamera):
             self.declare(s.declare_subscriber(keys.servo_state(self.cell), self._on_state))
         self.stream.start()
-        self.spawn(
-            functools.partial(self.health_loop, HEALTH_PERIOD_S, self._publish_health), "stereo-health"
-        )
+        self.start_health(HEALTH_PERIOD_S, self._counters)
         self.announce_up(f"{type(self.camera).__name__}, dead time {self.delay_s:.2f} s")
 
-    def _publish_health(self, _tick: int) -> None:
-        health = messages.Health(
-            service="stereo-source",
-            stamp_ns=time.time_ns(),
-            commands={
-                "captured": self.captured,
-                "published": self.published,
-                "reconnects": self.reconnects,
-                "failure": self.failure or "",
-            },
-            peers=self.peers.health() if self.peers is not None else {},
-        )
-        self.publish_health(messages.encode(health))
+    def _counters(self) -> dict[str, float | int | str]:
+        return {
+            "captured": self.captured,
+            "published": self.published,
+            "reconnects": self.reconnects,
+            "failure": self.failure or "",
+        }
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         try:
