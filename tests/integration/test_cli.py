@@ -66,7 +66,7 @@ def test_any_picture_and_an_inspection_plane(tmp_path: Path) -> None:
     )
     cv2.imwrite(str(picture), noise)
     path = tmp_path / "plane.json"
-    args = "--plane-distance 8 --delays 0.5 --rates 10 --output 480x270 --imu-noise-deg 0 --gimbal-lag-s 0.1"
+    args = "--plane-distance 8 --delays 0.5 --rates 10 --size 480x270 --imu-noise-deg 0 --lag-s 0.1"
     out = run(
         "eval",
         "prediction",

@@ -4,7 +4,7 @@ import pytest
 
 from teleview.common import messages
 from teleview.common.rig import RigConfig
-from teleview.onboard.service import CommandRejected, check_command
+from teleview.onboard.command_gate import CommandRejected, check_command
 
 RIG = RigConfig()
 

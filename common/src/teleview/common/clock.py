@@ -12,8 +12,15 @@ slow ones is worth more than their mean.
 
 from __future__ import annotations
 
-from collections import deque
+import time
+from collections import Counter, deque
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from teleview.common import messages
+
+if TYPE_CHECKING:
+    import zenoh
 
 #: How much longer than twice the smallest round trip an exchange's may be and still count.
 RTT_SLACK_NS = 1_000_000
@@ -84,3 +91,18 @@ class ClockOffsetEstimator:
         """A remote timestamp on the local clock (unchanged until the first exchange)."""
         offset = self.offset_ns
         return remote_ns if offset is None else round(remote_ns - offset)
+
+
+def answer_clock_query(query: zenoh.Query, rejected: Counter[str]) -> None:
+    """The server's side of an exchange (the onboard ``clock`` queryable): its receive and reply times
+    with the client's send time handed back; a request it cannot read is counted in ``rejected``."""
+    received = time.time_ns()
+    sent = 0
+    payload = query.payload
+    if payload is not None:
+        try:
+            sent = messages.decode(payload.to_bytes(), messages.ClockRequest).sent_ns
+        except messages.MessageError as exc:
+            rejected[f"clock_{exc.reason}"] += 1
+    reply = messages.ClockReply(request_sent_ns=sent, received_ns=received, replied_ns=time.time_ns())
+    query.reply(query.key_expr, messages.encode(reply))

@@ -36,7 +36,12 @@ def _register_eval(groups: Groups) -> None:
     p.add_argument("--rates", type=float, nargs="+", metavar="DEG_S", help="gimbal rates (default 10 30 60)")
     p.add_argument("--seed", type=int, default=1, help="seed of the simulated IMU noise")
     p.add_argument("--imu-noise-deg", type=float, default=0.02, help="gimbal IMU noise, degrees (1 sigma)")
-    p.add_argument("--gimbal-lag-s", type=float, default=0.05, help="gimbal actuator time constant, seconds")
+    p.add_argument(
+        "--lag-s",
+        type=float,
+        default=0.05,
+        help="the gimbal's actuator time constant, seconds (as sim-gimbal --lag-s)",
+    )
     p.add_argument(
         "--rate-limit-deg-s", type=float, default=120.0, help="gimbal rate limit, degrees per second"
     )
@@ -116,7 +121,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
         raise UsageError(f"--scene-image: {exc}") from None
     try:
         dynamics = GimbalDynamicsConfig(
-            rate_limit_deg_s=args.rate_limit_deg_s, lag_s=args.gimbal_lag_s, imu_noise_deg=args.imu_noise_deg
+            rate_limit_deg_s=args.rate_limit_deg_s, lag_s=args.lag_s, imu_noise_deg=args.imu_noise_deg
         )
     except ValueError as exc:
         raise UsageError(f"gimbal dynamics: {exc}") from None
@@ -142,7 +147,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
             "seed": args.seed,
             "gimbal": {
                 "rate_limit_deg_s": args.rate_limit_deg_s,
-                "lag_s": args.gimbal_lag_s,
+                "lag_s": args.lag_s,
                 "imu_noise_deg": args.imu_noise_deg,
             },
         }
