@@ -51,7 +51,10 @@ def late_link(toxiproxy: ToxiproxyServer) -> Iterator[LateLink]:
             viewer.watch(COMPOSITE)
             viewer.watch(DELAYED)
             drone.watch(ATTITUDE)
-            viewer.wait_count(COMPOSITE, 30, 60)
+            try:
+                viewer.wait_count(COMPOSITE, 30, 60)
+            except AssertionError as exc:
+                raise cell.explain(exc) from None
             yield LateLink(cell.link, viewer, drone)
         finally:
             viewer.close()

@@ -113,6 +113,11 @@ class Process:
                     )
                 self._cond.wait(remaining)
 
+    def tail(self, n: int = 30) -> str:
+        """The last ``n`` lines it wrote, for a failure's message."""
+        with self._cond:
+            return "\n".join(self.lines[-n:])
+
     def wait(self, timeout: float) -> int:
         """The exit code of a process that ends by itself (AssertionError if it is still running)."""
         try:
@@ -282,6 +287,12 @@ class LinkedServices:
     @property
     def ground_endpoint(self) -> str:
         return f"tcp/{LOOPBACK}:{self.ground_port}"
+
+    def explain(self, failure: AssertionError) -> AssertionError:
+        """``failure`` with what both services last wrote."""
+        return AssertionError(
+            f"{failure}\n--- onboard:\n{self.onboard.tail()}\n--- ground:\n{self.ground.tail()}"
+        )
 
 
 @contextlib.contextmanager
