@@ -321,4 +321,6 @@ def onboard_and_ground(
         yield LinkedServices(onboard, ground, link, onboard_port, ground_port)
     finally:
         codes = {"ground": ground.stop(30), "onboard": onboard.stop(30)}  # both stopped before judging
-        assert codes == {"ground": 0, "onboard": 0}, codes
+        assert codes == {"ground": 0, "onboard": 0}, (
+            f"{codes}\n--- onboard:\n{onboard.tail()}\n--- ground:\n{ground.tail()}"
+        )

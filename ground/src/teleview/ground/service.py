@@ -200,15 +200,16 @@ class GroundService(ServiceBase):
     def _counters(self) -> dict[str, float | int | str]:
         clock, ingest = self.ingest.clock, self.ingest
         offset, rtt, error = clock.offset_ns, clock.rtt_ns, clock.error_ns
-        errors = ingest.errors + self.display.errors
+        errors = Counter(dict(ingest.errors)) + Counter(dict(self.display.errors))  # copies first
         return {
             "published": self.published,
             "clock_offset_ms": -1.0 if offset is None else round(offset / 1e6, 3),
             "clock_rtt_ms": -1.0 if rtt is None else round(rtt / 1e6, 3),
             "clock_error_ms": -1.0 if error is None else round(error / 1e6, 3),
-            **{f"received_{k}": v for k, v in ingest.received.items()},
-            **{f"rejected_{k}": v for k, v in self.rejected.items()},
-            **{f"error_{k}": v for k, v in errors.items()},
+            # dict() copies in one step: Zenoh's threads add keys while the health thread reads.
+            **{f"received_{k}": v for k, v in dict(ingest.received).items()},
+            **{f"rejected_{k}": v for k, v in dict(self.rejected).items()},
+            **{f"error_{k}": v for k, v in dict(errors).items()},
             **{f"dropped_{k}": q.dropped for k, q in self.queues.items()},
             **{f"incomplete_{k}": a.incomplete for k, a in ingest.assemblers.items()},
             **{
@@ -235,7 +236,7 @@ class GroundService(ServiceBase):
             },
             gimbal={
                 "attitude_samples": len(self.history),
-                **{f"history_rejected_{k}": v for k, v in self.history.rejected.items()},
+                **{f"history_rejected_{k}": v for k, v in dict(self.history.rejected).items()},
             },
             commands=self._counters(),
             peers=self.peers.health() if self.peers is not None else {},

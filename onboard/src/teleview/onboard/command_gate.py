@@ -98,9 +98,10 @@ class CommandGate:
                     )
 
     def counters(self) -> dict[str, float | int | str]:
+        # dict() copies in one step: Zenoh's threads add keys while the health thread reads.
         return {
-            **{f"accepted_{k}": v for k, v in self.commands.items()},
-            **{f"rejected_{k}": v for k, v in self.rejected.items()},
+            **{f"accepted_{k}": v for k, v in dict(self.commands).items()},
+            **{f"rejected_{k}": v for k, v in dict(self.rejected).items()},
             "watchdog_stops": self.watchdog_stops,
             "zoom_mm": self.zoom_mm,
         }
