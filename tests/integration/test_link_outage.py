@@ -29,8 +29,8 @@ from teleview.common.testing import (
     onboard_and_ground,
     proxied_link,
 )
+from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
 from teleview.ground.video_decoder import StreamDecoder
-from teleview.operator.browser import CHROMIUM, CHROMIUM_ARGS
 from teleview.sim.render import render_ptz_fast
 from teleview.sim.world import default_world
 

@@ -24,7 +24,7 @@ from teleview.common.testing import (
     Process,
     free_port,
 )
-from teleview.operator.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
+from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"

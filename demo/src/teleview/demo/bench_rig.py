@@ -17,7 +17,7 @@ from teleview.common.testing import (
     free_port,
     free_ports,
 )
-from teleview.operator.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
+from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
 
 if TYPE_CHECKING:
     from playwright.sync_api import Page
