@@ -1,0 +1,172 @@
+"""Certificates for a deployment's mutual TLS (``teleview deploy certs``): a certificate authority and, per
+host, a key and a certificate with the host's name as its common name (what the router's access control
+matches, ``cert_common_names``) and as a subject alternative name (what a client checks the server by).
+
+Made with the ``cryptography`` library, ECDSA P-256 keys (rustls, Zenoh's TLS, takes them); keys are
+written 0600, everything through a temporary file and a rename, and nothing is overwritten unless asked.
+"""
+
+from __future__ import annotations
+
+import datetime
+import ipaddress
+import os
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from cryptography import x509
+from cryptography.hazmat.primitives import hashes, serialization
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from teleview.common.config import UsageError
+
+CA_NAME = "ca"
+_HOST = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,62}$")
+
+
+@dataclass(frozen=True)
+class Written:
+    """What :func:`make_certs` wrote: the CA's certificate and key, then each host's."""
+
+    ca_cert: Path
+    ca_key: Path
+    hosts: dict[str, tuple[Path, Path]]  # host -> (certificate, key)
+
+
+def _check_host(name: str) -> str:
+    if name == CA_NAME or not _HOST.match(name):
+        raise UsageError(
+            f"--hosts: {name!r} is not a host name (letters, digits, '.', '_', '-'; not {CA_NAME!r})"
+        )
+    return name
+
+
+def _alt_name(text: str) -> x509.GeneralName:
+    try:
+        return x509.IPAddress(ipaddress.ip_address(text))
+    except ValueError:
+        return x509.DNSName(text)
+
+
+def _write(path: Path, data: bytes, *, secret: bool) -> None:
+    """``data`` to ``path`` through a temporary file beside it and a rename (0600 if ``secret``)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600 if secret else 0o644)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+    os.replace(tmp, path)
+
+
+def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
+    return key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+    )
+
+
+def _certificate(
+    subject: str,
+    key: ec.EllipticCurvePrivateKey,
+    issuer: tuple[x509.Certificate, ec.EllipticCurvePrivateKey] | None,
+    *,
+    alt_names: Sequence[str],
+    days: int,
+    now: datetime.datetime,
+) -> x509.Certificate:
+    name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, subject)])
+    builder = (
+        x509.CertificateBuilder()
+        .subject_name(name)
+        .issuer_name(issuer[0].subject if issuer else name)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - datetime.timedelta(minutes=5))
+        .not_valid_after(now + datetime.timedelta(days=days))
+        .add_extension(x509.SubjectKeyIdentifier.from_public_key(key.public_key()), critical=False)
+    )
+    if issuer is None:  # the authority
+        builder = builder.add_extension(x509.BasicConstraints(ca=True, path_length=0), critical=True)
+        usage = {"key_cert_sign": True, "crl_sign": True}
+    else:
+        builder = (
+            builder.add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+            .add_extension(
+                x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
+                critical=False,
+            )
+            .add_extension(x509.SubjectAlternativeName([_alt_name(n) for n in alt_names]), critical=False)
+            .add_extension(
+                x509.AuthorityKeyIdentifier.from_issuer_public_key(issuer[1].public_key()), critical=False
+            )
+        )
+        usage = {"digital_signature": True, "key_agreement": True}
+    flags = (
+        dict.fromkeys(
+            (
+                "digital_signature",
+                "content_commitment",
+                "key_encipherment",
+                "data_encipherment",
+                "key_agreement",
+                "key_cert_sign",
+                "crl_sign",
+            ),
+            False,
+        )
+        | usage
+    )
+    builder = builder.add_extension(
+        x509.KeyUsage(**flags, encipher_only=False, decipher_only=False), critical=True
+    )
+    return builder.sign(issuer[1] if issuer else key, hashes.SHA256())
+
+
+def make_certs(
+    out: Path,
+    hosts: Sequence[str],
+    *,
+    alt_names: Mapping[str, Sequence[str]] | None = None,
+    days: int = 365,
+    force: bool = False,
+    now: datetime.datetime | None = None,
+) -> Written:
+    """A CA and one key + certificate per host in ``out``; ``alt_names``: more names or addresses a host
+    is reached by (its own name is always one). Refuses (:class:`UsageError`, before writing anything) to
+    overwrite a file unless ``force``."""
+    names = [_check_host(h) for h in hosts]
+    if not names:
+        raise UsageError("--hosts: name at least one host")
+    if len(set(names)) != len(names):
+        raise UsageError(f"--hosts: a host named twice in {','.join(names)}")
+    extra = dict(alt_names or {})
+    unknown = sorted(set(extra) - set(names))
+    if unknown:
+        raise UsageError(f"--san: {', '.join(unknown)} is not among --hosts")
+    if not 1 <= days <= 3650:
+        raise UsageError(f"--days must be within 1..3650, got {days}")
+    files = [out / f"{n}.{ext}" for n in (CA_NAME, *names) for ext in ("pem", "key")]
+    existing = [str(f) for f in files if f.exists()]
+    if existing and not force:
+        raise UsageError(f"{', '.join(existing)} exist: give --force to replace them")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: {exc.strerror or exc}") from None
+    when = now or datetime.datetime.now(datetime.UTC)
+    ca_key = ec.generate_private_key(ec.SECP256R1())
+    ca = _certificate("teleview CA", ca_key, None, alt_names=(), days=days, now=when)
+    written = Written(out / f"{CA_NAME}.pem", out / f"{CA_NAME}.key", {})
+    _write(written.ca_key, _key_pem(ca_key), secret=True)
+    _write(written.ca_cert, ca.public_bytes(serialization.Encoding.PEM), secret=False)
+    for host in names:
+        key = ec.generate_private_key(ec.SECP256R1())
+        cert = _certificate(
+            host, key, (ca, ca_key), alt_names=[host, *extra.get(host, ())], days=days, now=when
+        )
+        paths = (out / f"{host}.pem", out / f"{host}.key")
+        _write(paths[1], _key_pem(key), secret=True)
+        _write(paths[0], cert.public_bytes(serialization.Encoding.PEM), secret=False)
+        written.hosts[host] = paths
+    return written

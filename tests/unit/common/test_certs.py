@@ -1,0 +1,124 @@
+"""``teleview deploy certs``: a CA and a key + certificate per host that Zenoh's mutual TLS accepts — and
+refuses for a host of another CA; keys 0600, nothing overwritten unless asked."""
+
+from __future__ import annotations
+
+import json
+import stat
+import threading
+from pathlib import Path
+
+import pytest
+import zenoh
+from cryptography import x509
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from teleview.common.certs import make_certs
+from teleview.common.config import UsageError
+from teleview.common.session import session_config
+from teleview.common.testing import LOOPBACK, free_port, run_teleview
+
+
+def load(path: Path) -> x509.Certificate:
+    return x509.load_pem_x509_certificate(path.read_bytes())
+
+
+def test_each_host_gets_a_certificate_of_the_ca_with_its_name(tmp_path: Path) -> None:
+    written = make_certs(tmp_path, ["drone1", "ground"], alt_names={"ground": ["127.0.0.1", "gs.local"]})
+    ca = load(written.ca_cert)
+    assert ca.extensions.get_extension_for_class(x509.BasicConstraints).value.ca
+    for host, (cert_path, key_path) in written.hosts.items():
+        cert = load(cert_path)
+        cert.verify_directly_issued_by(ca)
+        assert cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value == host
+        usage = cert.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value
+        assert {ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH} <= set(usage)
+        assert stat.S_IMODE(key_path.stat().st_mode) == 0o600
+    assert stat.S_IMODE(written.ca_key.stat().st_mode) == 0o600
+    san = load(written.hosts["ground"][0]).extensions.get_extension_for_class(x509.SubjectAlternativeName)
+    assert san.value.get_values_for_type(x509.DNSName) == ["ground", "gs.local"]
+    assert [str(a) for a in san.value.get_values_for_type(x509.IPAddress)] == ["127.0.0.1"]
+
+
+def test_nothing_is_overwritten_unless_asked(tmp_path: Path) -> None:
+    first = make_certs(tmp_path, ["drone1"])
+    before = first.hosts["drone1"][0].read_bytes()
+    with pytest.raises(UsageError, match=r"drone1.pem, .*drone1.key exist: give --force"):
+        make_certs(tmp_path, ["drone1"])
+    assert first.hosts["drone1"][0].read_bytes() == before
+    again = make_certs(tmp_path, ["drone1"], force=True)
+    assert again.hosts["drone1"][0].read_bytes() != before
+
+
+@pytest.mark.parametrize(
+    ("hosts", "alt", "days", "message"),
+    [
+        ([], {}, 365, "name at least one host"),
+        (["ca"], {}, 365, "'ca' is not a host name"),
+        (["a/b"], {}, 365, "'a/b' is not a host name"),
+        (["g", "g"], {}, 365, "a host named twice"),
+        (["g"], {"h": ["x"]}, 365, "--san: h is not among --hosts"),
+        (["g"], {}, 0, "--days must be within 1..3650"),
+    ],
+)
+def test_bad_input_is_named_before_anything_is_written(
+    tmp_path: Path, hosts: list[str], alt: dict[str, list[str]], days: int, message: str
+) -> None:
+    with pytest.raises(UsageError, match=message):
+        make_certs(tmp_path / "out", hosts, alt_names=alt, days=days)
+    assert not (tmp_path / "out").exists()
+
+
+def tls_config(listen: str | None, connect: str | None, ca: Path, me: tuple[Path, Path]) -> zenoh.Config:
+    cfg = session_config(listen=[listen] if listen else [], connect=[connect] if connect else [])
+    settings = {
+        "root_ca_certificate": str(ca),
+        "enable_mtls": True,
+        "connect_certificate": str(me[0]),
+        "connect_private_key": str(me[1]),
+    }
+    if listen:
+        settings |= {"listen_certificate": str(me[0]), "listen_private_key": str(me[1])}
+    cfg.insert_json5("transport/link/tls", json.dumps(settings))
+    return cfg
+
+
+def test_zenohs_mutual_tls_takes_a_host_of_the_ca_and_refuses_one_of_another(tmp_path: Path) -> None:
+    ours = make_certs(tmp_path / "ours", ["ground", "drone1"], alt_names={"ground": [LOOPBACK]})
+    theirs = make_certs(tmp_path / "theirs", ["intruder"])
+    endpoint = f"tls/{LOOPBACK}:{free_port()}"
+    ground = zenoh.open(tls_config(endpoint, None, ours.ca_cert, ours.hosts["ground"]))
+    drone = zenoh.open(tls_config(None, endpoint, ours.ca_cert, ours.hosts["drone1"]))
+    intruder = zenoh.open(tls_config(None, endpoint, ours.ca_cert, theirs.hosts["intruder"]))
+    token = ground.liveliness().declare_token("teleview/ground/health/tls-test")
+    seen = {name: threading.Event() for name in ("drone", "intruder")}
+    subscribers = [
+        session.liveliness().declare_subscriber(
+            "teleview/ground/health/tls-test", lambda _sample, e=seen[name]: e.set(), history=True
+        )
+        for name, session in (("drone", drone), ("intruder", intruder))
+    ]
+    try:
+        assert seen["drone"].wait(20), "the drone, of the CA, never saw the ground"
+        # The intruder has had as long as the drone, trying every 250 ms: no session, nothing seen.
+        assert not seen["intruder"].is_set() and list(intruder.info.peers_zid()) == []
+        assert len(list(ground.info.peers_zid())) == 1
+    finally:
+        for entity in (*subscribers, token):
+            entity.undeclare()
+        for session in (intruder, drone, ground):
+            session.close()
+
+
+def test_the_command_writes_the_files_and_says_where(tmp_path: Path) -> None:
+    done = run_teleview("deploy", "certs", "--out", str(tmp_path), "--hosts", "drone1,ground")
+    assert done.returncode == 0, done.stderr
+    assert {p.name for p in tmp_path.iterdir()} == {
+        "ca.pem",
+        "ca.key",
+        "drone1.pem",
+        "drone1.key",
+        "ground.pem",
+        "ground.key",
+    }
+    assert "drone1:" in done.stdout and "keep it off the hosts" in done.stdout
