@@ -47,6 +47,7 @@ CASES: dict[str, tuple[list[str], str]] = {
     "netem set": (["--api", "http://127.0.0.1:9", "--latency-ms", "-5"], "latency"),
     "netem outage": (["--api", "http://127.0.0.1:9", "--", "-1"], "outage of -1.0 s: must not be negative"),
     "netem profiles": (["--nonsense"], "unrecognized arguments: --nonsense"),
+    "router": (["--config", f"{MISSING}/router.json5"], f"--config {MISSING}/router.json5: Not a directory"),
     "deploy certs": (["--out", "{tmp}/certs", "--hosts", "ca"], "--hosts: 'ca' is not a host name"),
 }
 

@@ -1,4 +1,5 @@
-"""``teleview deploy``: what a deployment on a drone and a ground station needs made once."""
+"""``teleview deploy``: what a deployment on a drone and a ground station needs made once; ``teleview
+router``: the ground station's Zenoh router, which every other process is a client of."""
 
 from __future__ import annotations
 
@@ -7,8 +8,67 @@ from pathlib import Path
 
 from teleview.common.cli import Groups, UsageError
 
+#: Where a router listens when neither ``--listen`` nor its file says.
+DEFAULT_ROUTER_LISTEN = "tcp/127.0.0.1:7447"
+
 
 def register(groups: Groups) -> None:
+    _register_certs(groups)
+    _register_router(groups)
+
+
+def _register_router(groups: Groups) -> None:
+    r = groups.command(
+        None,
+        "router",
+        "a Zenoh router (the ground station's): onboard, ground, operator and servo connect to it as clients",
+        run_router,
+    )
+    r.add_argument(
+        "--config",
+        metavar="FILE.json5",
+        help="the router's Zenoh JSON5 (deploy/zenoh/ground-router.json5: TLS, access control); `zenohd -c "
+        "FILE` runs the same file",
+    )
+    r.add_argument(
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="where it listens (repeatable; default: the file's, else tcp/127.0.0.1:7447)",
+    )
+    r.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+
+
+def run_router(args: argparse.Namespace) -> int:
+    import logging
+
+    import zenoh
+
+    from teleview.common.cli import block_until, wait_for_signal
+    from teleview.common.logs import setup_logging
+    from teleview.common.session import base_config, open_session
+
+    setup_logging(verbose=args.verbose)
+    listen = args.listen
+    default = zenoh.Config().get_json("listen/endpoints")
+    # The file read here first, so that a bad one is named as --config.
+    files = base_config(args.config, flag="--config").get_json("listen/endpoints") if args.config else default
+    if not listen and files == default:
+        listen = [DEFAULT_ROUTER_LISTEN]
+    stop = wait_for_signal()
+    session = open_session(listen=listen, zenoh_config=args.config, mode="router")
+    log = logging.getLogger("teleview.router")
+    log.info("router %s: up (listen %s)", session.info.zid(), ", ".join(listen) or "the file's")
+    try:
+        block_until(stop)
+    finally:
+        session.close()
+        log.info("router: stopped")
+    return 0
+
+
+def _register_certs(groups: Groups) -> None:
     c = groups.command(
         "deploy",
         "certs",

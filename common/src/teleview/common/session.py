@@ -61,15 +61,15 @@ def check_endpoint(endpoint: str, *, role: str = "endpoint") -> str:
     return endpoint
 
 
-def base_config(path: str | None) -> zenoh.Config:
-    """Zenoh's defaults, or the JSON5 file ``path`` (``--zenoh-config``); :class:`ConfigError` naming it."""
+def base_config(path: str | None, *, flag: str = "--zenoh-config") -> zenoh.Config:
+    """Zenoh's defaults, or the JSON5 file ``path`` (given as ``flag``); :class:`ConfigError` naming it."""
     if path is None:
         return zenoh.Config()
     try:
         return zenoh.Config.from_file(path)
     except (zenoh.ZError, OSError) as exc:  # a missing file, bad JSON5 or a key Zenoh does not know
         reason = " ".join(_RUST_LOCATION.sub("", str(exc)).split())  # one line: JSON5's is a drawing
-        raise ConfigError(f"--zenoh-config {path}: {reason}") from None
+        raise ConfigError(f"{flag} {path}: {reason}") from None
 
 
 def session_config(
@@ -119,11 +119,15 @@ def session_config(
 
 
 def open_session(
-    *, connect: Sequence[str] = (), listen: Sequence[str] = (), zenoh_config: str | None = None
+    *,
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    zenoh_config: str | None = None,
+    mode: str = "peer",
 ) -> zenoh.Session:
     """A session on these endpoints, or :class:`EndpointError` naming the one Zenoh refused (a port in
     use, an address not of this host, a host name that does not resolve)."""
-    config = session_config(connect=connect, listen=listen, zenoh_config=zenoh_config)
+    config = session_config(connect=connect, listen=listen, zenoh_config=zenoh_config, mode=mode)
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
