@@ -262,7 +262,8 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
 
     def stats(self) -> dict[str, float | int | str]:
         now = time.monotonic()
-        recent = [t for t in self._published_at if now - t <= 2.0]
+        # list() copies in one step: the publishing thread appends while the health thread reads.
+        recent = [t for t in list(self._published_at) if now - t <= 2.0]
         fps = (
             (len(recent) - 1) / (recent[-1] - recent[0])
             if len(recent) > 2 and recent[-1] > recent[0]
