@@ -140,6 +140,10 @@ class CaptureStream(Generic[F, E]):
         if self._delay_line is not None:
             self._delay_line.close()  # what it still holds is dropped, as a stopped source's last items
 
+    @property
+    def stopping(self) -> threading.Event:
+        return self._stop
+
     def set_state(self, state: str) -> None:
         if state != self.state:
             self._log.info("%s %s: %s", self._label, self.name, state)
