@@ -19,6 +19,7 @@ from typing import Any
 import zenoh
 
 from teleview.common.session import Endpoint, parse_endpoint
+from teleview.common.tls_check import Identity, no_router_reason
 
 #: How often a service waiting for a peer says so.
 REMINDER_PERIOD_S = 3.0
@@ -36,12 +37,18 @@ class PeerWatch:
         name: str,
         log: logging.Logger,
         reminder_s: float = REMINDER_PERIOD_S,
+        tls: Identity | None = None,
+        client: bool = False,
     ) -> None:
+        """``tls``: the certificate the session presents (said in health, and why there may be no
+        router); ``client``: a client of a router, which has no session without one."""
         self.session = session
         self.endpoints = list(connect)
         self.name = name
         self.log = log
         self.reminder_s = reminder_s
+        self.tls = tls
+        self.client = client
         self._parsed = {e: parse_endpoint(e, role="connect") for e in self.endpoints}
         self._addresses: dict[str, set[str]] = {}  # endpoint -> the addresses its host resolves to
         self._reached: dict[str, bool] = dict.fromkeys(self.endpoints, False)
@@ -80,8 +87,16 @@ class PeerWatch:
         """For a Health message: peers connected, and which endpoints are waited for since how long."""
         waiting = self.waiting()
         info = self.session.info
+        routers = len(list(info.routers_zid()))
+        extra: dict[str, float | int | str] = {}
+        if self.tls is not None:
+            extra["tls"] = self.tls.status()
+        if self.client:
+            extra["routers"] = routers
+            extra["problem"] = "" if routers else no_router_reason(self.tls, self.endpoints)
         return {
-            "connected": len(info.peers_zid()) + len(info.routers_zid()),
+            **extra,
+            "connected": len(list(info.peers_zid())) + routers,
             "connect": ", ".join(self.endpoints),
             "reached": len(self.endpoints) - len(waiting),
             "waiting_for": ", ".join(waiting),
@@ -103,10 +118,11 @@ class PeerWatch:
                 waiting = self.waiting()
                 if waiting:
                     self.log.info(
-                        "%s: waiting for a peer at %s (%.0f s)",
+                        "%s: waiting for a peer at %s (%.0f s)%s",
                         self.name,
                         ", ".join(waiting),
                         now - self._since,
+                        f": {no_router_reason(self.tls, waiting)}" if self.client else "",
                     )
                 next_reminder = now + self.reminder_s
 
@@ -122,7 +138,8 @@ class PeerWatch:
             if reached and not before[endpoint]:
                 self.log.info("%s: reached the peer at %s", self.name, endpoint)
             elif before[endpoint] and not reached:
-                self.log.info("%s: lost the peer at %s; waiting for it", self.name, endpoint)
+                why = f" ({self.tls.status()})" if self.tls is not None and not self.tls.usable() else ""
+                self.log.info("%s: lost the peer at %s; waiting for it%s", self.name, endpoint, why)
         return now != before
 
     def _matches(self, endpoint: str, want: Endpoint, got: Endpoint) -> bool:

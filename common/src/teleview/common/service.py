@@ -7,6 +7,7 @@ calls :meth:`close_base` at the end of its ``close``."""
 from __future__ import annotations
 
 import functools
+import json
 import logging
 import threading
 import time
@@ -18,7 +19,8 @@ import zenoh
 from teleview.common import keys, messages
 from teleview.common.memory import MemoryReturner
 from teleview.common.peers import PeerWatch
-from teleview.common.session import HOUSEKEEPING, close_session, open_session, publisher
+from teleview.common.session import HOUSEKEEPING, close_session, open_session, publisher, session_config
+from teleview.common.tls_check import identity
 
 
 class ServiceBase:
@@ -51,12 +53,22 @@ class ServiceBase:
     def open(self) -> zenoh.Session:
         """The session, the watch on the ``--connect`` peers, the liveliness token and health publisher."""
         self.session = session = open_session(
-            connect=self._connect, listen=self._listen, zenoh_config=self._zenoh_config
+            connect=self._connect, listen=self._listen, zenoh_config=self._zenoh_config, log=self._log
         )
+        config = session_config(connect=self._connect, listen=self._listen, zenoh_config=self._zenoh_config)
+        client = json.loads(config.get_json("mode")) == "client"
+        connect = list(json.loads(config.get_json("connect/endpoints")))
         health = keys.health(self.entity, self.role)
         self._pub_health = publisher(session, health, HOUSEKEEPING)
         self._declared.append(session.liveliness().declare_token(health))
-        self.peers = PeerWatch(session, self._connect, name=f"{self.label} {self.entity}", log=self._log)
+        self.peers = PeerWatch(
+            session,
+            connect,
+            name=f"{self.label} {self.entity}",
+            log=self._log,
+            tls=identity(config),
+            client=client,
+        )
         self.peers.start()
         return session
 

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import logging
 import re
+import threading
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -13,6 +16,10 @@ import zenoh
 from teleview.common.config import ConfigError
 
 PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
+#: How long a client waits for its router at start before it gives up (and says why).
+ROUTER_WAIT_S = 30.0
+#: How often a client waiting for its router says so.
+REMINDER_S = 3.0
 #: Where in the Rust source a Zenoh error was raised: noise to whoever reads the message.
 _RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?")
 
@@ -124,22 +131,60 @@ def open_session(
     listen: Sequence[str] = (),
     zenoh_config: str | None = None,
     mode: str = "peer",
+    router_wait_s: float = ROUTER_WAIT_S,
+    log: logging.Logger | None = None,
 ) -> zenoh.Session:
     """A session on these endpoints, or :class:`EndpointError` naming the one Zenoh refused (a port in
-    use, an address not of this host, a host name that does not resolve)."""
+    use, an address not of this host, a host name that does not resolve).
+
+    A client (the mode given, or its ``zenoh_config``'s) has no session without a router: it waits for
+    one up to ``router_wait_s``, saying on ``log`` every few seconds what it waits for and what it can
+    tell about why (:mod:`teleview.common.tls_check`), then gives up with an :class:`EndpointError` that
+    says the same (a service exits; systemd starts it again)."""
     config = session_config(connect=connect, listen=listen, zenoh_config=zenoh_config, mode=mode)
+    if json.loads(config.get_json("mode")) == "client":
+        return _open_client(config, router_wait_s, log)
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
-        reason = _RUST_LOCATION.sub("", str(exc)).strip()
-        if not any(endpoint in reason for endpoint in [*listen, *connect]):
-            where = "; ".join(
-                f"{role} {', '.join(endpoints)}"
-                for role, endpoints in (("listen", listen), ("connect", connect))
-                if endpoints
-            )
-            reason = f"{reason} ({where or 'no endpoints'})"
-        raise EndpointError(f"Zenoh session: {reason}") from None
+        raise _refused(exc, connect, listen) from None
+
+
+def _open_client(config: zenoh.Config, wait_s: float, log: logging.Logger | None) -> zenoh.Session:
+    from teleview.common.tls_check import identity, no_router_reason  # noqa: PLC0415 - TLS users only
+
+    endpoints = list(json.loads(config.get_json("connect/endpoints")))
+    reason = no_router_reason(identity(config), endpoints)
+    config.insert_json5("connect/timeout_ms", str(round(wait_s * 1000)))
+    done = threading.Event()
+
+    def remind() -> None:
+        started = time.monotonic()
+        while not done.wait(REMINDER_S):
+            if log is not None:
+                log.warning(
+                    "waiting for a router (%.0f of %.0f s): %s", time.monotonic() - started, wait_s, reason
+                )
+
+    threading.Thread(target=remind, name="router-wait", daemon=True).start()
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError:
+        raise EndpointError(f"Zenoh session: {reason} (waited {wait_s:.0f} s)") from None
+    finally:
+        done.set()
+
+
+def _refused(exc: zenoh.ZError, connect: Sequence[str], listen: Sequence[str]) -> EndpointError:
+    reason = _RUST_LOCATION.sub("", str(exc)).strip()
+    if not any(endpoint in reason for endpoint in [*listen, *connect]):
+        where = "; ".join(
+            f"{role} {', '.join(endpoints)}"
+            for role, endpoints in (("listen", listen), ("connect", connect))
+            if endpoints
+        )
+        reason = f"{reason} ({where or 'no endpoints'})"
+    return EndpointError(f"Zenoh session: {reason}")
 
 
 @dataclass(frozen=True)

@@ -70,8 +70,12 @@ class Process:
         for proc in list(cls.running):
             proc.stop(5.0)
 
-    def __init__(self, args: Sequence[str], *, env: dict[str, str] | None = None) -> None:
-        self.args = [sys.executable, "-m", "teleview.common.cli", *args]
+    def __init__(
+        self, args: Sequence[str], *, env: dict[str, str] | None = None, prefix: Sequence[str] = ()
+    ) -> None:
+        """``prefix``: what runs it (``ip netns exec NS``: on another host of a two-host test)."""
+        self.command = list(args)
+        self.args = [*prefix, sys.executable, "-m", "teleview.common.cli", *args]
         self.lines: list[str] = []
         self._cond = threading.Condition()
         self.proc = subprocess.Popen(
@@ -123,7 +127,7 @@ class Process:
         try:
             code = self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
-            raise AssertionError(f"{self.args[3:]} still running after {timeout} s") from None
+            raise AssertionError(f"{self.command} still running after {timeout} s") from None
         self._reader.join(5)
         Process.running.discard(self)
         return int(code)

@@ -1,0 +1,282 @@
+"""Hosts for two-host tests: Linux network namespaces the test creates and removes, joined by veth pairs.
+
+:class:`Hosts` makes a drone, a ground station and an intruder, each a namespace with its own loopback,
+the drone and the intruder each on a point-to-point link (a veth pair) to the ground. Addresses exist only
+inside those namespaces; nothing reaches the machine's own network. A process runs on a host through
+``ip netns exec`` (:meth:`Hosts.run`), and a :class:`RemoteProbe` is a Zenoh session on a host that the
+test drives over the probe process's stdin and stdout (``python -m teleview.common.namespaces``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import contextlib
+import json
+import os
+import select
+import shutil
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from teleview.common.testing import Process
+
+ROLES = ("drone", "ground", "intruder")
+#: The point-to-point links: (host, its address, the ground's address on that link).
+LINKS = {"drone": ("10.231.1.1", "10.231.1.2"), "intruder": ("10.231.2.1", "10.231.2.2")}
+
+
+class NamespaceError(RuntimeError):
+    """A namespace or link that could not be made (not root, no ``ip``)."""
+
+
+def _ip(*args: str) -> None:
+    done = subprocess.run(["ip", *args], capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        raise NamespaceError(f"ip {' '.join(args)}: {done.stderr.strip()}")
+
+
+def available() -> str | None:
+    """Why namespaces cannot be made here, or None when they can."""
+    if shutil.which("ip") is None:
+        return "no `ip` command (iproute2)"
+    if os.geteuid() != 0:
+        return "network namespaces need root"
+    return None
+
+
+@dataclass
+class Hosts:
+    """The namespaces' names by role (``drone``, ``ground``, ``intruder``)."""
+
+    names: dict[str, str]
+
+    def address(self, role: str) -> str:
+        """The host's address on its link to the ground (for ``ground``: its side of the drone's link)."""
+        return LINKS["drone"][1] if role == "ground" else LINKS[role][0]
+
+    def ground_address(self, role: str) -> str:
+        """The ground's address on the link to ``role``."""
+        return LINKS[role][1]
+
+    def prefix(self, role: str) -> list[str]:
+        return ["ip", "netns", "exec", self.names[role]]
+
+    def run(self, role: str, args: Sequence[str], *, env: dict[str, str] | None = None) -> Process:
+        """``teleview ARGS`` as a process on host ``role``."""
+        return Process(args, env=env, prefix=self.prefix(role))
+
+    def call(self, role: str, argv: Sequence[str], timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+        """A command run to its end on host ``role``."""
+        return subprocess.run(
+            [*self.prefix(role), *argv], capture_output=True, text=True, timeout=timeout, check=False
+        )
+
+
+@contextlib.contextmanager
+def hosts(tag: str | None = None) -> Iterator[Hosts]:
+    """Make the three namespaces and their links; remove them (and every link with them) afterwards."""
+    why = available()
+    if why is not None:
+        raise NamespaceError(why)
+    tag = tag or str(os.getpid() % 100000)
+    names = {role: f"tv{tag}{role[0]}" for role in ROLES}
+    made: list[str] = []
+    try:
+        for name in names.values():
+            _ip("netns", "add", name)
+            made.append(name)
+            _ip("-n", name, "link", "set", "lo", "up")
+        for role, (mine, grounds) in LINKS.items():
+            here, there = f"tv{tag}{role[0]}0", f"tv{tag}{role[0]}1"
+            _ip("link", "add", here, "netns", names[role], "type", "veth", "peer", "name", there, "netns",
+                names["ground"])  # fmt: skip
+            for ns, dev, address in ((names[role], here, mine), (names["ground"], there, grounds)):
+                _ip("-n", ns, "addr", "add", f"{address}/30", "dev", dev)
+                _ip("-n", ns, "link", "set", dev, "up")
+        yield Hosts(names)
+    finally:
+        for name in reversed(made):
+            with contextlib.suppress(NamespaceError):  # one that failed must not keep the others
+                _ip("netns", "del", name)
+
+
+class RemoteProbe:
+    """A Zenoh session on another host: watches keys, counts and keeps the last sample, puts; driven
+    through a probe process (``python -m teleview.common.namespaces``) on that host."""
+
+    def __init__(self, hosts_: Hosts, role: str, *, connect: str, zenoh_config: str | None) -> None:
+        argv = [
+            *hosts_.prefix(role),
+            sys.executable,
+            "-m",
+            "teleview.common.namespaces",
+            "--connect",
+            connect,
+        ]
+        if zenoh_config:
+            argv += ["--zenoh-config", zenoh_config]
+        self.proc = subprocess.Popen(
+            argv,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        self._lock = threading.Lock()
+        self.stderr: list[str] = []
+        threading.Thread(target=self._read_stderr, daemon=True).start()
+        self.session = bool(self.ask({"op": "ready"}, timeout=60)["session"])
+
+    def _read_stderr(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            self.stderr.append(line.rstrip())
+
+    def ask(self, request: dict[str, Any], timeout: float = 30.0) -> dict[str, Any]:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        with self._lock:
+            self.proc.stdin.write(json.dumps(request) + "\n")
+            self.proc.stdin.flush()
+            # One answer per request: nothing is read ahead, so the pipe itself says when it is there.
+            ready, _, _ = select.select([self.proc.stdout], [], [], timeout)
+            if not ready:
+                raise AssertionError(
+                    f"the probe did not answer {request} within {timeout} s: {self.stderr[-5:]}"
+                )
+            reply = self.proc.stdout.readline()
+        if not reply:
+            raise AssertionError(f"the probe ended: {self.stderr[-10:]}")
+        answer: dict[str, Any] = json.loads(reply)
+        if "error" in answer:
+            raise AssertionError(f"probe: {answer['error']}")
+        return answer
+
+    def watch(self, key: str) -> None:
+        self.ask({"op": "watch", "key": key})
+
+    def count(self, key: str) -> int:
+        return int(self.ask({"op": "count", "key": key})["count"])
+
+    def last(self, key: str) -> bytes | None:
+        data = self.ask({"op": "last", "key": key})["payload"]
+        return None if data is None else base64.b64decode(data)
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.ask({"op": "put", "key": key, "payload": base64.b64encode(payload).decode()})
+
+    def routers(self) -> int:
+        return int(self.ask({"op": "routers"})["routers"])
+
+    def wait_count(self, key: str, n: int, timeout: float) -> int:
+        """Wait (polling the probe, which answers at once) until ``key`` has ``n`` samples."""
+        deadline = time.monotonic() + timeout
+        while (got := self.count(key)) < n:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"{key}: {got} samples, expected {n} within {timeout} s")
+            time.sleep(0.1)  # a poll of another process's count, not a synchronisation
+        return got
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            with contextlib.suppress(AssertionError, OSError):
+                self.ask({"op": "close"}, timeout=10)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+
+
+class _ProbeSession:
+    """The probe process's side: a client session (or none, when no router took it) and what arrived."""
+
+    def __init__(self, session: Any) -> None:
+        self.session = session
+        self.counts: dict[str, int] = {}
+        self.last: dict[str, bytes] = {}
+        self.lock = threading.Lock()
+        self.subs: list[Any] = []
+
+    def on_sample(self, key: str, sample: Any) -> None:
+        with self.lock:
+            self.counts[key] += 1
+            self.last[key] = sample.payload.to_bytes()
+
+    def answer(self, op: str, key: str, request: dict[str, Any]) -> dict[str, Any]:
+        import zenoh  # noqa: PLC0415 - only the probe process needs it
+
+        if op in ("watch", "count"):
+            self.counts.setdefault(key, 0)
+        if self.session is None:
+            return {"session": False, "count": 0, "payload": None, "routers": 0}
+        answer: dict[str, Any] = {"session": True}
+        if op == "watch":
+            self.subs.append(self.session.declare_subscriber(key, lambda s, k=key: self.on_sample(k, s)))
+        elif op == "count":
+            with self.lock:
+                answer["count"] = self.counts[key]
+        elif op == "last":
+            with self.lock:
+                data = self.last.get(key)
+            answer["payload"] = None if data is None else base64.b64encode(data).decode()
+        elif op == "put":
+            # Not to its own subscribers: what it watches is what others let through to it.
+            payload = base64.b64decode(request["payload"])
+            self.session.put(key, payload, allowed_destination=zenoh.Locality.REMOTE)
+        elif op == "routers":
+            answer["routers"] = len(list(self.session.info.routers_zid()))
+        return answer
+
+    def close(self) -> None:
+        for sub in self.subs:
+            sub.undeclare()
+        if self.session is not None:
+            self.session.close()
+
+
+def _serve(args: argparse.Namespace) -> int:
+    """The probe process: one JSON request per stdin line, one JSON answer per stdout line."""
+    import zenoh  # noqa: PLC0415 - only the probe process needs it
+
+    from teleview.common.session import EndpointError, open_session  # noqa: PLC0415
+
+    try:
+        session: zenoh.Session | None = open_session(
+            connect=[args.connect], zenoh_config=args.zenoh_config, mode="client", router_wait_s=args.wait_s
+        )
+    except EndpointError as exc:  # no router took it: it has no session, receives and sends nothing
+        print(f"probe: {exc}", file=sys.stderr, flush=True)
+        session = None
+    probe = _ProbeSession(session)
+    for line in sys.stdin:
+        request = json.loads(line)
+        op, key = request["op"], request.get("key", "")
+        try:
+            answer = probe.answer(op, key, request)
+        except (zenoh.ZError, KeyError) as exc:
+            answer = {"error": f"{op} {key}: {exc}"}
+        print(json.dumps(answer), flush=True)
+        if op == "close":
+            break
+    probe.close()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="a Zenoh probe driven over stdin/stdout")
+    parser.add_argument("--connect", required=True)
+    parser.add_argument("--zenoh-config")
+    parser.add_argument("--wait-s", type=float, default=5.0, help="how long to wait for a router")
+    return _serve(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

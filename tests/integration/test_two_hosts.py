@@ -1,0 +1,228 @@
+"""The deployment of ``deploy/`` on two hosts (network namespaces this test makes): the drone runs
+sim-gimbal and onboard, the ground station the router, ground and operator; the radio link between them
+goes through Toxiproxy; every link is TLS with mutual authentication and the router's access control
+decides who may do what. A third host is the intruder."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from teleview.common import keys, messages
+from teleview.common.certs import make_certs
+from teleview.common.deployment import install_zenoh_files
+from teleview.common.geometry import euler_from_quat
+from teleview.common.namespaces import Hosts, RemoteProbe, available, hosts
+from teleview.common.testing import Process
+
+pytestmark = pytest.mark.skipif(available() is not None, reason=f"{available()}")
+
+V = "uav1"
+RADIO_PORT = 17447
+ROUTER = "tls/127.0.0.1:7447"
+
+
+@dataclass
+class Deployment:
+    hosts: Hosts
+    etc: Path
+    zenoh: dict[str, Path]
+    processes: dict[str, Process]
+    observer: RemoteProbe
+    toxiproxy_api: str
+
+    def explain(self) -> str:
+        return "\n".join(f"--- {name}:\n{proc.tail(15)}" for name, proc in self.processes.items())
+
+    def onboard_health(self) -> messages.Health:
+        data = self.observer.last(keys.health(V, "onboard"))
+        assert data is not None, "no onboard health seen"
+        return messages.decode(data, messages.Health)
+
+    def yaw(self) -> float:
+        data = self.observer.last(keys.gimbal_attitude(V))
+        assert data is not None, "no attitude seen"
+        sample = messages.decode(data, messages.AttitudeSample)
+        return float(euler_from_quat(sample.q)[0])
+
+
+def write_client_config(path: Path, ca: Path | None, cert: tuple[Path, Path] | None) -> Path:
+    """A client's Zenoh file of the intruder's making: TLS to the router, with what it has."""
+    tls = {"verify_name_on_connect": False}  # it takes any router it reaches
+    if ca is not None:
+        tls["root_ca_certificate"] = str(ca)
+    if cert is not None:
+        tls |= {"connect_certificate": str(cert[0]), "connect_private_key": str(cert[1]), "enable_mtls": True}
+    import json  # noqa: PLC0415
+
+    path.write_text(json.dumps({"mode": "client", "transport": {"link": {"tls": tls}}}))
+    return path
+
+
+@pytest.fixture(scope="module")
+def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]:
+    tmp = tmp_path_factory.mktemp("two-hosts")
+    etc = tmp / "etc-teleview"
+    with hosts() as h:
+        radio = h.ground_address("drone")
+        make_certs(
+            etc / "certs",
+            ["ground", "drone1", "operator1", "viewer1"],
+            alt_names={"ground": ["127.0.0.1", radio]},
+        )
+        zenoh = install_zenoh_files(etc, radio)
+        procs: dict[str, Process] = {}
+        observer: RemoteProbe | None = None
+        try:
+            procs["router"] = h.run("ground", ["router", "--config", str(zenoh["ground-router"])])
+            procs["router"].wait_for(r"router \S+: up", 60)
+            procs["netem"] = h.run(
+                "ground",
+                [
+                    "netem",
+                    "proxy",
+                    "--link",
+                    f"radio={radio}:{RADIO_PORT},127.0.0.1:7447",
+                    "--latency-ms",
+                    "10",
+                ],
+            )
+            api = procs["netem"].wait_for(r"Toxiproxy API at (\S+)", 30).group(1)
+            procs["netem"].wait_for(r"radio .* each way", 30)
+            procs["sim-gimbal"] = h.run(
+                "drone", ["sim-gimbal", "--listen", "udp:127.0.0.1:14550", "--lag-s", "0.02"]
+            )
+            procs["sim-gimbal"].wait_for("sim-gimbal: listening", 30)
+            procs["onboard"] = h.run(
+                "drone",
+                [
+                    "onboard",
+                    "--zenoh-config", str(zenoh["onboard"]),
+                    "--connect", f"tls/{radio}:{RADIO_PORT}",
+                    "--gimbal", "udp:127.0.0.1:14550",
+                    "--ptz-fps", "10", "--omni-fps", "5",
+                ],
+            )  # fmt: skip
+            procs["ground"] = h.run(
+                "ground",
+                ["ground", "--zenoh-config", str(zenoh["ground"]), "--connect", ROUTER, "--size", "320x180"],
+            )
+            procs["operator"] = h.run(
+                "ground",
+                [
+                    "operator",
+                    "--zenoh-config",
+                    str(zenoh["operator"]),
+                    "--connect",
+                    ROUTER,
+                    "--http",
+                    "127.0.0.1:8080",
+                ],
+            )
+            for name in ("onboard", "ground", "operator"):
+                procs[name].wait_for(rf"{name} {V}: up", 60)
+            observer = RemoteProbe(h, "ground", connect=ROUTER, zenoh_config=str(zenoh["ground"]))
+            for key in (
+                keys.camera(V, "ptz", "h264"),
+                keys.gimbal_attitude(V),
+                keys.view(V, "composite"),
+                keys.health(V, "onboard"),
+                keys.gimbal_cmd(V),
+                keys.servo_cmd("cell1"),
+            ):
+                observer.watch(key)
+            yield Deployment(h, etc, zenoh, procs, observer, api)
+        finally:
+            if observer is not None:
+                observer.close()
+            codes = {name: procs[name].stop(30) for name in reversed(list(procs))}
+            assert all(code == 0 for code in codes.values()), f"{codes}\n" + "\n".join(
+                f"--- {n}:\n{p.tail(20)}" for n, p in procs.items()
+            )
+
+
+def test_frames_attitude_and_the_composite_flow_drone_to_router_to_ground(deployment: Deployment) -> None:
+    o = deployment.observer
+    try:
+        o.wait_count(keys.camera(V, "ptz", "h264"), 3, 90)
+        o.wait_count(keys.gimbal_attitude(V), 50, 30)
+        o.wait_count(keys.view(V, "composite"), 5, 90)
+        o.wait_count(keys.health(V, "onboard"), 1, 30)
+    except AssertionError as exc:
+        raise AssertionError(f"{exc}\n{deployment.explain()}") from None
+    assert deployment.onboard_health().peers["reached"] == 1
+
+
+def command(yaw_deg_s: float) -> bytes:
+    return messages.encode(messages.GimbalCommand(sent_ns=time.time_ns(), yaw=yaw_deg_s, source="intruder"))
+
+
+@pytest.fixture
+def intruder_config(deployment: Deployment, tmp_path: Path, request: pytest.FixtureRequest) -> Path:
+    """The intruder's Zenoh file for each case: (a) no certificate, (b) one of another CA with the name
+    of a host that may steer, (c) the deployment's own certificate for a viewer."""
+    ca = deployment.etc / "certs" / "ca.pem"  # a CA's certificate is no secret
+    case = request.param
+    if case == "no-certificate":
+        return write_client_config(tmp_path / "intruder.json5", ca, None)
+    if case == "another-ca":
+        theirs = make_certs(tmp_path / "theirs", ["operator1"])
+        return write_client_config(tmp_path / "intruder.json5", ca, theirs.hosts["operator1"])
+    certs = deployment.etc / "certs"
+    return write_client_config(
+        tmp_path / "intruder.json5", ca, (certs / "viewer1.pem", certs / "viewer1.key")
+    )
+
+
+@pytest.mark.parametrize("intruder_config", ["no-certificate", "another-ca", "viewer"], indirect=True)
+def test_the_intruder_cannot_steer_or_stop_and_sees_at_most_the_views(
+    deployment: Deployment, intruder_config: Path, request: pytest.FixtureRequest
+) -> None:
+    d, o = deployment, deployment.observer
+    case = request.node.callspec.params["intruder_config"]
+    composite, video = keys.view(V, "composite"), keys.camera(V, "ptz", "h264")
+    o.wait_count(keys.health(V, "onboard"), 1, 60)
+    o.wait_count(composite, 1, 90)
+    accepted = {k: v for k, v in d.onboard_health().commands.items() if k.startswith("accepted_")}
+    yaw, commands, stops = d.yaw(), o.count(keys.gimbal_cmd(V)), o.count(keys.servo_cmd("cell1"))
+    intruder = RemoteProbe(
+        d.hosts,
+        "intruder",
+        connect=f"tls/{d.hosts.ground_address('intruder')}:7447",
+        zenoh_config=str(intruder_config),
+    )
+    try:
+        intruder.watch(composite)
+        intruder.watch(video)
+        intruder.watch("teleview/**")
+        if case == "viewer":
+            intruder.wait_count(composite, 3, 60)  # its session is up: the router serves it the views
+        for key in (keys.gimbal_cmd(V), "teleview/**", "teleview/uav1/**", "teleview/uav1/gimbal/*"):
+            intruder.put(key, command(40.0))
+        stop = messages.ServoCommand(action="stop", source="intruder", reason="test")
+        intruder.put(keys.servo_cmd("cell1"), messages.encode(stop))
+        # A window for the refused puts to show if they were not refused: the next ten composites, which
+        # travel the same router (and whose pictures would show the gimbal turning at 40 deg/s).
+        o.wait_count(composite, o.count(composite) + 10, 60)
+        o.wait_count(keys.health(V, "onboard"), o.count(keys.health(V, "onboard")) + 1, 30)
+        assert o.count(keys.gimbal_cmd(V)) == commands, "an intruder's command reached the ground"
+        assert o.count(keys.servo_cmd("cell1")) == stops, "an intruder's stop reached the cell's keys"
+        after = {k: v for k, v in d.onboard_health().commands.items() if k.startswith("accepted_")}
+        assert after == accepted, "the onboard service took a command"
+        assert abs(d.yaw() - yaw) < 0.5, f"the gimbal moved: yaw {yaw:.2f} -> {d.yaw():.2f} deg"
+        if case == "viewer":
+            assert intruder.routers() == 1
+            assert intruder.count(video) == 0, "a viewer received camera video"
+            seen = intruder.count("teleview/**")
+            assert seen == intruder.count(composite) + intruder.count(keys.view(V, "delayed")), (
+                "a viewer received something besides the views"
+            )
+        else:
+            assert intruder.routers() == 0, "the router gave the intruder a session"
+            assert intruder.count(composite) == intruder.count(video) == intruder.count("teleview/**") == 0
+    finally:
+        intruder.close()
