@@ -5,6 +5,8 @@ decides who may do what. A third host is the intruder."""
 
 from __future__ import annotations
 
+import math
+import stat
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -44,10 +46,11 @@ class Deployment:
         return messages.decode(data, messages.Health)
 
     def yaw(self) -> float:
+        """The gimbal's yaw, degrees, from its latest attitude sample."""
         data = self.observer.last(keys.gimbal_attitude(V))
         assert data is not None, "no attitude seen"
         sample = messages.decode(data, messages.AttitudeSample)
-        return float(euler_from_quat(sample.q)[0])
+        return math.degrees(euler_from_quat(sample.q)[0])
 
 
 def write_client_config(path: Path, ca: Path | None, cert: tuple[Path, Path] | None) -> Path:
@@ -226,3 +229,38 @@ def test_the_intruder_cannot_steer_or_stop_and_sees_at_most_the_views(
             assert intruder.count(composite) == intruder.count(video) == intruder.count("teleview/**") == 0
     finally:
         intruder.close()
+
+
+def test_the_operator_page_steers_the_gimbal_through_the_router(
+    deployment: Deployment, tmp_path: Path
+) -> None:
+    """Headless Chromium on the ground station's host opens the operator page; a held arrow key turns the
+    drone's gimbal: page -> operator -> router -> (radio) -> onboard -> sim-gimbal, and back as attitude."""
+    from playwright.sync_api import sync_playwright  # noqa: PLC0415 - browser tests only
+
+    from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS  # noqa: PLC0415
+
+    d, o = deployment, deployment.observer
+    wrapper = tmp_path / "chromium-on-ground"  # Playwright talks to it over a pipe, whatever its network
+    wrapper.write_text(f'#!/bin/sh\nexec {" ".join(d.hosts.prefix("ground"))} {CHROMIUM} "$@"\n')
+    wrapper.chmod(wrapper.stat().st_mode | stat.S_IXUSR)
+    o.wait_count(keys.gimbal_attitude(V), 10, 30)
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=str(wrapper), args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 960, "height": 540})
+            page.goto("http://127.0.0.1:8080/")
+            page.wait_for_function("window.televiewStats.framesPainted > 3", timeout=90_000)
+            yaw, accepted = d.yaw(), d.onboard_health().commands.get("accepted_rate", 0)
+            page.keyboard.down("ArrowRight")
+            deadline = time.monotonic() + 20
+            while abs(d.yaw() - yaw) < 5.0:  # polls another host's probe; each answer is immediate
+                assert time.monotonic() < deadline, (
+                    f"the gimbal did not turn: yaw {yaw:.1f} -> {d.yaw():.1f} deg\n{d.explain()}"
+                )
+                time.sleep(0.1)
+            page.keyboard.up("ArrowRight")
+        finally:
+            browser.close()
+    o.wait_count(keys.health(V, "onboard"), o.count(keys.health(V, "onboard")) + 2, 30)
+    assert d.onboard_health().commands.get("accepted_rate", 0) > accepted
