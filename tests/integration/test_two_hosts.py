@@ -157,7 +157,9 @@ def test_frames_attitude_and_the_composite_flow_drone_to_router_to_ground(deploy
         o.wait_count(keys.health(V, "onboard"), 1, 30)
     except AssertionError as exc:
         raise AssertionError(f"{exc}\n{deployment.explain()}") from None
-    assert deployment.onboard_health().peers["reached"] == 1
+    peers = deployment.onboard_health().peers
+    assert peers["reached"] == 1 and peers["routers"] == 1 and peers["problem"] == "", peers
+    assert str(peers["tls"]).startswith("drone1 valid until "), peers
 
 
 def command(yaw_deg_s: float) -> bytes:

@@ -123,6 +123,48 @@ def _certificate(
     return builder.sign(issuer[1] if issuer else key, hashes.SHA256())
 
 
+def _check_request(
+    out: Path, hosts: Sequence[str], alt_names: Mapping[str, Sequence[str]] | None, days: int, force: bool
+) -> tuple[list[str], dict[str, Sequence[str]]]:
+    """The hosts and their extra names, checked; :class:`UsageError` before anything is written."""
+    names = [_check_host(h) for h in hosts]
+    if not names:
+        raise UsageError("--hosts: name at least one host")
+    if len(set(names)) != len(names):
+        raise UsageError(f"--hosts: a host named twice in {','.join(names)}")
+    extra = dict(alt_names or {})
+    unknown = sorted(set(extra) - set(names))
+    if unknown:
+        raise UsageError(f"--san: {', '.join(unknown)} is not among --hosts")
+    if not 1 <= days <= 3650:
+        raise UsageError(f"--days must be within 1..3650, got {days}")
+    files = [out / f"{n}.{ext}" for n in names for ext in ("pem", "key")]
+    existing = [str(f) for f in files if f.exists()]
+    if existing and not force:
+        raise UsageError(f"{', '.join(existing)} exist: give --force to replace them")
+    return names, extra
+
+
+def _issue(
+    out: Path,
+    names: Sequence[str],
+    extra: Mapping[str, Sequence[str]],
+    ca: tuple[x509.Certificate, ec.EllipticCurvePrivateKey],
+    *,
+    days: int,
+    when: datetime.datetime,
+    written: Written,
+) -> Written:
+    for host in names:
+        key = ec.generate_private_key(ec.SECP256R1())
+        cert = _certificate(host, key, ca, alt_names=[host, *extra.get(host, ())], days=days, now=when)
+        paths = (out / f"{host}.pem", out / f"{host}.key")
+        _write(paths[1], _key_pem(key), secret=True)
+        _write(paths[0], cert.public_bytes(serialization.Encoding.PEM), secret=False)
+        written.hosts[host] = paths
+    return written
+
+
 def make_certs(
     out: Path,
     hosts: Sequence[str],
@@ -135,21 +177,11 @@ def make_certs(
     """A CA and one key + certificate per host in ``out``; ``alt_names``: more names or addresses a host
     is reached by (its own name is always one). Refuses (:class:`UsageError`, before writing anything) to
     overwrite a file unless ``force``."""
-    names = [_check_host(h) for h in hosts]
-    if not names:
-        raise UsageError("--hosts: name at least one host")
-    if len(set(names)) != len(names):
-        raise UsageError(f"--hosts: a host named twice in {','.join(names)}")
-    extra = dict(alt_names or {})
-    unknown = sorted(set(extra) - set(names))
-    if unknown:
-        raise UsageError(f"--san: {', '.join(unknown)} is not among --hosts")
-    if not 1 <= days <= 3650:
-        raise UsageError(f"--days must be within 1..3650, got {days}")
-    files = [out / f"{n}.{ext}" for n in (CA_NAME, *names) for ext in ("pem", "key")]
-    existing = [str(f) for f in files if f.exists()]
+    names, extra = _check_request(out, hosts, alt_names, days, force)
+    ca_files = [out / f"{CA_NAME}.{ext}" for ext in ("pem", "key")]
+    existing = [str(f) for f in ca_files if f.exists()]
     if existing and not force:
-        raise UsageError(f"{', '.join(existing)} exist: give --force to replace them")
+        raise UsageError(f"{', '.join(existing)} exist: give --force to replace them, or --add to use them")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -157,16 +189,34 @@ def make_certs(
     when = now or datetime.datetime.now(datetime.UTC)
     ca_key = ec.generate_private_key(ec.SECP256R1())
     ca = _certificate("teleview CA", ca_key, None, alt_names=(), days=days, now=when)
-    written = Written(out / f"{CA_NAME}.pem", out / f"{CA_NAME}.key", {})
+    written = Written(ca_files[0], ca_files[1], {})
     _write(written.ca_key, _key_pem(ca_key), secret=True)
     _write(written.ca_cert, ca.public_bytes(serialization.Encoding.PEM), secret=False)
-    for host in names:
-        key = ec.generate_private_key(ec.SECP256R1())
-        cert = _certificate(
-            host, key, (ca, ca_key), alt_names=[host, *extra.get(host, ())], days=days, now=when
-        )
-        paths = (out / f"{host}.pem", out / f"{host}.key")
-        _write(paths[1], _key_pem(key), secret=True)
-        _write(paths[0], cert.public_bytes(serialization.Encoding.PEM), secret=False)
-        written.hosts[host] = paths
-    return written
+    return _issue(out, names, extra, (ca, ca_key), days=days, when=when, written=written)
+
+
+def add_hosts(
+    out: Path,
+    hosts: Sequence[str],
+    *,
+    alt_names: Mapping[str, Sequence[str]] | None = None,
+    days: int = 365,
+    force: bool = False,
+    now: datetime.datetime | None = None,
+) -> Written:
+    """Keys and certificates for more hosts, signed by the CA already in ``out`` (another vehicle or
+    operator joins; the hosts that have theirs keep them)."""
+    names, extra = _check_request(out, hosts, alt_names, days, force)
+    ca_paths = (out / f"{CA_NAME}.pem", out / f"{CA_NAME}.key")
+    try:
+        ca = x509.load_pem_x509_certificate(ca_paths[0].read_bytes())
+        ca_key = serialization.load_pem_private_key(ca_paths[1].read_bytes(), password=None)
+    except (OSError, ValueError) as exc:
+        raise UsageError(
+            f"--add: no CA to sign with in {out}: {getattr(exc, 'strerror', None) or exc}"
+        ) from None
+    if not isinstance(ca_key, ec.EllipticCurvePrivateKey):
+        raise UsageError(f"--add: {ca_paths[1]} is not an EC key of `teleview deploy certs`")
+    when = now or datetime.datetime.now(datetime.UTC)
+    written = Written(ca_paths[0], ca_paths[1], {})
+    return _issue(out, names, extra, (ca, ca_key), days=days, when=when, written=written)

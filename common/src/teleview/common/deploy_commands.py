@@ -93,6 +93,11 @@ def _register_certs(groups: Groups) -> None:
     )
     c.add_argument("--days", type=int, default=365, help="how long the certificates are valid")
     c.add_argument("--force", action="store_true", help="replace files that exist")
+    c.add_argument(
+        "--add",
+        action="store_true",
+        help="sign the new hosts with the CA already in --out (another vehicle or operator joins)",
+    )
 
 
 def _alt_names(specs: list[str]) -> dict[str, list[str]]:
@@ -106,13 +111,14 @@ def _alt_names(specs: list[str]) -> dict[str, list[str]]:
 
 
 def run_certs(args: argparse.Namespace) -> int:
-    from teleview.common.certs import make_certs
+    from teleview.common.certs import add_hosts, make_certs
 
     hosts = [h.strip() for h in args.hosts.split(",") if h.strip()]
-    written = make_certs(
+    written = (add_hosts if args.add else make_certs)(
         Path(args.out), hosts, alt_names=_alt_names(args.san), days=args.days, force=args.force
     )
-    print(f"CA: {written.ca_cert} (key {written.ca_key}, 0600: keep it off the hosts)")
+    if not args.add:
+        print(f"CA: {written.ca_cert} (key {written.ca_key}, 0600: keep it off the hosts)")
     for host, (cert, key) in written.hosts.items():
         print(f"{host}: {cert}, {key}")
     return 0
