@@ -5,8 +5,10 @@ decides who may do what. A third host is the intruder."""
 
 from __future__ import annotations
 
+import datetime
 import math
 import stat
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -266,3 +268,46 @@ def test_the_operator_page_steers_the_gimbal_through_the_router(
             browser.close()
     o.wait_count(keys.health(V, "onboard"), o.count(keys.health(V, "onboard")) + 2, 30)
     assert d.onboard_health().commands.get("accepted_rate", 0) > accepted
+
+
+def log_time(line: str) -> datetime.datetime:
+    """When a service's log line was written (its first 23 characters; the hosts share one clock)."""
+    return datetime.datetime.strptime(line[:23], "%Y-%m-%d %H:%M:%S,%f")
+
+
+def test_the_router_restarts_mid_flight_and_every_client_is_back_within_5_s(deployment: Deployment) -> None:
+    """Last in this module: it restarts the router under the others. While the router is away the gimbal,
+    turning at a commanded rate when the commands stopped reaching it, is stopped by its watchdog."""
+    d, h, procs = deployment, deployment.hosts, deployment.processes
+    pilot = RemoteProbe(h, "ground", connect=ROUTER, zenoh_config=str(d.zenoh["operator"]))
+    steering = threading.Event()
+
+    def steer() -> None:
+        while not steering.wait(0.1):  # the operator's page sends at its input rate
+            pilot.put(keys.gimbal_cmd(V), command(20.0))
+
+    sender = threading.Thread(target=steer, daemon=True)
+    try:
+        yaw = d.yaw()
+        sender.start()
+        deadline = time.monotonic() + 20
+        while abs(d.yaw() - yaw) < 2.0:  # turning: polls the observer, which answers at once
+            assert time.monotonic() < deadline, f"the gimbal did not turn\n{d.explain()}"
+            time.sleep(0.1)
+        marks = {name: len(procs[name].lines) for name in ("onboard", "ground", "operator")}
+        assert procs["router"].stop(15) == 0, procs["router"].tail()
+        for name, mark in marks.items():
+            procs[name].wait_for(r"lost the peer at", 15, after=mark)
+        procs["onboard"].wait_for(r"command watchdog: no command for", 10, after=marks["onboard"])
+        marks = {name: len(procs[name].lines) for name in marks}
+        procs["router"] = h.run("ground", ["router", "--config", str(d.zenoh["ground-router"])])
+        up = log_time(procs["router"].wait_for(r"^.*router \S+: up", 60).group(0))
+        for name, mark in marks.items():
+            back = log_time(procs[name].wait_for(r"^.*reached the peer at", 30, after=mark).group(0))
+            assert (back - up).total_seconds() <= 5.0, f"{name} back {back - up} after the router"
+    finally:
+        steering.set()
+        sender.join(5)
+        pilot.close()
+    # The views flow again: drone -> router -> ground -> router -> observer.
+    d.observer.wait_count(keys.view(V, "composite"), d.observer.count(keys.view(V, "composite")) + 5, 30)

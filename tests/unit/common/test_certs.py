@@ -127,13 +127,13 @@ def test_the_command_writes_the_files_and_says_where(tmp_path: Path) -> None:
 def test_a_host_added_later_is_signed_by_the_same_ca_and_the_others_keep_theirs(tmp_path: Path) -> None:
     first = make_certs(tmp_path, ["ground", "drone1"])
     drone1 = first.hosts["drone1"][0].read_bytes()
-    with pytest.raises(UsageError, match="ca.pem, .*ca.key exist: give --force to replace them, or --add"):
+    with pytest.raises(UsageError, match=r"ca.pem, .*ca.key exist: give --force to replace them, or --add"):
         make_certs(tmp_path, ["drone2"])
     added = add_hosts(tmp_path, ["drone2"], alt_names={"drone2": ["10.0.0.2"]})
     load(added.hosts["drone2"][0]).verify_directly_issued_by(load(first.ca_cert))
     assert first.hosts["drone1"][0].read_bytes() == drone1
     assert stat.S_IMODE(added.hosts["drone2"][1].stat().st_mode) == 0o600
-    with pytest.raises(UsageError, match="drone2.pem, .*drone2.key exist"):
+    with pytest.raises(UsageError, match=r"drone2.pem, .*drone2.key exist"):
         add_hosts(tmp_path, ["drone2"])
     with pytest.raises(UsageError, match="--add: no CA to sign with in"):
         add_hosts(tmp_path / "elsewhere", ["drone3"])
