@@ -22,11 +22,13 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from teleview.common.testing import Process
 
 ROLES = ("drone", "ground", "intruder")
+ETC_TELEVIEW = "/etc/teleview"
 #: The point-to-point links: (host, its address, the ground's address on that link).
 LINKS = {"drone": ("10.231.1.1", "10.231.1.2"), "intruder": ("10.231.2.1", "10.231.2.2")}
 
@@ -55,6 +57,8 @@ class Hosts:
     """The namespaces' names by role (``drone``, ``ground``, ``intruder``)."""
 
     names: dict[str, str]
+    #: A folder each host sees at ``/etc/teleview`` (its own mount namespace binds it there), or None.
+    etc: Path | None = None
 
     def address(self, role: str) -> str:
         """The host's address on its link to the ground (for ``ground``: its side of the drone's link)."""
@@ -65,17 +69,47 @@ class Hosts:
         return LINKS[role][1]
 
     def prefix(self, role: str) -> list[str]:
-        return ["ip", "netns", "exec", self.names[role]]
+        netns = ["ip", "netns", "exec", self.names[role]]
+        if self.etc is None:
+            return netns
+        # A mount namespace of the process's own, in which the test's folder is /etc/teleview: the
+        # commands and files of deploy/ run as written, and the machine's own /etc/teleview is untouched.
+        bind = 'mount --bind "$0" /etc/teleview && exec "$@"'
+        return [*netns, "unshare", "--mount", "--propagation", "private", "sh", "-c", bind, str(self.etc)]
 
     def run(self, role: str, args: Sequence[str], *, env: dict[str, str] | None = None) -> Process:
         """``teleview ARGS`` as a process on host ``role``."""
         return Process(args, env=env, prefix=self.prefix(role))
 
-    def call(self, role: str, argv: Sequence[str], timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
-        """A command run to its end on host ``role``."""
+    def call(
+        self, role: str, argv: Sequence[str], *, timeout: float = 60.0, cwd: Path | None = None
+    ) -> subprocess.CompletedProcess[str]:
+        """A command run to its end on host ``role`` (``teleview`` on its PATH)."""
+        path = f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"
         return subprocess.run(
-            [*self.prefix(role), *argv], capture_output=True, text=True, timeout=timeout, check=False
+            [*self.prefix(role), *argv],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+            cwd=cwd,
+            env={**os.environ, "PATH": path},
         )
+
+
+@contextlib.contextmanager
+def etc_mount_point() -> Iterator[None]:
+    """``/etc/teleview`` to bind a test's folder on: made (empty) if missing, and removed again after."""
+    target = Path(ETC_TELEVIEW)
+    made = not target.exists()
+    if made:
+        target.mkdir(mode=0o755)
+    try:
+        yield
+    finally:
+        if made:
+            with contextlib.suppress(OSError):  # a mount that outlived its processes keeps it: left empty
+                target.rmdir()
 
 
 @contextlib.contextmanager
