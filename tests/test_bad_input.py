@@ -23,6 +23,7 @@ CASES: dict[str, tuple[list[str], str]] = {
     "bench ground": (["--pan", "500"], "--pan must be within"),
     "bench demo": (["--duration", "1"], "--duration must be within 5..3600"),
     "bench motion-to-photon": (["--presses", "0"], "--presses"),
+    "bench tls": (["--seconds", "0"], "--seconds"),
     "bench servo-vision": (["--pairs", "0"], "--pairs must be at least 1"),
     "ground": (["--rate", "-5"], "--rate -5.0: Expected `float` > 0"),
     "record": (["{tmp}/out.mcap", "--duration", "0"], "--duration must be within"),

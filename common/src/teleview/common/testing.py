@@ -153,10 +153,17 @@ class Process:
 class Probe:
     """A Zenoh session of the test's own that records what arrives on some keys, with arrival times."""
 
-    def __init__(self, connect: Sequence[str] = (), *, listen: Sequence[str] = ()) -> None:
+    def __init__(
+        self,
+        connect: Sequence[str] = (),
+        *,
+        listen: Sequence[str] = (),
+        zenoh_config: str | None = None,
+        mode: str = "peer",
+    ) -> None:
         from teleview.common.session import open_session  # noqa: PLC0415 - keep this module import-light
 
-        self.session = open_session(connect=connect, listen=listen)
+        self.session = open_session(connect=connect, listen=listen, zenoh_config=zenoh_config, mode=mode)
         self.samples: dict[str, list[tuple[float, bytes, bytes | None]]] = {}
         self._cond = threading.Condition()
         self._subs: list[object] = []

@@ -8,6 +8,7 @@ import sys
 
 from teleview.common.cli import (
     Groups,
+    UsageError,
     add_config_argument,
     size_text,
     wait_for_signal,
@@ -20,6 +21,7 @@ def register(groups: Groups) -> None:
     _register_demo(groups)
     _register_bench_demo(groups)
     _register_bench_motion_to_photon(groups)
+    _register_bench_tls(groups)
 
 
 def _register_demo(groups: Groups) -> None:
@@ -81,6 +83,29 @@ def _register_bench_demo(groups: Groups) -> None:
     b.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="the demo's display rate")
     b.add_argument("--no-browser", action="store_true", help="no headless Chromium (no paint figures)")
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+
+
+def _register_bench_tls(groups: Groups) -> None:
+    t = groups.command(
+        "bench",
+        "tls",
+        "attitude and frame age through a router over TLS with mutual authentication against plain TCP, "
+        "in interleaved rounds",
+        run_bench_tls,
+    )
+    t.add_argument("--seconds", type=float, default=10.0, metavar="S", help="seconds measured per round")
+    t.add_argument("--rounds", type=int, default=2, metavar="N", help="rounds per link (alternating)")
+    t.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+
+
+def run_bench_tls(args: argparse.Namespace) -> int:
+    from teleview.demo import bench_tls
+
+    if not 0 < args.seconds <= 600:
+        raise UsageError(f"--seconds must be within (0, 600], got {args.seconds}")
+    if not 1 <= args.rounds <= 20:
+        raise UsageError(f"--rounds must be within 1..20, got {args.rounds}")
+    return bench_tls.run(args.seconds, args.rounds, args.json)
 
 
 def _register_bench_motion_to_photon(groups: Groups) -> None:
