@@ -29,13 +29,13 @@ browser:
 # GStreamer and its Python binding (PyGObject, built against the system's introspection library): the
 # gstreamer camera driver (Jetson pipelines, hardware JPEG and H.264) and its tests use real pipelines.
 GST_PACKAGES := gstreamer1.0-tools gstreamer1.0-plugins-base gstreamer1.0-plugins-good \
-	gstreamer1.0-plugins-ugly gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0 libgirepository1.0-dev \
+	gstreamer1.0-plugins-ugly gstreamer1.0-plugins-bad gir1.2-gstreamer-1.0 gir1.2-gst-plugins-base-1.0 libgirepository1.0-dev \
 	libcairo2-dev pkg-config
 GST_STAMP := $(VENV)/.gstreamer
 gstreamer: $(GST_STAMP)
 
 $(GST_STAMP): $(STAMP)
-	@{ gst-inspect-1.0 x264enc && pkg-config --exists gobject-introspection-1.0 cairo; } >/dev/null 2>&1 || \
+	@{ gst-inspect-1.0 x264enc && gst-inspect-1.0 h264parse && pkg-config --exists gobject-introspection-1.0 cairo; } >/dev/null 2>&1 || \
 	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(GST_PACKAGES); }
 	$(BIN)/python -m pip install --quiet -e '.[gstreamer]'
 	@touch $@

@@ -38,6 +38,9 @@ onboard:
       insert-sps-pps=true preset-level=1 maxperf-enable=true num-B-Frames=0 !
       h264parse config-interval=-1 ! video/x-h264,stream-format=byte-stream,alignment=au !
       appsink name=sink max-buffers=4 drop=false sync=false
+  # Gimbal commands only from the operator's host, signed with its certificate (behind the router's
+  # access control: a second check on the drone itself).
+  command_senders: [operator1]
   # The gimbal through mavlink-router (mavlink-router.conf here), which owns the Pixhawk's serial port.
   gimbal:
     type: mavlink

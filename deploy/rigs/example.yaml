@@ -55,6 +55,8 @@ onboard:
     pitch_max_deg: 30
   command_timeout_s: 0.5   # the watchdog stops the gimbal when commands stop
   zoom_mm: 5.0
+  command_senders: []      # take gimbal commands only signed by these hosts, e.g. [operator1] (none: anyone)
+  command_ca: null         # their CA (null: the --zenoh-config's root_ca_certificate)
 # Each service's own section: its keys are named after the flags that override them (--rate, --http, ...).
 operator:                  # teleview operator
   http: 127.0.0.1:8080     # where the page is served
@@ -79,6 +81,8 @@ servo:                     # teleview servo (the robot cell)
   t_d: 2.5                 # the vision dead time the tuning assumes, s
   dead_time: auto          # the predictor model's: auto (each pose's measured age) or seconds
   vision_timeout: 0.5      # stop when no pose came for this long, s
+  command_senders: []      # take start/stop only signed by these hosts, e.g. [ground] (none: anyone)
+  command_ca: null
 stereo_source:             # teleview stereo source
   cell: cell1
   camera: {type: sim}      # sim | v4l2: {type: v4l2, left: /dev/video0, right: /dev/video1, fps: 10}

@@ -80,6 +80,9 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]
             alt_names={"ground": ["127.0.0.1", radio]},
         )
         zenoh = install_zenoh_files(etc, radio)
+        # Behind the router's access control, the drone's own check: gimbal commands signed by operator1.
+        rig = etc / "rig.yaml"
+        rig.write_text("onboard:\n  command_senders: [operator1]\n")
         procs: dict[str, Process] = {}
         observer: RemoteProbe | None = None
         try:
@@ -106,6 +109,7 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]
                 "drone",
                 [
                     "onboard",
+                    "--config", str(rig),
                     "--zenoh-config", str(zenoh["onboard"]),
                     "--connect", f"tls/{radio}:{RADIO_PORT}",
                     "--gimbal", "udp:127.0.0.1:14550",
@@ -284,7 +288,7 @@ def test_the_router_restarts_mid_flight_and_every_client_is_back_within_5_s(depl
 
     def steer() -> None:
         while not steering.wait(0.1):  # the operator's page sends at its input rate
-            pilot.put(keys.gimbal_cmd(V), command(20.0))
+            pilot.put(keys.gimbal_cmd(V), command(20.0), signed=True)
 
     sender = threading.Thread(target=steer, daemon=True)
     try:

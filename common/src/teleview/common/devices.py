@@ -122,6 +122,11 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     #: Niceness added to the camera threads (capture, encode): video yields the CPU to commands and attitude
     #: on a busy onboard computer. 0 where the video is what the machine is for (the one-machine demo).
     video_nice: Annotated[int, msgspec.Meta(ge=0, le=19)] = 10
+    #: Take gimbal commands only from these senders (certificate common names), signed (none: from anyone,
+    #: as on the loopback demo; the router's access control is then the only guard).
+    command_senders: tuple[str, ...] = ()
+    #: The CA their certificates are of (default: the --zenoh-config's root_ca_certificate).
+    command_ca: str | None = None
 
 
 def parse_udp_endpoint(text: str) -> tuple[str, int]:

@@ -188,6 +188,16 @@ class ServoState(Message, kw_only=True):
     model_dead_time_ms: float | None = None
 
 
+class CommandSignature(Message, kw_only=True):
+    """Travels in the attachment of a command: who sent it (their certificate, DER, of the deployment's
+    CA) and their ECDSA signature over the key, ``stamp_ns`` and the payload
+    (:mod:`teleview.common.command_auth`)."""
+
+    certificate: bytes
+    stamp_ns: int
+    signature: bytes
+
+
 class Health(Message, kw_only=True):
     """Periodic statistics of one service; the sections are free-form maps of numbers and strings."""
 

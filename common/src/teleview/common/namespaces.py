@@ -23,9 +23,12 @@ import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from teleview.common.testing import Process
+
+if TYPE_CHECKING:
+    from teleview.common.command_auth import CommandSigner
 
 ROLES = ("drone", "ground", "intruder")
 ETC_TELEVIEW = "/etc/teleview"
@@ -203,8 +206,9 @@ class RemoteProbe:
         data = self.ask({"op": "last", "key": key})["payload"]
         return None if data is None else base64.b64decode(data)
 
-    def put(self, key: str, payload: bytes) -> None:
-        self.ask({"op": "put", "key": key, "payload": base64.b64encode(payload).decode()})
+    def put(self, key: str, payload: bytes, *, signed: bool = False) -> None:
+        """``signed``: with the probe's own TLS identity, as an operator's commands are."""
+        self.ask({"op": "put", "key": key, "payload": base64.b64encode(payload).decode(), "signed": signed})
 
     def routers(self) -> int:
         return int(self.ask({"op": "routers"})["routers"])
@@ -232,8 +236,9 @@ class RemoteProbe:
 class _ProbeSession:
     """The probe process's side: a client session (or none, when no router took it) and what arrived."""
 
-    def __init__(self, session: Any) -> None:
+    def __init__(self, session: Any, signer: CommandSigner | None) -> None:
         self.session = session
+        self.signer = signer
         self.counts: dict[str, int] = {}
         self.last: dict[str, bytes] = {}
         self.lock = threading.Lock()
@@ -264,7 +269,9 @@ class _ProbeSession:
         elif op == "put":
             # Not to its own subscribers: what it watches is what others let through to it.
             payload = base64.b64decode(request["payload"])
-            self.session.put(key, payload, allowed_destination=zenoh.Locality.REMOTE)
+            signed = request.get("signed") and self.signer is not None
+            attachment = self.signer.attachment(key, payload) if signed and self.signer else None
+            self.session.put(key, payload, attachment=attachment, allowed_destination=zenoh.Locality.REMOTE)
         elif op == "routers":
             answer["routers"] = len(list(self.session.info.routers_zid()))
         return answer
@@ -289,7 +296,9 @@ def _serve(args: argparse.Namespace) -> int:
     except EndpointError as exc:  # no router took it: it has no session, receives and sends nothing
         print(f"probe: {exc}", file=sys.stderr, flush=True)
         session = None
-    probe = _ProbeSession(session)
+    from teleview.common.command_auth import signer_for  # noqa: PLC0415
+
+    probe = _ProbeSession(session, signer_for(args.zenoh_config))
     for line in sys.stdin:
         request = json.loads(line)
         op, key = request["op"], request.get("key", "")

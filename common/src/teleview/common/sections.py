@@ -63,6 +63,10 @@ class ServoConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     #: The predictor model's dead time: ``auto`` (each pose's measured age) or seconds.
     dead_time: Annotated[float, msgspec.Meta(ge=0)] | Literal["auto"] = "auto"
     vision_timeout: Positive = 0.5
+    #: Take start and stop commands only from these senders (certificate common names), signed (none:
+    #: from anyone); their CA (default: the --zenoh-config's root_ca_certificate).
+    command_senders: tuple[str, ...] = ()
+    command_ca: str | None = None
 
 
 class StereoSourceConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):

@@ -207,7 +207,7 @@ class Probe:
             for samples in self.samples.values():
                 samples[:] = [s for s in samples if s[0] >= before]
 
-    def put(self, key: str, payload: bytes) -> None:
+    def put(self, key: str, payload: bytes, *, attachment: bytes | None = None) -> None:
         """Publish as a command is published: blocking rather than dropping under congestion."""
         from teleview.common.session import COMMANDS  # noqa: PLC0415
 
@@ -217,6 +217,7 @@ class Probe:
             priority=COMMANDS.priority,
             congestion_control=COMMANDS.congestion_control,
             express=True,
+            attachment=attachment,
         )
 
     def close(self) -> None:

@@ -12,6 +12,7 @@ from collections import Counter
 import zenoh
 
 from teleview.common import messages
+from teleview.common.command_auth import CommandRefused, CommandVerifier, RefusalLog
 from teleview.common.devices import OnboardConfig
 from teleview.common.rig import RigConfig
 from teleview.onboard.gimbal.base import Gimbal
@@ -54,8 +55,17 @@ class CommandGate:
     """Between ``teleview/{v}/gimbal/cmd`` and the gimbal. ``rejected`` is the service's count of refused
     input by reason (shared with its other subscribers)."""
 
-    def __init__(self, rig: RigConfig, gimbal: Gimbal, rejected: Counter[str]) -> None:
+    def __init__(
+        self,
+        rig: RigConfig,
+        gimbal: Gimbal,
+        rejected: Counter[str],
+        verifier: CommandVerifier | None = None,
+    ) -> None:
+        """``verifier``: who may send commands (:mod:`teleview.common.command_auth`); None: anyone."""
         self.rig, self.config, self.gimbal, self.rejected = rig, rig.onboard, gimbal, rejected
+        self.verifier = verifier
+        self._refusals = RefusalLog(log, "gimbal command")
         self.zoom_mm = self.config.zoom_mm
         self.commands: Counter[str] = Counter()
         self.watchdog_stops = 0
@@ -64,8 +74,19 @@ class CommandGate:
         self._lock = threading.Lock()
 
     def on_command(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        if self.verifier is not None:
+            attachment = sample.attachment
+            try:
+                self.verifier.check(
+                    str(sample.key_expr), payload, None if attachment is None else attachment.to_bytes()
+                )
+            except CommandRefused as exc:
+                self.rejected[exc.reason] += 1
+                self._refusals.note(exc)
+                return
         try:
-            cmd = messages.decode(sample.payload.to_bytes(), messages.GimbalCommand)
+            cmd = messages.decode(payload, messages.GimbalCommand)
             check_command(cmd, self.config, self.rig)
         except (messages.MessageError, CommandRejected) as exc:
             self.rejected[exc.reason] += 1

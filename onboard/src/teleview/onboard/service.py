@@ -21,6 +21,7 @@ import zenoh
 
 from teleview.common import keys, messages
 from teleview.common.clock import answer_clock_query
+from teleview.common.command_auth import verifier_for
 from teleview.common.devices import SimCamera
 from teleview.common.geometry import IDENTITY_QUAT, Quat
 from teleview.common.rig import RigConfig
@@ -58,7 +59,10 @@ class OnboardService(ServiceBase):
         self._world: concurrent.futures.Future[World] | None = None  # the simulated world, being made
         self.gimbal = make_gimbal(self.config.gimbal)
         self.rejected: Counter[str] = Counter()
-        self.gate = CommandGate(rig, self.gimbal, self.rejected)
+        verifier = verifier_for(
+            self.config.command_senders, self.config.command_ca, zenoh_config, field="onboard"
+        )
+        self.gate = CommandGate(rig, self.gimbal, self.rejected, verifier)
         self.frames: FramePublisher | None = None
         self._seq: Counter[str] = Counter()
         self._seq_lock = threading.Lock()

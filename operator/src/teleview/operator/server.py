@@ -24,6 +24,7 @@ import zenoh
 from aiohttp import WSMsgType, web
 
 from teleview.common import keys, messages
+from teleview.common.command_auth import signer_for
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, EndpointError, check_endpoint, publisher
 
@@ -85,6 +86,8 @@ class OperatorServer(ServiceBase):
     ) -> None:
         super().__init__("operator", vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.vehicle = vehicle
+        self._signer = signer_for(zenoh_config)
+        self._cmd_key = keys.gimbal_cmd(vehicle)
         self.full_stick_deg_s = full_stick_deg_s  # the rig's operator.full_stick_deg_s
         self.zoom_min_mm, self.zoom_max_mm = zoom_range_mm
         self.zoom_mm = zoom_range_mm[0]
@@ -180,7 +183,11 @@ class OperatorServer(ServiceBase):
             zoom_mm=zoom_mm,
             source=source,
         )
-        self._pub_cmd.put(messages.encode(cmd))
+        payload = messages.encode(cmd)
+        if self._signer is None:
+            self._pub_cmd.put(payload)
+        else:  # who sent it, for a vehicle that takes commands from named senders only
+            self._pub_cmd.put(payload, attachment=self._signer.attachment(self._cmd_key, payload))
         self.commands_sent += 1
 
     # -- web side -------------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from teleview.common.cli import (
     config_default,
     device_flag,
 )
+from teleview.common.command_auth import verifier_for
 from teleview.common.sections import ServoConfig
 from teleview.ground.servo.cli_args import (
     add_mount_argument,
@@ -272,8 +273,9 @@ def run_servo(args: argparse.Namespace) -> int:
         except (ConfigError, TeachError, StereoError) as exc:
             raise UsageError(str(exc)) from None
     robot = make_robot(servo.robot, control_hz=config.control_hz)
+    verifier = verifier_for(servo.command_senders, servo.command_ca, args.zenoh_config, field="servo")
     stop = wait_for_signal()
-    service = ServoService(servo.cell, robot, goal, config, vision=vision, **network(args))
+    service = ServoService(servo.cell, robot, goal, config, vision=vision, verifier=verifier, **network(args))
     service.start()
     try:
         block_until(stop)

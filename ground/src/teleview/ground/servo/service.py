@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import Counter
 from collections.abc import Sequence
 
 import cv2
@@ -20,6 +21,7 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
+from teleview.common.command_auth import CommandRefused, CommandVerifier, RefusalLog
 from teleview.common.delay_line import DelayLine
 from teleview.common.messages import M
 from teleview.common.service import ServiceBase
@@ -59,8 +61,13 @@ class ServoService(ServiceBase):
         listen: Sequence[str] = (),
         zenoh_config: str | None = None,
         vision: StereoVision | None = None,
+        verifier: CommandVerifier | None = None,
     ) -> None:
+        """``verifier``: who may start and stop it (:mod:`teleview.common.command_auth`); None: anyone."""
         super().__init__("servo", cell, connect=connect, listen=listen, zenoh_config=zenoh_config)
+        self.verifier = verifier
+        self.refused: Counter[str] = Counter()
+        self._refusals = RefusalLog(logging.getLogger("teleview.servo"), "servo command")
         self.cell = keys.check_id(cell)
         self.vision = vision
         self._gate = JumpGate(robot.limits.speed, robot.limits.angular_speed)
@@ -98,6 +105,7 @@ class ServoService(ServiceBase):
             "pairs_received": self.pairs_received,
             "pairs_measured": self.pairs_measured,
             "rejected": self.rejected,
+            **{f"refused_{k}": v for k, v in dict(self.refused).items()},
             "engaged": int(self.engaged),
             "vision_error": self.vision_error or "",
         }
@@ -199,6 +207,18 @@ class ServoService(ServiceBase):
         self.vision_error = reason
 
     def _on_cmd(self, sample: zenoh.Sample) -> None:
+        if self.verifier is not None:
+            attachment = sample.attachment
+            try:
+                self.verifier.check(
+                    str(sample.key_expr),
+                    sample.payload.to_bytes(),
+                    None if attachment is None else attachment.to_bytes(),
+                )
+            except CommandRefused as exc:
+                self.refused[exc.reason] += 1
+                self._refusals.note(exc)
+                return
         cmd = self._decoded(sample, messages.ServoCommand)
         if cmd is None:
             return

@@ -1,0 +1,64 @@
+"""Signed commands: a receiver that expects named senders takes a command only from one of them, of the
+deployment's CA, with a signature over this command on this key, newer than the last."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from teleview.common import messages
+from teleview.common.certs import make_certs
+from teleview.common.command_auth import CommandRefused, CommandSigner, CommandVerifier, verifier_for
+from teleview.common.config import ConfigError
+
+KEY = "teleview/uav1/gimbal/cmd"
+
+
+@pytest.fixture(scope="module")
+def pki(tmp_path_factory: pytest.TempPathFactory) -> dict[str, CommandSigner | CommandVerifier]:
+    tmp = tmp_path_factory.mktemp("pki")
+    ours = make_certs(tmp / "ours", ["operator1", "viewer1"])
+    theirs = make_certs(tmp / "theirs", ["operator1"])
+    return {
+        "verifier": CommandVerifier(ours.ca_cert, frozenset({"operator1"})),
+        "operator1": CommandSigner(*ours.hosts["operator1"]),
+        "viewer1": CommandSigner(*ours.hosts["viewer1"]),
+        "impostor": CommandSigner(*theirs.hosts["operator1"]),
+    }
+
+
+def payload(yaw: float = 10.0) -> bytes:
+    return messages.encode(messages.GimbalCommand(sent_ns=1, yaw=yaw))
+
+
+def refusal(verifier: CommandVerifier, key: str, data: bytes, attachment: bytes | None) -> str:
+    with pytest.raises(CommandRefused) as caught:
+        verifier.check(key, data, attachment)
+    return caught.value.reason
+
+
+def test_an_expected_sender_of_the_ca_is_taken_and_named(pki: dict) -> None:
+    data = payload()
+    assert pki["verifier"].check(KEY, data, pki["operator1"].attachment(KEY, data)) == "operator1"
+
+
+def test_every_other_command_is_refused_by_its_reason(pki: dict) -> None:
+    v, data = pki["verifier"], payload()
+    assert refusal(v, KEY, data, None) == "unsigned"
+    assert refusal(v, KEY, data, b"not a signature") == "unsigned"
+    assert refusal(v, KEY, data, pki["impostor"].attachment(KEY, data)) == "unknown_sender"
+    assert refusal(v, KEY, data, pki["viewer1"].attachment(KEY, data)) == "unexpected_sender"
+    signed = pki["operator1"].attachment(KEY, data)
+    assert refusal(v, KEY, payload(40.0), signed) == "bad_signature"  # another command under its signature
+    assert refusal(v, "teleview/uav2/gimbal/cmd", data, signed) == "bad_signature"  # another vehicle's key
+    assert v.check(KEY, data, signed) == "operator1"
+    assert refusal(v, KEY, data, signed) == "replayed"  # the same command again
+
+
+def test_senders_without_a_ca_to_check_them_by_are_named(tmp_path: Path) -> None:
+    assert verifier_for((), None, None, field="onboard") is None
+    with pytest.raises(ConfigError, match=r"onboard.command_senders is set but there is no CA"):
+        verifier_for(("operator1",), None, None, field="onboard")
+    with pytest.raises(ConfigError, match=r"command_ca .*missing.pem"):
+        verifier_for(("operator1",), str(tmp_path / "missing.pem"), None, field="onboard")
