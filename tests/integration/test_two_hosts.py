@@ -228,10 +228,8 @@ def test_the_intruder_cannot_steer_or_stop_and_sees_at_most_the_views(
         if case == "viewer":
             assert intruder.routers() == 1
             assert intruder.count(video) == 0, "a viewer received camera video"
-            seen = intruder.count("teleview/**")
-            assert seen == intruder.count(composite) + intruder.count(keys.view(V, "delayed")), (
-                "a viewer received something besides the views"
-            )
+            views = {keys.view(V, "composite"), keys.view(V, "delayed")}
+            assert set(intruder.keys("teleview/**")) <= views, "a viewer received something besides the views"
         else:
             assert intruder.routers() == 0, "the router gave the intruder a session"
             assert intruder.count(composite) == intruder.count(video) == intruder.count("teleview/**") == 0

@@ -210,6 +210,10 @@ class RemoteProbe:
         """``signed``: with the probe's own TLS identity, as an operator's commands are."""
         self.ask({"op": "put", "key": key, "payload": base64.b64encode(payload).decode(), "signed": signed})
 
+    def keys(self, key: str) -> list[str]:
+        """The keys of the samples that came to the watch on ``key``."""
+        return list(self.ask({"op": "keys", "key": key})["keys"])
+
     def routers(self) -> int:
         return int(self.ask({"op": "routers"})["routers"])
 
@@ -241,6 +245,7 @@ class _ProbeSession:
         self.signer = signer
         self.counts: dict[str, int] = {}
         self.last: dict[str, bytes] = {}
+        self.seen: dict[str, set[str]] = {}  # watched key expression -> the keys its samples came on
         self.lock = threading.Lock()
         self.subs: list[Any] = []
 
@@ -248,6 +253,7 @@ class _ProbeSession:
         with self.lock:
             self.counts[key] += 1
             self.last[key] = sample.payload.to_bytes()
+            self.seen.setdefault(key, set()).add(str(sample.key_expr))
 
     def answer(self, op: str, key: str, request: dict[str, Any]) -> dict[str, Any]:
         import zenoh  # noqa: PLC0415 - only the probe process needs it
@@ -255,7 +261,7 @@ class _ProbeSession:
         if op in ("watch", "count"):
             self.counts.setdefault(key, 0)
         if self.session is None:
-            return {"session": False, "count": 0, "payload": None, "routers": 0}
+            return {"session": False, "count": 0, "payload": None, "routers": 0, "keys": []}
         answer: dict[str, Any] = {"session": True}
         if op == "watch":
             self.subs.append(self.session.declare_subscriber(key, lambda s, k=key: self.on_sample(k, s)))
@@ -274,6 +280,9 @@ class _ProbeSession:
             self.session.put(key, payload, attachment=attachment, allowed_destination=zenoh.Locality.REMOTE)
         elif op == "routers":
             answer["routers"] = len(list(self.session.info.routers_zid()))
+        elif op == "keys":
+            with self.lock:
+                answer["keys"] = sorted(self.seen.get(key, ()))
         return answer
 
     def close(self) -> None:
