@@ -61,6 +61,7 @@ onboard:
 operator:                  # teleview operator
   http: 127.0.0.1:8080     # where the page is served
   full_stick_deg_s: 60     # the gimbal rate a full stick or a held arrow key commands (at most onboard.limits)
+  vehicles: []             # more vehicles the page can pick, e.g. [uav2, uav3] (--vehicles); the rig's own first
 ground:                    # teleview ground
   delay: 0.0               # display delay: frames held until they are this old, s (the paper's condition)
   rate: 60                 # composites per second at most

@@ -41,6 +41,8 @@ class OperatorConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
     http: str = "127.0.0.1:8080"
     full_stick_deg_s: Positive = 60.0
+    #: More vehicles a page may pick, beside the rig's own (``--id``), which a new page shows.
+    vehicles: tuple[Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")], ...] = ()
 
 
 class ServoConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):

@@ -32,6 +32,13 @@ def _register_operator(groups: Groups) -> None:
         metavar="HOST:PORT",
         help=f"where to serve the page {config_default(OperatorConfig(), 'http')}",
     )
+    o.add_argument(
+        "--vehicles",
+        type=lambda text: [v.strip() for v in text.split(",") if v.strip()],
+        metavar="ID,ID,...",
+        help="more vehicles the page can pick (the rig's own, --id, is shown first); each page steers the "
+        "one it shows",
+    )
 
 
 def host_port(text: str) -> tuple[str, int]:
@@ -58,6 +65,7 @@ def run_operator(args: argparse.Namespace) -> int:
     async def main() -> None:
         server = OperatorServer(
             vehicle=rig.vehicle,
+            vehicles=rig.operator.vehicles,
             **network(args),
             host=host,
             port=port,

@@ -46,6 +46,7 @@ class ServeError(RuntimeError):
 class Viewer:
     name: str
     ws: web.WebSocketResponse
+    vehicle: str
     predicting: bool = True
     sending: bool = False
     pending: dict[str, tuple[bytes, bytes]] = field(default_factory=dict)
@@ -76,6 +77,7 @@ class OperatorServer(ServiceBase):
         self,
         *,
         vehicle: str,
+        vehicles: Sequence[str] = (),
         connect: Sequence[str],
         listen: Sequence[str] = (),
         zenoh_config: str | None = None,
@@ -86,28 +88,36 @@ class OperatorServer(ServiceBase):
     ) -> None:
         super().__init__("operator", vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.vehicle = vehicle
+        #: What a page may pick: the service's own vehicle first (a new page's), then the others.
+        self.vehicles = [keys.check_id(v) for v in dict.fromkeys([vehicle, *vehicles])]
         self._signer = signer_for(zenoh_config)
-        self._cmd_key = keys.gimbal_cmd(vehicle)
         self.full_stick_deg_s = full_stick_deg_s  # the rig's operator.full_stick_deg_s
         self.zoom_min_mm, self.zoom_max_mm = zoom_range_mm
-        self.zoom_mm = zoom_range_mm[0]
+        self.zoom_mm = dict.fromkeys(self.vehicles, zoom_range_mm[0])
         self.connect = [check_endpoint(e, role="connect") for e in connect]  # bad input before any start
         self.listen = [check_endpoint(e, role="listen") for e in listen]
         self.host, self.port = host, port
         self.viewers: dict[str, Viewer] = {}
-        self.controller: str | None = None
+        #: Who steers each vehicle: one page at a time per vehicle.
+        self.controllers: dict[str, str | None] = dict.fromkeys(self.vehicles)
         self._names = itertools.count(1)
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._latest: dict[str, tuple[bytes, bytes]] = {}
-        self._incoming: dict[str, tuple[bytes, bytes]] = {}  # from Zenoh's threads, for the event loop
+        self._latest: dict[tuple[str, str], tuple[bytes, bytes]] = {}  # (vehicle, view) -> the newest
+        self._incoming: dict[tuple[str, str], tuple[bytes, bytes]] = {}  # from Zenoh's threads, for the loop
         self._incoming_lock = threading.Lock()
-        self._delayed_sub: zenoh.Subscriber[None] | None = None
+        self._subs: dict[tuple[str, str], zenoh.Subscriber[None]] = {}
+        self._pub_cmd: dict[str, zenoh.Publisher] = {}
         self.commands_sent = 0
         self.runner: web.AppRunner | None = None
         self._tasks: set[asyncio.Future[None]] = set()
 
     # -- Zenoh side (callbacks on Zenoh threads hand over to the event loop) --------------------------
-    def _on_view(self, view: str, sample: zenoh.Sample) -> None:
+    @property
+    def controller(self) -> str | None:
+        """Who steers the service's own vehicle."""
+        return self.controllers[self.vehicle]
+
+    def _on_view(self, source: tuple[str, str], sample: zenoh.Sample) -> None:
         attachment = sample.attachment
         if attachment is None or self._loop is None:
             return
@@ -116,20 +126,21 @@ class OperatorServer(ServiceBase):
         # newest composite of each view when it gets to it, never a queue of callbacks holding old ones.
         with self._incoming_lock:
             first = not self._incoming
-            self._incoming[view] = item
+            self._incoming[source] = item
         if first:
             self._loop.call_soon_threadsafe(self._take_incoming)
 
     def _take_incoming(self) -> None:
         with self._incoming_lock:
             incoming, self._incoming = self._incoming, {}
-        for view, item in incoming.items():
-            self._deliver(view, item)
+        for source, item in incoming.items():
+            self._deliver(source, item)
 
-    def _deliver(self, view: str, item: tuple[bytes, bytes]) -> None:
-        self._latest[view] = item
+    def _deliver(self, source: tuple[str, str], item: tuple[bytes, bytes]) -> None:
+        self._latest[source] = item
+        vehicle, view = source
         for viewer in self.viewers.values():
-            if (view == "composite") == viewer.predicting:
+            if viewer.vehicle == vehicle and (view == "composite") == viewer.predicting:
                 viewer.pending[view] = item  # newest wins: a slow browser skips frames, it never queues them
                 self._kick(viewer)
 
@@ -149,8 +160,10 @@ class OperatorServer(ServiceBase):
                     header = messages.decode(header_bytes, messages.CompositeHeader)
                 except messages.MessageError:
                     continue
+                controller = self.controllers[viewer.vehicle]
                 meta = {
                     "type": "frame",
+                    "vehicle": viewer.vehicle,
                     "view": header.view,
                     "predicting": header.predicting,
                     "contentAgeMs": round(header.content_age_s * 1000, 1),
@@ -163,8 +176,8 @@ class OperatorServer(ServiceBase):
                     "pitchDeg": round(header.pitch_deg, 3),
                     "omniFraction": round(header.omni_fraction, 3),
                     "emptyFraction": round(header.empty_fraction, 3),
-                    "controlHeld": self.controller == viewer.name,
-                    "controller": self.controller,
+                    "controlHeld": controller == viewer.name,
+                    "controller": controller,
                 }
                 viewer.in_flight[header.seq] = time.monotonic()
                 await viewer.ws.send_str(json.dumps(meta))
@@ -174,7 +187,9 @@ class OperatorServer(ServiceBase):
         finally:
             viewer.sending = False
 
-    def send_command(self, yaw_rate: float, pitch_rate: float, zoom_mm: float | None, source: str) -> None:
+    def send_command(
+        self, vehicle: str, yaw_rate: float, pitch_rate: float, zoom_mm: float | None, source: str
+    ) -> None:
         cmd = messages.GimbalCommand(
             sent_ns=time.time_ns(),
             mode="rate",
@@ -185,9 +200,10 @@ class OperatorServer(ServiceBase):
         )
         payload = messages.encode(cmd)
         if self._signer is None:
-            self._pub_cmd.put(payload)
+            self._pub_cmd[vehicle].put(payload)
         else:  # who sent it, for a vehicle that takes commands from named senders only
-            self._pub_cmd.put(payload, attachment=self._signer.attachment(self._cmd_key, payload))
+            signature = self._signer.attachment(keys.gimbal_cmd(vehicle), payload)
+            self._pub_cmd[vehicle].put(payload, attachment=signature)
         self.commands_sent += 1
 
     # -- web side -------------------------------------------------------------------------------------
@@ -198,10 +214,11 @@ class OperatorServer(ServiceBase):
     async def websocket(self, request: web.Request) -> web.WebSocketResponse:
         ws = web.WebSocketResponse(heartbeat=10.0)
         await ws.prepare(request)
-        viewer = Viewer(f"viewer-{next(self._names)}", ws)
+        viewer = Viewer(f"viewer-{next(self._names)}", ws, self.vehicle)
         self.viewers[viewer.name] = viewer
         log.info("operator: %s connected (%d watching)", viewer.name, len(self.viewers))
-        await ws.send_str(json.dumps({"type": "hello", "name": viewer.name, "controller": self.controller}))
+        hello = {"type": "hello", "name": viewer.name, "controller": self.controller}
+        await ws.send_str(json.dumps(hello | {"vehicle": viewer.vehicle, "vehicles": self.vehicles}))
         try:
             async for msg in ws:
                 if msg.type == WSMsgType.TEXT:
@@ -209,10 +226,7 @@ class OperatorServer(ServiceBase):
         finally:
             del self.viewers[viewer.name]
             self._follow_views()
-            if self.controller == viewer.name:
-                self.controller = None
-                self.send_command(0.0, 0.0, None, viewer.name)
-                log.info("operator: %s released control", viewer.name)
+            self._release(viewer)
             log.info("operator: %s left (%d watching)", viewer.name, len(self.viewers))
         return ws
 
@@ -229,25 +243,49 @@ class OperatorServer(ServiceBase):
         elif kind == "mode":
             viewer.predicting = bool(msg.get("predicting", True))
             self._follow_views()
+        elif kind == "vehicle":
+            await self._pick(viewer, str(msg.get("vehicle", "")))
         elif kind == "input":
-            if self.controller not in (None, viewer.name):
+            v = viewer.vehicle
+            if self.controllers[v] not in (None, viewer.name):
                 await viewer.ws.send_str(
-                    json.dumps({"type": "control", "controller": self.controller, "held": False})
+                    json.dumps({"type": "control", "controller": self.controllers[v], "held": False})
                 )
                 return
-            if self.controller is None:
-                self.controller = viewer.name
-                log.info("operator: %s took control", viewer.name)
+            if self.controllers[v] is None:
+                self.controllers[v] = viewer.name
+                log.info("operator: %s took control of %s", viewer.name, v)
             yaw = shape_input(float(msg.get("yaw", 0.0))) * self.full_stick_deg_s
             pitch = shape_input(float(msg.get("pitch", 0.0))) * self.full_stick_deg_s
             step = msg.get("zoom")
             if step is not None:  # zoom keys: one step of 25 % in or out, within the lens range
-                self.zoom_mm = min(
-                    self.zoom_max_mm, max(self.zoom_min_mm, self.zoom_mm * (1.25 if float(step) > 0 else 0.8))
-                )
-            self.send_command(yaw, pitch, self.zoom_mm if step is not None else None, viewer.name)
-        elif kind == "release" and self.controller == viewer.name:
-            self.controller = None
+                factor = 1.25 if float(step) > 0 else 0.8
+                self.zoom_mm[v] = min(self.zoom_max_mm, max(self.zoom_min_mm, self.zoom_mm[v] * factor))
+            self.send_command(v, yaw, pitch, self.zoom_mm[v] if step is not None else None, viewer.name)
+        elif kind == "release" and self.controllers[viewer.vehicle] == viewer.name:
+            self.controllers[viewer.vehicle] = None
+
+    def _release(self, viewer: Viewer) -> None:
+        """Control of the viewer's vehicle given up, the gimbal stopped, if it held it."""
+        if self.controllers[viewer.vehicle] == viewer.name:
+            self.controllers[viewer.vehicle] = None
+            self.send_command(viewer.vehicle, 0.0, 0.0, None, viewer.name)
+            log.info("operator: %s released control of %s", viewer.name, viewer.vehicle)
+
+    async def _pick(self, viewer: Viewer, vehicle: str) -> None:
+        """The page shows (and steers) another vehicle: control of the one it left is released."""
+        if vehicle not in self.vehicles:
+            await viewer.ws.send_str(json.dumps({"type": "error", "error": f"no vehicle {vehicle!r} here"}))
+            return
+        if vehicle != viewer.vehicle:
+            self._release(viewer)
+            viewer.vehicle = vehicle
+            viewer.pending.clear()
+            viewer.in_flight.clear()
+            self._follow_views()
+            log.info("operator: %s watches %s", viewer.name, vehicle)
+        answer = {"type": "vehicle", "vehicle": vehicle, "controller": self.controllers[vehicle]}
+        await viewer.ws.send_str(json.dumps(answer))
 
     async def start(self) -> None:
         """Serve the page, then join Zenoh; :class:`ServeError` naming the address when it cannot be
@@ -269,36 +307,44 @@ class OperatorServer(ServiceBase):
         except EndpointError:
             await self.close()
             raise
-        self._pub_cmd = publisher(session, keys.gimbal_cmd(self.vehicle), COMMANDS)
-        self.declare(self._subscribe("composite"))
+        self._pub_cmd = {v: publisher(session, keys.gimbal_cmd(v), COMMANDS) for v in self.vehicles}
+        self._follow_views()
         self.start_health(HEALTH_PERIOD_S, self._counters)
         self.announce_up(f"serving http://{self.host}:{self.port}/")
 
     def _counters(self) -> dict[str, float | int | str]:
         """Read from the health thread; the event loop writes them."""
-        return {"sent": self.commands_sent, "viewers": len(self.viewers), "controller": self.controller or ""}
-
-    def _subscribe(self, view: str) -> zenoh.Subscriber[None]:
-        assert self.session is not None
-        key = keys.view(self.vehicle, view)
-        return self.session.declare_subscriber(key, functools.partial(self._on_view, view))
+        controllers = dict(self.controllers)
+        return {
+            "sent": self.commands_sent,
+            "viewers": len(self.viewers),
+            "controller": controllers[self.vehicle] or "",
+            "vehicles": ",".join(self.vehicles),
+        }
 
     def _follow_views(self) -> None:
-        """Subscribe to the delayed view only while a page shows it: the ground makes it only for a
-        subscriber, and nobody watching it is work the cameras need the CPU for."""
-        wanted = self.session is not None and any(not v.predicting for v in self.viewers.values())
-        if wanted and self._delayed_sub is None:
-            self._delayed_sub = self._subscribe("delayed")
-        elif not wanted and self._delayed_sub is not None:
-            self._delayed_sub.undeclare()
-            self._delayed_sub = None
+        """Subscribe to what the pages show: the own vehicle's composite always, another vehicle's while a
+        page watches it, a delayed view only while a page shows it (the ground makes it only for a
+        subscriber, and nobody watching it is work the cameras need the CPU for)."""
+        if self.session is None:
+            return
+        wanted = {(self.vehicle, "composite")} | {
+            (v.vehicle, "composite" if v.predicting else "delayed") for v in self.viewers.values()
+        }
+        for source in set(self._subs) - wanted:
+            self._subs.pop(source).undeclare()
+        for source in sorted(wanted - set(self._subs)):
+            key = keys.view(*source)
+            self._subs[source] = self.session.declare_subscriber(
+                key, functools.partial(self._on_view, source)
+            )
 
     async def close(self) -> None:
         """Stop what :meth:`start` started, however far it got: Zenoh first, so no frame arrives for a
         loop that is ending, then the viewers and the web server."""
-        if self._delayed_sub is not None:
-            self._delayed_sub.undeclare()
-            self._delayed_sub = None
+        for sub in self._subs.values():
+            sub.undeclare()
+        self._subs.clear()
         self.close_base()
         for viewer in list(self.viewers.values()):
             await viewer.ws.close()
