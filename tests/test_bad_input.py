@@ -50,6 +50,7 @@ CASES: dict[str, tuple[list[str], str]] = {
     "netem profiles": (["--nonsense"], "unrecognized arguments: --nonsense"),
     "router": (["--config", f"{MISSING}/router.json5"], f"--config {MISSING}/router.json5: Not a directory"),
     "deploy certs": (["--out", "{tmp}/certs", "--hosts", "ca"], "--hosts: 'ca' is not a host name"),
+    "deploy router-config": (["--vehicle", "uav1"], "--vehicle"),
 }
 
 

@@ -6,11 +6,16 @@ from __future__ import annotations
 
 import json
 import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+import zenoh
 
+from teleview.common.certs import make_certs
 from teleview.common.config import ConfigError
+from teleview.common.router_acl import Fleet, router_config
 from teleview.common.session import base_config, open_session
 from teleview.common.testing import LOOPBACK, Process, free_port
 
@@ -61,3 +66,90 @@ def test_a_router_file_that_zenoh_refuses_is_named(tmp_path: Path) -> None:
     bad.write_text("{ mode: 'router', acces_control: {} }")
     with pytest.raises(ConfigError, match=r"--config .*router.json5: .*acces_control"):
         base_config(str(bad), flag="--config")
+
+
+def test_the_shipped_router_file_is_the_generators_for_the_example_fleet() -> None:
+    fleet = Fleet(
+        vehicles={"uav1": "drone1"},
+        stations=["ground"],
+        operators=["operator1"],
+        viewers=["viewer1"],
+        cells={"cell1": "cell1"},
+    )
+    made = router_config(fleet, listen="tls/0.0.0.0:7447", certs="/etc/teleview/certs", host="ground")
+    assert (DEPLOY / "ground-router.json5").read_text() == made, (
+        "run: teleview deploy router-config ... --out"
+    )
+
+
+def client_file(path: Path, certs: Path, host: str) -> str:
+    tls = {
+        "root_ca_certificate": str(certs / "ca.pem"),
+        "enable_mtls": True,
+        "connect_certificate": str(certs / f"{host}.pem"),
+        "connect_private_key": str(certs / f"{host}.key"),
+    }
+    path.write_text(json.dumps({"mode": "client", "transport": {"link": {"tls": tls}}}))
+    return str(path)
+
+
+def test_two_vehicles_through_one_router_each_on_its_own_keys(tmp_path: Path) -> None:
+    """A drone may publish its own attitude and not the other vehicle's; an operator steers both; each
+    drone hears the commands of its own vehicle only; the station sees both."""
+    certs = tmp_path / "certs"
+    make_certs(certs, ["ground", "drone1", "drone2", "operator1"], alt_names={"ground": [LOOPBACK]})
+    fleet = Fleet(vehicles={"uav1": "drone1", "uav2": "drone2"}, stations=["ground"], operators=["operator1"])
+    endpoint = f"tls/{LOOPBACK}:{free_port()}"
+    config = tmp_path / "router.json5"
+    config.write_text(router_config(fleet, listen=endpoint, certs=str(certs), host="ground"))
+    router = Process(["router", "--config", str(config)])
+    sessions = []
+    try:
+        router.wait_for(r"router \S+: up", 60)
+        sessions = [
+            open_session(connect=[endpoint], zenoh_config=client_file(tmp_path / f"{h}.json5", certs, h))
+            for h in ("ground", "drone1", "drone2", "operator1")
+        ]
+        station, drone1, drone2, operator = sessions
+        got: dict[str, list[str]] = {"station": [], "drone1": [], "drone2": []}
+        payloads: dict[str, list[bytes]] = {who: [] for who in got}
+        lock = threading.Lock()
+
+        def note(who: str) -> Callable[[zenoh.Sample], None]:
+            def on_sample(sample: zenoh.Sample) -> None:
+                with lock:
+                    got[who].append(str(sample.key_expr))
+                    payloads[who].append(sample.payload.to_bytes())
+
+            return on_sample
+
+        subs = [
+            # One per vehicle, as the ground declares them: teleview/*/... is wider than what it may read.
+            *(
+                station.declare_subscriber(f"teleview/{v}/gimbal/attitude", note("station"))
+                for v in ("uav1", "uav2")
+            ),
+            drone1.declare_subscriber("teleview/uav1/gimbal/cmd", note("drone1")),
+            drone1.declare_subscriber("teleview/uav2/gimbal/cmd", note("drone1")),  # refused: not its vehicle
+            drone2.declare_subscriber("teleview/uav2/gimbal/cmd", note("drone2")),
+        ]
+        deadline = time.monotonic() + 30
+        wanted = {"teleview/uav1/gimbal/attitude", "teleview/uav2/gimbal/attitude"}
+        while not (wanted <= set(got["station"]) and got["drone1"] and got["drone2"]):
+            assert time.monotonic() < deadline, got  # puts until the declarations went round the router
+            drone1.put("teleview/uav1/gimbal/attitude", b"a")
+            drone1.put("teleview/uav2/gimbal/attitude", b"impersonation")  # refused at the router
+            drone2.put("teleview/uav2/gimbal/attitude", b"a")
+            for v in ("uav1", "uav2"):
+                operator.put(f"teleview/{v}/gimbal/cmd", b"c")
+            time.sleep(0.1)  # the next round of puts, until the router has forwarded each kind
+        with lock:
+            assert set(got["drone1"]) == {"teleview/uav1/gimbal/cmd"}, got
+            assert set(got["drone2"]) == {"teleview/uav2/gimbal/cmd"}, got
+            assert b"impersonation" not in payloads["station"], "drone1 published as uav2"
+        for sub in subs:
+            sub.undeclare()
+    finally:
+        for session in sessions:
+            session.close()
+        assert router.stop(15) == 0, router.tail()

@@ -14,7 +14,81 @@ DEFAULT_ROUTER_LISTEN = "tcp/127.0.0.1:7447"
 
 def register(groups: Groups) -> None:
     _register_certs(groups)
+    _register_router_config(groups)
     _register_router(groups)
+
+
+def _pairs(flag: str, specs: list[str]) -> dict[str, str]:
+    pairs: dict[str, str] = {}
+    for spec in specs:
+        ident, sep, host = spec.partition("=")
+        if not sep or not ident or not host:
+            raise UsageError(f"{flag} {spec!r}: expected ID=HOST, e.g. uav1=drone1")
+        if ident in pairs:
+            raise UsageError(f"{flag}: {ident} named twice")
+        pairs[ident] = host
+    return pairs
+
+
+def _register_router_config(groups: Groups) -> None:
+    r = groups.command(
+        "deploy",
+        "router-config",
+        "the ground station router's Zenoh file for a fleet: mutual TLS and an access control that allows "
+        "each host what its role needs on its own keys",
+        run_router_config,
+    )
+    r.add_argument(
+        "--vehicle",
+        action="append",
+        default=[],
+        required=True,
+        metavar="ID=HOST",
+        help="a vehicle and its onboard host's certificate name, e.g. uav1=drone1 (repeatable)",
+    )
+    r.add_argument("--station", action="append", default=[], metavar="HOST", help="a ground station host")
+    r.add_argument("--operator", action="append", default=[], metavar="HOST", help="an operator page's host")
+    r.add_argument("--viewer", action="append", default=[], metavar="HOST", help="a host that may watch")
+    r.add_argument("--cell", action="append", default=[], metavar="ID=HOST", help="a servo cell and its host")
+    r.add_argument(
+        "--listen", default="tls/0.0.0.0:7447", metavar="ENDPOINT", help="where the router listens"
+    )
+    r.add_argument("--certs", default="/etc/teleview/certs", metavar="DIR", help="where the certificates are")
+    r.add_argument("--out", metavar="FILE", help="write here (default: standard output)")
+
+
+def run_router_config(args: argparse.Namespace) -> int:
+    import os
+    import sys
+
+    from teleview.common.router_acl import Fleet, router_config
+    from teleview.common.session import check_endpoint
+
+    stations = args.station or ["ground"]
+    try:
+        fleet = Fleet(
+            vehicles=_pairs("--vehicle", args.vehicle),
+            stations=stations,
+            operators=args.operator,
+            viewers=args.viewer,
+            cells=_pairs("--cell", args.cell),
+        ).check()
+        check_endpoint(args.listen, role="listen")
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    text = router_config(fleet, listen=args.listen, certs=args.certs, host=stations[0])
+    if args.out is None:
+        print(text, end="")
+        return 0
+    out = Path(args.out)
+    tmp = out.with_name(f".{out.name}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, out)
+    except OSError as exc:
+        raise UsageError(f"--out {out}: {exc.strerror or exc}") from None
+    print(f"{out}: the router of {len(fleet.vehicles)} vehicle(s)", file=sys.stderr)
+    return 0
 
 
 def _register_router(groups: Groups) -> None:
