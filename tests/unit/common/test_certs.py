@@ -4,6 +4,7 @@ refuses for a host of another CA; keys 0600, nothing overwritten unless asked.""
 from __future__ import annotations
 
 import json
+import socket
 import stat
 import threading
 from pathlib import Path
@@ -83,10 +84,15 @@ def tls_config(listen: str | None, connect: str | None, ca: Path, me: tuple[Path
     return cfg
 
 
-def test_zenohs_mutual_tls_takes_a_host_of_the_ca_and_refuses_one_of_another(tmp_path: Path) -> None:
+@pytest.mark.parametrize("protocol", ["tls", "quic"])
+def test_zenohs_mutual_tls_takes_a_host_of_the_ca_and_refuses_one_of_another(
+    tmp_path: Path, protocol: str
+) -> None:
+    """Over TLS on TCP and over QUIC (which reads the same keys)."""
     ours = make_certs(tmp_path / "ours", ["ground", "drone1"], alt_names={"ground": [LOOPBACK]})
     theirs = make_certs(tmp_path / "theirs", ["intruder"])
-    endpoint = f"tls/{LOOPBACK}:{free_port()}"
+    kind = socket.SOCK_DGRAM if protocol == "quic" else socket.SOCK_STREAM
+    endpoint = f"{protocol}/{LOOPBACK}:{free_port(kind)}"
     ground = zenoh.open(tls_config(endpoint, None, ours.ca_cert, ours.hosts["ground"]))
     drone = zenoh.open(tls_config(None, endpoint, ours.ca_cert, ours.hosts["drone1"]))
     intruder = zenoh.open(tls_config(None, endpoint, ours.ca_cert, theirs.hosts["intruder"]))

@@ -11,7 +11,7 @@ from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
-SCHEMA: tuple[int, int] = (1, 2)
+SCHEMA: tuple[int, int] = (1, 3)
 MAX_MESSAGE_BYTES = 64 * 1024
 Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
 
