@@ -76,13 +76,15 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]
         radio = h.ground_address("drone")
         make_certs(
             etc / "certs",
-            ["ground", "drone1", "operator1", "viewer1"],
+            ["ground", "drone1", "operator1", "viewer1", "cell1"],
             alt_names={"ground": ["127.0.0.1", radio]},
         )
         zenoh = install_zenoh_files(etc, radio)
         # Behind the router's access control, the drone's own check: gimbal commands signed by operator1.
         rig = etc / "rig.yaml"
         rig.write_text("onboard:\n  command_senders: [operator1]\n")
+        cell = etc / "cell.yaml"  # the servo cell on the ground network: its arm simulated, stopped by ground
+        cell.write_text("servo:\n  vision: pose\n  command_senders: [ground]\n")
         procs: dict[str, Process] = {}
         observer: RemoteProbe | None = None
         try:
@@ -132,8 +134,13 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]
                     "127.0.0.1:8080",
                 ],
             )
+            procs["servo"] = h.run(
+                "ground",
+                ["servo", "--config", str(cell), "--zenoh-config", str(zenoh["servo"]), "--connect", ROUTER],
+            )
             for name in ("onboard", "ground", "operator"):
                 procs[name].wait_for(rf"{name} {V}: up", 60)
+            procs["servo"].wait_for(r"servo cell1: up", 60)
             observer = RemoteProbe(h, "ground", connect=ROUTER, zenoh_config=str(zenoh["ground"]))
             for key in (
                 keys.camera(V, "ptz", "h264"),
@@ -142,6 +149,7 @@ def deployment(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Deployment]
                 keys.health(V, "onboard"),
                 keys.gimbal_cmd(V),
                 keys.servo_cmd("cell1"),
+                keys.servo_state("cell1"),
             ):
                 observer.watch(key)
             yield Deployment(h, etc, zenoh, procs, observer, api)
@@ -222,6 +230,9 @@ def test_the_intruder_cannot_steer_or_stop_and_sees_at_most_the_views(
         o.wait_count(keys.health(V, "onboard"), o.count(keys.health(V, "onboard")) + 1, 30)
         assert o.count(keys.gimbal_cmd(V)) == commands, "an intruder's command reached the ground"
         assert o.count(keys.servo_cmd("cell1")) == stops, "an intruder's stop reached the cell's keys"
+        o.wait_count(keys.servo_state("cell1"), o.count(keys.servo_state("cell1")) + 2, 30)
+        state = messages.decode(o.last(keys.servo_state("cell1")) or b"", messages.ServoState)
+        assert state.stopped is None or "intruder" not in state.stopped, f"the servo stopped: {state.stopped}"
         after = {k: v for k, v in d.onboard_health().commands.items() if k.startswith("accepted_")}
         assert after == accepted, "the onboard service took a command"
         assert abs(d.yaw() - yaw) < 0.5, f"the gimbal moved: yaw {yaw:.2f} -> {d.yaw():.2f} deg"

@@ -46,6 +46,11 @@ def view(vehicle: str, name: str = "composite") -> str:
     return _key(vehicle, "view", name)
 
 
+def prefix(entity: str) -> str:
+    """``teleview/{entity}``: what every key of a vehicle or cell starts with (the router's rules)."""
+    return _key(entity)
+
+
 def everything(vehicle: str) -> str:
     """``teleview/{v}/**``: every key of one vehicle or cell (what a recording takes)."""
     return _key(vehicle, "**")

@@ -16,7 +16,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from teleview.common.keys import check_id
+from teleview.common.keys import check_id, prefix
 
 #: The camera keys a vehicle publishes on, by codec.
 _CAMERAS = ("cam/*/jpeg", "cam/*/h264", "cam/*/hevc")
@@ -58,7 +58,7 @@ def _rule(
 
 
 def _vehicle_rules(v: str) -> list[dict[str, Any]]:
-    k = f"teleview/{v}"
+    k = prefix(v)
     return [
         # The drone: cameras, attitude, clock and health out; commands, link reports, keyframe requests in.
         _rule(
@@ -84,7 +84,7 @@ def _vehicle_rules(v: str) -> list[dict[str, Any]]:
 
 
 def _cell_rules(c: str) -> list[dict[str, Any]]:
-    k = f"teleview/{c}"
+    k = prefix(c)
     out = ("servo/state", "servo/pose", "servo/cmd", "stereo/jpeg", "health/servo", "health/stereo-source")
     return [
         _rule(f"{c}-publishes", ["put", "liveliness_token"], "ingress", [f"{k}/{key}" for key in out]),
@@ -98,26 +98,16 @@ def _cell_rules(c: str) -> list[dict[str, Any]]:
     ]
 
 
-def access_control(fleet: Fleet) -> dict[str, Any]:
-    """The ``access_control`` section for ``fleet``."""
-    fleet.check()
-    vs, cs = [f"teleview/{v}" for v in fleet.vehicles], [f"teleview/{c}" for c in fleet.cells]
-    rules = [r for v in fleet.vehicles for r in _vehicle_rules(v)]
-    rules += [
-        # The ground station: reads everything of the vehicles and cells; puts the views, its link reports,
-        # keyframe requests, its health and the cells' commands.
+def _station_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]:
+    """The ground station: reads everything of the vehicles and cells; puts the views, its link reports,
+    keyframe requests, its health and the cells' commands."""
+    puts = ("link/feedback", "cam/*/keyframe", "health/ground")
+    return [
         _rule(
             "station-publishes",
             ["put", "liveliness_token"],
             "ingress",
-            [
-                *(
-                    f"{k}/{key}"
-                    for k in vs
-                    for key in (*_VIEWS, "link/feedback", "cam/*/keyframe", "health/ground")
-                ),
-                *(f"{k}/servo/cmd" for k in cs),
-            ],
+            [*(f"{k}/{key}" for k in vs for key in (*_VIEWS, *puts)), *(f"{k}/servo/cmd" for k in cs)],
         ),
         _rule(
             "station-reads",
@@ -131,39 +121,29 @@ def access_control(fleet: Fleet) -> dict[str, Any]:
             "egress",
             [f"{k}/**" for k in (*vs, *cs)],
         ),
-        # An operator page's server: steers the gimbals, watches the views.
-        _rule(
-            "operator-publishes",
-            ["put", "liveliness_token"],
-            "ingress",
-            [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "health/operator")],
-        ),
-        _rule(
-            "operator-reads",
-            ["declare_subscriber"],
-            "ingress",
-            [f"{k}/{view}" for k in vs for view in _VIEWS],
-        ),
-        _rule(
-            "operator-receives",
-            ["put", "declare_subscriber"],
-            "egress",
-            [f"{k}/{key}" for k in vs for key in (*_VIEWS, "gimbal/cmd", "health/operator")],
-        ),
-        # A viewer: the views, and nothing else.
-        _rule(
-            "viewer",
-            ["declare_subscriber", "put"],
-            ["ingress", "egress"],
-            [f"{k}/{view}" for k in vs for view in _VIEWS],
-        ),
     ]
-    rules += [r for c in fleet.cells for r in _cell_rules(c)]
-    subjects = [{"id": v, "cert_common_names": [host]} for v, host in fleet.vehicles.items()]
-    policies = [
-        {"rules": [f"{v}-{p}" for p in ("publishes", "clock", "listens", "receives")], "subjects": [v]}
-        for v in fleet.vehicles
+
+
+def _operator_rules(vs: Sequence[str]) -> list[dict[str, Any]]:
+    """An operator page's server steers the gimbals and watches the views; a viewer only watches."""
+    views = [f"{k}/{view}" for k in vs for view in _VIEWS]
+    own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "health/operator")]
+    return [
+        _rule("operator-publishes", ["put", "liveliness_token"], "ingress", own),
+        _rule("operator-reads", ["declare_subscriber"], "ingress", views),
+        _rule("operator-receives", ["put", "declare_subscriber"], "egress", [*views, *own]),
+        _rule("viewer", ["declare_subscriber", "put"], ["ingress", "egress"], views),
     ]
+
+
+def _subjects_and_policies(fleet: Fleet) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    for v, host in fleet.vehicles.items():
+        subjects.append({"id": v, "cert_common_names": [host]})
+        policies.append(
+            {"rules": [f"{v}-{p}" for p in ("publishes", "clock", "listens", "receives")], "subjects": [v]}
+        )
     for role, hosts, names in (
         ("stations", fleet.stations, ["station-publishes", "station-reads", "station-receives"]),
         ("operators", fleet.operators, ["operator-publishes", "operator-reads", "operator-receives"]),
@@ -175,6 +155,17 @@ def access_control(fleet: Fleet) -> dict[str, Any]:
     for c, host in fleet.cells.items():
         subjects.append({"id": c, "cert_common_names": [host]})
         policies.append({"rules": [f"{c}-{p}" for p in ("publishes", "reads", "receives")], "subjects": [c]})
+    return subjects, policies
+
+
+def access_control(fleet: Fleet) -> dict[str, Any]:
+    """The ``access_control`` section for ``fleet``."""
+    fleet.check()
+    vs, cs = [prefix(v) for v in fleet.vehicles], [prefix(c) for c in fleet.cells]
+    rules = [r for v in fleet.vehicles for r in _vehicle_rules(v)]
+    rules += [*_station_rules(vs, cs), *_operator_rules(vs)]
+    rules += [r for c in fleet.cells for r in _cell_rules(c)]
+    subjects, policies = _subjects_and_policies(fleet)
     return {
         "enabled": True,
         "default_permission": "deny",
