@@ -143,3 +143,38 @@ def test_a_host_added_later_is_signed_by_the_same_ca_and_the_others_keep_theirs(
         add_hosts(tmp_path, ["drone2"])
     with pytest.raises(UsageError, match="--add: no CA to sign with in"):
         add_hosts(tmp_path / "elsewhere", ["drone3"])
+
+
+def test_zenohs_tls_listener_speaks_tls_1_3_with_mutual_authentication(tmp_path: Path) -> None:
+    """Python's own TLS client against a Zenoh TLS listener: TLS 1.3 with the host's certificate is taken;
+    TLS 1.2 is refused, and so is a handshake without a client certificate."""
+    import ssl  # noqa: PLC0415
+
+    ours = make_certs(tmp_path / "ours", ["ground", "drone1"], alt_names={"ground": [LOOPBACK]})
+    port = free_port()
+    ground = zenoh.open(tls_config(f"tls/{LOOPBACK}:{port}", None, ours.ca_cert, ours.hosts["ground"]))
+
+    def handshake(version: ssl.TLSVersion, cert: tuple[Path, Path] | None) -> str:
+        context = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+        context.load_verify_locations(ours.ca_cert)
+        context.minimum_version = context.maximum_version = version
+        if cert is not None:
+            context.load_cert_chain(*cert)
+        with (
+            socket.create_connection((LOOPBACK, port), timeout=10) as raw,
+            context.wrap_socket(raw, server_hostname=LOOPBACK) as tls,
+        ):
+            if cert is None:  # TLS 1.3 sends the refusal of a missing certificate after the handshake
+                tls.settimeout(5)
+                if not tls.recv(1):  # closed without an alert: refused all the same
+                    raise ConnectionError("closed")
+            return str(tls.version())
+
+    try:
+        assert handshake(ssl.TLSVersion.TLSv1_3, ours.hosts["drone1"]) == "TLSv1.3"
+        with pytest.raises(ssl.SSLError):
+            handshake(ssl.TLSVersion.TLSv1_2, ours.hosts["drone1"])
+        with pytest.raises((ssl.SSLError, ConnectionError)):
+            handshake(ssl.TLSVersion.TLSv1_3, None)
+    finally:
+        ground.close()
