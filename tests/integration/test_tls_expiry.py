@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import datetime
 import json
+import time
 from pathlib import Path
 
 from teleview.common.certs import add_hosts, make_certs
-from teleview.common.testing import LOOPBACK, Process, free_port
+from teleview.common.testing import LOOPBACK, Process, free_port, run_teleview
 
 #: How long the operator's certificate is valid after it is made: time to start and reach the router.
 VALID_S = 15
@@ -58,3 +59,19 @@ def test_an_expiring_certificate_closes_the_link_and_the_service_says_why(tmp_pa
     finally:
         codes = [p.stop(15) for p in (operator, router) if p is not None]
         assert codes == [0] * len(codes), f"{codes}\n{operator.tail() if operator else ''}\n{router.tail()}"
+
+
+def test_a_client_with_no_router_says_why_and_exits_after_its_wait(tmp_path: Path) -> None:
+    """No router at the endpoint: the service says what it waits for while it waits (its Zenoh file's
+    ``connect/timeout_ms``, 2 s here; 30 s by default), then exits with the reason (systemd restarts it)."""
+    client = tmp_path / "client.json5"
+    client.write_text(json.dumps({"mode": "client", "connect": {"timeout_ms": 2000}}))
+    endpoint = f"tcp/{LOOPBACK}:{free_port()}"  # nobody listens
+    started = time.monotonic()
+    http = f"{LOOPBACK}:{free_port()}"
+    done = run_teleview(
+        "operator", "--zenoh-config", str(client), "--connect", endpoint, "--http", http, timeout=60
+    )
+    assert done.returncode == 2, done.stderr
+    assert f"no router at {endpoint}: none answers (waited 2 s)" in done.stderr, done.stderr
+    assert time.monotonic() - started < 30, "it waited longer than its file says"

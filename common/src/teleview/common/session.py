@@ -138,16 +138,26 @@ def open_session(
     use, an address not of this host, a host name that does not resolve).
 
     A client (the mode given, or its ``zenoh_config``'s) has no session without a router: it waits for
-    one up to ``router_wait_s``, saying on ``log`` every few seconds what it waits for and what it can
-    tell about why (:mod:`teleview.common.tls_check`), then gives up with an :class:`EndpointError` that
-    says the same (a service exits; systemd starts it again)."""
+    one up to ``router_wait_s`` (or the file's ``connect/timeout_ms``), saying on ``log`` every few
+    seconds what it waits for and what it can tell about why (:mod:`teleview.common.tls_check`), then
+    gives up with an :class:`EndpointError` that says the same (a service exits; systemd restarts it)."""
     config = session_config(connect=connect, listen=listen, zenoh_config=zenoh_config, mode=mode)
     if json.loads(config.get_json("mode")) == "client":
-        return _open_client(config, router_wait_s, log)
+        return _open_client(config, _file_wait_s(zenoh_config) or router_wait_s, log)
     try:
         return zenoh.open(config)
     except zenoh.ZError as exc:
         raise _refused(exc, connect, listen) from None
+
+
+def _file_wait_s(zenoh_config: str | None) -> float | None:
+    """The wait a Zenoh file sets for a client (``connect/timeout_ms``, a number or ``{client: N}``)."""
+    if zenoh_config is None:
+        return None
+    value = json.loads(base_config(zenoh_config).get_json("connect/timeout_ms"))
+    if isinstance(value, dict):
+        value = value.get("client")
+    return value / 1000 if isinstance(value, int | float) and value > 0 else None
 
 
 def _open_client(config: zenoh.Config, wait_s: float, log: logging.Logger | None) -> zenoh.Session:
