@@ -51,6 +51,8 @@ CASES: dict[str, tuple[list[str], str]] = {
     "router": (["--config", f"{MISSING}/router.json5"], f"--config {MISSING}/router.json5: Not a directory"),
     "deploy certs": (["--out", "{tmp}/certs", "--hosts", "ca"], "--hosts: 'ca' is not a host name"),
     "deploy router-config": (["--vehicle", "uav1"], "--vehicle"),
+    "calibrate capture": (["--sim", "--board", "dots:3x3,1", "--out", "{tmp}/v"], "--board"),
+    "calibrate fisheye": (["--views", "{tmp}/none", "--out", "{tmp}/r.yaml"], "no PNG or JPEG views"),
 }
 
 

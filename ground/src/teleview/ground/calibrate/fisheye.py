@@ -49,6 +49,7 @@ class FisheyeFit:
     rms_px: float
     views: list[ViewError]
     dropped: list[tuple[str, str]] = field(default_factory=list)  # (view, why)
+    residuals: dict[str, F64] = field(default_factory=dict)  # view -> fitted minus found, pixels (N, 2)
 
 
 def _project(params: F64, board: F64) -> F64:
@@ -67,7 +68,7 @@ def _project(params: F64, board: F64) -> F64:
 
 def _refine(
     detections: Sequence[Detection], k: F64, d: F64, poses: list[tuple[F64, F64]]
-) -> tuple[F64, F64, list[float]]:
+) -> tuple[F64, F64, list[F64]]:
     """All parameters refined together on every point, the rim's beyond 90° too (scipy's least squares;
     ``cv2.fisheye`` gave the start)."""
     from scipy.optimize import least_squares  # noqa: PLC0415 - the fit's only user
@@ -83,17 +84,17 @@ def _refine(
 
     done = least_squares(residuals, start, method="lm", x_scale="jac")
     x = done.x
-    errors = []
-    for i, det in enumerate(detections):
-        diff = _project(np.concatenate([x[:8], x[8 + 6 * i : 14 + 6 * i]]), det.board) - det.pixels
-        errors.append(float(np.sqrt(np.mean(np.sum(diff**2, axis=-1)))))
+    diffs = [
+        _project(np.concatenate([x[:8], x[8 + 6 * i : 14 + 6 * i]]), det.board) - det.pixels
+        for i, det in enumerate(detections)
+    ]
     kk = np.array([[x[0], 0.0, x[2]], [0.0, x[1], x[3]], [0.0, 0.0, 1.0]])
-    return kk, x[4:8], errors
+    return kk, x[4:8], diffs
 
 
 def _fit(
     detections: Sequence[Detection], size: tuple[int, int], guess: KannalaBrandt
-) -> tuple[F64, F64, list[float]]:
+) -> tuple[F64, F64, list[F64]]:
     inner = [_within_fit(d, guess) for d in detections]
     objects = [d.board.reshape(-1, 1, 3).astype(np.float64) for d in inner]
     images = [d.pixels.reshape(-1, 1, 2).astype(np.float64) for d in inner]
@@ -115,7 +116,8 @@ def _fit(
         )
     except cv2.error as exc:
         raise CalibrationError(
-            f"cv2.fisheye.calibrate gave up: {str(exc).strip().splitlines()[-1]}"
+            "the fit cannot start from the corners found: views of another board (check --board) or "
+            f"another camera? (cv2.fisheye: {' '.join(str(exc).split())[-160:]})"
         ) from None
     poses = [
         (np.asarray(r, np.float64).reshape(3), np.asarray(t, np.float64).reshape(3))
@@ -146,7 +148,8 @@ def calibrate_fisheye(
         raise CalibrationError(f"{len(views)} views with the board found; at least {MIN_VIEWS} are needed")
     dropped: list[tuple[str, str]] = []
     for _ in range(3):  # a dropped view can show the next: a few rounds at most
-        k, d, errors = _fit(views, size, guess)
+        k, d, diffs = _fit(views, size, guess)
+        errors = [float(np.sqrt(np.mean(np.sum(diff**2, axis=-1)))) for diff in diffs]
         median = float(np.median(errors))
         limit = max(OUTLIER_FACTOR * median, OUTLIER_FLOOR_PX)
         bad = [i for i, e in enumerate(errors) if e > limit]
@@ -178,7 +181,11 @@ def calibrate_fisheye(
     points = sum(len(v.pixels) for v in views)
     rms = math.sqrt(sum(e**2 * len(v.pixels) for e, v in zip(errors, views, strict=True)) / points)
     return FisheyeFit(
-        lens, rms, [ViewError(v.name, e, len(v.pixels)) for v, e in zip(views, errors, strict=True)], dropped
+        lens,
+        rms,
+        [ViewError(v.name, e, len(v.pixels)) for v, e in zip(views, errors, strict=True)],
+        dropped,
+        {v.name: diff for v, diff in zip(views, diffs, strict=True)},
     )
 
 
