@@ -36,6 +36,19 @@ class Written:
     hosts: dict[str, tuple[Path, Path]]  # host -> (certificate, key)
 
 
+def load_key_pair(cert_path: Path, key_path: Path) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey]:
+    """A PEM certificate and its EC private key as ``teleview deploy certs`` writes them; ValueError
+    saying what is wrong (a file missing or unreadable, not PEM, not an EC key)."""
+    try:
+        cert = x509.load_pem_x509_certificate(cert_path.read_bytes())
+        key = serialization.load_pem_private_key(key_path.read_bytes(), password=None)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{getattr(exc, 'strerror', None) or exc}") from None
+    if not isinstance(key, ec.EllipticCurvePrivateKey):
+        raise ValueError(f"{key_path} is not an EC key (teleview deploy certs makes them)")
+    return cert, key
+
+
 def _check_host(name: str) -> str:
     if name == CA_NAME or not _HOST.match(name):
         raise UsageError(
@@ -209,14 +222,9 @@ def add_hosts(
     names, extra = _check_request(out, hosts, alt_names, days, force)
     ca_paths = (out / f"{CA_NAME}.pem", out / f"{CA_NAME}.key")
     try:
-        ca = x509.load_pem_x509_certificate(ca_paths[0].read_bytes())
-        ca_key = serialization.load_pem_private_key(ca_paths[1].read_bytes(), password=None)
-    except (OSError, ValueError) as exc:
-        raise UsageError(
-            f"--add: no CA to sign with in {out}: {getattr(exc, 'strerror', None) or exc}"
-        ) from None
-    if not isinstance(ca_key, ec.EllipticCurvePrivateKey):
-        raise UsageError(f"--add: {ca_paths[1]} is not an EC key of `teleview deploy certs`")
+        ca, ca_key = load_key_pair(*ca_paths)
+    except ValueError as exc:
+        raise UsageError(f"--add: no CA to sign with in {out}: {exc}") from None
     when = now or datetime.datetime.now(datetime.UTC)
     written = Written(ca_paths[0], ca_paths[1], {})
     return _issue(out, names, extra, (ca, ca_key), days=days, when=when, written=written)

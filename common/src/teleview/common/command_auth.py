@@ -12,7 +12,6 @@ refusal is counted by reason and logged with the sender it claimed.
 
 from __future__ import annotations
 
-import json
 import logging
 import threading
 import time
@@ -26,7 +25,9 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
 from teleview.common import messages
+from teleview.common.certs import load_key_pair
 from teleview.common.config import ConfigError
+from teleview.common.tls_check import tls_settings
 
 
 class CommandRefused(ValueError):
@@ -46,14 +47,9 @@ class CommandSigner:
 
     def __init__(self, certificate: Path, key: Path) -> None:
         try:
-            cert = x509.load_pem_x509_certificate(certificate.read_bytes())
-            private = serialization.load_pem_private_key(key.read_bytes(), password=None)
-        except (OSError, ValueError) as exc:
-            raise ConfigError(
-                f"command signing: {certificate}, {key}: {getattr(exc, 'strerror', None) or exc}"
-            ) from None
-        if not isinstance(private, ec.EllipticCurvePrivateKey):
-            raise ConfigError(f"command signing: {key} is not an EC key (teleview deploy certs makes them)")
+            cert, private = load_key_pair(certificate, key)
+        except ValueError as exc:
+            raise ConfigError(f"command signing: {certificate}, {key}: {exc}") from None
         self._cert = cert.public_bytes(serialization.Encoding.DER)
         self._key = private
         self._last = 0
@@ -161,11 +157,7 @@ def _tls(zenoh_config: str | None) -> dict[str, str]:
         return {}
     from teleview.common.session import base_config  # noqa: PLC0415 - a cycle: session imports little
 
-    try:
-        value = json.loads(base_config(zenoh_config).get_json("transport/link/tls"))
-    except ValueError:
-        return {}
-    return {k: str(v) for k, v in value.items() if isinstance(v, str)} if isinstance(value, dict) else {}
+    return {k: v for k, v in tls_settings(base_config(zenoh_config)).items() if isinstance(v, str)}
 
 
 def signer_for(zenoh_config: str | None) -> CommandSigner | None:

@@ -47,7 +47,8 @@ class Identity:
         )
 
 
-def _tls_settings(config: zenoh.Config) -> dict[str, object]:
+def tls_settings(config: zenoh.Config) -> dict[str, object]:
+    """The ``transport/link/tls`` section of a Zenoh configuration (empty when it has none)."""
     try:
         value = json.loads(config.get_json("transport/link/tls"))
     except (zenoh.ZError, ValueError):
@@ -58,7 +59,7 @@ def _tls_settings(config: zenoh.Config) -> dict[str, object]:
 def identity(config: zenoh.Config) -> Identity | None:
     """The client certificate ``config`` presents on TLS links, checked; None when it sets none and does
     not ask for mutual TLS (plain TCP, or TLS without client authentication)."""
-    tls = _tls_settings(config)
+    tls = tls_settings(config)
     cert_path, ca_path = tls.get("connect_certificate"), tls.get("root_ca_certificate")
     if not cert_path:
         return (
