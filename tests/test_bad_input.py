@@ -25,6 +25,7 @@ CASES: dict[str, tuple[list[str], str]] = {
     "bench motion-to-photon": (["--presses", "0"], "--presses"),
     "bench tls": (["--seconds", "0"], "--seconds"),
     "bench servo-vision": (["--pairs", "0"], "--pairs must be at least 1"),
+    "bench stereo": (["--repeat", "0"], "--repeat must be at least 1"),
     "ground": (["--rate", "-5"], "--rate -5.0: Expected `float` > 0"),
     "record": (["{tmp}/out.mcap", "--duration", "0"], "--duration must be within"),
     "replay": ([f"{MISSING}/in.mcap"], f"{MISSING}/in.mcap"),

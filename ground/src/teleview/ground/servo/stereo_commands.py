@@ -1,5 +1,6 @@
 """The stereo camera's subcommands: ``stereo source`` (a stereo camera as a Zenoh service), ``stereo
-snapshot`` (one pair of the simulated cell, for teaching) and ``stereo disparity`` (a pair's disparity)."""
+snapshot`` (one pair of the simulated cell, for teaching), ``stereo disparity`` (a pair's disparity) and
+``bench stereo`` (its methods against a real pair's ground truth)."""
 
 from __future__ import annotations
 
@@ -22,11 +23,21 @@ from teleview.ground.servo.cli_args import pose_argument
 from teleview.ground.servo.optics import FOCAL_PX
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from teleview.ground.servo.sim_cell import SimCell
+    from teleview.ground.servo.stereo import F32
+    from teleview.ground.servo.stereo_match import U8
+
+
+SEED_RANGES = ("0:128", "64:192")
+SEED_BLOCK = 15
+MAX_DISPARITY = 128  # sgbm, bm: the search's default, the seed's first range
 
 
 def register(groups: Groups) -> None:
     _register_stereo_disparity(groups)
+    _register_bench_stereo(groups)
     _register_stereo_source(groups)
     _register_stereo_snapshot(groups)
 
@@ -35,26 +46,63 @@ def _register_stereo_disparity(groups: Groups) -> None:
     d = groups.command(
         "stereo",
         "disparity",
-        "disparity of a stereo pair by block matching over two ranges combined (seed 001, eq. 3.13)",
+        "disparity of a rectified (or, with --calib, rectifiable) stereo pair, as float32 pixels in a .npy",
         run_stereo_disparity,
         group_help="stereo tools for the servo camera pair",
     )
     d.add_argument("left", metavar="LEFT", help="left image")
     d.add_argument("right", metavar="RIGHT", help="right image")
     d.add_argument(
-        "--out", required=True, metavar="DISP.npy", help="disparity, float32 pixels, NaN where invalid"
+        "--out", required=True, metavar="DISP.npy", help="disparity, float32 pixels, NaN for holes"
     )
     d.add_argument(
         "--calib", metavar="FILE", help="calibration YAML (k1, d1, k2, d2, r, t, size); none: rectified"
     )
     d.add_argument(
+        "--method",
+        choices=("sgbm", "bm", "seed"),
+        help="sgbm: OpenCV's semi-global matcher; bm: its block matcher; both to 1/16 px, matching the "
+        "pair both ways and making holes where the two views disagree by more than 1 px. seed: the "
+        "servo's block matching over --ranges combined (seed 001, eq. 3.13). Default: sgbm, the fewest "
+        "bad pixels on Middlebury's Motorcycle pair (teleview bench stereo); seed when only --ranges is "
+        "given",
+    )
+    d.add_argument(
+        "--fill",
+        action=argparse.BooleanOptionalAction,
+        help="fill holes from the farther of the nearest valid neighbours on the row (occlusions show "
+        "background), or --no-fill to leave them NaN (default: fill for sgbm and bm, not for seed)",
+    )
+    d.add_argument(
+        "--max-disparity",
+        type=int,
+        metavar="N",
+        help=f"sgbm, bm: search 0..N-1 px, N a multiple of 16 (default {MAX_DISPARITY})",
+    )
+    d.add_argument(
         "--ranges",
         nargs="+",
-        default=["0:128", "64:192"],
         metavar="MIN:COUNT",
-        help="disparity search ranges, the first preferred (COUNT a multiple of 16)",
+        help="seed: disparity search ranges, the first preferred (COUNT a multiple of 16; default 0:128 "
+        "64:192)",
     )
-    d.add_argument("--block", type=int, default=15, help="block size, odd, >= 5")
+    d.add_argument(
+        "--block",
+        type=int,
+        metavar="PX",
+        help="block size, odd: sgbm 1..21 (default 5), bm 5..255 (default 9), seed >= 5 (default 15)",
+    )
+
+
+def _register_bench_stereo(groups: Groups) -> None:
+    b = groups.command(
+        "bench",
+        "stereo",
+        "stereo disparity's methods and OpenCV's matchers on a real pair with ground truth: bad pixels "
+        "(> 2 px off or none), holes, time",
+        run_bench_stereo,
+    )
+    b.add_argument("--repeat", type=int, default=3, help="runs of each method, the median timed")
 
 
 def _register_stereo_source(groups: Groups) -> None:
@@ -193,32 +241,81 @@ def run_stereo_snapshot(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_stereo_disparity(args: argparse.Namespace) -> int:
+def run_bench_stereo(args: argparse.Namespace) -> int:
+    from teleview.ground.servo.bench_stereo import bench
+
+    if args.repeat < 1:
+        raise UsageError(f"--repeat must be at least 1, got {args.repeat}")
+    print(bench(args.repeat))
+    return 0
+
+
+def _method(args: argparse.Namespace) -> str:
+    """The method asked for; given only --ranges, the seed's (the flag is the seed's alone)."""
+    method: str = args.method or ("seed" if args.ranges else "sgbm")
+    if method == "seed" and args.max_disparity is not None:
+        raise UsageError("--max-disparity is for --method sgbm or bm; seed searches --ranges")
+    if method != "seed" and args.ranges:
+        raise UsageError(f"--ranges is for --method seed; {method} searches 0..N-1 with --max-disparity N")
+    return method
+
+
+def _seed_ranges(args: argparse.Namespace) -> tuple[tuple[int, int], ...]:
+    texts = args.ranges or SEED_RANGES
+    try:
+        return tuple((int(lo), int(n)) for lo, n in (r.split(":") for r in texts))
+    except ValueError:
+        raise UsageError(f"--ranges {' '.join(texts)}: expected MIN:COUNT pairs such as 0:128") from None
+
+
+def _matcher(args: argparse.Namespace, method: str) -> Callable[[U8, U8], F32]:
+    """What turns the rectified pair into its disparity, with the flags checked."""
+    from teleview.ground.servo.stereo import disparity
+    from teleview.ground.servo.stereo_match import BLOCK_LIMITS, DEFAULT_BLOCK, Matcher, fill_holes
+
+    if method == "seed":
+        ranges, block = _seed_ranges(args), SEED_BLOCK if args.block is None else args.block
+
+        def seed(left: U8, right: U8) -> F32:
+            disp = disparity(left, right, ranges=ranges, block=block)
+            return fill_holes(disp) if args.fill else disp
+
+        return seed
+    max_disparity = MAX_DISPARITY if args.max_disparity is None else args.max_disparity
+    if max_disparity <= 0 or max_disparity % 16:
+        raise UsageError(f"--max-disparity {max_disparity}: must be a positive multiple of 16")
+    block = DEFAULT_BLOCK[method] if args.block is None else args.block
+    lo, hi = BLOCK_LIMITS[method]
+    if block % 2 == 0 or not lo <= block <= hi:
+        raise UsageError(f"--block {block}: {method} needs an odd block size within {lo}..{hi}")
+    return Matcher(method, max_disparity, block, fill=args.fill is not False)
+
+
+def _read_grey(path: str) -> U8:
     import cv2
     import numpy as np
 
-    from teleview.common.config import ConfigError
-    from teleview.ground.servo.stereo import Calibration, Rectifier, StereoError, disparity
+    if not Path(path).is_file():
+        raise UsageError(f"{path} does not exist")
+    img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise UsageError(f"{path} is not an image OpenCV can read")
+    return np.asarray(img, np.uint8)
 
+
+def run_stereo_disparity(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from teleview.common.config import ConfigError
+    from teleview.ground.servo.stereo import Calibration, Rectifier, StereoError
+
+    method = _method(args)
+    match = _matcher(args, method)
+    left, right = _read_grey(args.left), _read_grey(args.right)
     try:
-        ranges = tuple((int(lo), int(n)) for lo, n in (r.split(":") for r in args.ranges))
-    except ValueError:
-        raise UsageError(
-            f"--ranges {' '.join(args.ranges)}: expected MIN:COUNT pairs such as 0:128"
-        ) from None
-    images = []
-    for path in (args.left, args.right):
-        if not Path(path).is_file():
-            raise UsageError(f"{path} does not exist")
-        img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
-        if img is None:
-            raise UsageError(f"{path} is not an image OpenCV can read")
-        images.append(np.asarray(img, np.uint8))
-    try:
-        left, right = images
         if args.calib:
             left, right = Rectifier(Calibration.load(args.calib))(left, right)
-        disp = disparity(left, right, ranges=ranges, block=args.block)
+        disp = match(left, right)
         np.save(args.out, disp)
     except (StereoError, ConfigError) as exc:
         raise UsageError(str(exc)) from None
@@ -226,7 +323,7 @@ def run_stereo_disparity(args: argparse.Namespace) -> int:
         raise UsageError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     valid = np.isfinite(disp)
     print(
-        f"disparity {disp.shape[1]}x{disp.shape[0]}: {valid.mean() * 100:.1f} % valid, "
+        f"disparity {disp.shape[1]}x{disp.shape[0]} ({method}): {valid.mean() * 100:.1f} % valid, "
         f"median {float(np.nanmedian(disp)) if valid.any() else float('nan'):.2f} px -> {args.out}"
     )
     return 0
