@@ -54,6 +54,9 @@ CASES: dict[str, tuple[list[str], str]] = {
     "deploy router-config": (["--vehicle", "uav1"], "--vehicle"),
     "calibrate capture": (["--sim", "--board", "dots:3x3,1", "--out", "{tmp}/v"], "--board"),
     "calibrate fisheye": (["--views", "{tmp}/none", "--out", "{tmp}/r.yaml"], "no PNG or JPEG views"),
+    "calibrate ptz": (["--views", "{tmp}/none", "--out", "{tmp}/r.yaml"], "no PNG or JPEG views"),
+    "calibrate extrinsics": (["--views", "{tmp}/none", "--out", "{tmp}/r.yaml"], "no capture.json"),
+    "calibrate stereo": (["--views", "{tmp}/none", "--out", "{tmp}/s.yaml"], "no left_NNN/right_NNN views"),
 }
 
 

@@ -32,7 +32,8 @@ def test_the_fitted_lens_goes_into_a_rig_file_with_its_errors(views: Path, tmp_p
     lens = load_rig(rig).omni.front
     for name in ("fx", "fy", "cx", "cy"):
         assert abs(getattr(lens, name) / truth[name] - 1) < 0.005, (name, getattr(lens, name), truth[name])
-    assert rig.read_text().startswith("# omni.front: teleview calibrate fisheye, ")
+    header = rig.read_text().splitlines()[0]
+    assert header.startswith("# teleview calibrate fisheye, ") and "omni.front rms" in header
     assert "rms" in done.stdout and "view000.png" in done.stdout
     assert picture.stat().st_size > 1000
 
@@ -52,7 +53,7 @@ def test_views_of_another_size_than_the_rigs_lens_are_named(views: Path, tmp_pat
     done = run_teleview(
         "calibrate", "fisheye", "--views", str(views), "--config", str(other), "--out", str(other)
     )
-    assert done.returncode == 2 and "the rig's lens 1000x1000" in done.stderr, done.stderr
+    assert done.returncode == 2 and "the rig's omni.front lens 1000x1000" in done.stderr, done.stderr
     assert other.read_text().startswith("omni:")  # untouched
 
 

@@ -7,8 +7,11 @@ for pixels, so the same functions serve a handful of points and a whole image gr
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,14 +36,34 @@ def scale_intrinsics(k: F64, sx: float, sy: float) -> F64:
 
 
 @dataclass(frozen=True)
+class ZoomStep:
+    """A calibrated zoom step: the zoom as commanded (mm, the rig's ``zoom_mm``) and the intrinsics found
+    there, in pixels of the native sensor."""
+
+    zoom_mm: float
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+
+
+@dataclass(frozen=True)
 class ZoomPinhole:
-    """A pinhole camera whose focal length changes with zoom; intrinsics from focal length and pixel size."""
+    """A pinhole camera whose focal length changes with zoom: intrinsics from the focal length and pixel
+    size, or, once calibrated (``steps``), the focal length as a monotone fit of the zoom command
+    (piecewise cubic through the steps, SciPy's PCHIP) and the principal point as it drifts between them."""
 
     width: int = 1920
     height: int = 1080
     pixel_size_um: float = 3.0
     focal_min_mm: float = 5.0
     focal_max_mm: float = 50.0
+    steps: tuple[ZoomStep, ...] = ()
+
+    def __post_init__(self) -> None:
+        zooms = [s.zoom_mm for s in self.steps]
+        if zooms and (len(zooms) < 2 or any(b <= a for a, b in itertools.pairwise(zooms))):
+            raise ValueError(f"calibrated zoom steps must be two or more, increasing; got {zooms}")
 
     def check_focal(self, focal_mm: float) -> float:
         """Return ``focal_mm`` if the lens can reach it, else raise :class:`ZoomOutOfRange`."""
@@ -52,14 +75,34 @@ class ZoomPinhole:
             )
         return float(focal_mm)
 
+    @functools.cached_property
+    def _fit(self) -> tuple[Any, tuple[F64, F64]]:
+        from scipy.interpolate import PchipInterpolator  # noqa: PLC0415 - only a calibrated rig needs it
+
+        zoom = np.array([s.zoom_mm for s in self.steps])
+        table = np.array([[s.fx, s.fy, s.cx, s.cy] for s in self.steps])
+        return PchipInterpolator(zoom, table[:, :2], extrapolate=True), (zoom, table[:, 2:])
+
+    def _calibrated(self, focal_mm: float) -> tuple[float, float, float, float]:
+        focal, (zoom, centres) = self._fit
+        fx, fy = np.asarray(focal(focal_mm), np.float64)
+        cx, cy = (float(np.interp(focal_mm, zoom, centres[:, i])) for i in (0, 1))
+        return float(fx), float(fy), cx, cy
+
     def focal_px(self, focal_mm: float) -> float:
-        """Focal length in pixels of the native sensor at ``focal_mm``."""
+        """Focal length in pixels of the native sensor at ``focal_mm`` (its x focal when calibrated)."""
+        if self.steps:
+            return self._calibrated(self.check_focal(focal_mm))[0]
         return self.check_focal(focal_mm) * 1e-3 / (self.pixel_size_um * 1e-6)
 
     def intrinsics(self, focal_mm: float, size: tuple[int, int] | None = None) -> F64:
         """3x3 intrinsics at ``focal_mm``, for an image of ``size`` (width, height; default native)."""
-        f = self.focal_px(focal_mm)
-        k = np.array([[f, 0.0, (self.width - 1) / 2], [0.0, f, (self.height - 1) / 2], [0.0, 0.0, 1.0]])
+        if self.steps:
+            fx, fy, cx, cy = self._calibrated(self.check_focal(focal_mm))
+        else:
+            fx = fy = self.focal_px(focal_mm)
+            cx, cy = (self.width - 1) / 2, (self.height - 1) / 2
+        k = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
         if size is None or size == (self.width, self.height):
             return k
         return scale_intrinsics(k, size[0] / self.width, size[1] / self.height)
@@ -203,16 +246,35 @@ class KannalaBrandt:
 R_OMNI_BACK: F64 = np.diag([-1.0, 1.0, -1.0])
 
 
+def rotation_from_rotvec_deg(rotvec_deg: tuple[float, float, float]) -> F64:
+    """The rotation matrix of a rotation vector given in degrees (Rodrigues' formula)."""
+    v = np.radians(np.asarray(rotvec_deg, np.float64))
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-15:
+        return np.eye(3)
+    x, y, z = v / angle
+    cross = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.asarray(np.eye(3) + math.sin(angle) * cross + (1 - math.cos(angle)) * cross @ cross)
+
+
 @dataclass(frozen=True)
 class DualFisheye:
     """Two fisheye lenses back to back in one image (left half: front lens, right half: back lens).
 
-    The omni frame {o} is the front lens's optical frame; the back lens is rotated 180° about its y axis.
-    Each ray goes to the lens whose hemisphere holds it.
+    The omni frame {o} is the front lens's optical frame; the back lens is rotated 180° about its y axis,
+    then by ``back_tilt_deg`` (a rotation vector in degrees, in the back lens's frame: how far a real
+    camera's back lens is from exactly behind the front). Each ray goes to the lens whose hemisphere
+    holds it.
     """
 
     front: KannalaBrandt
     back: KannalaBrandt
+    back_tilt_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def r_back(self) -> F64:
+        """The back lens's optical frame in {o}: rays in {o} are ``r_back @`` rays in the back lens."""
+        return np.asarray(R_OMNI_BACK @ rotation_from_rotvec_deg(self.back_tilt_deg))
 
     @property
     def width(self) -> int:
@@ -229,7 +291,7 @@ class DualFisheye:
             uv, ok = self.front.project(rays)
             return uv, ok, np.zeros(back.shape, np.int8)
         uv_f, ok_f = self.front.project(rays)
-        uv_b, ok_b = self.back.project(rays @ R_OMNI_BACK.T)
+        uv_b, ok_b = self.back.project(rays @ self.r_back)
         uv_b[..., 0] += self.front.width
         uv = np.where(back[..., None], uv_b, uv_f)
         valid = np.where(back, ok_b, ok_f)
@@ -242,12 +304,14 @@ class DualFisheye:
         shifted = pixels.copy()
         shifted[..., 0] -= self.front.width
         rays_b, ok_b = self.back.unproject(shifted)
-        rays = np.where(back[..., None], rays_b @ R_OMNI_BACK, rays_f)
+        rays = np.where(back[..., None], rays_b @ self.r_back.T, rays_f)
         return rays, np.where(back, ok_b, ok_f)
 
     def scaled(self, s: float) -> DualFisheye:
         """The same camera imaged at ``s`` times the resolution (for decoding at reduced scale)."""
-        return DualFisheye(front=self.front.scaled(s), back=self.back.scaled(s))
+        return DualFisheye(
+            front=self.front.scaled(s), back=self.back.scaled(s), back_tilt_deg=self.back_tilt_deg
+        )
 
 
 def insta360_air_lens() -> KannalaBrandt:

@@ -15,7 +15,7 @@ from typing import Annotated, Any
 import msgspec
 import numpy as np
 
-from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, insta360_air_lens
+from teleview.common.cameras import DualFisheye, KannalaBrandt, ZoomPinhole, ZoomStep, insta360_air_lens
 from teleview.common.config import UsageError, load_yaml, overlay
 from teleview.common.devices import OnboardConfig
 from teleview.common.geometry import R_BODY_OPTICAL, quat_from_euler, quat_to_matrix
@@ -31,21 +31,39 @@ SEED_O_T_P_M: Vec3 = (0.0127, 0.152, 0.267)
 OMNI_MODELS = ("dual_fisheye", "fisheye")
 
 
+class ZoomStepConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """One calibrated zoom step (``teleview calibrate ptz``): the zoom command, the intrinsics there in
+    native pixels, and OpenCV's distortion (k1, k2, p1, p2, k3; recorded, not yet undone by the ground)."""
+
+    zoom_mm: Positive
+    fx: Positive
+    fy: Positive
+    cx: float
+    cy: float
+    dist: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
 class PtzConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
-    """The PTZ camera (seed Table 1: 1920x1080, 3 µm pixels, 5-50 mm)."""
+    """The PTZ camera (seed Table 1: 1920x1080, 3 µm pixels, 5-50 mm). With ``zoom_table`` the
+    intrinsics come from the calibration instead of the focal length and pixel size."""
 
     width: PositiveInt = 1920
     height: PositiveInt = 1080
     pixel_size_um: Positive = 3.0
     focal_min_mm: Positive = 5.0
     focal_max_mm: Positive = 50.0
+    zoom_table: tuple[ZoomStepConfig, ...] = ()
 
     def __post_init__(self) -> None:
         if self.focal_max_mm < self.focal_min_mm:
             raise ValueError(f"focal_max_mm {self.focal_max_mm} is below focal_min_mm {self.focal_min_mm}")
+        self.model()  # a calibrated table must be usable: two or more increasing zoom steps
 
     def model(self) -> ZoomPinhole:
-        return ZoomPinhole(self.width, self.height, self.pixel_size_um, self.focal_min_mm, self.focal_max_mm)
+        steps = tuple(ZoomStep(s.zoom_mm, s.fx, s.fy, s.cx, s.cy) for s in self.zoom_table)
+        return ZoomPinhole(
+            self.width, self.height, self.pixel_size_um, self.focal_min_mm, self.focal_max_mm, steps
+        )
 
 
 class LensConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
@@ -82,6 +100,7 @@ class OmniConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     model: str = "dual_fisheye"
     front: LensConfig = LensConfig()
     back: LensConfig | None = None
+    back_tilt_deg: Vec3 = (0.0, 0.0, 0.0)  # the back lens away from exactly behind: rotation vector, °
     ypr_deg: Vec3 = (0.0, 0.0, 0.0)
     t_bo_m: Vec3 = (-SEED_O_T_P_M[2], -SEED_O_T_P_M[0], -SEED_O_T_P_M[1])
 
@@ -92,7 +111,9 @@ class OmniConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     def camera(self) -> DualFisheye | KannalaBrandt:
         if self.model == "fisheye":
             return self.front.model()
-        return DualFisheye(front=self.front.model(), back=(self.back or self.front).model())
+        return DualFisheye(
+            front=self.front.model(), back=(self.back or self.front).model(), back_tilt_deg=self.back_tilt_deg
+        )
 
     def r_bo(self) -> np.ndarray:
         """Rotation of the omni optical frame {o} in the body."""

@@ -126,6 +126,7 @@ def evaluate(
     rig: RigConfig,
     world: World,
     cases: Iterable[Case],
+    truth: RigConfig | None = None,
     size: tuple[int, int] = (960, 540),
     plane: InspectionPlane | None = None,
     dynamics: GimbalDynamicsConfig | None = None,
@@ -133,10 +134,12 @@ def evaluate(
     seed: int = 1,
     progress: bool = True,
 ) -> list[Score]:
-    """Score ``modes`` over ``cases``; the body hovers level, so the omni image is rendered once."""
+    """Score ``modes`` over ``cases``; the body hovers level, so the omni image is rendered once. The
+    cameras are ``truth`` (default: ``rig``); the compositor knows them as ``rig`` (a calibration of them)."""
     dyn = dynamics or GimbalDynamicsConfig()
-    ptz_model = rig.ptz.model()
-    omni_image = render_omni(world, rig.omni.camera(), rig.omni.r_bo(), rig.omni.t_bo())
+    real = truth or rig
+    ptz_model = real.ptz.model()
+    omni_image = render_omni(world, real.omni.camera(), real.omni.r_bo(), real.omni.t_bo())
     compositor = Compositor(rig, plane=plane)
     rng = np.random.default_rng(seed)
     case_list = list(cases)
@@ -144,7 +147,7 @@ def evaluate(
     for case in tqdm(case_list, desc="eval prediction", unit="case", disable=not progress, file=sys.stderr):
         run = _simulate(case, dyn, rng)
         # The true view at T uses the true attitude; the history holds the noisy IMU samples.
-        truth = render_ptz(world, ptz_model, run.q_display, case.focal_display_mm, size=size)
+        true_view = render_ptz(world, ptz_model, run.q_display, case.focal_display_mm, size=size)
         ptz = Frame(
             render_ptz(world, ptz_model, run.q_capture, case.focal_capture_mm),
             run.capture_ns,
@@ -162,7 +165,7 @@ def evaluate(
                 size=size,
                 zoom_mm=case.focal_display_mm,
             )
-            psnr, ssim = score(out.image, truth)
+            psnr, ssim = score(out.image, true_view)
             valid = 1.0 if mode == "delayed" else 1.0 - out.meta.empty_fraction
             results.append(Score(mode, case.delay_s, case.rate_deg_s, case.case, psnr, ssim, valid))
     return results

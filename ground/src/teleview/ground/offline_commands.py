@@ -26,6 +26,12 @@ def _register_eval(groups: Groups) -> None:
         group_help=EVAL_HELP,
     )
     add_config_argument(p)
+    p.add_argument(
+        "--truth",
+        metavar="FILE",
+        help="the rig the cameras really are (rendered), --config being a calibration of it (default: "
+        "--config itself)",
+    )
     p.add_argument("--json", metavar="FILE", help="also write the scores as JSON to FILE")
     p.add_argument("--scene-image", metavar="PATH", help="use this picture as the world texture (panorama)")
     p.add_argument("--plane-distance", metavar="M", type=float, help="put an inspection plane M metres ahead")
@@ -109,6 +115,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
     from teleview.sim.world import default_world, load_texture
 
     rig = load_rig(args.config)
+    truth = load_rig(args.truth) if args.truth else None
     if args.plane_distance is not None and not args.plane_distance > 0:
         raise UsageError(f"--plane-distance must be positive, got {args.plane_distance}")
     for name in ("delays", "rates"):
@@ -130,6 +137,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
     cases = ev.standard_cases(tuple(args.delays or ev.DELAYS_S), tuple(args.rates or ev.RATES_DEG_S))
     scores = ev.evaluate(
         rig=rig,
+        truth=truth,
         world=world,
         cases=cases,
         size=args.size,
@@ -141,6 +149,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
     print(ev.format_table(scores))
     if args.json:
         settings = {
+            "truth": args.truth,
             "output": list(args.size),
             "scene": args.scene_image or "built-in",
             "plane_distance_m": args.plane_distance,

@@ -18,7 +18,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from teleview.common.cameras import (
-    R_OMNI_BACK,
     DualFisheye,
     KannalaBrandt,
     ZoomPinhole,
@@ -274,7 +273,7 @@ def _omni_grid(model: DualFisheye | KannalaBrandt, step: int) -> tuple[list[_Len
         grid = _lens_grid(model, np.eye(3), 0, model.height, step)
         return [grid], grid.tables.field
     front = _lens_grid(model.front, np.eye(3), 0, model.height, step)
-    back = _lens_grid(model.back, R_OMNI_BACK, model.front.width, model.height, step)
+    back = _lens_grid(model.back, model.r_back, model.front.width, model.height, step)
     return [front, back], np.hstack([front.tables.field, back.tables.field])
 
 

@@ -52,6 +52,12 @@ class Board:
             raise BoardError(f"board {text!r}: the marker must be smaller than its square")
         return cls(kind, (across, down), values[0], values[1] if kind == "charuco" else 0.0)  # type: ignore[arg-type]
 
+    @property
+    def text(self) -> str:
+        """The board as :meth:`parse` reads it."""
+        size = f"{self.kind}:{self.squares[0]}x{self.squares[1]},{self.square_m:g}"
+        return f"{size},{self.marker_m:g}" if self.kind == "charuco" else size
+
     def _charuco(self) -> cv2.aruco.CharucoBoard:
         dictionary = cv2.aruco.getPredefinedDictionary(DICTIONARY)
         return cv2.aruco.CharucoBoard(self.squares, self.square_m, self.marker_m, dictionary)

@@ -12,35 +12,20 @@ import cv2
 import numpy as np
 
 from teleview.common.cameras import F64, KannalaBrandt
+from teleview.ground.calibrate.fitting import (
+    CalibrationError,
+    Detection,
+    ViewError,
+    fit_dropping_outliers,
+)
+
+__all__ = ["CalibrationError", "Detection", "FisheyeFit", "calibrate_fisheye", "projection_error_px"]
 
 #: cv2.fisheye takes rays within 90° of the axis only: points the first guess puts beyond this are left out
 #: (a 190° lens's rim is reached by extrapolating the fit, which the error over the lens checks).
 MAX_FIT_THETA_DEG = 85.0
 #: Fewer views than this do not pin a fisheye's four distortion terms down.
 MIN_VIEWS = 10
-#: A view whose error is over this many times the median (and over ``OUTLIER_FLOOR_PX``) is dropped.
-OUTLIER_FACTOR = 3.0
-OUTLIER_FLOOR_PX = 0.5
-
-
-class CalibrationError(ValueError):
-    """Views that cannot give a calibration; the message says why."""
-
-
-@dataclass(frozen=True)
-class Detection:
-    """One view's found corners: the board's points (N, 3) and their pixels (N, 2)."""
-
-    name: str
-    board: F64
-    pixels: F64
-
-
-@dataclass(frozen=True)
-class ViewError:
-    name: str
-    rms_px: float
-    points: int
 
 
 @dataclass(frozen=True)
@@ -144,30 +129,13 @@ def calibrate_fisheye(
         f, f, (width - 1) / 2, (height - 1) / 2, width=width, height=height, max_theta_deg=max_theta_deg
     )
     views = [d for d in detections if len(_within_fit(d, guess).pixels) >= 6]
-    if len(views) < MIN_VIEWS:
-        raise CalibrationError(f"{len(views)} views with the board found; at least {MIN_VIEWS} are needed")
-    dropped: list[tuple[str, str]] = []
-    for _ in range(3):  # a dropped view can show the next: a few rounds at most
-        k, d, diffs = _fit(views, size, guess)
-        errors = [float(np.sqrt(np.mean(np.sum(diff**2, axis=-1)))) for diff in diffs]
-        median = float(np.median(errors))
-        limit = max(OUTLIER_FACTOR * median, OUTLIER_FLOOR_PX)
-        bad = [i for i, e in enumerate(errors) if e > limit]
-        if not bad:
-            break
-        for i in bad:
-            dropped.append(
-                (
-                    views[i].name,
-                    f"reprojection error {errors[i]:.2f} px, "
-                    f"over {limit:.2f} px ({OUTLIER_FACTOR:g}x the median)",
-                )
-            )
-        views = [v for i, v in enumerate(views) if i not in bad]
-        if len(views) < MIN_VIEWS:
-            raise CalibrationError(
-                f"{len(views)} views left after dropping outliers; at least {MIN_VIEWS} are needed"
-            )
+
+    def fit(kept: Sequence[Detection]) -> tuple[tuple[F64, F64], list[F64]]:
+        k, d, diffs = _fit(kept, size, guess)
+        return (k, d), diffs
+
+    done = fit_dropping_outliers(views, fit, min_views=MIN_VIEWS)
+    k, d = done.result
     lens = KannalaBrandt(
         fx=float(k[0, 0]),
         fy=float(k[1, 1]),
@@ -178,15 +146,7 @@ def calibrate_fisheye(
         height=height,
         max_theta_deg=max_theta_deg,
     )
-    points = sum(len(v.pixels) for v in views)
-    rms = math.sqrt(sum(e**2 * len(v.pixels) for e, v in zip(errors, views, strict=True)) / points)
-    return FisheyeFit(
-        lens,
-        rms,
-        [ViewError(v.name, e, len(v.pixels)) for v, e in zip(views, errors, strict=True)],
-        dropped,
-        {v.name: diff for v, diff in zip(views, diffs, strict=True)},
-    )
+    return FisheyeFit(lens, done.rms_px, done.views, done.dropped, done.residuals)
 
 
 def projection_error_px(

@@ -6,15 +6,47 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import cv2
 import numpy as np
 
-from teleview.common.cameras import F64, KannalaBrandt, pixel_grid
+from teleview.common.cameras import F64, KannalaBrandt, Mask, homogeneous, pinhole_rays, pixel_grid
 from teleview.ground.calibrate.board import Board
 
 #: The board picture's resolution: pixels per square.
 TEXTURE_PX = 60
+
+
+class Camera(Protocol):
+    """What a view is rendered through: an image size and each pixel's ray."""
+
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
+    def unproject(self, pixels: F64) -> tuple[F64, Mask]: ...
+
+
+@dataclass(frozen=True)
+class Pinhole:
+    """A pinhole camera with OpenCV's distortion (k1, k2, p1, p2, k3): the PTZ at one zoom, a stereo
+    camera."""
+
+    k: F64
+    dist: F64
+    width: int
+    height: int
+
+    def unproject(self, pixels: F64) -> tuple[F64, Mask]:
+        """Rays (z = 1) through ``pixels`` (..., 2), all valid."""
+        if not np.any(self.dist):
+            return pinhole_rays(self.k, pixels), np.ones(pixels.shape[:-1], np.bool_)
+        flat = np.ascontiguousarray(pixels, np.float64).reshape(-1, 1, 2)
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10)
+        normal = cv2.undistortPoints(flat, self.k, self.dist, None, None, None, criteria)
+        rays = homogeneous(np.asarray(normal, np.float64).reshape(pixels.shape))
+        return rays, np.ones(pixels.shape[:-1], np.bool_)
 
 
 @dataclass(frozen=True)
@@ -59,10 +91,33 @@ def random_poses(
     return poses
 
 
-class Renderer:
-    """Renders ``board`` through ``lens`` at given poses; the lens's rays are unprojected once."""
+def pinhole_poses(
+    camera: Pinhole,
+    board: Board,
+    count: int,
+    rng: np.random.Generator,
+    *,
+    fill: tuple[float, float] = (0.6, 0.95),
+) -> list[tuple[F64, F64]]:
+    """``count`` board poses in front of a pinhole camera: centres over the middle 70 % of the image, the
+    board across ``fill`` of the image's width, tilted up to 40° and rolled up to 30°."""
+    width, height = (n * board.square_m for n in board.squares)
+    poses = []
+    for _ in range(count):
+        pixel = np.array([camera.width, camera.height]) * (0.5 + rng.uniform(-0.35, 0.35, 2))
+        ray, _ = camera.unproject(pixel.reshape(1, 2))
+        direction = ray[0] / np.linalg.norm(ray[0])
+        distance = camera.k[0, 0] * width / (rng.uniform(*fill) * camera.width)
+        rotation = _rotation_towards(direction, tuple(rng.uniform(-0.7, 0.7, 2)), rng.uniform(-0.5, 0.5))
+        centre = direction * distance
+        poses.append((rotation, centre - rotation @ np.array([width / 2, height / 2, 0.0])))
+    return poses
 
-    def __init__(self, lens: KannalaBrandt, board: Board) -> None:
+
+class Renderer:
+    """Renders ``board`` through a camera at given poses; the camera's rays are unprojected once."""
+
+    def __init__(self, lens: Camera, board: Board) -> None:
         self.lens, self.board = lens, board
         self.texture = board.image(TEXTURE_PX).astype(np.float32)
         rays, self.valid = lens.unproject(pixel_grid(lens.width, lens.height))
@@ -90,8 +145,13 @@ class Renderer:
 
 
 def render_views(
-    lens: KannalaBrandt, board: Board, count: int, *, seed: int = 0, noise: float = 2.0
+    lens: KannalaBrandt | Pinhole, board: Board, count: int, *, seed: int = 0, noise: float = 2.0
 ) -> list[View]:
+    """``count`` views of ``board`` through ``lens``: over a fisheye's whole field, or a pinhole's image."""
     rng = np.random.default_rng(seed)
     renderer = Renderer(lens, board)
-    return [renderer.render(r, t, rng=rng, noise=noise) for r, t in random_poses(lens, board, count, rng)]
+    if isinstance(lens, Pinhole):
+        poses = pinhole_poses(lens, board, count, rng)
+    else:
+        poses = random_poses(lens, board, count, rng)
+    return [renderer.render(r, t, rng=rng, noise=noise) for r, t in poses]
