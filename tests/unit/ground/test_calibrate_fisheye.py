@@ -10,8 +10,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from teleview.common.board import Board, BoardError
 from teleview.common.cameras import KannalaBrandt, insta360_air_lens
-from teleview.ground.calibrate.board import Board, BoardError
 from teleview.ground.calibrate.fisheye import (
     CalibrationError,
     Detection,

@@ -12,8 +12,8 @@ import cv2
 import numpy as np
 import pytest
 
+from teleview.common.board import Board
 from teleview.common.cameras import F64
-from teleview.ground.calibrate.board import Board
 from teleview.ground.calibrate.stereo_pair import (
     MIN_PAIRS,
     PairDetection,

@@ -107,6 +107,21 @@ class MavlinkGimbal(GimbalBase, frozen=True, tag="mavlink"):
 GimbalConfig = SimGimbal | MavlinkGimbal
 
 
+class SimBoard(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """A calibration board in the simulated scene (for ``teleview calibrate capture`` against the
+    simulator): facing the rig ``distance_m`` away, in the direction ``yaw_deg``/``pitch_deg`` of the body."""
+
+    board: str = "charuco:9x6,0.04,0.03"
+    distance_m: Annotated[float, msgspec.Meta(gt=0, le=100)] = 1.0
+    yaw_deg: Annotated[float, msgspec.Meta(ge=-180, le=180)] = 0.0
+    pitch_deg: Annotated[float, msgspec.Meta(ge=-90, le=90)] = 0.0
+
+    def __post_init__(self) -> None:
+        from teleview.common.board import Board  # noqa: PLC0415 - OpenCV only for a rig that has a board
+
+        Board.parse(self.board)  # a BoardError (a ValueError) names a bad one
+
+
 class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """The onboard service's devices. The defaults run the simulated rig."""
 
@@ -127,6 +142,8 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     command_senders: tuple[str, ...] = ()
     #: The CA their certificates are of (default: the --zenoh-config's root_ca_certificate).
     command_ca: str | None = None
+    #: Simulated cameras only: a calibration board in the scene.
+    sim_board: SimBoard | None = None
 
 
 def parse_udp_endpoint(text: str) -> tuple[str, int]:

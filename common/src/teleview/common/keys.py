@@ -46,6 +46,11 @@ def view(vehicle: str, name: str = "composite") -> str:
     return _key(vehicle, "view", name)
 
 
+def calibration(vehicle: str) -> str:
+    """``teleview/{v}/calibrate/coverage``: what a live calibration capture has and still lacks (JSON)."""
+    return _key(vehicle, "calibrate", "coverage")
+
+
 def prefix(entity: str) -> str:
     """``teleview/{entity}``: what every key of a vehicle or cell starts with (the router's rules)."""
     return _key(entity)

@@ -21,6 +21,7 @@ from teleview.common.keys import check_id, prefix
 #: The camera keys a vehicle publishes on, by codec.
 _CAMERAS = ("cam/*/jpeg", "cam/*/h264", "cam/*/hevc")
 _VIEWS = ("view/composite", "view/delayed")
+_COVERAGE = "calibrate/coverage"
 
 
 @dataclass(frozen=True)
@@ -100,8 +101,8 @@ def _cell_rules(c: str) -> list[dict[str, Any]]:
 
 def _station_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]:
     """The ground station: reads everything of the vehicles and cells; puts the views, its link reports,
-    keyframe requests, its health and the cells' commands."""
-    puts = ("link/feedback", "cam/*/keyframe", "health/ground")
+    keyframe requests, its health, a calibration capture's coverage and the cells' commands."""
+    puts = ("link/feedback", "cam/*/keyframe", "health/ground", "health/calibrate", _COVERAGE)
     return [
         _rule(
             "station-publishes",
@@ -125,8 +126,9 @@ def _station_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]
 
 
 def _operator_rules(vs: Sequence[str]) -> list[dict[str, Any]]:
-    """An operator page's server steers the gimbals and watches the views; a viewer only watches."""
-    views = [f"{k}/{view}" for k in vs for view in _VIEWS]
+    """An operator page's server steers the gimbals and watches the views (and a calibration's coverage);
+    a viewer only watches."""
+    views = [f"{k}/{view}" for k in vs for view in (*_VIEWS, _COVERAGE)]
     own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "health/operator")]
     return [
         _rule("operator-publishes", ["put", "liveliness_token"], "ingress", own),

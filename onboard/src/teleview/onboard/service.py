@@ -14,7 +14,7 @@ import logging
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import zenoh
@@ -111,6 +111,19 @@ class OnboardService(ServiceBase):
         )
         self.announce_up()
 
+    def _world_builder(self) -> Callable[[], World]:
+        """The simulated scene: the built-in one, with a calibration board in it if the config has one."""
+        from teleview.common.board import Board  # noqa: PLC0415 - only sim cameras need these
+        from teleview.sim.world import board_world, default_world  # noqa: PLC0415
+
+        spec = self.config.sim_board
+        if spec is None:
+            return default_world
+        board = Board.parse(spec.board)
+        return functools.partial(
+            board_world, board, distance_m=spec.distance_m, yaw_deg=spec.yaw_deg, pitch_deg=spec.pitch_deg
+        )
+
     def _start_cameras(self) -> None:
         assert self.frames is not None
         sources: SimSources | None = None
@@ -118,7 +131,7 @@ class OnboardService(ServiceBase):
             from teleview.onboard.camera.sim import SimSources  # noqa: PLC0415 - only sim cameras need it
             from teleview.sim.world import world_in_background  # noqa: PLC0415
 
-            self._world = world_in_background()
+            self._world = world_in_background(self._world_builder())
             sources = SimSources(
                 world=self._world,  # the service is up at once; the cameras wait for the world
                 rig=self.rig,

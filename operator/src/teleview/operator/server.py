@@ -106,6 +106,8 @@ class OperatorServer(ServiceBase):
         self._incoming: dict[tuple[str, str], tuple[bytes, bytes]] = {}  # from Zenoh's threads, for the loop
         self._incoming_lock = threading.Lock()
         self._subs: dict[tuple[str, str], zenoh.Subscriber[None]] = {}
+        #: Each vehicle's newest calibration coverage (``teleview calibrate capture``), as the page gets it.
+        self.coverage: dict[str, str] = {}
         self._pub_cmd: dict[str, zenoh.Publisher] = {}
         self.commands_sent = 0
         self.runner: web.AppRunner | None = None
@@ -129,6 +131,28 @@ class OperatorServer(ServiceBase):
             self._incoming[source] = item
         if first:
             self._loop.call_soon_threadsafe(self._take_incoming)
+
+    def _on_coverage(self, vehicle: str, sample: zenoh.Sample) -> None:
+        """A live calibration capture's state: to the pages watching ``vehicle`` (a bad one is dropped)."""
+        try:
+            state = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            return
+        if not isinstance(state, dict) or self._loop is None:
+            return
+        text = json.dumps({**state, "type": "calibration", "vehicle": vehicle})
+        self._loop.call_soon_threadsafe(self._deliver_coverage, vehicle, text)
+
+    def _deliver_coverage(self, vehicle: str, text: str) -> None:
+        self.coverage[vehicle] = text
+        for viewer in self.viewers.values():
+            if viewer.vehicle == vehicle and not viewer.ws.closed:
+                self._send_text(viewer, text)
+
+    def _send_text(self, viewer: Viewer, text: str) -> None:
+        task = asyncio.ensure_future(viewer.ws.send_str(text))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
 
     def _take_incoming(self) -> None:
         with self._incoming_lock:
@@ -219,6 +243,8 @@ class OperatorServer(ServiceBase):
         log.info("operator: %s connected (%d watching)", viewer.name, len(self.viewers))
         hello = {"type": "hello", "name": viewer.name, "controller": self.controller}
         await ws.send_str(json.dumps(hello | {"vehicle": viewer.vehicle, "vehicles": self.vehicles}))
+        if viewer.vehicle in self.coverage:  # a calibration under way: the page shows it at once
+            await ws.send_str(self.coverage[viewer.vehicle])
         try:
             async for msg in ws:
                 if msg.type == WSMsgType.TEXT:
@@ -286,6 +312,8 @@ class OperatorServer(ServiceBase):
             log.info("operator: %s watches %s", viewer.name, vehicle)
         answer = {"type": "vehicle", "vehicle": vehicle, "controller": self.controllers[vehicle]}
         await viewer.ws.send_str(json.dumps(answer))
+        if vehicle in self.coverage:
+            await viewer.ws.send_str(self.coverage[vehicle])
 
     async def start(self) -> None:
         """Serve the page, then join Zenoh; :class:`ServeError` naming the address when it cannot be
@@ -308,6 +336,12 @@ class OperatorServer(ServiceBase):
             await self.close()
             raise
         self._pub_cmd = {v: publisher(session, keys.gimbal_cmd(v), COMMANDS) for v in self.vehicles}
+        self.declare(
+            *(
+                session.declare_subscriber(keys.calibration(v), functools.partial(self._on_coverage, v))
+                for v in self.vehicles
+            )
+        )
         self._follow_views()
         self.start_health(HEALTH_PERIOD_S, self._counters)
         self.announce_up(f"serving http://{self.host}:{self.port}/")

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from teleview.common.board import Board
 from teleview.common.images import Image, as_image
 from teleview.sim.disk_cache import cached_image
 
@@ -357,6 +358,20 @@ def default_world(*, texture: Image | None = None, plane_distance_m: float | Non
     pano = texture if texture is not None else _default_texture()
     plane = Plane(distance_m=plane_distance_m) if plane_distance_m is not None else None
     return World(panorama=pano, plane=plane)
+
+
+#: The board picture's resolution in the simulated scene: pixels per square.
+BOARD_PX_PER_SQUARE = 80
+
+
+def board_world(board: Board, *, distance_m: float, yaw_deg: float = 0.0, pitch_deg: float = 0.0) -> World:
+    """The built-in scene with a calibration ``board`` on a plane facing the rig ``distance_m`` away in the
+    direction ``yaw_deg``/``pitch_deg`` (FRD: pitch up positive); the panorama everywhere else."""
+    yaw, pitch = math.radians(yaw_deg), math.radians(pitch_deg)
+    normal = (math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch))
+    picture = cv2.cvtColor(board.image(BOARD_PX_PER_SQUARE), cv2.COLOR_GRAY2BGR)
+    plane = Plane(normal=normal, distance_m=distance_m, metres_per_px=board.square_m / BOARD_PX_PER_SQUARE)
+    return World(panorama=_default_texture(), plane=plane, plane_texture=as_image(picture))
 
 
 def world_in_background(build: Callable[[], World] = default_world) -> Future[World]:

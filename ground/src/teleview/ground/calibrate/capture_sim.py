@@ -13,6 +13,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from teleview.common.board import Board
 from teleview.common.cameras import F64
 from teleview.common.geometry import (
     R_BODY_OPTICAL,
@@ -22,7 +23,6 @@ from teleview.common.geometry import (
     quat_to_matrix,
 )
 from teleview.common.rig import RigConfig
-from teleview.ground.calibrate.board import Board
 from teleview.ground.calibrate.synthetic import Pinhole, Renderer, render_views
 from teleview.ground.calibrate.views_io import CAPTURE_FILE
 

@@ -6,9 +6,14 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from teleview.common.cli import Groups, UsageError
+from teleview.common.cli import Groups, UsageError, add_network_arguments
 from teleview.ground.calibrate.stereo_command import register_stereo
+
+if TYPE_CHECKING:
+    from teleview.common.board import Board
+    from teleview.common.rig import RigConfig
 
 GROUP = "calibrate"
 GROUP_HELP = "calibrate the rig's cameras from views of a board"
@@ -49,7 +54,10 @@ def _register_capture(groups: Groups) -> None:
         group_help=GROUP_HELP,
     )
     c.add_argument(
-        "--sim", action="store_true", required=True, help="render the views from the simulated rig"
+        "--sim",
+        action="store_true",
+        help="render the views from the simulated rig (the truth beside them); without it: from the live "
+        "cameras, as the ground receives them (--connect), saving the views that add what is missing",
     )
     c.add_argument(
         "--camera",
@@ -77,6 +85,15 @@ def _register_capture(groups: Groups) -> None:
     c.add_argument("--seed", type=int, default=0, help="the poses' random seed")
     c.add_argument("--config", metavar="FILE", help="the rig rendered (the truth; default: the built-in one)")
     c.add_argument("--out", required=True, metavar="DIR", help="where the views go (made; must be empty)")
+    live = c.add_argument_group("live capture (without --sim)")
+    live.add_argument(
+        "--tilt-deg",
+        type=float,
+        default=20.0,
+        help="a board turned this far from facing the camera counts as tilted (the poses asked for)",
+    )
+    live.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (0: never)")
+    add_network_arguments(live)
 
 
 def _register_fisheye(groups: Groups) -> None:
@@ -137,30 +154,60 @@ def _zooms(text: str) -> list[float]:
     return zooms
 
 
-def run_capture(args: argparse.Namespace) -> int:
-    from teleview.common.cameras import ZoomOutOfRange
-    from teleview.common.rig import load_rig
-    from teleview.ground.calibrate import capture_sim
-    from teleview.ground.calibrate.board import Board, BoardError
+def _capture_board(args: argparse.Namespace) -> Board:
+    from teleview.common.board import Board, BoardError
 
     if not 1 <= args.views <= 200:
         raise UsageError(f"--views must be within 1..200, got {args.views}")
     if args.noise < 0:
         raise UsageError(f"--noise must be 0 or more, got {args.noise}")
     try:
-        board = Board.parse(args.board or BOARDS.get(args.camera, DEFAULT_BOARD))
+        return Board.parse(args.board or BOARDS.get(args.camera, DEFAULT_BOARD))
     except BoardError as exc:
         raise UsageError(f"--board: {exc}") from None
-    out = Path(args.out)
-    if out.exists() and any(out.iterdir()):
-        raise UsageError(f"--out {out} is not empty: views of two captures would mix")
-    rig = load_rig(args.config)
+
+
+def _capture_zooms(args: argparse.Namespace, rig: RigConfig) -> list[float]:
+    from teleview.common.cameras import ZoomOutOfRange
+
     zooms = _zooms(args.zooms) if args.camera == "ptz" else []
     for zoom in zooms:
         try:
             rig.ptz.model().check_focal(zoom)
         except ZoomOutOfRange as exc:
             raise UsageError(f"--zooms: {exc}") from None
+    return zooms
+
+
+def _capture_live(
+    args: argparse.Namespace, rig: RigConfig, board: Board, out: Path, zooms: list[float]
+) -> int:
+    if args.camera == "stereo":
+        raise UsageError("--camera stereo: the live pair is not captured here yet; use --sim")
+    if not args.connect:
+        raise UsageError("a live capture needs --connect ENDPOINT (the router, or the onboard service)")
+    if args.tilt_deg <= 0 or args.timeout < 0:
+        raise UsageError(
+            f"--tilt-deg must be positive and --timeout 0 or more, got {args.tilt_deg}, {args.timeout}"
+        )
+    from teleview.ground.calibrate.capture_live import capture_live
+
+    out.mkdir(parents=True, exist_ok=True)
+    return capture_live(args, rig, board, out, zooms)
+
+
+def run_capture(args: argparse.Namespace) -> int:
+    from teleview.common.rig import rig_for_command
+    from teleview.ground.calibrate import capture_sim
+
+    board = _capture_board(args)
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        raise UsageError(f"--out {out} is not empty: views of two captures would mix")
+    rig = rig_for_command(args)
+    zooms = _capture_zooms(args, rig)
+    if not args.sim:
+        return _capture_live(args, rig, board, out, zooms)
     out.mkdir(parents=True, exist_ok=True)
     common = {"views": args.views, "seed": args.seed, "noise": args.noise}
     if args.camera == "stereo":

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from teleview.common.board import Board
 from teleview.common.cameras import F64
 from teleview.common.cli import UsageError
 from teleview.common.geometry import (
@@ -21,7 +22,6 @@ from teleview.common.geometry import (
     quat_to_matrix,
 )
 from teleview.common.rig import RigConfig, load_rig
-from teleview.ground.calibrate.board import Board
 from teleview.ground.calibrate.capture_sim import ptz_camera
 from teleview.ground.calibrate.extrinsics import Extrinsics, Placement, calibrate_extrinsics
 from teleview.ground.calibrate.fitting import CalibrationError, Fitted

@@ -24,7 +24,7 @@ from teleview.common.cli import Groups, UsageError
 if TYPE_CHECKING:
     import numpy as np
 
-    from teleview.ground.calibrate.board import Board
+    from teleview.common.board import Board
     from teleview.ground.calibrate.stereo_pair import PairDetection, StereoFit
     from teleview.ground.servo.stereo import Calibration
 
@@ -103,7 +103,7 @@ def calibration_document(cal: Calibration) -> dict[str, Any]:
 
 
 def _parse_board(text: str) -> Board:
-    from teleview.ground.calibrate.board import Board, BoardError
+    from teleview.common.board import Board, BoardError
 
     try:
         return Board.parse(text)

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from teleview.common.board import Board
 from teleview.common.cameras import F64
-from teleview.ground.calibrate.board import Board
 from teleview.ground.calibrate.synthetic import Pinhole, Renderer, View, pinhole_poses
 from teleview.ground.servo.optics import FOCAL_PX
 from teleview.ground.servo.stereo import Calibration

@@ -11,8 +11,8 @@ from typing import Protocol
 import cv2
 import numpy as np
 
+from teleview.common.board import Board
 from teleview.common.cameras import F64, KannalaBrandt, Mask, homogeneous, pinhole_rays, pixel_grid
-from teleview.ground.calibrate.board import Board
 
 #: The board picture's resolution: pixels per square.
 TEXTURE_PX = 60

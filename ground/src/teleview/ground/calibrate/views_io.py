@@ -16,11 +16,11 @@ import cv2
 import numpy as np
 import yaml
 
+from teleview.common.board import Board, BoardError
 from teleview.common.cameras import F64
 from teleview.common.cli import UsageError
 from teleview.common.config import ConfigError
 from teleview.common.rig import load_rig
-from teleview.ground.calibrate.board import Board, BoardError
 from teleview.ground.calibrate.fitting import Detection
 
 IMAGES = (".png", ".jpg", ".jpeg")

@@ -1,0 +1,90 @@
+"""``teleview calibrate capture`` from the live cameras: the frames the ground receives, each offered to
+the recorder (:mod:`teleview.ground.calibrate.recorder`), what it still lacks on the terminal and on
+``teleview/{v}/calibrate/coverage`` for the operator page, until every step has its views."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from teleview.common.board import Board
+from teleview.common.cli import UsageError, network, wait_for_signal
+from teleview.common.logs import setup_logging
+from teleview.common.rig import RigConfig
+from teleview.ground.calibrate.live import LiveCameras
+from teleview.ground.calibrate.recorder import CaptureError, Recorder
+
+#: How often the newest frames are looked at (a board search costs tens of ms at 1080p).
+LOOK_PERIOD_S = 0.2
+#: How often the coverage is published for the page (and when it changes).
+PUBLISH_PERIOD_S = 1.0
+NOTE_PERIOD_S = 2.0
+CAMERAS = {"ptz": ("ptz",), "omni": ("omni",), "rig": ("ptz", "omni")}
+
+
+@dataclass
+class Terminal:
+    """The coverage on the terminal when it changes, and what to do next (at most every ``NOTE_PERIOD_S``,
+    so a note that flickers while the gimbal moves does not flood it)."""
+
+    state: list[str] = field(default_factory=list)
+    note: str = ""
+    noted: float = -math.inf
+
+    def show(self, recorder: Recorder) -> None:
+        state, note, now = recorder.lines(), recorder.note, time.monotonic()
+        if state != self.state:
+            print("\n".join(state), file=sys.stderr, flush=True)
+            self.state = state
+        if note and note != self.note and now - self.noted >= NOTE_PERIOD_S:
+            print(note, file=sys.stderr, flush=True)
+            self.note, self.noted = note, now
+
+
+def capture_live(
+    args: argparse.Namespace, rig: RigConfig, board: Board, out: Path, zooms: list[float]
+) -> int:
+    """Capture until every step has ``--views`` views, ``--timeout`` passes or the user stops it; 0 when
+    complete, 1 when stopped before (what was saved stays, with its ``capture.json``)."""
+    setup_logging(verbose=args.verbose)
+    recorder = Recorder(out, rig, board, args.camera, args.views, tuple(zooms or [rig.onboard.zoom_mm]),
+                        args.lens, args.tilt_deg)  # fmt: skip
+    live = LiveCameras(rig, CAMERAS[args.camera], **network(args))
+    stop = wait_for_signal()
+    live.start()
+    deadline = time.monotonic() + args.timeout if args.timeout else None
+    terminal = Terminal()
+    published = 0.0
+    try:
+        while not stop.is_set() and not recorder.complete:
+            if deadline is not None and time.monotonic() > deadline:
+                break
+            ptz, omni = live.newest("ptz"), live.newest("omni")
+            attitude = live.attitude_at(ptz.capture_ns) if ptz is not None else None
+            saved = recorder.offer(ptz, omni, attitude)
+            if saved:
+                print(f"calibrate capture: {saved}", file=sys.stderr, flush=True)
+            terminal.show(recorder)
+            if saved or time.monotonic() - published > PUBLISH_PERIOD_S:
+                live.publish_coverage(json.dumps(recorder.message()).encode())
+                published = time.monotonic()
+            stop.wait(LOOK_PERIOD_S)
+        live.publish_coverage(json.dumps(recorder.message()).encode())
+    except CaptureError as exc:
+        raise UsageError(str(exc)) from None
+    finally:
+        live.close()
+    views = len(recorder.entries)
+    if recorder.complete:
+        print(f"calibrate capture: {views} views of {board.text} in {out}", file=sys.stderr)
+        return 0
+    print(
+        f"calibrate capture: stopped before complete: {views} views kept in {out} (capture.json lists them)",
+        file=sys.stderr,
+    )
+    return 1
