@@ -7,6 +7,11 @@ ptz:
   pixel_size_um: 3.0
   focal_min_mm: 5.0
   focal_max_mm: 50.0
+  # zoom_table: what teleview calibrate ptz writes: the intrinsics at each zoom step (native pixels), used
+  # instead of the focal length and pixel size above; dist is recorded, not yet undone.
+  # zoom_table:
+  # - {zoom_mm: 5.0, fx: 1667.0, fy: 1667.0, cx: 959.5, cy: 539.5, dist: [0, 0, 0, 0, 0]}
+  # - {zoom_mm: 50.0, fx: 16667.0, fy: 16667.0, cx: 959.5, cy: 539.5, dist: [0, 0, 0, 0, 0]}
 omni:
   model: dual_fisheye
   front:
@@ -19,6 +24,8 @@ omni:
     height: 1504
     max_fov_deg: 190
   # back: same as front unless given
+  # The back lens's tilt away from exactly behind the front: a rotation vector, degrees (calibrate extrinsics).
+  back_tilt_deg: [0.0, 0.0, 0.0]
   # The front lens looks along the body's forward axis (the gimbal was calibrated to align the axes).
   ypr_deg: [0.0, 0.0, 0.0]
   # The seed measured the PTZ at o_t_p = [12.7, 152, 267] mm in the omni's optical frame; the PTZ
@@ -57,6 +64,7 @@ onboard:
   zoom_mm: 5.0
   command_senders: []      # take gimbal commands only signed by these hosts, e.g. [operator1] (none: anyone)
   command_ca: null         # their CA (null: the --zenoh-config's root_ca_certificate)
+  # sim_board: {board: "charuco:9x6,0.04,0.03", distance_m: 1.2}   # sim cameras: a board in the scene (calibrate capture)
 # Each service's own section: its keys are named after the flags that override them (--rate, --http, ...).
 operator:                  # teleview operator
   http: 127.0.0.1:8080     # where the page is served

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import itertools
 import math
 
 import cv2
@@ -11,6 +12,7 @@ from teleview.common.cameras import (
     KannalaBrandt,
     ZoomOutOfRange,
     ZoomPinhole,
+    ZoomStep,
     insta360_air_lens,
     pinhole_rays,
     scale_intrinsics,
@@ -121,3 +123,34 @@ def test_scaled_intrinsics_image_the_same_ray_consistently() -> None:
     ray = pinhole_rays(k, np.array([[100.0, 900.0]]))[0]
     u_half = (k_half @ ray)[:2]
     assert np.allclose(u_half, (np.array([100.0, 900.0]) + 0.5) * 0.5 - 0.5)
+
+
+def test_a_calibrated_zoom_table_gives_a_monotone_focal_length_and_the_principal_points_drift() -> None:
+    steps = (
+        ZoomStep(5.0, 1670.0, 1671.0, 958.0, 540.0),
+        ZoomStep(20.0, 6660.0, 6662.0, 962.0, 536.0),
+        ZoomStep(50.0, 16700.0, 16702.0, 966.0, 532.0),
+    )
+    model = ZoomPinhole(steps=steps)
+    focal = [model.focal_px(z) for z in np.linspace(5.0, 50.0, 91)]
+    assert all(b > a for a, b in itertools.pairwise(focal))
+    assert model.focal_px(20.0) == pytest.approx(6660.0)
+    k = model.intrinsics(12.5)
+    assert k[0, 2] == pytest.approx(960.0) and k[1, 2] == pytest.approx(538.0)  # halfway between steps
+    half = model.intrinsics(20.0, (960, 540))
+    assert half[0, 0] == pytest.approx(3330.0) and half[1, 1] == pytest.approx(3331.0)
+    with pytest.raises(ValueError, match="two or more, increasing"):
+        ZoomPinhole(steps=(steps[1], steps[0]))
+
+
+def test_a_tilted_back_lens_unprojects_and_projects_the_same_rays() -> None:
+    lens = insta360_air_lens()
+    tilted = DualFisheye(front=lens, back=lens, back_tilt_deg=(0.4, -0.6, 0.2))
+    pixels = np.array([[2255.5, 751.5], [2000.0, 600.0], [2600.0, 1000.0], [700.0, 700.0]])
+    rays, ok = tilted.unproject(pixels)
+    assert ok.all()
+    back, _, which = tilted.project(rays)
+    assert np.allclose(back, pixels, atol=1e-6) and which.tolist() == [1, 1, 1, 0]
+    straight = DualFisheye(front=lens, back=lens)
+    angle = np.degrees(np.arccos(np.clip(np.sum(rays[0] * straight.unproject(pixels[:1])[0][0]), -1, 1)))
+    assert angle == pytest.approx(math.hypot(0.4, 0.6), abs=1e-4)  # the back lens's axis: the tilt off it

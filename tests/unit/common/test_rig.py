@@ -45,6 +45,12 @@ def test_example_rig_file_loads_to_the_defaults() -> None:
         ("omni:\n  model: mirror\n", "omni", "'mirror' is not one of dual_fisheye, fisheye"),
         ("omni:\n  front:\n    k: [-0.5, 0, 0, 0]\n", "omni.front", "not monotonic"),
         ("vehicle: [1]\n", "vehicle", "Expected `str`"),
+        (
+            "ptz:\n  zoom_table: [{zoom_mm: 10, fx: 3000, fy: 3000, cx: 960, cy: 540}]\n",
+            "ptz",
+            "calibrated zoom steps must be two or more, increasing",
+        ),
+        ("onboard:\n  sim_board: {board: 'dots:3x3,1'}\n", "onboard.sim_board", "board 'dots:3x3,1'"),
         ("operator:\n  full_stick_deg_s: 0\n", "operator.full_stick_deg_s", "> 0"),
         (
             "operator:\n  full_stick_deg_s: 200\n",

@@ -93,7 +93,7 @@ def _register_capture(groups: Groups) -> None:
         help="a board turned this far from facing the camera counts as tilted (the poses asked for)",
     )
     live.add_argument("--timeout", type=float, default=0.0, help="stop after this many seconds (0: never)")
-    add_network_arguments(live)
+    add_network_arguments(c)
 
 
 def _register_fisheye(groups: Groups) -> None:

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from teleview.common.board import Board
-from teleview.common.cameras import F64
+from teleview.common.cameras import F64, DualFisheye, KannalaBrandt
 from teleview.common.geometry import euler_from_quat
 from teleview.common.rig import RigConfig
 from teleview.ground.calibrate.coverage import Coverage
@@ -32,6 +32,13 @@ class CaptureError(RuntimeError):
 
 #: A zoom within this fraction of a step's counts as that step.
 ZOOM_TOLERANCE = 0.02
+
+
+def _field(lens: KannalaBrandt | DualFisheye) -> np.ndarray:
+    """Which pixels of the lens's (or both lenses') image see anything."""
+    if isinstance(lens, DualFisheye):
+        return np.hstack([_field(lens.front), _field(lens.back)])
+    return lens.field(lens.width, lens.height)
 
 
 @dataclass
@@ -67,10 +74,10 @@ class Recorder:
             self.steps = {f"{z:g} mm": Coverage(size, self.wanted, self.tilt_deg) for z in self.zooms}
         else:
             lens = self._lens()
-            self.steps = {self.camera: Coverage((lens.width, lens.height), self.wanted, self.tilt_deg,
-                                                lens.field(lens.width, lens.height))}  # fmt: skip
+            size = (lens.width, lens.height)
+            self.steps = {self.camera: Coverage(size, self.wanted, self.tilt_deg, _field(lens))}
 
-    def _lens(self) -> Any:
+    def _lens(self) -> KannalaBrandt | DualFisheye:
         omni = self.rig.omni
         if self.camera == "rig":
             return omni.camera()

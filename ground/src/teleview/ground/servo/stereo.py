@@ -30,7 +30,9 @@ Matrix = tuple[Row, Row, Row]
 
 class CalibrationFile(msgspec.Struct, kw_only=True):
     """A stereo calibration as YAML: k1, k2 as 3x3 rows, distortion as OpenCV's coefficients, the right
-    camera's rotation and translation (m) in the left's, the image size [width, height]."""
+    camera's rotation ``r`` and translation ``t`` (m) as OpenCV's stereo calibration gives them
+    (x_right = r x_left + t: a right camera beside the left one has t = (-baseline, 0, 0)), the image size
+    [width, height]."""
 
     k1: Matrix
     k2: Matrix
