@@ -115,6 +115,8 @@ def test_a_live_capture_saves_what_is_missing_and_says_so_on_the_page(
     meta = json.loads((views / "capture.json").read_text())
     assert meta["camera"] == "ptz" and len(meta["views"]) == VIEWS
     assert {v["zoom_mm"] for v in meta["views"]} == {5.0}
+    yaws = {round(v["attitude_deg"][0]) for v in meta["views"]}  # where the test pointed the gimbal
+    assert len(yaws) >= 3 and yaws <= {a for a, _ in ATTITUDES}, yaws
     board = Board.parse(meta["board"])
     points, found = board.points(), []
     for view in meta["views"]:

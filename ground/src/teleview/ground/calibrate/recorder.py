@@ -153,7 +153,8 @@ class Recorder:
             return None
         pose = self.steps[step].pose(self.points[found.ids], self._normalised(step, found.pixels))
         if self.camera != "rig":
-            return self._save(step, found.pixels, pose, [grey], main, q=None)
+            q = attitude if self.camera == "ptz" else None
+            return self._save(step, found.pixels, pose, [grey], main, q=q)
         assert omni is not None and ptz is not None
         omni_grey = cv2.cvtColor(omni.image, cv2.COLOR_BGR2GRAY)
         self._check_size("omni", omni_grey, self.steps[step].size)
@@ -187,6 +188,8 @@ class Recorder:
         elif self.camera == "ptz":
             zoom = float(step.split(maxsplit=1)[0])
             entry = {"file": f"ptz_z{zoom:g}_{n:03d}.png", "zoom_mm": zoom}
+            if q is not None:  # the gimbal's attitude with each PTZ view, when the gimbal reports it
+                entry["attitude_deg"] = [round(math.degrees(a), 6) for a in euler_from_quat(q)]
         else:
             entry = {"file": f"view{n:03d}.png"}
         names = [v for k, v in entry.items() if k in ("file", "ptz", "omni")]
