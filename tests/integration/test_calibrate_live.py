@@ -13,15 +13,17 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
+import numpy as np
 import pytest
 from playwright.sync_api import sync_playwright
 
 from teleview.common import keys, messages
 from teleview.common.board import Board
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
 from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
 from teleview.ground.calibrate.fitting import Detection
 from teleview.ground.calibrate.ptz import calibrate_zoom
+from teleview.ground.servo.stereo import Calibration
 
 RIG = """\
 onboard:
@@ -138,3 +140,40 @@ def test_frames_of_another_size_than_the_rigs_stop_the_capture(
                        "--connect", endpoint, "--out", str(tmp_path / "v"), "--timeout", "60"])  # fmt: skip
     assert capture.wait(90) == 2, capture.tail()
     assert "the PTZ frames are 1920x1080, the rig's 1280x720" in capture.tail(), capture.tail()
+
+
+def test_a_live_capture_of_the_stereo_pair_calibrates_it(tmp_path: Path) -> None:
+    """The stereo source's side-by-side JPEG pairs come from the test (rendered through a known pair, each
+    held for a moment as a board is); the capture keeps the pairs that add coverage, the calibration from
+    them gives the baseline."""
+    from teleview.ground.calibrate.stereo_pair import cell_pair, render_stereo_views  # noqa: PLC0415
+
+    truth = cell_pair()
+    pairs = []
+    for left, right in render_stereo_views(truth, Board.parse("charuco:9x6,0.04,0.03"), 30, seed=5):
+        ok, jpeg = cv2.imencode(".jpg", np.hstack([left.image, right.image]), [cv2.IMWRITE_JPEG_QUALITY, 95])
+        assert ok
+        pairs.append(jpeg.tobytes())
+    endpoint = f"tcp/{LOOPBACK}:{free_port()}"
+    source = Probe(listen=[endpoint])
+    views = tmp_path / "pairs"
+    capture = Process(["calibrate", "capture", "--camera", "stereo", "--views", "12", "--connect", endpoint,
+                       "--out", str(views), "--timeout", "120"])  # fmt: skip
+    try:
+        capture.wait_for("calibrate cell1: up", 60)
+        for jpeg in pairs:  # each pair held 0.6 s: seen steady in two looks or more
+            for _ in range(6):
+                if capture.proc.poll() is not None:
+                    break
+                source.put(keys.stereo("cell1"), jpeg)
+                time.sleep(0.1)  # the stereo source's frame period, slowed down
+        code = capture.wait(60)
+    finally:
+        source.close()
+    assert code == 0, capture.tail()
+    assert "calibrate capture: saved left_000.png, right_000.png" in "\n".join(capture.lines)
+    calib = tmp_path / "stereo.yaml"
+    done = run_teleview("calibrate", "stereo", "--views", str(views), "--out", str(calib))
+    assert done.returncode == 0, done.stderr
+    baseline = float(np.linalg.norm(Calibration.load(calib).t))
+    assert abs(baseline / truth.baseline_m - 1) < 0.02, baseline

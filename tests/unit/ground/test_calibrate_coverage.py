@@ -78,6 +78,7 @@ def test_the_recorder_saves_steady_views_at_a_zoom_step_and_keeps_capture_json(t
     assert "not a step: set it to 5 mm" in recorder.note
     assert recorder.offer(Frame(picture, 2, 5.0), None, None) is None  # the first sighting: steady?
     assert recorder.note == "hold the board (and the gimbal) still"
+    assert recorder.offer(Frame(picture, 2, 5.0), None, None) is None  # the same frame: not a second look
     saved = recorder.offer(Frame(picture, 3, 5.0), None, None)
     assert saved is not None and saved.startswith("saved ptz_z5_000.png: ")
     assert recorder.offer(Frame(picture, 4, 5.0), None, None) is None  # the same view again adds nothing
@@ -115,11 +116,16 @@ def test_the_recorder_pairs_the_ptz_and_omni_views_with_the_attitude(tmp_path: P
     omni = Renderer(RIG.omni.camera(), board).render(
         RIG.omni.r_bo().T @ r_b, RIG.omni.r_bo().T @ (t_b - RIG.omni.t_bo()), rng=rng
     )
-    frames = [Frame(cv2.cvtColor(v.image, cv2.COLOR_GRAY2BGR), n, 5.0) for n, v in ((1, ptz), (2, omni))]
+    images = [cv2.cvtColor(v.image, cv2.COLOR_GRAY2BGR) for v in (ptz, omni)]
+
+    def frames(n: int) -> tuple[Frame, Frame]:  # the n-th frames of both cameras: the same pictures
+        return Frame(images[0], 2 * n, 5.0), Frame(images[1], 2 * n + 1, 5.0)
+
     recorder = Recorder(tmp_path, RIG, board, "rig", wanted=4)
-    assert recorder.offer(frames[0], frames[1], None) is None and "waiting" in recorder.note
-    recorder.offer(frames[0], frames[1], q)
-    assert recorder.offer(frames[0], frames[1], q) is not None, recorder.note
+    assert recorder.offer(*frames(0), None) is None and "waiting" in recorder.note
+    recorder.offer(*frames(1), q)
+    assert recorder.offer(*frames(1), q) is None  # the same frames again: no evidence of standing still
+    assert recorder.offer(*frames(2), q) is not None, recorder.note
     entry = json.loads((tmp_path / "capture.json").read_text())["views"][0]
     assert entry["ptz"] == "ptz_000.png" and entry["omni"] == "omni_000.png" and entry["zoom_mm"] == 5.0
     assert entry["attitude_deg"][:2] == pytest.approx([yaw, pitch], abs=1e-6)

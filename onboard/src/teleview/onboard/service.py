@@ -104,21 +104,24 @@ class OnboardService(ServiceBase):
         self.gimbal.on_attitude(self._publish_attitude)
         self.gimbal.on_body(self._publish_body)
         self.gimbal.connect()
+        # Up before the cameras start: their devices open on their own threads (a missing one is retried,
+        # never a failed start), and the first frame then always follows "up".
+        self.announce_up()
         self._start_cameras()
         self.spawn(functools.partial(self.gate.watchdog_loop, self.stopping), "watchdog")
         self.spawn(
             functools.partial(self.health_loop, self.config.health_period_s, self._publish_health), "health"
         )
-        self.announce_up()
 
     def _world_builder(self) -> Callable[[], World]:
         """The simulated scene: the built-in one, with a calibration board in it if the config has one."""
-        from teleview.common.board import Board  # noqa: PLC0415 - only sim cameras need these
-        from teleview.sim.world import board_world, default_world  # noqa: PLC0415
+        from teleview.sim.world import board_world, default_world  # noqa: PLC0415 - only sim cameras need it
 
         spec = self.config.sim_board
         if spec is None:
             return default_world
+        from teleview.common.board import Board  # noqa: PLC0415
+
         board = Board.parse(spec.board)
         return functools.partial(
             board_world, board, distance_m=spec.distance_m, yaw_deg=spec.yaw_deg, pitch_deg=spec.pitch_deg

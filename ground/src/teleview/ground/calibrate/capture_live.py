@@ -9,8 +9,10 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Protocol
 
 from teleview.common.board import Board
 from teleview.common.cli import UsageError, network, wait_for_signal
@@ -36,7 +38,7 @@ class Terminal:
     note: str = ""
     noted: float = -math.inf
 
-    def show(self, recorder: Recorder) -> None:
+    def show(self, recorder: Capturing) -> None:
         state, note, now = recorder.lines(), recorder.note, time.monotonic()
         if state != self.state:
             print("\n".join(state), file=sys.stderr, flush=True)
@@ -46,39 +48,42 @@ class Terminal:
             self.note, self.noted = note, now
 
 
-def capture_live(
-    args: argparse.Namespace, rig: RigConfig, board: Board, out: Path, zooms: list[float]
-) -> int:
-    """Capture until every step has ``--views`` views, ``--timeout`` passes or the user stops it; 0 when
-    complete, 1 when stopped before (what was saved stays, with its ``capture.json``)."""
-    setup_logging(verbose=args.verbose)
-    recorder = Recorder(out, rig, board, args.camera, args.views, tuple(zooms or [rig.onboard.zoom_mm]),
-                        args.lens, args.tilt_deg)  # fmt: skip
-    live = LiveCameras(rig, CAMERAS[args.camera], **network(args))
+class Capturing(Protocol):
+    """What the loop drives: a recorder's state and the view it saved from the newest frames, if any."""
+
+    note: str
+
+    @property
+    def entries(self) -> Sequence[object]: ...
+    @property
+    def complete(self) -> bool: ...
+    def lines(self) -> list[str]: ...
+    def message(self) -> dict[str, Any]: ...
+
+
+def _loop(
+    recorder: Capturing, look: Callable[[], str | None], publish: Callable[[bytes], None], timeout: float
+) -> None:
+    """``look`` at the newest frames every ``LOOK_PERIOD_S`` until the recorder is complete, ``timeout``
+    (0: none) passes or a signal stops it; what was saved, the state and what to do next on the terminal,
+    the state published for the page."""
     stop = wait_for_signal()
-    live.start()
-    deadline = time.monotonic() + args.timeout if args.timeout else None
+    deadline = time.monotonic() + timeout if timeout else math.inf
     terminal = Terminal()
     published = 0.0
-    try:
-        while not stop.is_set() and not recorder.complete:
-            if deadline is not None and time.monotonic() > deadline:
-                break
-            ptz, omni = live.newest("ptz"), live.newest("omni")
-            attitude = live.attitude_at(ptz.capture_ns) if ptz is not None else None
-            saved = recorder.offer(ptz, omni, attitude)
-            if saved:
-                print(f"calibrate capture: {saved}", file=sys.stderr, flush=True)
-            terminal.show(recorder)
-            if saved or time.monotonic() - published > PUBLISH_PERIOD_S:
-                live.publish_coverage(json.dumps(recorder.message()).encode())
-                published = time.monotonic()
-            stop.wait(LOOK_PERIOD_S)
-        live.publish_coverage(json.dumps(recorder.message()).encode())
-    except CaptureError as exc:
-        raise UsageError(str(exc)) from None
-    finally:
-        live.close()
+    while not stop.is_set() and not recorder.complete and time.monotonic() < deadline:
+        saved = look()
+        if saved:
+            print(f"calibrate capture: {saved}", file=sys.stderr, flush=True)
+        terminal.show(recorder)
+        if saved or time.monotonic() - published > PUBLISH_PERIOD_S:
+            publish(json.dumps(recorder.message()).encode())
+            published = time.monotonic()
+        stop.wait(LOOK_PERIOD_S)
+    publish(json.dumps(recorder.message()).encode())
+
+
+def _ended(recorder: Capturing, board: Board, out: Path) -> int:
     views = len(recorder.entries)
     if recorder.complete:
         print(f"calibrate capture: {views} views of {board.text} in {out}", file=sys.stderr)
@@ -88,3 +93,56 @@ def capture_live(
         file=sys.stderr,
     )
     return 1
+
+
+def capture_live(
+    args: argparse.Namespace, rig: RigConfig, board: Board, out: Path, zooms: list[float]
+) -> int:
+    """Capture until every step has ``--views`` views, ``--timeout`` passes or the user stops it; 0 when
+    complete, 1 when stopped before (what was saved stays, with its ``capture.json``)."""
+    setup_logging(verbose=args.verbose)
+    if args.camera == "stereo":
+        return _capture_stereo(args, rig, board, out)
+    recorder = Recorder(out, rig, board, args.camera, args.views, tuple(zooms or [rig.onboard.zoom_mm]),
+                        args.lens, args.tilt_deg)  # fmt: skip
+    live = LiveCameras(rig, CAMERAS[args.camera], **network(args))
+
+    def look() -> str | None:
+        ptz, omni = live.newest("ptz"), live.newest("omni")
+        attitude = live.attitude_at(ptz.capture_ns) if ptz is not None else None
+        return recorder.offer(ptz, omni, attitude)
+
+    live.start()
+    try:
+        _loop(recorder, look, live.publish_coverage, args.timeout)
+    except CaptureError as exc:
+        raise UsageError(str(exc)) from None
+    finally:
+        live.close()
+    return _ended(recorder, board, out)
+
+
+def _capture_stereo(args: argparse.Namespace, rig: RigConfig, board: Board, out: Path) -> int:
+    """The servo cell's pair (``--id`` or the rig's ``stereo_source.cell``)."""
+    from teleview.ground.calibrate.stereo_live import LiveStereo, StereoRecorder  # noqa: PLC0415
+
+    recorder = StereoRecorder(out, board, args.views, args.tilt_deg)
+    live = LiveStereo(args.id or rig.stereo_source.cell, **network(args))
+    seen = -1
+
+    def look() -> str | None:
+        nonlocal seen
+        newest = live.newest()
+        if newest is None or newest[1] == seen:
+            return None
+        seen = newest[1]
+        return recorder.offer(newest[0])
+
+    live.start()
+    try:
+        _loop(recorder, look, live.publish_coverage, args.timeout)
+    except CaptureError as exc:
+        raise UsageError(str(exc)) from None
+    finally:
+        live.close()
+    return _ended(recorder, board, out)

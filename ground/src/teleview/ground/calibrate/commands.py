@@ -65,7 +65,7 @@ def _register_capture(groups: Groups) -> None:
         default="omni",
         help="omni: one omni lens (for calibrate fisheye); ptz: the PTZ at each --zooms step (calibrate "
         "ptz); rig: placements seen by the PTZ and the omni camera at once (calibrate extrinsics); "
-        "stereo: the servo cell's camera pair (calibrate stereo)",
+        "stereo: the servo cell's camera pair (calibrate stereo; live: the cell --id's stereo source)",
     )
     c.add_argument("--baseline", type=float, default=0.03, help="--camera stereo: the pair's baseline, m")
     c.add_argument("--lens", choices=("front", "back"), default="front", help="--camera omni: which lens")
@@ -182,8 +182,6 @@ def _capture_zooms(args: argparse.Namespace, rig: RigConfig) -> list[float]:
 def _capture_live(
     args: argparse.Namespace, rig: RigConfig, board: Board, out: Path, zooms: list[float]
 ) -> int:
-    if args.camera == "stereo":
-        raise UsageError("--camera stereo: the live pair is not captured here yet; use --sim")
     if not args.connect:
         raise UsageError("a live capture needs --connect ENDPOINT (the router, or the onboard service)")
     if args.tilt_deg <= 0 or args.timeout < 0:

@@ -49,6 +49,17 @@ class Found:
     pixels: F64
 
 
+def steady(before: Found | None, found: Found) -> bool:
+    """Whether the board stood still from the frame ``before`` to this one (six corners or more seen in
+    both, moved under ``STEADY_PX`` at the median)."""
+    if before is None:
+        return False
+    common, a, b = np.intersect1d(before.ids, found.ids, return_indices=True)
+    if len(common) < 6:
+        return False
+    return float(np.median(np.linalg.norm(before.pixels[a] - found.pixels[b], axis=-1))) < STEADY_PX
+
+
 @dataclass
 class Recorder:
     """``camera`` ``ptz`` (at each of ``zooms``), ``omni`` (the ``lens`` half of the dual image) or ``rig``
@@ -66,6 +77,7 @@ class Recorder:
     entries: list[dict[str, Any]] = field(default_factory=list)
     last: dict[str, Found] = field(default_factory=dict)
     note: str = ""
+    looked: int = -1  # the capture time of the last frame looked at
 
     def __post_init__(self) -> None:
         self.points = self.board.points()
@@ -90,12 +102,7 @@ class Recorder:
 
     def _steady(self, key: str, found: Found) -> bool:
         before, self.last[key] = self.last.get(key), found
-        if before is None:
-            return False
-        common, a, b = np.intersect1d(before.ids, found.ids, return_indices=True)
-        if len(common) < 6:
-            return False
-        return float(np.median(np.linalg.norm(before.pixels[a] - found.pixels[b], axis=-1))) < STEADY_PX
+        return steady(before, found)
 
     def _step(self, frame: Frame) -> str | None:
         if self.camera != "ptz":
@@ -138,6 +145,9 @@ class Recorder:
         if main is None or (self.camera == "rig" and (omni is None or attitude is None)):
             self.note = "waiting for the cameras' pictures"
             return None
+        if main.capture_ns == self.looked:  # no new frame since the last look: nothing to judge steadiness by
+            return None
+        self.looked = main.capture_ns
         step = self._step(main)
         if step is None or self.steps[step].complete:
             return None
