@@ -54,6 +54,12 @@ CASES: dict[str, tuple[list[str], str]] = {
     "deploy router-config": (["--vehicle", "uav1"], "--vehicle"),
     "calibrate capture": (["--sim", "--board", "dots:3x3,1", "--out", "{tmp}/v"], "--board"),
     "calibrate fisheye": (["--views", "{tmp}/none", "--out", "{tmp}/r.yaml"], "no PNG or JPEG views"),
+    "study simulate": (
+        ["--results", "{tmp}/r.jsonl", "--operators", "nobody"],
+        "--operators: no model nobody",
+    ),
+    "study report": (["{tmp}/none.jsonl", "--out", "{tmp}/rep"], "none.jsonl does not exist"),
+    "study targets": (["--dpi", "5", "--out", "{tmp}/t"], "--dpi must be within 30..1200"),
     "calibrate ptz": (["--views", "{tmp}/none", "--out", "{tmp}/r.yaml"], "no PNG or JPEG views"),
     "calibrate extrinsics": (["--views", "{tmp}/none", "--out", "{tmp}/r.yaml"], "no capture.json"),
     "calibrate stereo": (["--views", "{tmp}/none", "--out", "{tmp}/s.yaml"], "no left_NNN/right_NNN views"),

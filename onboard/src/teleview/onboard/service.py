@@ -115,12 +115,13 @@ class OnboardService(ServiceBase):
 
     def _world_builder(self) -> Callable[[], World]:
         """The simulated scene: the built-in one, with a calibration board in it if the config has one."""
-        from teleview.sim.world import board_world, default_world  # noqa: PLC0415 - only sim cameras need it
+        from teleview.sim.world import default_world  # noqa: PLC0415 - only sim cameras need it
 
         spec = self.config.sim_board
         if spec is None:
             return default_world
         from teleview.common.board import Board  # noqa: PLC0415
+        from teleview.sim.scenes import board_world  # noqa: PLC0415
 
         board = Board.parse(spec.board)
         return functools.partial(

@@ -22,7 +22,6 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from teleview.common.board import Board
 from teleview.common.images import Image, as_image
 from teleview.sim.disk_cache import cached_image
 
@@ -349,29 +348,16 @@ def _log_progress(done: float, stage: str) -> None:
 
 
 @functools.lru_cache(maxsize=1)
-def _default_texture() -> Image:
+def default_texture() -> Image:
+    """The built-in bridge panorama (made once, then read from the disk cache)."""
     return cached_texture(*DEFAULT_TEXTURE, progress=_log_progress)
 
 
 def default_world(*, texture: Image | None = None, plane_distance_m: float | None = None) -> World:
     """The built-in scene (or ``texture`` as the world), with an inspection plane if a distance is given."""
-    pano = texture if texture is not None else _default_texture()
+    pano = texture if texture is not None else default_texture()
     plane = Plane(distance_m=plane_distance_m) if plane_distance_m is not None else None
     return World(panorama=pano, plane=plane)
-
-
-#: The board picture's resolution in the simulated scene: pixels per square.
-BOARD_PX_PER_SQUARE = 80
-
-
-def board_world(board: Board, *, distance_m: float, yaw_deg: float = 0.0, pitch_deg: float = 0.0) -> World:
-    """The built-in scene with a calibration ``board`` on a plane facing the rig ``distance_m`` away in the
-    direction ``yaw_deg``/``pitch_deg`` (FRD: pitch up positive); the panorama everywhere else."""
-    yaw, pitch = math.radians(yaw_deg), math.radians(pitch_deg)
-    normal = (math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch))
-    picture = cv2.cvtColor(board.image(BOARD_PX_PER_SQUARE), cv2.COLOR_GRAY2BGR)
-    plane = Plane(normal=normal, distance_m=distance_m, metres_per_px=board.square_m / BOARD_PX_PER_SQUARE)
-    return World(panorama=_default_texture(), plane=plane, plane_texture=as_image(picture))
 
 
 def world_in_background(build: Callable[[], World] = default_world) -> Future[World]:

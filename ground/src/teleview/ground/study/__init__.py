@@ -1,0 +1,1 @@
+"""The paper's usability study: its tasks, simulated operators, and the report."""

@@ -1,0 +1,104 @@
+"""The study's protocol file: the conditions, the two tasks' geometry, the simulated rig's clock and the
+simulated operators (the default is the seed's protocol, ``protocol.yaml`` beside this module); and the
+runs it makes for one participant, in a balanced random order."""
+
+from __future__ import annotations
+
+import dataclasses
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Literal
+
+import msgspec
+import numpy as np
+
+from teleview.common.config import load_yaml
+from teleview.ground.study.operators import OperatorModel
+from teleview.ground.study.simulate import Condition, SimSettings
+from teleview.ground.study.tasks import AcquisitionTask, TrackingTask
+
+Positive = Annotated[float, msgspec.Meta(gt=0)]
+
+
+class TrackingSpec(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    levels: tuple[float, ...] = TrackingTask.levels
+    half_length_m: Positive = TrackingTask.half_length_m
+    desired_m: Positive = TrackingTask.desired_m
+    adequate_m: Positive = TrackingTask.adequate_m
+    desired_s: Positive = TrackingTask.desired_s
+    adequate_s: Positive = TrackingTask.adequate_s
+
+
+class AcquisitionSpec(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    radius_m: Positive = AcquisitionTask.radius_m
+    desired_m: Positive = AcquisitionTask.desired_m
+    adequate_m: Positive = AcquisitionTask.adequate_m
+    dwell_s: Positive = AcquisitionTask.dwell_s
+    start_offset_m: tuple[float, float] = AcquisitionTask.start_offset_m
+    desired_s: Positive = AcquisitionTask.desired_s
+    adequate_s: Positive = AcquisitionTask.adequate_s
+
+
+class SimSpec(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    distance_m: Positive = SimSettings.distance_m
+    camera_hz: Positive = SimSettings.camera_hz
+    display_hz: Positive = SimSettings.display_hz
+    zoom_mm: Positive = SimSettings.zoom_mm
+
+
+class OperatorSpec(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    name: str
+    kind: Literal["crossover", "move-and-wait"] = "crossover"
+    omega_max: Positive = 3.0
+    phase_margin_deg: Annotated[float, msgspec.Meta(gt=0, lt=90)] = 40.0
+    reaction_s: Annotated[float, msgspec.Meta(ge=0)] = 0.2
+    pace_deg_s: Positive = 2.5
+    remnant: Annotated[float, msgspec.Meta(ge=0)] = 0.1
+    move_deg: Positive = 2.0
+    still_px: Positive = 0.3
+
+
+class Protocol(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    delays_s: tuple[Positive, ...] = (0.5, 1.0, 1.5)
+    seed: int = 1
+    tracking: TrackingSpec = TrackingSpec()
+    acquisition: AcquisitionSpec = AcquisitionSpec()
+    sim: SimSpec = SimSpec()
+    operators: tuple[OperatorSpec, ...] = ()
+
+    def tasks(self) -> tuple[TrackingTask, AcquisitionTask]:
+        return (
+            TrackingTask(**msgspec.structs.asdict(self.tracking)),
+            AcquisitionTask(**msgspec.structs.asdict(self.acquisition)),
+        )
+
+    def settings(self) -> SimSettings:
+        return dataclasses.replace(SimSettings(), **msgspec.structs.asdict(self.sim))
+
+    def models(self) -> list[OperatorModel]:
+        return [OperatorModel(**msgspec.structs.asdict(o)) for o in self.operators]
+
+    def conditions(self, participant: str) -> list[Condition]:
+        """One participant's runs: tracking then acquisition at each case, the cases in a random order of
+        the participant's own (seeded by the protocol's seed and the name: balanced over participants)."""
+        cases = [(d, p) for d in self.delays_s for p in (True, False)]
+        rng = np.random.default_rng([self.seed, *participant.encode()])
+        order = rng.permutation(len(cases))
+        runs = []
+        for i in order:
+            delay, prediction = cases[int(i)]
+            runs.append(Condition("tracking", delay, prediction))
+            starts = ["left", "right"] if rng.random() < 0.5 else ["right", "left"]
+            runs += [Condition("acquisition", delay, prediction, start) for start in starts]
+        return runs
+
+
+DEFAULT = "protocol.yaml"
+
+
+def load_protocol(path: str | Path | None) -> Protocol:
+    """The protocol in ``path``, or the seed's (``protocol.yaml`` beside this module)."""
+    if path is None:
+        with resources.as_file(resources.files("teleview.ground.study").joinpath(DEFAULT)) as default:
+            return load_yaml(default, Protocol)
+    return load_yaml(path, Protocol)

@@ -1,0 +1,154 @@
+"""``teleview study simulate``: every simulated operator through the protocol's runs, each run's result
+kept in the results file as soon as it is done (a rerun skips what is there), the scores printed as the
+paper's Table 3 (each operator's error over its own at the shortest delay with prediction)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import zlib
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from teleview.common.cli import UsageError, wait_for_signal
+from teleview.common.config import ConfigError
+from teleview.common.rig import RigConfig
+from teleview.ground.study.protocol import Protocol, load_protocol
+from teleview.ground.study.results import ResultsError, read_results, run_key, write_json, write_results
+from teleview.ground.study.simulate import Condition, Scene, run
+from teleview.ground.study.tables import normalised_error_table
+from teleview.ground.study.tasks import acquisition_picture, tracking_picture
+
+#: The task pictures' resolution on the simulated plane.
+TRACKING_MPP, ACQUISITION_MPP = 0.004, 0.002
+JSON_FIELDS = (
+    "operator",
+    "task",
+    "delay_s",
+    "prediction",
+    "error_area_px2",
+    "time_s",
+    "desired_met",
+    "adequate_met",
+    "rating",
+)
+
+
+def _scenes(protocol: Protocol) -> dict[str, Scene]:
+    from teleview.sim.scenes import picture_world  # noqa: PLC0415 - the simulator, only when simulating
+
+    tracking, acquisition = protocol.tasks()
+    settings, rig = protocol.settings(), RigConfig()
+    return {
+        "tracking": Scene(
+            picture_world(
+                tracking_picture(tracking, TRACKING_MPP),
+                metres_per_px=TRACKING_MPP,
+                distance_m=settings.distance_m,
+            ),
+            rig,
+            settings,
+        ),
+        "acquisition": Scene(
+            picture_world(
+                acquisition_picture(acquisition, ACQUISITION_MPP),
+                metres_per_px=ACQUISITION_MPP,
+                distance_m=settings.distance_m,
+            ),
+            rig,
+            settings,
+        ),
+    }
+
+
+def _key(c: Condition) -> tuple[str, float, bool, str]:
+    return c.task, c.delay_s, c.prediction, c.start if c.task == "acquisition" else ""
+
+
+def _planned(protocol: Protocol, args: argparse.Namespace) -> list[tuple[str, Condition]]:
+    names = [m.name for m in protocol.models()]
+    unknown = sorted(set(args.operators or []) - set(names))
+    if unknown:
+        raise UsageError(f"--operators: no model {', '.join(unknown)} in the protocol ({', '.join(names)})")
+    delays = set(args.delays or protocol.delays_s)
+    if not delays <= set(protocol.delays_s):
+        raise UsageError(f"--delays: the protocol's are {', '.join(f'{d:g}' for d in protocol.delays_s)}")
+    return [
+        (name, c)
+        for name in (args.operators or names)
+        for c in protocol.conditions(name)
+        if (not args.tasks or c.task in args.tasks) and c.delay_s in delays
+    ]
+
+
+def simulate_protocol(args: argparse.Namespace) -> int:
+    try:
+        protocol = load_protocol(args.protocol)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+    if not protocol.operators:
+        raise UsageError(f"{args.protocol}: no operators to simulate")
+    planned = _planned(protocol, args)
+    results = Path(args.results)
+    try:
+        records = read_results(results)
+    except ResultsError as exc:
+        raise UsageError(str(exc)) from None
+    done = {run_key(r) for r in records}
+    todo = [
+        (n, c)
+        for n, c in planned
+        if (n, c.task, c.delay_s, c.prediction, c.start if c.task == "acquisition" else "") not in done
+    ]
+    if len(todo) < len(planned):
+        print(
+            f"study simulate: {len(planned) - len(todo)} of {len(planned)} runs already in {results}",
+            file=sys.stderr,
+        )
+    stop = wait_for_signal()
+    scenes = _scenes(protocol) if todo else {}
+    tracking, acquisition = protocol.tasks()
+    models = {m.name: m for m in protocol.models()}
+    bar = tqdm(todo, desc="study simulate", unit="run", disable=args.no_progress, file=sys.stderr)
+    for k, (name, condition) in enumerate(bar):
+        if stop.is_set():
+            print(f"study simulate: stopped; {len(records)} runs kept in {results}", file=sys.stderr)
+            return 1
+        seed = zlib.crc32(
+            repr((protocol.seed, name, _key(condition))).encode()
+        )  # the same run, the same noise
+        result = run(
+            scenes[condition.task],
+            condition,
+            models[name],
+            tracking=tracking,
+            acquisition=acquisition,
+            seed=seed,
+        )
+        result.operator, result.delay_s, result.prediction = name, condition.delay_s, condition.prediction
+        result.start = condition.start if condition.task == "acquisition" else ""
+        records.append(result.record(with_path=True))
+        write_results(results, records)
+        error = "" if result.error_area_px2 is None else f", error {result.error_area_px2:.0f} px²"
+        tqdm.write(
+            f"study simulate: run {len(planned) - len(todo) + k + 1}/{len(planned)} "
+            f"{name} {condition.task} {condition.delay_s:g} s {'PD' if condition.prediction else 'no PD'} "
+            f"{result.start}: {result.time_s:.1f} s{error}, rating {result.rating}",
+            file=sys.stderr,
+        )
+    _summarise(args, records, planned)
+    return 0
+
+
+def _summarise(
+    args: argparse.Namespace, records: list[dict[str, Any]], planned: list[tuple[str, Condition]]
+) -> None:
+    wanted = {
+        (n, c.task, c.delay_s, c.prediction, c.start if c.task == "acquisition" else "") for n, c in planned
+    }
+    runs = [r for r in records if run_key(r) in wanted]
+    print(normalised_error_table(runs))
+    if args.json:
+        write_json(Path(args.json), {"runs": [{k: r[k] for k in JSON_FIELDS} for r in runs]})
