@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import TYPE_CHECKING
 
 from teleview.common.cli import (
     Groups,
@@ -13,6 +14,9 @@ from teleview.common.cli import (
     network,
     wait_for_signal,
 )
+
+if TYPE_CHECKING:
+    from teleview.operator.study_desk import StudyDesk
 
 
 def register(groups: Groups) -> None:
@@ -39,6 +43,12 @@ def _register_operator(groups: Groups) -> None:
         help="more vehicles the page can pick (the rig's own, --id, is shown first); each page steers the "
         "one it shows",
     )
+    study = o.add_argument_group("study mode (the usability study's runs on the page)")
+    study.add_argument(
+        "--study", metavar="RESULTS.jsonl", help="record the page's study runs here (kept whole)"
+    )
+    study.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
+    study.add_argument("--participant", default="participant", help="who is taking part (a name or a code)")
 
 
 def host_port(text: str) -> tuple[str, int]:
@@ -46,6 +56,22 @@ def host_port(text: str) -> tuple[str, int]:
     if not host or not port.isdigit():
         raise UsageError(f"--http (operator.http) must be HOST:PORT, got {text!r}")
     return host, int(port)
+
+
+def _study_desk(args: argparse.Namespace) -> StudyDesk | None:
+    if args.study is None:
+        return None
+    from pathlib import Path
+
+    from teleview.common.config import ConfigError
+    from teleview.ground.study.protocol import load_protocol
+    from teleview.ground.study.results import ResultsError
+    from teleview.operator.study_desk import StudyDesk
+
+    try:
+        return StudyDesk(load_protocol(args.protocol), Path(args.study), args.participant)
+    except (ConfigError, ResultsError) as exc:
+        raise UsageError(str(exc)) from None
 
 
 def run_operator(args: argparse.Namespace) -> int:
@@ -59,6 +85,7 @@ def run_operator(args: argparse.Namespace) -> int:
 
     setup_logging(verbose=args.verbose)
     rig = rig_for_command(args, "operator")
+    desk = _study_desk(args)
     host, port = host_port(rig.operator.http)
     stop = wait_for_signal()
 
@@ -71,6 +98,7 @@ def run_operator(args: argparse.Namespace) -> int:
             port=port,
             zoom_range_mm=(rig.ptz.focal_min_mm, rig.ptz.focal_max_mm),
             full_stick_deg_s=rig.operator.full_stick_deg_s,
+            study=desk,
         )
         await server.start()
         lifeline.notify_ready()

@@ -12,12 +12,10 @@ import functools
 import itertools
 import json
 import logging
-import math
 import os
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from importlib import resources
 
 import zenoh
@@ -27,49 +25,17 @@ from teleview.common import keys, messages
 from teleview.common.command_auth import signer_for
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, EndpointError, check_endpoint, publisher
+from teleview.operator.stick import shape_input
+from teleview.operator.study_desk import StudyDesk
+from teleview.operator.viewer import Viewer
 
 log = logging.getLogger("teleview.operator")
 INPUT_PERIOD_S = 0.05
-#: Frames sent to one page and not yet painted there: a page that paints slower than frames come gets the
-#: newest frame when it is ready for one, instead of a queue in the socket and the browser.
-MAX_IN_FLIGHT = 2
-#: A frame not reported painted within this long counts as lost (a page that never reports, a hidden tab).
-PAINT_TIMEOUT_S = 1.0
 HEALTH_PERIOD_S = 1.0
 
 
 class ServeError(RuntimeError):
     """The page cannot be served where asked (the port in use, not an address of this host)."""
-
-
-@dataclass
-class Viewer:
-    name: str
-    ws: web.WebSocketResponse
-    vehicle: str
-    predicting: bool = True
-    sending: bool = False
-    pending: dict[str, tuple[bytes, bytes]] = field(default_factory=dict)
-    in_flight: dict[int, float] = field(default_factory=dict)  # composite seq -> when it was sent
-    painted: int = 0
-
-    def ready(self, now: float) -> bool:
-        """Whether the page may take a frame: fewer than ``MAX_IN_FLIGHT`` unpainted (stale ones dropped)."""
-        for seq, sent in list(self.in_flight.items()):
-            if now - sent > PAINT_TIMEOUT_S:
-                del self.in_flight[seq]
-        return len(self.in_flight) < MAX_IN_FLIGHT
-
-
-def shape_input(value: float, *, deadzone: float = 0.08, expo: float = 0.5) -> float:
-    """Stick value in [-1, 1] with a deadzone and an exponential curve (fine control near the centre)."""
-    if not math.isfinite(value):
-        return 0.0
-    v = max(-1.0, min(1.0, value))
-    if abs(v) < deadzone:
-        return 0.0
-    v = math.copysign((abs(v) - deadzone) / (1 - deadzone), v)
-    return (1 - expo) * v + expo * v**3
 
 
 class OperatorServer(ServiceBase):
@@ -85,6 +51,7 @@ class OperatorServer(ServiceBase):
         port: int = 8080,
         zoom_range_mm: tuple[float, float] = (5.0, 50.0),
         full_stick_deg_s: float = 60.0,
+        study: StudyDesk | None = None,
     ) -> None:
         super().__init__("operator", vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.vehicle = vehicle
@@ -92,6 +59,7 @@ class OperatorServer(ServiceBase):
         self.vehicles = [keys.check_id(v) for v in dict.fromkeys([vehicle, *vehicles])]
         self._signer = signer_for(zenoh_config)
         self.full_stick_deg_s = full_stick_deg_s  # the rig's operator.full_stick_deg_s
+        self.study = study
         self.zoom_min_mm, self.zoom_max_mm = zoom_range_mm
         self.zoom_mm = dict.fromkeys(self.vehicles, zoom_range_mm[0])
         self.connect = [check_endpoint(e, role="connect") for e in connect]  # bad input before any start
@@ -203,6 +171,10 @@ class OperatorServer(ServiceBase):
                     "controlHeld": controller == viewer.name,
                     "controller": controller,
                 }
+                if self.study is not None and viewer.run is not None:
+                    meta["study"] = self.study.on_frame(
+                        viewer.run, header.yaw_deg, header.pitch_deg, header.display_ns
+                    )
                 viewer.in_flight[header.seq] = time.monotonic()
                 await viewer.ws.send_str(json.dumps(meta))
                 await viewer.ws.send_bytes(jpeg)
@@ -212,13 +184,21 @@ class OperatorServer(ServiceBase):
             viewer.sending = False
 
     def send_command(
-        self, vehicle: str, yaw_rate: float, pitch_rate: float, zoom_mm: float | None, source: str
+        self,
+        vehicle: str,
+        yaw: float,
+        pitch: float,
+        zoom_mm: float | None,
+        source: str,
+        *,
+        mode: str = "rate",
     ) -> None:
+        """Rates (deg/s), or with ``mode="angle"`` angles (deg), to ``vehicle``'s gimbal."""
         cmd = messages.GimbalCommand(
             sent_ns=time.time_ns(),
-            mode="rate",
-            yaw=yaw_rate,
-            pitch=pitch_rate,
+            mode="angle" if mode == "angle" else "rate",
+            yaw=yaw,
+            pitch=pitch,
             zoom_mm=zoom_mm,
             source=source,
         )
@@ -243,6 +223,8 @@ class OperatorServer(ServiceBase):
         log.info("operator: %s connected (%d watching)", viewer.name, len(self.viewers))
         hello = {"type": "hello", "name": viewer.name, "controller": self.controller}
         await ws.send_str(json.dumps(hello | {"vehicle": viewer.vehicle, "vehicles": self.vehicles}))
+        if self.study is not None:
+            await ws.send_str(json.dumps(self.study.hello()))
         if viewer.vehicle in self.coverage:  # a calibration under way: the page shows it at once
             await ws.send_str(self.coverage[viewer.vehicle])
         try:
@@ -288,8 +270,22 @@ class OperatorServer(ServiceBase):
                 factor = 1.25 if float(step) > 0 else 0.8
                 self.zoom_mm[v] = min(self.zoom_max_mm, max(self.zoom_min_mm, self.zoom_mm[v] * factor))
             self.send_command(v, yaw, pitch, self.zoom_mm[v] if step is not None else None, viewer.name)
+        elif kind.startswith("study-") and self.study is not None:
+            await self._on_study(viewer, msg)
         elif kind == "release" and self.controllers[viewer.vehicle] == viewer.name:
             self.controllers[viewer.vehicle] = None
+
+    async def _on_study(self, viewer: Viewer, msg: dict[str, object]) -> None:
+        """A study message: the page's run started (the gimbal sent to the task's start), stopped, rated."""
+        assert self.study is not None
+        try:
+            viewer.run, answer, start = self.study.message(viewer.run, msg, viewer.predicting)
+        except ValueError as exc:
+            await viewer.ws.send_str(json.dumps({"type": "error", "error": str(exc)}))
+            return
+        if start is not None:
+            self.send_command(viewer.vehicle, start[0], start[1], None, viewer.name, mode="angle")
+        await viewer.ws.send_str(json.dumps(answer))
 
     def _release(self, viewer: Viewer) -> None:
         """Control of the viewer's vehicle given up, the gimbal stopped, if it held it."""
