@@ -65,6 +65,7 @@ onboard:
   command_senders: []      # take gimbal commands only signed by these hosts, e.g. [operator1] (none: anyone)
   command_ca: null         # their CA (null: the --zenoh-config's root_ca_certificate)
   # sim_board: {board: "charuco:9x6,0.04,0.03", distance_m: 1.2}   # sim cameras: a board in the scene (calibrate capture)
+  # sim_task: {task: tracking, distance_m: 3.0}   # sim cameras: a study task in the scene (operator --study)
 # Each service's own section: its keys are named after the flags that override them (--rate, --http, ...).
 operator:                  # teleview operator
   http: 127.0.0.1:8080     # where the page is served

@@ -12,11 +12,7 @@ import numpy as np
 import pytest
 
 from teleview.common.geometry import quat_from_euler
-from teleview.ground.study.operators import Operator, OperatorModel, find_blue
-from teleview.ground.study.protocol import load_protocol
-from teleview.ground.study.results import ResultsError, read_results, write_results
-from teleview.ground.study.scoring import cooper_harper, score_acquisition, score_tracking
-from teleview.ground.study.tasks import (
+from teleview.common.study_tasks import (
     AcquisitionTask,
     TrackingTask,
     acquisition_picture,
@@ -24,6 +20,10 @@ from teleview.ground.study.tasks import (
     cursor_on_plane,
     tracking_picture,
 )
+from teleview.ground.study.operators import Operator, OperatorModel, find_blue
+from teleview.ground.study.protocol import load_protocol
+from teleview.ground.study.results import ResultsError, read_results, write_results
+from teleview.ground.study.scoring import cooper_harper, score_acquisition, score_tracking
 
 TRACK = TrackingTask()
 BULLSEYE = AcquisitionTask()
@@ -115,3 +115,21 @@ def test_the_results_file_is_replaced_whole_and_a_bad_line_is_named(tmp_path: Pa
     results.write_text(json.dumps(run) + '\n{"operator": \n')
     with pytest.raises(ResultsError, match=r"r.jsonl:2: not a study run"):
         read_results(results)
+
+
+def test_the_simulated_scene_shows_the_task_where_the_gimbal_points(tmp_path: Path) -> None:
+    """``onboard.sim_task``: the line on the plane ahead, its band at the red dot from the task's start."""
+    from teleview.common.rig import load_rig  # noqa: PLC0415
+    from teleview.sim.render import render_ptz  # noqa: PLC0415
+    from teleview.sim.scenes import task_world  # noqa: PLC0415
+
+    rig_file = tmp_path / "rig.yaml"
+    rig_file.write_text("onboard:\n  sim_task: {task: tracking, distance_m: 3.0}\n")
+    rig = load_rig(rig_file)
+    assert rig.onboard.sim_task is not None and rig.onboard.sim_task.task == "tracking"
+    world = task_world("tracking", distance_m=3.0)
+    yaw, pitch = attitude_towards(TRACK.start(), 3.0)
+    q = quat_from_euler(math.radians(yaw), math.radians(pitch))
+    image = render_ptz(world, rig.ptz.model(), q, 5.0, size=(320, 180))
+    blue = find_blue(image)
+    assert blue[85:95, 165:175].any() and not blue[:40].any()

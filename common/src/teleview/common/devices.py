@@ -122,6 +122,14 @@ class SimBoard(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
         Board.parse(self.board)  # a BoardError (a ValueError) names a bad one
 
 
+class SimTask(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """A usability study's task in the simulated scene (``teleview operator --study`` against the
+    simulator): the stepped line or the bullseye, in the default protocol's sizes, ``distance_m`` ahead."""
+
+    task: Literal["tracking", "acquisition"] = "tracking"
+    distance_m: Annotated[float, msgspec.Meta(gt=0, le=100)] = 3.0
+
+
 class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """The onboard service's devices. The defaults run the simulated rig."""
 
@@ -144,6 +152,8 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     command_ca: str | None = None
     #: Simulated cameras only: a calibration board in the scene.
     sim_board: SimBoard | None = None
+    #: Simulated cameras only: a study's task in the scene.
+    sim_task: SimTask | None = None
 
 
 def parse_udp_endpoint(text: str) -> tuple[str, int]:

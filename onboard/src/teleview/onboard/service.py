@@ -114,9 +114,15 @@ class OnboardService(ServiceBase):
         )
 
     def _world_builder(self) -> Callable[[], World]:
-        """The simulated scene: the built-in one, with a calibration board in it if the config has one."""
+        """The simulated scene: the built-in one, with a study's task or a calibration board in it if the
+        config has one."""
         from teleview.sim.world import default_world  # noqa: PLC0415 - only sim cameras need it
 
+        if self.config.sim_task is not None:
+            from teleview.sim.scenes import task_world  # noqa: PLC0415
+
+            task = self.config.sim_task
+            return functools.partial(task_world, task.task, distance_m=task.distance_m)
         spec = self.config.sim_board
         if spec is None:
             return default_world

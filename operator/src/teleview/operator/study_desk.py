@@ -13,10 +13,10 @@ from pathlib import Path
 from typing import Any
 
 from teleview.common.geometry import quat_from_euler
+from teleview.common.study_tasks import attitude_towards, cursor_on_plane
 from teleview.ground.study.protocol import Protocol
 from teleview.ground.study.results import read_results, write_results
 from teleview.ground.study.scoring import RunResult, score_acquisition, score_tracking
-from teleview.ground.study.tasks import attitude_towards, cursor_on_plane
 
 COUNTDOWN_S = 3.0
 NS = 1_000_000_000

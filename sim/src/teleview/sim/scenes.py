@@ -10,6 +10,9 @@ from teleview.common.board import Board
 from teleview.common.images import Image, as_image
 from teleview.sim.world import Plane, World, default_texture
 
+#: A study task's picture on the plane: metres per pixel (the line is long, the bullseye small).
+TASK_MPP = {"tracking": 0.004, "acquisition": 0.002}
+
 #: The board picture's resolution in the simulated scene: pixels per square.
 BOARD_PX_PER_SQUARE = 80
 
@@ -30,3 +33,22 @@ def board_world(board: Board, *, distance_m: float, yaw_deg: float = 0.0, pitch_
     picture = as_image(cv2.cvtColor(board.image(BOARD_PX_PER_SQUARE), cv2.COLOR_GRAY2BGR))
     return picture_world(picture, metres_per_px=board.square_m / BOARD_PX_PER_SQUARE, distance_m=distance_m,
                          yaw_deg=yaw_deg, pitch_deg=pitch_deg)  # fmt: skip
+
+
+def task_world(task: str, *, distance_m: float) -> World:
+    """The built-in scene with a study's task (``tracking``: the stepped line; ``acquisition``: the
+    bullseye), in the default sizes, on a plane ``distance_m`` straight ahead."""
+    from teleview.common.study_tasks import (  # noqa: PLC0415 - drawn only for a study's scene
+        AcquisitionTask,
+        TrackingTask,
+        acquisition_picture,
+        tracking_picture,
+    )
+
+    mpp = TASK_MPP[task]
+    picture = (
+        tracking_picture(TrackingTask(), mpp)
+        if task == "tracking"
+        else acquisition_picture(AcquisitionTask(), mpp)
+    )
+    return picture_world(as_image(picture), metres_per_px=mpp, distance_m=distance_m)

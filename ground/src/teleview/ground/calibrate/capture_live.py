@@ -18,8 +18,10 @@ from teleview.common.board import Board
 from teleview.common.cli import UsageError, network, wait_for_signal
 from teleview.common.logs import setup_logging
 from teleview.common.rig import RigConfig
+from teleview.common.session import EndpointError
 from teleview.ground.calibrate.live import LiveCameras
 from teleview.ground.calibrate.recorder import CaptureError, Recorder
+from teleview.ground.calibrate.stereo_live import LiveStereo
 
 #: How often the newest frames are looked at (a board search costs tens of ms at 1080p).
 LOOK_PERIOD_S = 0.2
@@ -83,15 +85,27 @@ def _loop(
     publish(json.dumps(recorder.message()).encode())
 
 
+def _drive(
+    live: LiveCameras | LiveStereo, recorder: Capturing, look: Callable[[], str | None], timeout: float
+) -> None:
+    """Start ``live``, run the loop, and close ``live`` however it ends (a failed start too: its threads
+    would otherwise keep the process alive)."""
+    try:
+        live.start()
+        _loop(recorder, look, live.publish_coverage, timeout)
+    except (CaptureError, EndpointError) as exc:
+        raise UsageError(str(exc)) from None
+    finally:
+        live.close()
+
+
 def _ended(recorder: Capturing, board: Board, out: Path) -> int:
     views = len(recorder.entries)
     if recorder.complete:
         print(f"calibrate capture: {views} views of {board.text} in {out}", file=sys.stderr)
         return 0
-    print(
-        f"calibrate capture: stopped before complete: {views} views kept in {out} (capture.json lists them)",
-        file=sys.stderr,
-    )
+    kept = f"{views} views kept in {out} (capture.json lists them)" if views else "no view saved"
+    print(f"calibrate capture: stopped before complete: {kept}", file=sys.stderr)
     return 1
 
 
@@ -112,19 +126,13 @@ def capture_live(
         attitude = live.attitude_at(ptz.capture_ns) if ptz is not None else None
         return recorder.offer(ptz, omni, attitude)
 
-    live.start()
-    try:
-        _loop(recorder, look, live.publish_coverage, args.timeout)
-    except CaptureError as exc:
-        raise UsageError(str(exc)) from None
-    finally:
-        live.close()
+    _drive(live, recorder, look, args.timeout)
     return _ended(recorder, board, out)
 
 
 def _capture_stereo(args: argparse.Namespace, rig: RigConfig, board: Board, out: Path) -> int:
     """The servo cell's pair (``--id`` or the rig's ``stereo_source.cell``)."""
-    from teleview.ground.calibrate.stereo_live import LiveStereo, StereoRecorder  # noqa: PLC0415
+    from teleview.ground.calibrate.stereo_live import StereoRecorder  # noqa: PLC0415
 
     recorder = StereoRecorder(out, board, args.views, args.tilt_deg)
     live = LiveStereo(args.id or rig.stereo_source.cell, **network(args))
@@ -138,11 +146,5 @@ def _capture_stereo(args: argparse.Namespace, rig: RigConfig, board: Board, out:
         seen = newest[1]
         return recorder.offer(newest[0])
 
-    live.start()
-    try:
-        _loop(recorder, look, live.publish_coverage, args.timeout)
-    except CaptureError as exc:
-        raise UsageError(str(exc)) from None
-    finally:
-        live.close()
+    _drive(live, recorder, look, args.timeout)
     return _ended(recorder, board, out)

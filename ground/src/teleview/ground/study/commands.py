@@ -66,8 +66,8 @@ def run_targets(args: argparse.Namespace) -> int:
     import cv2
 
     from teleview.common.config import ConfigError
+    from teleview.common.study_tasks import acquisition_picture, tracking_picture
     from teleview.ground.study.protocol import load_protocol
-    from teleview.ground.study.tasks import acquisition_picture, tracking_picture
 
     if not 30 <= args.dpi <= 1200:
         raise UsageError(f"--dpi must be within 30..1200, got {args.dpi}")

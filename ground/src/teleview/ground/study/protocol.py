@@ -13,9 +13,9 @@ import msgspec
 import numpy as np
 
 from teleview.common.config import load_yaml
+from teleview.common.study_tasks import AcquisitionTask, TrackingTask
 from teleview.ground.study.operators import OperatorModel
 from teleview.ground.study.simulate import Condition, SimSettings
-from teleview.ground.study.tasks import AcquisitionTask, TrackingTask
 
 Positive = Annotated[float, msgspec.Meta(gt=0)]
 

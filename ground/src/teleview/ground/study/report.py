@@ -18,10 +18,10 @@ import matplotlib.pyplot as plt
 
 from teleview.common.cli import UsageError
 from teleview.common.config import ConfigError
+from teleview.common.study_tasks import TrackingTask
 from teleview.ground.study.protocol import load_protocol
 from teleview.ground.study.results import ResultsError, read_results
 from teleview.ground.study.tables import case_table, normalised_error_table
-from teleview.ground.study.tasks import TrackingTask
 
 TASKS = ("tracking", "acquisition")
 

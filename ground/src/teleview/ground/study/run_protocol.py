@@ -15,14 +15,12 @@ from tqdm import tqdm
 from teleview.common.cli import UsageError, wait_for_signal
 from teleview.common.config import ConfigError
 from teleview.common.rig import RigConfig
+from teleview.common.study_tasks import acquisition_picture, tracking_picture
 from teleview.ground.study.protocol import Protocol, load_protocol
 from teleview.ground.study.results import ResultsError, read_results, run_key, write_json, write_results
 from teleview.ground.study.simulate import Condition, Scene, run
 from teleview.ground.study.tables import normalised_error_table
-from teleview.ground.study.tasks import acquisition_picture, tracking_picture
 
-#: The task pictures' resolution on the simulated plane.
-TRACKING_MPP, ACQUISITION_MPP = 0.004, 0.002
 JSON_FIELDS = (
     "operator",
     "task",
@@ -37,29 +35,22 @@ JSON_FIELDS = (
 
 
 def _scenes(protocol: Protocol) -> dict[str, Scene]:
-    from teleview.sim.scenes import picture_world  # noqa: PLC0415 - the simulator, only when simulating
+    """The two tasks' scenes in the protocol's sizes (the simulator, imported only when simulating)."""
+    from teleview.sim.scenes import TASK_MPP, picture_world  # noqa: PLC0415
 
     tracking, acquisition = protocol.tasks()
     settings, rig = protocol.settings(), RigConfig()
+    pictures = {
+        "tracking": tracking_picture(tracking, TASK_MPP["tracking"]),
+        "acquisition": acquisition_picture(acquisition, TASK_MPP["acquisition"]),
+    }
     return {
-        "tracking": Scene(
-            picture_world(
-                tracking_picture(tracking, TRACKING_MPP),
-                metres_per_px=TRACKING_MPP,
-                distance_m=settings.distance_m,
-            ),
+        task: Scene(
+            picture_world(picture, metres_per_px=TASK_MPP[task], distance_m=settings.distance_m),
             rig,
             settings,
-        ),
-        "acquisition": Scene(
-            picture_world(
-                acquisition_picture(acquisition, ACQUISITION_MPP),
-                metres_per_px=ACQUISITION_MPP,
-                distance_m=settings.distance_m,
-            ),
-            rig,
-            settings,
-        ),
+        )
+        for task, picture in pictures.items()
     }
 
 

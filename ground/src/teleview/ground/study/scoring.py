@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from teleview.ground.study.tasks import AcquisitionTask, TrackingTask
+from teleview.common.study_tasks import AcquisitionTask, TrackingTask
 
 #: The share of the path (along the line) that must lie within a band for its bound to count as met.
 WITHIN = 0.9

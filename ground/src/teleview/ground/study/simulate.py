@@ -13,12 +13,12 @@ import numpy as np
 
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
+from teleview.common.study_tasks import AcquisitionTask, TrackingTask, attitude_towards, cursor_on_plane
 from teleview.ground.composite import Compositor, Frame
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.predict import InspectionPlane
 from teleview.ground.study.operators import Operator, OperatorModel
 from teleview.ground.study.scoring import RunResult, score_acquisition, score_tracking
-from teleview.ground.study.tasks import AcquisitionTask, TrackingTask, attitude_towards, cursor_on_plane
 from teleview.sim.gimbal_dynamics import GimbalDynamics, GimbalDynamicsConfig, measure
 from teleview.sim.render import render_omni, render_ptz
 from teleview.sim.world import World
