@@ -5,6 +5,7 @@ the residuals; bad input named, and no rig file half-written."""
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -59,23 +60,29 @@ def test_views_of_another_size_than_the_rigs_lens_are_named(views: Path, tmp_pat
 
 def test_a_board_never_found_or_not_the_views_is_named(views: Path, tmp_path: Path) -> None:
     """A chessboard larger than what the views show is found in none; a smaller one is found inside the
-    ChArUco board's squares, and the fit says the views may be of another board."""
+    ChArUco board's squares, and the fit says the views may be of another board. (A search for a board
+    that is not there is slow: a few views show each.)"""
+    few, some = tmp_path / "few", tmp_path / "some"
+    for folder, count in ((few, 4), (some, 12)):  # 12: enough views for a fit to start
+        folder.mkdir()
+        for i in range(count):
+            shutil.copy(views / f"view{i:03d}.png", folder / f"view{i:03d}.png")
     done = run_teleview(
         "calibrate",
         "fisheye",
         "--views",
-        str(views),
+        str(few),
         "--board",
         "chessboard:12x10,0.02",
         "--out",
         str(tmp_path / "r.yaml"),
     )
-    assert done.returncode == 2 and "is in none of the 24 views" in done.stderr, done.stderr
+    assert done.returncode == 2 and "is in none of the 4 views" in done.stderr, done.stderr
     done = run_teleview(
         "calibrate",
         "fisheye",
         "--views",
-        str(views),
+        str(some),
         "--board",
         "chessboard:5x4,0.05",
         "--out",
