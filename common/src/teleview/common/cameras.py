@@ -271,7 +271,7 @@ class DualFisheye:
     back: KannalaBrandt
     back_tilt_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
-    @property
+    @functools.cached_property
     def r_back(self) -> F64:
         """The back lens's optical frame in {o}: rays in {o} are ``r_back @`` rays in the back lens."""
         return np.asarray(R_OMNI_BACK @ rotation_from_rotvec_deg(self.back_tilt_deg))

@@ -262,17 +262,6 @@ def _write_calibration(out: Path, fit: StereoFit) -> None:
     os.replace(tmp, out)
 
 
-def _capture(views: Path) -> dict[str, Any]:
-    meta = views / CAPTURE_FILE
-    if not meta.exists():
-        return {}
-    try:
-        found = json.loads(meta.read_text())
-    except json.JSONDecodeError as exc:
-        raise UsageError(f"{meta}: not JSON ({exc})") from None
-    return found if isinstance(found, dict) else {}
-
-
 def _capture_size(capture: dict[str, Any], views: Path) -> tuple[int, int] | None:
     if "size" not in capture:
         return None
@@ -285,15 +274,14 @@ def _capture_size(capture: dict[str, Any], views: Path) -> tuple[int, int] | Non
 
 def run_calibrate_stereo(args: argparse.Namespace) -> int:
     """``teleview calibrate stereo``: the views' pair fitted, its table printed, its file written."""
-    from teleview.ground.calibrate.stereo_pair import StereoCalibrationError, calibrate_stereo
+    from teleview.ground.calibrate.fitting import CalibrationError
+    from teleview.ground.calibrate.stereo_pair import calibrate_stereo
+    from teleview.ground.calibrate.views_io import board_for, capture_meta
 
     views = Path(args.views)
     files = _pair_files(views)
-    capture = _capture(views)
-    text = args.board or capture.get("board")
-    if text is None:
-        raise UsageError(f"--board: none given and no {CAPTURE_FILE} in {views} names one")
-    board = _parse_board(text)
+    capture = capture_meta(views)
+    board = board_for(args.board, capture, views)
     size = _capture_size(capture, views)
     found, skipped, size, seen = _detections(board, files, size, f"the capture's ({CAPTURE_FILE})")
     if not seen:
@@ -303,7 +291,7 @@ def run_calibrate_stereo(args: argparse.Namespace) -> int:
         )
     try:
         fit = calibrate_stereo(found, size)
-    except StereoCalibrationError as exc:
+    except CalibrationError as exc:
         print("\n".join(f"{name:<8} {'-':>6} skipped: {why}" for name, why in skipped))
         raise UsageError(str(exc)) from None
     print(_table(fit, skipped))

@@ -20,15 +20,13 @@ import numpy as np
 
 from teleview.common.board import Board
 from teleview.common.cameras import F64
+from teleview.ground.calibrate.fitting import CalibrationError, fit_dropping_outliers
 from teleview.ground.calibrate.synthetic import Pinhole, Renderer, View, pinhole_poses
 from teleview.ground.servo.optics import FOCAL_PX
 from teleview.ground.servo.stereo import Calibration
 
 #: Fewer pairs than this do not pin two cameras' intrinsics and distortion down.
 MIN_PAIRS = 10
-#: A pair whose error is over this many times the median (and over ``OUTLIER_FLOOR_PX``) is dropped.
-OUTLIER_FACTOR = 3.0
-OUTLIER_FLOOR_PX = 0.5
 #: Corners both cameras must share for a pair to count.
 MIN_SHARED_CORNERS = 6
 #: The simulated cell's image size (``SimCell.size``).
@@ -39,7 +37,7 @@ CALIBRATE_FLAGS = cv2.CALIB_FIX_K3
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 
 
-class StereoCalibrationError(ValueError):
+class StereoCalibrationError(CalibrationError):
     """Views that cannot give a stereo calibration; the message says why."""
 
 
@@ -51,6 +49,11 @@ class PairDetection:
     board: F64
     left: F64
     right: F64
+
+    @property
+    def pixels(self) -> F64:
+        """Both views' corners, as the outlier test counts them."""
+        return np.vstack([self.left, self.right])
 
 
 @dataclass(frozen=True)
@@ -216,36 +219,26 @@ def calibrate_stereo(
         raise StereoCalibrationError(
             f"{len(views)} pairs with the board found in both views; at least {MIN_PAIRS} are needed"
         )
-    dropped: list[tuple[str, str]] = []
-    for _ in range(3):  # a dropped pair can show the next: a few rounds at most
-        cal, residuals = _fit(views, size, refine)
-        errors = [_rms(left, right) for left, right in residuals]
-        limit = max(OUTLIER_FACTOR * float(np.median(errors)), OUTLIER_FLOOR_PX)
-        bad = {i for i, e in enumerate(errors) if e > limit}
-        if not bad:
-            break
-        dropped += [
-            (views[i].name, f"reprojection error {errors[i]:.2f} px, over {limit:.2f} px "
-             f"({OUTLIER_FACTOR:g}x the median)")
-            for i in sorted(bad)
-        ]  # fmt: skip
-        views = [v for i, v in enumerate(views) if i not in bad]
-        if len(views) < MIN_PAIRS:
-            raise StereoCalibrationError(
-                f"{len(views)} pairs left after dropping outliers; at least {MIN_PAIRS} are needed"
-            )
-    rows = rectified_row_errors(cal, [(v.left, v.right) for v in views])
+
+    def fit(kept: Sequence[PairDetection]) -> tuple[tuple[Calibration, list[tuple[F64, F64]]], list[F64]]:
+        cal, residuals = _fit(kept, size, refine)
+        return (cal, residuals), [np.vstack(pair) for pair in residuals]
+
+    done = fit_dropping_outliers(views, fit, min_views=MIN_PAIRS, what="pairs")
+    cal, residuals = done.result
+    kept = [v for v in views if v.name in done.residuals]
+    rows = rectified_row_errors(cal, [(v.left, v.right) for v in kept])
     return StereoFit(
         cal,
-        _rms(*(d for pair in residuals for d in pair)),
+        done.rms_px,
         [
             PairError(v.name, len(v.board), _rms(left), _rms(right))
-            for v, (left, right) in zip(views, residuals, strict=True)
+            for v, (left, right) in zip(kept, residuals, strict=True)
         ],
         math.sqrt(float(np.mean(rows**2))),
         float(np.max(np.abs(rows))),
-        dropped,
-        {v.name: pair for v, pair in zip(views, residuals, strict=True)},
+        done.dropped,
+        {v.name: pair for v, pair in zip(kept, residuals, strict=True)},
     )
 
 
