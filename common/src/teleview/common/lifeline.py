@@ -17,6 +17,7 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import IO
 
 READY_FD = "TELEVIEW_READY_FD"
 PARENT_FD = "TELEVIEW_PARENT_FD"
@@ -91,11 +92,16 @@ class Lifeline:
         self._read_end, self._write_end = os.pipe()
         self._ends: tuple[int, ...] = (self._read_end, self._write_end)
 
-    def spawn(self, name: str, argv: Sequence[str], *, env: Mapping[str, str]) -> Child:
+    def spawn(
+        self, name: str, argv: Sequence[str], *, env: Mapping[str, str], output: IO[bytes] | None = None
+    ) -> Child:
+        """``output``: where the child's stdout and stderr go (default: this process's)."""
         ready_read, ready_write = os.pipe()
         try:
             proc = subprocess.Popen(
                 argv,
+                stdout=output,
+                stderr=output,
                 start_new_session=True,
                 env={**env, PARENT_FD: str(self._read_end), READY_FD: str(ready_write)},
                 pass_fds=(self._read_end, ready_write),

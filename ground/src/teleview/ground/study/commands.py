@@ -19,7 +19,8 @@ def register(groups: Groups) -> None:
         GROUP,
         "simulate",
         "simulated operators through the study's protocol, in-process on a simulated clock (the real "
-        "history, compositor and delay line); resumable: runs already in --results are kept",
+        "history, compositor and delay line), or --live through the services; resumable: runs already "
+        "in --results are kept",
         run_simulate,
         group_help=GROUP_HELP,
     )
@@ -31,6 +32,12 @@ def register(groups: Groups) -> None:
     s.add_argument("--operators", nargs="+", metavar="NAME", help="only these operator models (default: all)")
     s.add_argument("--tasks", nargs="+", choices=("tracking", "acquisition"), help="only these tasks")
     s.add_argument("--delays", nargs="+", type=float, metavar="S", help="only these of the protocol's delays")
+    s.add_argument(
+        "--live",
+        action="store_true",
+        help="through the real onboard and ground services on this machine, in real time (the simulated "
+        "rig, the task in its scene; one run at a time, so the whole protocol takes about an hour)",
+    )
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     r = groups.command(
         GROUP,

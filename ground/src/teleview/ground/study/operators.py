@@ -43,9 +43,11 @@ class OperatorModel:
 
 
 def find_blue(image: np.ndarray) -> np.ndarray:
-    """Where the picture shows the tasks' blue (the desired band, the desired square)."""
+    """Where the picture shows the tasks' blue (the desired band, the desired square), also as a JPEG's
+    halved chroma leaves it: a small square's blue, (220, 90, 20) in BGR, comes out as about (140, 100,
+    65) from the live services' two JPEG codings; the bridge's steel and rust never pass."""
     b, g, r = (image[..., i].astype(np.int16) for i in range(3))
-    return np.asarray((b > 140) & (b - r > 90) & (b - g > 50))
+    return np.asarray((b > 100) & (b - r > 50) & (b - g > 25))
 
 
 @dataclass

@@ -6,7 +6,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
+import threading
 import zlib
+from collections.abc import Generator
 from pathlib import Path
 from typing import Any
 
@@ -15,9 +18,11 @@ from tqdm import tqdm
 from teleview.common.cli import UsageError, wait_for_signal
 from teleview.common.config import ConfigError
 from teleview.common.rig import RigConfig
-from teleview.common.study_tasks import acquisition_picture, tracking_picture
+from teleview.common.study_tasks import AcquisitionTask, TrackingTask, acquisition_picture, tracking_picture
+from teleview.ground.study.live import LiveError, live_run, live_services
 from teleview.ground.study.protocol import Protocol, load_protocol
 from teleview.ground.study.results import ResultsError, read_results, run_key, write_json, write_results
+from teleview.ground.study.scoring import RunResult
 from teleview.ground.study.simulate import Condition, Scene, run
 from teleview.ground.study.tables import normalised_error_table
 
@@ -52,6 +57,59 @@ def _scenes(protocol: Protocol) -> dict[str, Scene]:
         )
         for task, picture in pictures.items()
     }
+
+
+Runs = Generator[tuple[str, Condition, RunResult | None], None, None]
+
+
+def _seed(protocol: Protocol, name: str, condition: Condition) -> int:
+    """The same run, the same noise."""
+    return zlib.crc32(repr((protocol.seed, name, _key(condition))).encode())
+
+
+def _in_process_runs(protocol: Protocol, todo: list[tuple[str, Condition]]) -> Runs:
+    scenes = _scenes(protocol) if todo else {}
+    tracking, acquisition = protocol.tasks()
+    models = {m.name: m for m in protocol.models()}
+    for name, condition in todo:
+        result = run(
+            scenes[condition.task],
+            condition,
+            models[name],
+            tracking=tracking,
+            acquisition=acquisition,
+            seed=_seed(protocol, name, condition),
+        )
+        yield name, condition, result
+
+
+def _live_runs(protocol: Protocol, todo: list[tuple[str, Condition]], stop: threading.Event) -> Runs:
+    """The runs through the real services, one task and delay's services at a time (their runs in the
+    protocol's order); None for a run that a stop cut short."""
+    tracking, acquisition = protocol.tasks()
+    if (tracking, acquisition) != (TrackingTask(), AcquisitionTask()):
+        raise UsageError("--live: the simulated scene shows the default protocol's tasks; this one's differ")
+    models, settings = {m.name: m for m in protocol.models()}, protocol.settings()
+    groups: dict[tuple[str, float], list[tuple[str, Condition]]] = {}
+    for name, condition in todo:
+        groups.setdefault((condition.task, condition.delay_s), []).append((name, condition))
+    with tempfile.TemporaryDirectory(prefix="teleview-study-") as workdir:
+        for (task, delay), group in groups.items():
+            with live_services(
+                Path(workdir), settings, task, delay, stop=stop, vehicle=RigConfig().vehicle
+            ) as link:
+                for name, condition in group:
+                    result = live_run(
+                        link,
+                        condition,
+                        models[name],
+                        settings=settings,
+                        tracking=tracking,
+                        acquisition=acquisition,
+                        seed=_seed(protocol, name, condition),
+                        stop=stop,
+                    )
+                    yield name, condition, result
 
 
 def _key(c: Condition) -> tuple[str, float, bool, str]:
@@ -99,36 +157,32 @@ def simulate_protocol(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     stop = wait_for_signal()
-    scenes = _scenes(protocol) if todo else {}
-    tracking, acquisition = protocol.tasks()
-    models = {m.name: m for m in protocol.models()}
-    bar = tqdm(todo, desc="study simulate", unit="run", disable=args.no_progress, file=sys.stderr)
-    for k, (name, condition) in enumerate(bar):
-        if stop.is_set():
-            print(f"study simulate: stopped; {len(records)} runs kept in {results}", file=sys.stderr)
-            return 1
-        seed = zlib.crc32(
-            repr((protocol.seed, name, _key(condition))).encode()
-        )  # the same run, the same noise
-        result = run(
-            scenes[condition.task],
-            condition,
-            models[name],
-            tracking=tracking,
-            acquisition=acquisition,
-            seed=seed,
-        )
-        result.operator, result.delay_s, result.prediction = name, condition.delay_s, condition.prediction
-        result.start = condition.start if condition.task == "acquisition" else ""
-        records.append(result.record(with_path=True))
-        write_results(results, records)
-        error = "" if result.error_area_px2 is None else f", error {result.error_area_px2:.0f} px²"
-        tqdm.write(
-            f"study simulate: run {len(planned) - len(todo) + k + 1}/{len(planned)} "
-            f"{name} {condition.task} {condition.delay_s:g} s {'PD' if condition.prediction else 'no PD'} "
-            f"{result.start}: {result.time_s:.1f} s{error}, rating {result.rating}",
-            file=sys.stderr,
-        )
+    runs = _live_runs(protocol, todo, stop) if args.live else _in_process_runs(protocol, todo)
+    bar = tqdm(total=len(todo), desc="study simulate", unit="run", disable=args.no_progress, file=sys.stderr)
+    try:
+        for k, (name, condition, result) in enumerate(runs):
+            if result is None or stop.is_set():
+                print(f"study simulate: stopped; {len(records)} runs kept in {results}", file=sys.stderr)
+                return 1
+            result.operator, result.delay_s, result.prediction = name, condition.delay_s, condition.prediction
+            result.start = condition.start if condition.task == "acquisition" else ""
+            records.append(result.record(with_path=True))
+            write_results(results, records)
+            bar.update()
+            error = "" if result.error_area_px2 is None else f", error {result.error_area_px2:.0f} px²"
+            pd = "PD" if condition.prediction else "no PD"
+            tqdm.write(
+                f"study simulate: run {len(planned) - len(todo) + k + 1}/{len(planned)} "
+                f"{name} {condition.task} {condition.delay_s:g} s {pd} "
+                f"{result.start}: {result.time_s:.1f} s{error}, rating {result.rating}",
+                file=sys.stderr,
+            )
+    except LiveError as exc:
+        print(f"study simulate --live: {exc}; {len(records)} runs kept in {results}", file=sys.stderr)
+        return 1
+    finally:
+        runs.close()  # the live services stopped, however the loop ended
+        bar.close()
     _summarise(args, records, planned)
     return 0
 

@@ -59,7 +59,7 @@ class Scene:
         self.ptz = rig.ptz.model()
 
 
-def _start(
+def start_attitude(
     condition: Condition, tracking: TrackingTask, acquisition: AcquisitionTask, distance: float
 ) -> tuple[float, float]:
     if condition.task == "tracking":
@@ -148,30 +148,61 @@ def run(
     rng = np.random.default_rng(seed)
     focal = scene.ptz.focal_px(s.zoom_mm) * s.display_size[0] / scene.ptz.width
     operator = Operator(model, focal, rng, task=condition.task)
-    sim = _Run(scene, condition, operator, _start(condition, tracking, acquisition, s.distance_m), rng)
-    limit = 1.5 * (tracking.adequate_s if condition.task == "tracking" else acquisition.adequate_s)
+    start = start_attitude(condition, tracking, acquisition, s.distance_m)
+    sim = _Run(scene, condition, operator, start, rng)
+    limit = time_limit_s(condition, tracking, acquisition)
     first = -round((PREROLL_S + condition.delay_s) * s.attitude_hz)
     for i in range(first, round(limit * s.attitude_hz)):
-        if sim.tick(i) and _finished(condition, tracking, acquisition, sim.path):
+        if sim.tick(i) and finished(condition, tracking, acquisition, sim.path):
             break
+    focal_px = scene.ptz.focal_px(s.zoom_mm)
+    return score(
+        condition,
+        sim.path,
+        operator,
+        tracking=tracking,
+        acquisition=acquisition,
+        settings=s,
+        focal_px=focal_px,
+    )
+
+
+def time_limit_s(condition: Condition, tracking: TrackingTask, acquisition: AcquisitionTask) -> float:
+    """How long a run may take: past its adequate time by half again (then it is not done)."""
+    return 1.5 * (tracking.adequate_s if condition.task == "tracking" else acquisition.adequate_s)
+
+
+def score(
+    condition: Condition,
+    path: list[tuple[float, float, float]],
+    operator: Operator,
+    *,
+    tracking: TrackingTask,
+    acquisition: AcquisitionTask,
+    settings: SimSettings,
+    focal_px: float,
+) -> RunResult:
+    """A finished run's score: the dot's ``path``, the operator's reversals and compensation; ``focal_px``
+    the PTZ's (full size) at the run's zoom."""
     if condition.task == "tracking":
         return score_tracking(
             tracking,
-            sim.path,
+            path,
             operator.reversals,
-            s.distance_m,
-            scene.ptz.focal_px(s.zoom_mm),
+            settings.distance_m,
+            focal_px,
             compensation=operator.compensation(),
         )
-    return score_acquisition(acquisition, sim.path, operator.reversals, compensation=operator.compensation())
+    return score_acquisition(acquisition, path, operator.reversals, compensation=operator.compensation())
 
 
-def _finished(
+def finished(
     condition: Condition,
     tracking: TrackingTask,
     acquisition: AcquisitionTask,
     path: list[tuple[float, float, float]],
 ) -> bool:
+    """True when the run is over: the task done, or the dot off the plane."""
     t, u, v = path[-1]
     if math.isnan(u):
         return True  # lost: the dot left the plane
