@@ -59,6 +59,10 @@ CASES: dict[str, tuple[list[str], str]] = {
         "--operators: no model nobody",
     ),
     "study report": (["{tmp}/none.jsonl", "--out", "{tmp}/rep"], "none.jsonl does not exist"),
+    "study run": (
+        ["--protocol", "{tmp}/none.yaml", "--participant", "B", "--results", "{tmp}/r.jsonl"],
+        "none.yaml: cannot read",
+    ),
     "study targets": (["--dpi", "5", "--out", "{tmp}/t"], "--dpi must be within 30..1200"),
     "calibrate ptz": (["--views", "{tmp}/none", "--out", "{tmp}/r.yaml"], "no PNG or JPEG views"),
     "calibrate extrinsics": (["--views", "{tmp}/none", "--out", "{tmp}/r.yaml"], "no capture.json"),

@@ -70,6 +70,11 @@ def put_bad_input(s: zenoh.Session) -> None:
             attachment=messages.encode(msgspec.structs.replace(coded, crc32=zlib.crc32(garbage))),
         )
         s.put(keys.camera(V, "omni", "hevc"), unit, attachment=messages.encode(coded))  # says h264
+        # A display delay that is not one, and one past the 10 s the ground holds.
+        s.put(
+            keys.display_delay(V),
+            b"\x93garbage" if i < 2 else msgspec.msgpack.encode({"sent_ns": 1, "delay_s": 11.0}),
+        )
         unknown = msgspec.msgpack.encode({**msgspec.structs.asdict(coded), "codec": "vp9"})
         s.put(keys.camera(V, "omni", "h264"), unit, attachment=unknown)
 
@@ -119,6 +124,7 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             "rejected_ptz_future": 3,
             "rejected_omni_damaged": 3,
             "rejected_omni_malformed": 9,  # no start code; the wrong key; an unknown codec
+            "rejected_display_delay": 3,
         }
         probe.wait_until(
             lambda: all(int(health().get(k, 0)) >= n for k, n in wanted.items()), 10, f"{wanted}"
@@ -139,6 +145,51 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
         if probe is not None:
             probe.close()
         codes = {"ground": ground.stop(), "onboard": onboard.stop()}  # both stopped before judging either
+        assert codes == {"ground": 0, "onboard": 0}, "\n".join(ground.lines[-40:])
+
+
+def _wait_delay(probe: Probe, delay: float, since: float) -> None:
+    """The composites since ``since`` come to be ``delay`` old, and the ground's health says it holds it."""
+
+    def age() -> float:
+        got = probe.since(COMPOSITE, since)
+        return messages.decode(got[-1][2] or b"", messages.CompositeHeader).content_age_s if got else -1.0
+
+    def held() -> float:
+        got = probe.since(GROUND_HEALTH, since)
+        return (
+            float(messages.decode(got[-1][1], messages.Health).stages["display"]["delay_s"]) if got else -1.0
+        )
+
+    probe.wait_until(lambda: abs(age() - delay) < 0.15, 20, f"content age {delay} s")
+    probe.wait_until(lambda: held() == delay, 10, f"health: display delay {delay} s")
+
+
+def test_the_display_delay_set_while_the_ground_runs_holds_the_frames_that_long() -> None:
+    """``display/delay`` (a study session's next case): the composites' content age follows it, and the
+    ground's health says the delay it holds."""
+    onboard_port, ground_port = free_port(), free_port()
+    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", "--ptz-fps", "15"])
+    ground = Process([
+        "ground", "--connect", f"tcp/{LOOPBACK}:{onboard_port}", "--listen", f"tcp/{LOOPBACK}:{ground_port}",
+        "--size", "320x180", "--delay", "0.2",
+    ])  # fmt: skip
+    probe = None
+    try:
+        onboard.wait_for("onboard uav1: up", 60)
+        ground.wait_for("ground uav1: up", 60)
+        probe = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
+        probe.watch(COMPOSITE)
+        probe.watch(GROUND_HEALTH)
+        probe.wait_count(COMPOSITE, 10, 60)
+        for delay in (1.2, 0.2):
+            probe.put(keys.display_delay(V), messages.encode(messages.DisplayDelay(sent_ns=1, delay_s=delay)))
+            ground.wait_for(f"display delay now {delay:.2f} s", 10)
+            _wait_delay(probe, delay, time.monotonic())
+    finally:
+        if probe is not None:
+            probe.close()
+        codes = {"ground": ground.stop(), "onboard": onboard.stop()}
         assert codes == {"ground": 0, "onboard": 0}, "\n".join(ground.lines[-40:])
 
 

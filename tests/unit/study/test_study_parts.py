@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,7 @@ from teleview.ground.study.operators import Operator, OperatorModel, find_blue
 from teleview.ground.study.protocol import load_protocol
 from teleview.ground.study.results import ResultsError, read_results, write_results
 from teleview.ground.study.scoring import cooper_harper, score_acquisition, score_tracking
+from teleview.ground.study.session import Case, calibration_outcome, next_case
 
 TRACK = TrackingTask()
 BULLSEYE = AcquisitionTask()
@@ -133,3 +135,46 @@ def test_the_simulated_scene_shows_the_task_where_the_gimbal_points(tmp_path: Pa
     image = render_ptz(world, rig.ptz.model(), q, 5.0, size=(320, 180))
     blue = find_blue(image)
     assert blue[85:95, 165:175].any() and not blue[:40].any()
+
+
+def _flown(case: Case, rating: int, who: str = "B") -> dict[str, object]:
+    return {"operator": who, "rating": rating, **case.fields(), "task": case.condition.task}
+
+
+def test_a_session_calibrates_the_rater_then_flies_the_protocol_and_goes_on_where_it_stopped() -> None:
+    protocol = load_protocol(None)
+    cal, records = protocol.calibration, list[dict[str, object]]()
+    seen = []
+    # Round 1: the five examples, then the checks rated two units off one baseline: not proficient.
+    for _ in range(len(cal.examples) + len(cal.checks)):
+        case = next_case(protocol, "B", records)
+        assert case is not None
+        assert not re.search(r"\d\.\d|predict|delay", case.label()), case.label()
+        off = 2 if case.phase == "check" and case.number == 1 else 0
+        records.append(_flown(case, (case.baseline or 5) + off))
+        seen.append((case.phase, case.round))
+    assert seen == [("example", 1)] * 5 + [("check", 1)] * 3
+    assert calibration_outcome(protocol, records, "B") == "round 1 not proficient: more examples"
+    # Round 2: the three more examples, the checks again, each within one unit: proficient.
+    for _ in range(len(cal.more_examples) + len(cal.checks)):
+        case = next_case(protocol, "B", records)
+        assert case is not None and case.round == 2
+        records.append(_flown(case, (case.baseline or 5) + (1 if case.phase == "check" else 0)))
+    assert calibration_outcome(protocol, records, "B") == "proficient in round 2"
+    runs = protocol.conditions("B")
+    for k, want in enumerate(runs):
+        case = next_case(protocol, "B", [*records, {"operator": "someone else", "phase": "run"}])
+        assert case is not None and case.phase == "run" and case.label() == f"run {k + 1} of 18: {want.task}"
+        assert case.condition == want and case.baseline is None
+        records.append(_flown(case, 3))
+    assert next_case(protocol, "B", records) is None
+
+
+def test_a_rater_proficient_at_once_goes_straight_to_the_runs() -> None:
+    protocol, records = load_protocol(None), list[dict[str, object]]()
+    for _ in range(8):
+        case = next_case(protocol, "C", records)
+        assert case is not None
+        records.append(_flown(case, case.baseline or 0, "C"))
+    case = next_case(protocol, "C", records)
+    assert case is not None and case.phase == "run" and case.number == 1

@@ -46,6 +46,11 @@ def view(vehicle: str, name: str = "composite") -> str:
     return _key(vehicle, "view", name)
 
 
+def display_delay(vehicle: str) -> str:
+    """``teleview/{v}/display/delay``: the ground's display delay, set while it runs (a study's runs)."""
+    return _key(vehicle, "display", "delay")
+
+
 def calibration(vehicle: str) -> str:
     """``teleview/{v}/calibrate/coverage``: what a live calibration capture has and still lacks (JSON)."""
     return _key(vehicle, "calibrate", "coverage")

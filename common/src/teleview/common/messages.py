@@ -70,6 +70,14 @@ class KeyframeRequest(Message, kw_only=True):
     reason: str = ""
 
 
+class DisplayDelay(Message, kw_only=True):
+    """The ground's display delay from now on (the usability study sets each run's, unseen by the
+    participant)."""
+
+    sent_ns: int
+    delay_s: Annotated[float, msgspec.Meta(ge=0, le=10)]
+
+
 class AttitudeSample(Message, kw_only=True):
     """A gimbal or body attitude. ``frame`` says what the quaternion is relative to."""
 

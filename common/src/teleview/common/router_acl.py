@@ -126,10 +126,10 @@ def _station_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]
 
 
 def _operator_rules(vs: Sequence[str]) -> list[dict[str, Any]]:
-    """An operator page's server steers the gimbals and watches the views (and a calibration's coverage);
-    a viewer only watches."""
+    """An operator page's server steers the gimbals, sets the display delay (a study's runs) and watches
+    the views (and a calibration's coverage); a viewer only watches."""
     views = [f"{k}/{view}" for k in vs for view in (*_VIEWS, _COVERAGE)]
-    own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "health/operator")]
+    own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "display/delay", "health/operator")]
     return [
         _rule("operator-publishes", ["put", "liveliness_token"], "ingress", own),
         _rule("operator-reads", ["declare_subscriber"], "ingress", views),

@@ -38,6 +38,10 @@ class FrameQueue:
         self.limit = limit
         self._queue: DelayQueue[Received] = DelayQueue(limit=limit)
 
+    def set_limit(self, limit: int) -> None:
+        """A new bound (the display delay changed); frames over it go as the next ones come."""
+        self.limit = self._queue.limit = limit
+
     @property
     def dropped(self) -> int:
         return self._queue.dropped

@@ -9,6 +9,7 @@ old (the seed's experimental condition); attitude is never held.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import math
@@ -76,11 +77,11 @@ class GroundService(ServiceBase):
         self.ahead_ns = int(ahead_s * 1e9)
         self.pacer = RenderPacer(rate_hz, pressure=CpuPressure())
         self.cpu = StageCpu()  # CPU time per stage: ingest, decode, compose, encode, publish
-        self.history = AttitudeHistory(duration_s=max(10.0, delay_s + 5.0))
-        self.body = AttitudeHistory(duration_s=max(10.0, delay_s + 5.0))
+        # Long enough for any delay the display may be set to while it runs (at most 10 s).
+        self.history = AttitudeHistory(duration_s=HISTORY_S)
+        self.body = AttitudeHistory(duration_s=HISTORY_S)
         self.rejected: Counter[str] = Counter()
-        limit = max(4, math.ceil(delay_s * 60 * 1.5) + 4)
-        self.queues = {cam: FrameQueue(limit) for cam in CAMERAS}
+        self.queues = {cam: FrameQueue(queue_limit(delay_s)) for cam in CAMERAS}
         shown, arrivals = Shown(), Arrivals()
         self.ingest = Ingest(
             queues=self.queues,
@@ -163,6 +164,7 @@ class GroundService(ServiceBase):
             session.declare_subscriber(keys.gimbal_attitude(v), ingest.on_attitude),
             session.declare_subscriber(keys.body_attitude(v), ingest.on_body),
             session.declare_subscriber(keys.gimbal_cmd(v), ingest.on_command),
+            session.declare_subscriber(keys.display_delay(v), self._on_delay),
         )
         stop = self.stopping
         self.spawn(functools.partial(ingest.clock_loop, session, v, stop), "ground-clock")
@@ -180,6 +182,26 @@ class GroundService(ServiceBase):
         if self.rerun is not None:  # after the threads that log to it have stopped
             self.rerun.close()
 
+    def set_delay(self, delay_s: float) -> None:
+        """The display delay from now on: frames are held until they are ``delay_s`` old."""
+        check_settings(ahead_s=self.ahead_ns / 1e9, delay_s=delay_s, rate_hz=self.rate_hz)
+        self.delay_ns = round(delay_s * 1e9)
+        self.decoding.delay_ns = self.delay_ns
+        self.display.settings = dataclasses.replace(self.display.settings, delay_ns=self.delay_ns)
+        for queue in self.queues.values():
+            queue.set_limit(queue_limit(delay_s))
+        log.info("ground %s: display delay now %.2f s", self.vehicle, delay_s)
+
+    def _on_delay(self, sample: zenoh.Sample) -> None:
+        """``display/delay``: a new display delay (a study's next run); a bad one is counted, not used."""
+        try:
+            msg = messages.decode(sample.payload.to_bytes(), messages.DisplayDelay)
+        except messages.MessageError as exc:
+            self.rejected["display_delay"] += 1
+            log.warning("ground %s: a display delay refused: %s", self.vehicle, exc)
+            return
+        self.set_delay(msg.delay_s)
+
     def _request_keyframe(self, camera: str, reason: str) -> None:
         """Ask the camera's encoder for a keyframe (the decoder rate-limits its asking)."""
         publisher_ = self._pub_keyframe.get(camera)
@@ -195,6 +217,7 @@ class GroundService(ServiceBase):
             "render_share": round(pacer.effective_share, 3),
             "cpu_pressure": round(pacer.pressure.value, 3) if pacer.pressure else -1.0,
             "target_hz": self.rate_hz,
+            "delay_s": self.delay_ns / 1e9,
         }
 
     def _counters(self) -> dict[str, float | int | str]:
@@ -263,6 +286,15 @@ def command_model(rig: RigConfig, feed_forward: bool) -> CommandModel:
         rate_limit_deg_s=gimbal.rate_limit_deg_s,
         hold_ns=int(rig.onboard.command_timeout_s * 1e9),
     )
+
+
+#: The attitude history's span: the longest display delay (10 s) and the look back past it.
+HISTORY_S = 15.0
+
+
+def queue_limit(delay_s: float) -> int:
+    """How many frames of a camera may wait to be shown: a delay's worth at 60 fps, and half again."""
+    return max(4, math.ceil(delay_s * 60 * 1.5) + 4)
 
 
 def check_settings(*, ahead_s: float, delay_s: float, rate_hz: float) -> None:

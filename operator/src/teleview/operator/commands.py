@@ -21,6 +21,34 @@ if TYPE_CHECKING:
 
 def register(groups: Groups) -> None:
     _register_operator(groups)
+    _register_session(groups)
+
+
+def _register_session(groups: Groups) -> None:
+    from teleview.common.sections import OperatorConfig
+    from teleview.ground.study.commands import GROUP_HELP
+
+    s = groups.command(
+        "study",
+        "run",
+        "one participant's session on the operator page: the rater calibration (examples with their "
+        "baseline ratings, then checks within one unit), then the protocol's runs in the participant's "
+        "order, each one's delay set on the ground and not shown; resumable from --results",
+        run_session,
+        group_help=GROUP_HELP,
+    )
+    add_config_argument(s, "operator")
+    add_network_arguments(s)
+    s.add_argument(
+        "--http",
+        metavar="HOST:PORT",
+        help=f"where to serve the page {config_default(OperatorConfig(), 'http')}",
+    )
+    s.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
+    s.add_argument("--participant", required=True, help="who is taking part (a name or a code)")
+    s.add_argument(
+        "--results", required=True, metavar="RESULTS.jsonl", help="every run with its path (kept whole)"
+    )
 
 
 def _register_operator(groups: Groups) -> None:
@@ -49,6 +77,7 @@ def _register_operator(groups: Groups) -> None:
     )
     study.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
     study.add_argument("--participant", default="participant", help="who is taking part (a name or a code)")
+    o.set_defaults(session=False)
 
 
 def host_port(text: str) -> tuple[str, int]:
@@ -59,7 +88,8 @@ def host_port(text: str) -> tuple[str, int]:
 
 
 def _study_desk(args: argparse.Namespace) -> StudyDesk | None:
-    if args.study is None:
+    results = args.results if args.session else args.study
+    if results is None:
         return None
     from pathlib import Path
 
@@ -69,9 +99,14 @@ def _study_desk(args: argparse.Namespace) -> StudyDesk | None:
     from teleview.operator.study_desk import StudyDesk
 
     try:
-        return StudyDesk(load_protocol(args.protocol), Path(args.study), args.participant)
+        return StudyDesk(load_protocol(args.protocol), Path(results), args.participant, session=args.session)
     except (ConfigError, ResultsError) as exc:
         raise UsageError(str(exc)) from None
+
+
+def run_session(args: argparse.Namespace) -> int:
+    args.session, args.vehicles = True, None
+    return run_operator(args)
 
 
 def run_operator(args: argparse.Namespace) -> int:

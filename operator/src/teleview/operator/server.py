@@ -77,6 +77,7 @@ class OperatorServer(ServiceBase):
         #: Each vehicle's newest calibration coverage (``teleview calibrate capture``), as the page gets it.
         self.coverage: dict[str, str] = {}
         self._pub_cmd: dict[str, zenoh.Publisher] = {}
+        self._pub_delay: dict[str, zenoh.Publisher] = {}
         self.commands_sent = 0
         self.runner: web.AppRunner | None = None
         self._tasks: set[asyncio.Future[None]] = set()
@@ -171,10 +172,10 @@ class OperatorServer(ServiceBase):
                     "controlHeld": controller == viewer.name,
                     "controller": controller,
                 }
-                if self.study is not None and viewer.run is not None:
-                    meta["study"] = self.study.on_frame(
-                        viewer.run, header.yaw_deg, header.pitch_deg, header.display_ns
-                    )
+                if self.study is not None:
+                    self.study.on_meta(
+                        meta, viewer.run, header
+                    )  # the run's state; nothing that tells a delay
                 viewer.in_flight[header.seq] = time.monotonic()
                 await viewer.ws.send_str(json.dumps(meta))
                 await viewer.ws.send_bytes(jpeg)
@@ -248,7 +249,7 @@ class OperatorServer(ServiceBase):
             viewer.in_flight.pop(int(msg.get("seq", -1)), None)
             viewer.painted += 1
             self._kick(viewer)
-        elif kind == "mode":
+        elif kind == "mode" and not (self.study is not None and self.study.session):
             viewer.predicting = bool(msg.get("predicting", True))
             self._follow_views()
         elif kind == "vehicle":
@@ -283,8 +284,13 @@ class OperatorServer(ServiceBase):
         except ValueError as exc:
             await viewer.ws.send_str(json.dumps({"type": "error", "error": str(exc)}))
             return
-        if start is not None:
+        if start is not None and viewer.run is not None:  # a run starts: the ground set to its delay
             self.send_command(viewer.vehicle, start[0], start[1], None, viewer.name, mode="angle")
+            delay = messages.DisplayDelay(sent_ns=time.time_ns(), delay_s=viewer.run.delay_s)
+            self._pub_delay[viewer.vehicle].put(messages.encode(delay))
+            if self.study.session:  # ... and the page to the case's view
+                viewer.predicting = viewer.run.prediction
+                self._follow_views()
         await viewer.ws.send_str(json.dumps(answer))
 
     def _release(self, viewer: Viewer) -> None:
@@ -332,6 +338,7 @@ class OperatorServer(ServiceBase):
             await self.close()
             raise
         self._pub_cmd = {v: publisher(session, keys.gimbal_cmd(v), COMMANDS) for v in self.vehicles}
+        self._pub_delay = {v: publisher(session, keys.display_delay(v), COMMANDS) for v in self.vehicles}
         self.declare(
             *(
                 session.declare_subscriber(keys.calibration(v), functools.partial(self._on_coverage, v))

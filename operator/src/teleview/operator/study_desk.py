@@ -10,13 +10,17 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from teleview.common.geometry import quat_from_euler
 from teleview.common.study_tasks import attitude_towards, cursor_on_plane
 from teleview.ground.study.protocol import Protocol
 from teleview.ground.study.results import read_results, write_results
 from teleview.ground.study.scoring import RunResult, score_acquisition, score_tracking
+from teleview.ground.study.session import Case, calibration_outcome, next_case
+
+if TYPE_CHECKING:
+    from teleview.common.messages import CompositeHeader
 
 COUNTDOWN_S = 3.0
 NS = 1_000_000_000
@@ -35,27 +39,42 @@ class PageRun:
     t0_ns: int | None = None
     path: list[tuple[float, float, float]] = field(default_factory=list)
     result: RunResult | None = None
+    case: Case | None = None  # a session's (``teleview study run``)
 
 
 class StudyDesk:
     """The study's side of the operator server: the protocol's tasks, the results file, the participant."""
 
-    def __init__(self, protocol: Protocol, results: Path, participant: str) -> None:
+    def __init__(self, protocol: Protocol, results: Path, participant: str, *, session: bool = False) -> None:
+        """``session``: the protocol's cases in the participant's order, each one's delay and prediction
+        set by the desk and hidden from the page (``teleview study run``); otherwise the page picks."""
         self.protocol, self.results, self.participant = protocol, results, participant
+        self.session = session
         self.tracking, self.acquisition = protocol.tasks()
         self.distance_m = protocol.settings().distance_m
         self.focal_px = 1.0e-3 * protocol.settings().zoom_mm / 3.0e-6  # the rig's PTZ: 3 µm pixels
         self.recorded = len(read_results(results))
 
     def hello(self) -> dict[str, Any]:
-        return {
-            "type": "study",
-            "participant": self.participant,
-            "delays": list(self.protocol.delays_s),
-            "runs": self.recorded,
-        }
+        hello = {"type": "study", "participant": self.participant, "runs": self.recorded}
+        if not self.session:
+            return hello | {"delays": list(self.protocol.delays_s)}
+        return hello | {"session": True, "next": self.next_label()}
+
+    def next_label(self) -> str | None:
+        """The session's next case as the participant is told it (None: the session is complete)."""
+        case = next_case(self.protocol, self.participant, read_results(self.results))
+        return None if case is None else case.label()
 
     def start(self, msg: dict[str, Any], prediction: bool) -> PageRun:
+        if self.session:
+            case = next_case(self.protocol, self.participant, read_results(self.results))
+            if case is None:
+                raise ValueError("the session is complete: every case is recorded")
+            c = case.condition
+            return PageRun(
+                c.task, c.start, c.delay_s, c.prediction, go_at=time.monotonic() + COUNTDOWN_S, case=case
+            )
         task = str(msg.get("task", "tracking"))
         if task not in ("tracking", "acquisition"):
             raise ValueError(f"no task {task!r}")
@@ -68,6 +87,15 @@ class StudyDesk:
         """Where the gimbal is sent before the countdown ends: the task's start (degrees)."""
         uv = self.tracking.start() if run.task == "tracking" else self.acquisition.start(run.start)
         return attitude_towards(uv, self.distance_m)
+
+    def on_meta(self, meta: dict[str, Any], run: PageRun | None, header: CompositeHeader) -> None:
+        """A frame's metadata for the page: the run's state added; in a session, what would tell the
+        participant the delay or the prediction taken out."""
+        if run is not None:
+            meta["study"] = self.on_frame(run, header.yaw_deg, header.pitch_deg, header.display_ns)
+        if self.session:
+            for hidden in ("contentAgeMs", "predicting", "view", "stale", "omniFraction", "emptyFraction"):
+                meta.pop(hidden, None)
 
     def on_frame(self, run: PageRun, yaw_deg: float, pitch_deg: float, display_ns: int) -> dict[str, Any]:
         """A composite shown on the page: the dot's place logged while running; the live state for it."""
@@ -107,10 +135,30 @@ class StudyDesk:
         result.rating, result.operator, result.delay_s = rating, self.participant, run.delay_s
         result.prediction, result.start = run.prediction, run.start
         record = result.record(with_path=True) | {"answers": answers, "source": "page"}
+        if run.case is not None:
+            record |= run.case.fields()
         records = [*read_results(self.results), record]
         write_results(self.results, records)
         run.phase, self.recorded = "saved", len(records)
         return self.recorded
+
+    def saved(self, run: PageRun) -> dict[str, Any]:
+        """What the page is told once a run is recorded: in a session, an example's baseline rating and
+        the next case (and after the checks, how the calibration went)."""
+        answer: dict[str, Any] = {
+            "type": "study-saved",
+            "runs": self.recorded,
+            "rating": run.result.rating if run.result else None,
+        }
+        if run.case is None:
+            return answer
+        if run.case.phase == "example":
+            answer["baseline"] = run.case.baseline
+        if run.case.phase == "check" and run.case.number == run.case.of:
+            answer["calibration"] = calibration_outcome(
+                self.protocol, read_results(self.results), self.participant
+            )
+        return answer | {"next": self.next_label()}
 
     def message(
         self, run: PageRun | None, msg: dict[str, Any], prediction: bool
@@ -127,13 +175,8 @@ class StudyDesk:
             self.finish(run)
             return run, {"type": "study-state", **self.state(run, run.result)}, None
         if kind == "study-rate":
-            answers = [str(a) for a in msg.get("answers", [])]
-            runs = self.rate(run, int(msg.get("rating", 0)), answers)
-            return (
-                run,
-                {"type": "study-saved", "runs": runs, "rating": run.result.rating if run.result else None},
-                None,
-            )
+            self.rate(run, int(msg.get("rating", 0)), [str(a) for a in msg.get("answers", [])])
+            return run, self.saved(run), None
         raise ValueError(f"no study message {kind!r}")
 
     @staticmethod

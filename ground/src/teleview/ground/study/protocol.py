@@ -58,6 +58,36 @@ class OperatorSpec(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     still_px: Positive = 0.3
 
 
+Rating = Annotated[int, msgspec.Meta(ge=1, le=10)]
+
+
+class CalibrationCase(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """A rater-calibration case: a run's condition and its baseline Cooper-Harper rating."""
+
+    task: Literal["tracking", "acquisition"]
+    delay_s: Annotated[float, msgspec.Meta(ge=0, le=10)]
+    prediction: bool
+    rating: Rating
+    start: Literal["left", "right", ""] = ""
+
+    def condition(self) -> Condition:
+        start = (self.start or "left") if self.task == "acquisition" else ""
+        return Condition(self.task, self.delay_s, self.prediction, start)
+
+
+class CalibrationSpec(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """The rater calibration before a participant's runs (seed 000 §VII): the examples, each one's baseline
+    rating shown after the participant has flown and rated it; then the checks, rated blind; proficient
+    when every check's rating is within ``within`` of its baseline, otherwise ``more_examples`` and the
+    checks again (at most ``rounds`` times)."""
+
+    examples: tuple[CalibrationCase, ...] = ()
+    checks: tuple[CalibrationCase, ...] = ()
+    more_examples: tuple[CalibrationCase, ...] = ()
+    within: Annotated[int, msgspec.Meta(ge=0, le=9)] = 1
+    rounds: Annotated[int, msgspec.Meta(ge=1, le=5)] = 2
+
+
 class Protocol(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     delays_s: tuple[Positive, ...] = (0.5, 1.0, 1.5)
     seed: int = 1
@@ -65,6 +95,7 @@ class Protocol(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     acquisition: AcquisitionSpec = AcquisitionSpec()
     sim: SimSpec = SimSpec()
     operators: tuple[OperatorSpec, ...] = ()
+    calibration: CalibrationSpec = CalibrationSpec()
 
     def tasks(self) -> tuple[TrackingTask, AcquisitionTask]:
         return (

@@ -19,6 +19,28 @@ acquisition:
   start_offset_m: [0.9, -0.45]
   desired_s: 15.0
   adequate_s: 20.0
+calibration:
+  # The rater calibration (seed 000 §VII): five example cases, each flown and rated, then its baseline
+  # rating shown; three checks rated blind; a participant is proficient when each check is within one unit
+  # of its baseline, otherwise three more examples and the checks again. The paper's baselines came from
+  # its test pilot; these are the modes of its Fig. 12 for the nearest cases (replace them with your
+  # own baseline rater's).
+  examples:
+    - {task: tracking, delay_s: 0.5, prediction: true, rating: 3}
+    - {task: tracking, delay_s: 1.5, prediction: false, rating: 7}
+    - {task: acquisition, delay_s: 1.0, prediction: true, start: left, rating: 3}
+    - {task: acquisition, delay_s: 1.5, prediction: false, start: right, rating: 5}
+    - {task: tracking, delay_s: 1.0, prediction: false, rating: 5}
+  checks:
+    - {task: tracking, delay_s: 1.0, prediction: true, rating: 3}
+    - {task: acquisition, delay_s: 0.5, prediction: false, start: left, rating: 4}
+    - {task: tracking, delay_s: 1.5, prediction: false, rating: 7}
+  more_examples:
+    - {task: acquisition, delay_s: 1.5, prediction: true, start: right, rating: 3}
+    - {task: tracking, delay_s: 0.5, prediction: false, rating: 4}
+    - {task: acquisition, delay_s: 1.0, prediction: false, start: left, rating: 5}
+  within: 1
+  rounds: 2
 sim:
   distance_m: 3.0        # the task plane ahead of the rig
   camera_hz: 16.0        # the paper's PTZ rate

@@ -157,7 +157,8 @@ def make_report(args: argparse.Namespace) -> int:
         for path in args.results:
             if not Path(path).is_file():
                 raise UsageError(f"{path} does not exist")
-            runs += read_results(Path(path))
+            # A session's calibration cases train the rater; the figures are of the protocol's runs.
+            runs += [r for r in read_results(Path(path)) if r.get("phase", "run") == "run"]
         task, _ = load_protocol(getattr(args, "protocol", None)).tasks()
     except (ResultsError, ConfigError) as exc:
         raise UsageError(str(exc)) from None
