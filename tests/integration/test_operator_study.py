@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import cv2
+import msgspec
 import numpy as np
 import pytest
-from playwright.sync_api import Page, sync_playwright
+from playwright.sync_api import Browser, Page, Playwright, sync_playwright
 
 from teleview.common import keys, messages
 from teleview.common.session import FRAMES, publisher
@@ -52,7 +54,8 @@ class Composites:
     start before."""
 
     def __init__(self, probe: Probe) -> None:
-        self.pub = publisher(probe.session, keys.view("uav1", "composite"), FRAMES)
+        self.pubs = {view: publisher(probe.session, keys.view("uav1", view), FRAMES) for view in keys.VIEWS}
+        self.views = {"composite"}  # what is published
         self.path: Callable[[float], tuple[float, float]] = along_line
         self.go_at: float | None = None
         self.stop = threading.Event()
@@ -74,27 +77,47 @@ class Composites:
                 ptz_capture_ns=now, content_age_s=0.0, rotation_deg=0.0, ptz_fraction=1.0, omni_fraction=0.0,
                 empty_fraction=0.0, predicting=True, width=320, height=180, yaw_deg=yaw, pitch_deg=pitch,
             )  # fmt: skip
-            self.pub.put(self.jpeg, attachment=messages.encode(header))
+            for view in set(self.views):
+                header = msgspec.structs.replace(header, view=view, predicting=view == "composite")
+                self.pubs[view].put(self.jpeg, attachment=messages.encode(header))
+
+
+def _serve(*args: str) -> Process:
+    server = Process(args)
+    server.wait_for("operator uav1: up", 60)
+    return server
 
 
 @pytest.fixture
-def study(tmp_path: Path) -> Iterator[tuple[Probe, Composites, int, Path]]:
+def rig() -> Iterator[tuple[Probe, Composites, int, int]]:
+    """The ground's side, scripted: a Zenoh peer listening, publishing composites, hearing commands."""
     port, http = free_port(), free_port()
     probe = Probe(listen=[f"tcp/{LOOPBACK}:{port}"])
     probe.watch(keys.gimbal_cmd("uav1"))
+    probe.watch(keys.display_delay("uav1"))
     composites = Composites(probe)
-    results = tmp_path / "study.jsonl"
-    server = Process(["operator", "--connect", f"tcp/{LOOPBACK}:{port}", "--http", f"{LOOPBACK}:{http}",
-                      "--study", str(results), "--participant", "P1"])  # fmt: skip
     try:
-        server.wait_for("operator uav1: up", 60)
-        yield probe, composites, http, results
+        yield probe, composites, port, http
     finally:
         composites.stop.set()
         composites.thread.join(5)
-        code = server.stop(20)
-        composites.pub.undeclare()
+        for pub in composites.pubs.values():
+            pub.undeclare()
         probe.close()
+
+
+@pytest.fixture
+def study(
+    rig: tuple[Probe, Composites, int, int], tmp_path: Path
+) -> Iterator[tuple[Probe, Composites, int, Path]]:
+    probe, composites, port, http = rig
+    results = tmp_path / "study.jsonl"
+    server = _serve("operator", "--connect", f"tcp/{LOOPBACK}:{port}", "--http", f"{LOOPBACK}:{http}",
+                    "--study", str(results), "--participant", "P1")  # fmt: skip
+    try:
+        yield probe, composites, http, results
+    finally:
+        code = server.stop(20)
         assert code == 0, server.tail()
 
 
@@ -150,8 +173,97 @@ def test_a_tracking_and_an_acquisition_run_are_logged_scored_and_rated(
         b >= a - 1e-9 for a, b in itertools.pairwise(u)
     )
     assert acquired["task"] == "acquisition" and acquired["start"] == "left" and acquired["rating"] == 2
+    delays = [
+        messages.decode(p, messages.DisplayDelay).delay_s
+        for _, p, _ in probe.since(keys.display_delay("uav1"), 0)
+    ]
+    assert delays == [0.5, 0.5], delays  # the ground set to the delay picked on the page, at each start
     entered = next(
         t for t in np.linspace(0, REACH_S, 4001) if max(map(abs, to_bullseye(t))) <= ACQUISITION.desired_m
     )
     assert acquired["completed"] and acquired["time_s"] == pytest.approx(entered, abs=0.15)
     assert math.isclose(acquired["path"][-1][1], 0.0, abs_tol=1e-6)
+
+
+#: A small session: one example, one check, one more example; the protocol's runs at one delay.
+SESSION_PROTOCOL = """\
+delays_s: [0.5]
+calibration:
+  examples: [{task: tracking, delay_s: 0.5, prediction: true, rating: 3}]
+  checks: [{task: acquisition, delay_s: 1.0, prediction: false, start: left, rating: 5}]
+  more_examples: [{task: acquisition, delay_s: 1.5, prediction: true, start: right, rating: 3}]
+"""
+#: The Cooper-Harper tree's answers to a rating.
+ANSWERS = {3: ("yes", "yes", "yes", "3"), 5: ("yes", "yes", "no", "5"), 8: ("yes", "no", "8")}
+
+
+def _fly(page: Page, composites: Composites, views: set[str], rating: int, saved: int) -> str:
+    """The next case flown (stopped once running) and rated; the page's status after."""
+    composites.views = views  # only these views have pictures: a run starts only on the case's own
+    page.click("#study-start")
+    page.wait_for_function("(window.televiewStats.study || {}).phase === 'running'", timeout=20_000)
+    page.click("#study-stop")
+    page.wait_for_function("(window.televiewStats.study || {}).phase === 'rating'", timeout=20_000)
+    for answer in ANSWERS[rating]:
+        page.click(f"#ch-{answer}")
+    page.wait_for_function(f"window.televiewStats.studySaved === {saved}", timeout=20_000)
+    return page.inner_text("#study-status")
+
+
+def _session_page(pw: Playwright, http: int) -> tuple[Browser, Page]:
+    browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    page = browser.new_page(viewport={"width": 800, "height": 450})
+    page.goto(f"http://{LOOPBACK}:{http}/")
+    page.wait_for_selector("#study-next", state="visible", timeout=30_000)
+    return browser, page
+
+
+def test_a_session_calibrates_the_rater_sets_each_delay_unseen_and_goes_on_after_a_restart(
+    rig: tuple[Probe, Composites, int, int], tmp_path: Path
+) -> None:
+    probe, composites, port, http = rig
+    protocol, results = tmp_path / "small.yaml", tmp_path / "session.jsonl"
+    protocol.write_text(SESSION_PROTOCOL)
+    serve = ("study", "run", "--connect", f"tcp/{LOOPBACK}:{port}", "--http", f"{LOOPBACK}:{http}",
+             "--protocol", str(protocol), "--participant", "B", "--results", str(results))  # fmt: skip
+    server = _serve(*serve)
+    first = load_protocol(protocol).conditions("B")[0]
+    try:
+        with sync_playwright() as pw:
+            browser, page = _session_page(pw, http)
+            assert page.inner_text("#study-next") == "next: calibration example 1 of 1: tracking"
+            assert page.is_hidden("#study-pick")
+            assert "baseline rating for this case is 3" in _fly(page, composites, {"composite"}, 3, 1)
+            assert page.inner_text("#study-next") == "next: calibration check 1 of 1: acquisition"
+            assert "round 1 not proficient" in _fly(page, composites, {"delayed"}, 8, 2)  # 3 off its 5
+            assert page.inner_text("#study-next") == "next: calibration example 1 of 1: acquisition"
+            _fly(page, composites, {"composite"}, 3, 3)
+            assert "proficient in round 2" in _fly(page, composites, {"delayed"}, 5, 4)
+            assert page.inner_text("#study-next") == f"next: run 1 of 6: {first.task}"
+            page.keyboard.press("p")  # the participant cannot switch the view in a session
+            _fly(page, composites, {"composite" if first.prediction else "delayed"}, 5, 5)
+            shown = page.inner_text("body")
+            assert not re.search(r"\d\.\d s|content age|PREDICTION|prediction off", shown), shown
+            assert page.evaluate("window.televiewStats.lastContentAgeMs") is None
+            browser.close()
+        server.stop(20)  # as a crash would: the next start goes on where this one stopped
+        server = _serve(*serve)
+        with sync_playwright() as pw:
+            browser, page = _session_page(pw, http)
+            second = load_protocol(protocol).conditions("B")[1]
+            assert page.inner_text("#study-next") == f"next: run 2 of 6: {second.task}"
+            browser.close()
+    finally:
+        assert server.stop(20) == 0, server.tail()
+    records = read_results(results)
+    assert [(r["phase"], r["round"], r["baseline"]) for r in records] == [
+        ("example", 1, 3), ("check", 1, 5), ("example", 2, 3), ("check", 2, 5), ("run", 0, None),
+    ]  # fmt: skip
+    assert [(r["delay_s"], r["prediction"]) for r in records] == [
+        (0.5, True), (1.0, False), (1.5, True), (1.0, False), (first.delay_s, first.prediction),
+    ]  # fmt: skip
+    delays = [
+        messages.decode(p, messages.DisplayDelay).delay_s
+        for _, p, _ in probe.since(keys.display_delay("uav1"), 0)
+    ]
+    assert delays == [0.5, 1.0, 1.5, 1.0, first.delay_s], delays

@@ -4,9 +4,11 @@ balanced order, and the results file kept whole."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import re
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +24,7 @@ from teleview.common.study_tasks import (
     tracking_picture,
 )
 from teleview.ground.study.operators import Operator, OperatorModel, find_blue
-from teleview.ground.study.protocol import load_protocol
+from teleview.ground.study.protocol import load_protocol, williams_row, williams_rows
 from teleview.ground.study.results import ResultsError, read_results, write_results
 from teleview.ground.study.scoring import cooper_harper, score_acquisition, score_tracking
 from teleview.ground.study.session import Case, calibration_outcome, next_case
@@ -107,6 +109,22 @@ def test_the_protocol_runs_each_case_once_in_a_participants_own_order() -> None:
     assert [(r.delay_s, r.prediction) for r in runs] != [
         (r.delay_s, r.prediction) for r in protocol.conditions("C")
     ]
+
+
+@pytest.mark.parametrize("n", [2, 3, 5, 6])
+def test_the_orders_are_a_williams_design_each_case_following_each_other_equally_often(n: int) -> None:
+    rows = [williams_row(n, r) for r in range(williams_rows(n))]
+    assert all(sorted(row) == list(range(n)) for row in rows)
+    assert all(sorted(col) == sorted(list(range(n)) * (len(rows) // n)) for col in zip(*rows, strict=True))
+    pairs = Counter(pair for row in rows for pair in itertools.pairwise(row))
+    assert len(pairs) == n * (n - 1) and len(set(pairs.values())) == 1, pairs
+
+
+def test_six_participants_given_rows_in_turn_fly_the_cases_balanced() -> None:
+    protocol = load_protocol(None)
+    firsts = {(c.delay_s, c.prediction) for k in range(6) for c in protocol.conditions(f"P{k}", order=k)[:1]}
+    assert len(firsts) == 6  # each case first once
+    assert protocol.conditions("B", order=7) == protocol.conditions("B", order=1)
 
 
 def test_the_results_file_is_replaced_whole_and_a_bad_line_is_named(tmp_path: Path) -> None:

@@ -47,6 +47,13 @@ def _register_session(groups: Groups) -> None:
     s.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
     s.add_argument("--participant", required=True, help="who is taking part (a name or a code)")
     s.add_argument(
+        "--order",
+        type=int,
+        metavar="K",
+        help="the participant's row of the protocol's balanced order (give participants 0, 1, 2, ... in "
+        "turn; default: a row from the name)",
+    )
+    s.add_argument(
         "--results", required=True, metavar="RESULTS.jsonl", help="every run with its path (kept whole)"
     )
 
@@ -77,7 +84,7 @@ def _register_operator(groups: Groups) -> None:
     )
     study.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
     study.add_argument("--participant", default="participant", help="who is taking part (a name or a code)")
-    o.set_defaults(session=False)
+    o.set_defaults(session=False, order=None)
 
 
 def host_port(text: str) -> tuple[str, int]:
@@ -99,12 +106,15 @@ def _study_desk(args: argparse.Namespace) -> StudyDesk | None:
     from teleview.operator.study_desk import StudyDesk
 
     try:
-        return StudyDesk(load_protocol(args.protocol), Path(results), args.participant, session=args.session)
+        protocol = load_protocol(args.protocol)
+        return StudyDesk(protocol, Path(results), args.participant, session=args.session, order=args.order)
     except (ConfigError, ResultsError) as exc:
         raise UsageError(str(exc)) from None
 
 
 def run_session(args: argparse.Namespace) -> int:
+    if args.order is not None and args.order < 0:
+        raise UsageError(f"--order must be 0 or more, got {args.order}")
     args.session, args.vehicles = True, None
     return run_operator(args)
 

@@ -45,11 +45,20 @@ class PageRun:
 class StudyDesk:
     """The study's side of the operator server: the protocol's tasks, the results file, the participant."""
 
-    def __init__(self, protocol: Protocol, results: Path, participant: str, *, session: bool = False) -> None:
-        """``session``: the protocol's cases in the participant's order, each one's delay and prediction
-        set by the desk and hidden from the page (``teleview study run``); otherwise the page picks."""
+    def __init__(
+        self,
+        protocol: Protocol,
+        results: Path,
+        participant: str,
+        *,
+        session: bool = False,
+        order: int | None = None,
+    ) -> None:
+        """``session``: the protocol's cases in the participant's order (the protocol's row ``order``),
+        each one's delay and prediction set by the desk and hidden from the page (``teleview study
+        run``); otherwise the page picks."""
         self.protocol, self.results, self.participant = protocol, results, participant
-        self.session = session
+        self.session, self.order = session, order
         self.tracking, self.acquisition = protocol.tasks()
         self.distance_m = protocol.settings().distance_m
         self.focal_px = 1.0e-3 * protocol.settings().zoom_mm / 3.0e-6  # the rig's PTZ: 3 µm pixels
@@ -63,12 +72,12 @@ class StudyDesk:
 
     def next_label(self) -> str | None:
         """The session's next case as the participant is told it (None: the session is complete)."""
-        case = next_case(self.protocol, self.participant, read_results(self.results))
+        case = next_case(self.protocol, self.participant, read_results(self.results), self.order)
         return None if case is None else case.label()
 
     def start(self, msg: dict[str, Any], prediction: bool) -> PageRun:
         if self.session:
-            case = next_case(self.protocol, self.participant, read_results(self.results))
+            case = next_case(self.protocol, self.participant, read_results(self.results), self.order)
             if case is None:
                 raise ValueError("the session is complete: every case is recorded")
             c = case.condition

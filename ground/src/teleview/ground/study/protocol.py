@@ -109,19 +109,44 @@ class Protocol(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     def models(self) -> list[OperatorModel]:
         return [OperatorModel(**msgspec.structs.asdict(o)) for o in self.operators]
 
-    def conditions(self, participant: str) -> list[Condition]:
-        """One participant's runs: tracking then acquisition at each case, the cases in a random order of
-        the participant's own (seeded by the protocol's seed and the name: balanced over participants)."""
+    def conditions(self, participant: str, order: int | None = None) -> list[Condition]:
+        """One participant's runs: tracking then acquisition at each case (delay x prediction), the cases
+        in row ``order`` of a balanced Latin square (Williams 1949: each case follows each other case
+        once over the rows), the acquisition's two starts in a random order of the participant's own.
+        Participants given rows 0, 1, ... in turn are balanced; without ``order`` the row comes from the
+        protocol's seed and the name."""
         cases = [(d, p) for d in self.delays_s for p in (True, False)]
         rng = np.random.default_rng([self.seed, *participant.encode()])
-        order = rng.permutation(len(cases))
+        rows = williams_rows(len(cases))
+        row = int(rng.integers(rows)) if order is None else order % rows
         runs = []
-        for i in order:
+        for i in williams_row(len(cases), row):
             delay, prediction = cases[int(i)]
             runs.append(Condition("tracking", delay, prediction))
             starts = ["left", "right"] if rng.random() < 0.5 else ["right", "left"]
             runs += [Condition("acquisition", delay, prediction, start) for start in starts]
         return runs
+
+
+def williams_rows(n: int) -> int:
+    """How many rows a Williams design for ``n`` conditions has: ``n`` when even, ``2n`` when odd."""
+    return n if n % 2 == 0 else 2 * n
+
+
+def williams_row(n: int, row: int) -> list[int]:
+    """Row ``row`` of a Williams design for ``n`` conditions: 0, 1, n-1, 2, n-2, ... shifted by ``row``
+    (for an even ``n`` its ``n`` rows are balanced for the case before; an odd ``n`` needs the rows
+    mirrored too: rows ``n..2n-1``)."""
+    first = [0]
+    low, high = 1, n - 1
+    while len(first) < n:
+        first.append(low)
+        low += 1
+        if len(first) < n:
+            first.append(high)
+            high -= 1
+    shifted = [(c + row) % n for c in first]
+    return shifted[::-1] if row >= n else shifted
 
 
 DEFAULT = "protocol.yaml"

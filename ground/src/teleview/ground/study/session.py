@@ -68,11 +68,13 @@ def _calibration(protocol: Protocol, done: Sequence[dict[str, Any]]) -> Iterator
         examples = cal.more_examples
 
 
-def cases(protocol: Protocol, participant: str, done: Sequence[dict[str, Any]]) -> Iterator[Case]:
-    """The session's cases in order; a decision (proficient or not) is read from ``done``, the session's
-    runs so far, when the cases before it are there."""
+def cases(
+    protocol: Protocol, participant: str, done: Sequence[dict[str, Any]], order: int | None = None
+) -> Iterator[Case]:
+    """The session's cases in order (the runs in the protocol's row ``order``); a decision (proficient or
+    not) is read from ``done``, the session's runs so far, when the cases before it are there."""
     yield from _calibration(protocol, done)
-    runs = protocol.conditions(participant)
+    runs = protocol.conditions(participant, order)
     for k, condition in enumerate(runs):
         yield Case("run", k + 1, len(runs), 0, condition)
 
@@ -82,10 +84,12 @@ def session_records(records: Sequence[dict[str, Any]], participant: str) -> list
     return [r for r in records if r.get("operator") == participant and r.get("phase") in PHASES]
 
 
-def next_case(protocol: Protocol, participant: str, records: Sequence[dict[str, Any]]) -> Case | None:
+def next_case(
+    protocol: Protocol, participant: str, records: Sequence[dict[str, Any]], order: int | None = None
+) -> Case | None:
     """The case after those already in ``records`` (None: the session is complete)."""
     done = session_records(records, participant)
-    for k, case in enumerate(cases(protocol, participant, done)):
+    for k, case in enumerate(cases(protocol, participant, done, order)):
         if k == len(done):
             return case
     return None
