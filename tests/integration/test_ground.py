@@ -22,6 +22,9 @@ from teleview.common.testing import LOOPBACK, Probe, Process, free_port, onboard
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
 GROUND_HEALTH = keys.health(V, "ground")
+#: The bound on a wait for the ground's next reports: a health report comes every second, but a machine
+#: half as fast as this one under a busy loop took over 10 s to count a burst of bad input.
+SLOW = 30.0
 
 
 def put_bad_input(s: zenoh.Session) -> None:
@@ -127,10 +130,10 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             "rejected_display_delay": 3,
         }
         probe.wait_until(
-            lambda: all(int(health().get(k, 0)) >= n for k, n in wanted.items()), 10, f"{wanted}"
+            lambda: all(int(health().get(k, 0)) >= n for k, n in wanted.items()), SLOW, f"{wanted}"
         )
         n = probe.count(COMPOSITE)
-        probe.wait_count(COMPOSITE, n + 60, 10)  # still composing from the valid stream
+        probe.wait_count(COMPOSITE, n + 60, SLOW)  # still composing from the valid stream
         fresh_after = time.time_ns()
         probe.wait_until(  # on live frames and attitude: nothing bad got stuck in front of them
             lambda: any(
@@ -138,7 +141,7 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
                 and messages.decode(a or b"", messages.CompositeHeader).ptz_capture_ns > fresh_after
                 for _, _, a in probe.since(COMPOSITE, time.monotonic() - 1)
             ),
-            10,
+            SLOW,
             "a live composite after the bad input",
         )
     finally:
@@ -162,7 +165,7 @@ def _wait_delay(probe: Probe, delay: float, since: float) -> None:
         )
 
     probe.wait_until(lambda: abs(age() - delay) < 0.15, 20, f"content age {delay} s")
-    probe.wait_until(lambda: held() == delay, 10, f"health: display delay {delay} s")
+    probe.wait_until(lambda: held() == delay, SLOW, f"health: display delay {delay} s")
 
 
 def test_the_display_delay_set_while_the_ground_runs_holds_the_frames_that_long() -> None:
@@ -308,7 +311,7 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
                     ).ptz_capture_ns
                     > old_frame.capture_ns + 100_000_000
                 ),
-                10,
+                SLOW,
                 "the ground to show a newer frame",
             )
             s.put(keys.camera(V, "ptz"), jpeg, attachment=messages.encode(old_frame))
@@ -318,7 +321,7 @@ def test_jitter_reordering_and_duplicates_are_absorbed(toxiproxy: ToxiproxyServe
                 return duplicates(h) - before >= 5 and int(h.get("rejected_ptz_out_of_order", 0)) >= 1
 
             try:
-                probe.wait_until(counted, 10, "the repeated samples and the old frame to be counted")
+                probe.wait_until(counted, SLOW, "the repeated samples and the old frame to be counted")
             except AssertionError as exc:
                 raise AssertionError(f"{exc}: {health()}") from exc
             shown = [

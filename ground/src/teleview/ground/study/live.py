@@ -1,8 +1,9 @@
 """``teleview study simulate --live``: a simulated operator through the real services in real time.
 
-For each task and delay the simulated rig's onboard service (the task on a plane in its scene, the gimbal
-in-process) and the ground service (``--delay``) run on loopback as ``teleview demo`` runs them; the
-operator is a Zenoh peer of both, as the operator page's server is. It sees each composite (with
+For each task the simulated rig's onboard service (the task on a plane in its scene, the gimbal
+in-process) and the ground service run on loopback as ``teleview demo`` runs them; the operator is a Zenoh
+peer of both, as the operator page's server is. Before each run it sets the ground's display delay (as
+``teleview study run`` does) and sends the gimbal to the start; then it sees each composite (with
 prediction) or the delayed view (without) as it arrives, and its stick goes to the gimbal as gimbal
 commands. The dot's path is the gimbal's attitude as the onboard service reports it, at each picture.
 
@@ -52,6 +53,8 @@ START_TIMEOUT_S = 120.0
 #: How long the gimbal may take to reach a run's start, and how close counts as there (degrees).
 AT_START_TIMEOUT_S = 20.0
 AT_START_DEG = 0.2
+#: How close to the run's delay the pictures' age must be before it starts (the ground was told it).
+AT_DELAY_S = 0.25
 #: No picture for this long: the services have failed.
 PICTURE_TIMEOUT_S = 10.0
 
@@ -81,10 +84,10 @@ def rig_file(settings: SimSettings, task: str) -> str:
 
 
 class Services:
-    """The onboard and ground services for one task and one delay, on loopback, until :meth:`close`."""
+    """The onboard and ground services for one task, on loopback, until :meth:`close`."""
 
-    def __init__(self, workdir: Path, settings: SimSettings, task: str, delay_s: float) -> None:
-        self.task, self.delay_s = task, delay_s
+    def __init__(self, workdir: Path, settings: SimSettings, task: str) -> None:
+        self.task = task
         port = free_ports(2)
         self.onboard_ep, self.ground_ep = f"tcp/{LOOPBACK}:{port}", f"tcp/{LOOPBACK}:{port + 1}"
         config = workdir / f"live-{task}.yaml"
@@ -99,8 +102,6 @@ class Services:
                 self.onboard_ep,
                 "--listen",
                 self.ground_ep,
-                "--delay",
-                f"{delay_s:g}",
             ],
         }
         self.logs = {name: workdir / f"{name}.log" for name in self.specs}
@@ -162,6 +163,11 @@ class Link:
             self.session.declare_subscriber(keys.view(vehicle, "delayed"), self._on_picture),
         ]
         self._cmd = publisher(self.session, keys.gimbal_cmd(vehicle), COMMANDS)
+        self._delay = publisher(self.session, keys.display_delay(vehicle), COMMANDS)
+
+    def set_delay(self, delay_s: float) -> None:
+        """The ground's display delay from now on."""
+        self._delay.put(messages.encode(messages.DisplayDelay(sent_ns=time.time_ns(), delay_s=delay_s)))
 
     def watch(self, view: str) -> None:
         """Take pictures of ``view`` (``composite`` or ``delayed``) from now on."""
@@ -217,6 +223,7 @@ class Link:
         for sub in self._subs:
             sub.undeclare()
         self._cmd.undeclare()
+        self._delay.undeclare()
         self.session.close()
 
 
@@ -227,10 +234,11 @@ def _attitude_deg(attitude: messages.AttitudeSample) -> tuple[float, float]:
     return math.degrees(yaw), math.degrees(pitch)
 
 
-def _to_start(link: Link, start: tuple[float, float], delay_s: float) -> None:
-    """The gimbal to the run's start, held there until the display has shown it still for the preroll."""
+def _to_start(link: Link, start: tuple[float, float], delay_s: float, stop: threading.Event) -> None:
+    """The gimbal to the run's start, held there until the display, at the run's delay, has shown it
+    still for the preroll."""
     deadline = time.monotonic() + AT_START_TIMEOUT_S
-    while True:
+    while not stop.is_set():
         link.command(*start, mode="angle")
         _, _, attitude = link.next_picture()
         yaw, pitch = _attitude_deg(attitude)
@@ -241,12 +249,15 @@ def _to_start(link: Link, start: tuple[float, float], delay_s: float) -> None:
                 f"the gimbal did not reach the start ({start[0]:.1f}, {start[1]:.1f})° "
                 f"in {AT_START_TIMEOUT_S:g} s (at {yaw:.1f}, {pitch:.1f})"
             )
-    there = time.time_ns()
-    while True:  # the delayed picture catches up with the start, then stands still
+    there, deadline = time.time_ns(), time.monotonic() + AT_START_TIMEOUT_S + delay_s
+    while not stop.is_set():  # the delayed picture catches up with the start, then stands still
         link.command(*start, mode="angle")
         header, _, _ = link.next_picture()
-        if header.display_ns >= there + round((delay_s + PREROLL_S) * NS):
+        at_delay = abs(header.content_age_s - delay_s) < AT_DELAY_S
+        if at_delay and header.display_ns >= there + round((delay_s + PREROLL_S) * NS):
             return
+        if time.monotonic() > deadline:
+            raise LiveError(f"the ground shows {header.content_age_s:.2f} s old pictures, not {delay_s:g} s")
 
 
 def live_run(
@@ -266,7 +277,9 @@ def live_run(
     focal = full.focal_px(settings.zoom_mm) * settings.display_size[0] / full.width
     operator = Operator(model, focal, rng, task=condition.task)
     link.watch("composite" if condition.prediction else "delayed")
-    _to_start(link, start_attitude(condition, tracking, acquisition, settings.distance_m), condition.delay_s)
+    link.set_delay(condition.delay_s)
+    start = start_attitude(condition, tracking, acquisition, settings.distance_m)
+    _to_start(link, start, condition.delay_s, stop)
     path: list[tuple[float, float, float]] = []
     limit, most = time_limit_s(condition, tracking, acquisition), settings.full_stick_deg_s
     t0 = time.monotonic()
@@ -295,10 +308,10 @@ def live_run(
 
 @contextmanager
 def live_services(
-    workdir: Path, settings: SimSettings, task: str, delay_s: float, *, stop: threading.Event, vehicle: str
+    workdir: Path, settings: SimSettings, task: str, *, stop: threading.Event, vehicle: str
 ) -> Iterator[Link]:
-    """The services for ``task`` at ``delay_s`` up, and the operator's link to them, until the block ends."""
-    services = Services(workdir, settings, task, delay_s)
+    """The services for ``task`` up, and the operator's link to them, until the block ends."""
+    services = Services(workdir, settings, task)
     services.start(stop)
     try:
         link = Link(services, vehicle)

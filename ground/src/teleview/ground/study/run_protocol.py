@@ -84,20 +84,18 @@ def _in_process_runs(protocol: Protocol, todo: list[tuple[str, Condition]]) -> R
 
 
 def _live_runs(protocol: Protocol, todo: list[tuple[str, Condition]], stop: threading.Event) -> Runs:
-    """The runs through the real services, one task and delay's services at a time (their runs in the
-    protocol's order); None for a run that a stop cut short."""
+    """The runs through the real services, one task's services at a time (its runs in the protocol's
+    order, the ground's delay set for each); None for a run that a stop cut short."""
     tracking, acquisition = protocol.tasks()
     if (tracking, acquisition) != (TrackingTask(), AcquisitionTask()):
         raise UsageError("--live: the simulated scene shows the default protocol's tasks; this one's differ")
     models, settings = {m.name: m for m in protocol.models()}, protocol.settings()
-    groups: dict[tuple[str, float], list[tuple[str, Condition]]] = {}
+    groups: dict[str, list[tuple[str, Condition]]] = {}
     for name, condition in todo:
-        groups.setdefault((condition.task, condition.delay_s), []).append((name, condition))
+        groups.setdefault(condition.task, []).append((name, condition))
     with tempfile.TemporaryDirectory(prefix="teleview-study-") as workdir:
-        for (task, delay), group in groups.items():
-            with live_services(
-                Path(workdir), settings, task, delay, stop=stop, vehicle=RigConfig().vehicle
-            ) as link:
+        for task, group in groups.items():
+            with live_services(Path(workdir), settings, task, stop=stop, vehicle=RigConfig().vehicle) as link:
                 for name, condition in group:
                     result = live_run(
                         link,
