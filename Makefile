@@ -49,9 +49,10 @@ $(TOXIPROXY):
 	GOBIN=$(CURDIR)/.tools/gobin go install github.com/Shopify/toxiproxy/v2/cmd/server@v2.11.0
 	@mkdir -p .tools/bin && mv .tools/gobin/server $(TOXIPROXY)
 
-# pytest exits 5 when it collected no test; that is a failure here, as any non-zero exit is.
+# pytest exits 5 when it collected no test; that is a failure here, as any non-zero exit is. The 25
+# slowest tests are listed at the end: the suite must stay well under 15 minutes.
 pytest: install browser toxiproxy gstreamer
-	$(BIN)/pytest -m "not slow"
+	$(BIN)/pytest -m "not slow" --durations=25
 
 # The soak variants: longer outages and bandwidth runs.
 test-slow: install browser toxiproxy gstreamer

@@ -214,11 +214,15 @@ def test_a_good_link_carries_full_rate_video_without_a_keyframe_request(toxiprox
         f"wifi-good, panning: received PTZ {ptz_fps:.1f} fps, omni {omni_fps:.1f} fps; published PTZ "
         f"{sent_ptz:.1f}, omni {sent_omni:.1f}; decoders {after}"
     )
-    # The link carries what the cameras make: the ground receives at the rate the onboard publishes. The
-    # cameras' own rate is this machine's CPU (the drone, the ground and the test share two cores; on a
-    # drone it is the full 30/15, and `teleview bench onboard` measures it): near full here.
+    # The link carries what the cameras make: the ground receives at the rate the onboard publishes, and
+    # the onboard never stepped its video down for the link (level 0 throughout: the configured quality,
+    # size and 30/15 fps). The cameras' own rate is this machine's CPU (the drone, the ground and the test
+    # share two cores; on a drone it is the full 30/15, and `teleview bench onboard` measures it): 24-30
+    # fps on a quiet machine here, 20 beside a busy loop on a slower one; half the rate is the floor.
     assert ptz_fps >= sent_ptz - 1.0 and omni_fps >= sent_omni - 1.0, (ptz_fps, sent_ptz, omni_fps, sent_omni)
-    assert sent_ptz >= 24.0 and sent_omni >= 12.0, (sent_ptz, sent_omni)
+    levels = {cam: {int(r.get(cam, {}).get("link_level", -1)) for r in sent} for cam in ("ptz", "omni")}
+    assert levels == {"ptz": {0}, "omni": {0}}, levels
+    assert sent_ptz >= 15.0 and sent_omni >= 7.5, (sent_ptz, sent_omni)
     for cam in ("ptz", "omni"):
         assert after[cam].get("keyframe_requests", "0") == joined[cam].get("keyframe_requests", "0"), (
             joined,

@@ -39,11 +39,10 @@ def _agree(
             assert abs(got - want) <= AGREE * want, f"{case} {field}: live {got:.1f}, in-process {want:.1f}"
 
 
-def test_live_runs_at_the_longest_delay_agree_with_the_in_process_ones(tmp_path: Path) -> None:
-    live = _simulate(tmp_path / "live", "high-gain", "--delays", "1.5", "--live")  # the quickest model
-    _agree(live, _simulate(tmp_path / "sim", "high-gain", "--delays", "1.5"))
-    # ... and show the pattern through the services: the error without prediction three times and more.
-    assert float(live[1.5, False]["error_area_px2"]) >= 3 * float(live[1.5, True]["error_area_px2"])  # type: ignore[arg-type]
+def test_a_live_run_agrees_with_the_in_process_one(tmp_path: Path) -> None:
+    """The quickest model's quickest case (the slow test below has every case of the issue's model)."""
+    case = ("high-gain", "--delays", "1.5", "--prediction", "on")
+    _agree(_simulate(tmp_path / "live", *case, "--live"), _simulate(tmp_path / "sim", *case))
 
 
 @pytest.mark.slow

@@ -32,6 +32,7 @@ def register(groups: Groups) -> None:
     s.add_argument("--operators", nargs="+", metavar="NAME", help="only these operator models (default: all)")
     s.add_argument("--tasks", nargs="+", choices=("tracking", "acquisition"), help="only these tasks")
     s.add_argument("--delays", nargs="+", type=float, metavar="S", help="only these of the protocol's delays")
+    s.add_argument("--prediction", choices=("on", "off"), help="only the runs with prediction on, or off")
     s.add_argument(
         "--live",
         action="store_true",

@@ -126,7 +126,9 @@ def _planned(protocol: Protocol, args: argparse.Namespace) -> list[tuple[str, Co
         (name, c)
         for name in (args.operators or names)
         for c in protocol.conditions(name)
-        if (not args.tasks or c.task in args.tasks) and c.delay_s in delays
+        if (not args.tasks or c.task in args.tasks)
+        and c.delay_s in delays
+        and (args.prediction is None or c.prediction == (args.prediction == "on"))
     ]
 
 
