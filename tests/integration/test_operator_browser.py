@@ -135,7 +135,9 @@ def first_change(
         h = header(att)
         if meta is None and abs(h.yaw_deg - ref_yaw) > 0.3:
             meta = (t, h.publish_ns)
-        if image is None and float(np.mean(np.abs(grey(jpeg) - ref))) > max(4.0, 3 * floor):
+        # Well over the noise: three times it, or (a noisy reference, frames still catching up on a loaded
+        # machine: a floor of 12 was seen) six grey levels over it.
+        if image is None and float(np.mean(np.abs(grey(jpeg) - ref))) > max(4.0, min(3 * floor, floor + 6.0)):
             image = (t, h.publish_ns)
         if meta is not None and image is not None:
             return Answer(meta[1], image[1], meta[0], image[0])

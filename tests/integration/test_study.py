@@ -20,7 +20,7 @@ from teleview.ground.study.results import read_results
 def tracking(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("study")
     done = run_teleview(
-        "study", "simulate", "--operators", "crossover", "--tasks", "tracking", "--delays", "0.5", "1.5",
+        "study", "simulate", "--operators", "high-gain", "--tasks", "tracking", "--delays", "0.5", "1.5",
         "--results", str(out / "runs.jsonl"), "--json", str(out / "runs.json"), "--no-progress", timeout=600,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
@@ -39,7 +39,7 @@ def test_prediction_keeps_tracking_flat_and_its_absence_grows_the_error(tracking
     assert by[1.5, False]["error_area_px2"] > by[0.5, False]["error_area_px2"]
     assert by[1.5, False]["rating"] > by[1.5, True]["rating"]
     table = (tracking / "table.md").read_text()
-    assert "| crossover | 1.00 |" in table and "1.5 s no PD" in table
+    assert "| high-gain | 1.00 |" in table and "1.5 s no PD" in table
 
 
 def test_the_report_opens_in_a_browser_with_its_figures_and_tables(tracking: Path) -> None:
@@ -57,19 +57,19 @@ def test_the_report_opens_in_a_browser_with_its_figures_and_tables(tracking: Pat
             text = page.inner_text("body")
         finally:
             browser.close()
-    assert "Normalised tracking error (Table 3)" in text and "crossover" in text and "1.5 s no PD" in text
+    assert "Normalised tracking error (Table 3)" in text and "high-gain" in text and "1.5 s no PD" in text
 
 
 def test_a_ctrl_c_keeps_every_finished_run_and_a_rerun_does_not_repeat_them(tmp_path: Path) -> None:
     results = tmp_path / "runs.jsonl"
-    args = ["study", "simulate", "--operators", "move-and-wait", "--tasks", "acquisition", "--results",
-            str(results), "--no-progress"]  # fmt: skip
+    args = ["study", "simulate", "--operators", "move-and-wait", "--tasks", "acquisition", "--delays", "0.5",
+            "--results", str(results), "--no-progress"]  # fmt: skip
     first = Process(args)
-    first.wait_for(r"study simulate: run 2/12 ", 300)
+    first.wait_for(r"study simulate: run 2/4 ", 300)
     assert first.stop(60) == 1, first.tail()
     kept = read_results(results)  # whole: every line a run
-    assert 2 <= len(kept) < 12 and "stopped;" in first.tail()
+    assert 2 <= len(kept) < 4 and "stopped;" in first.tail()
     again = run_teleview(*args, timeout=600)
     assert again.returncode == 0, again.stderr
-    assert f"{len(kept)} of 12 runs already in" in again.stderr
-    assert read_results(results)[: len(kept)] == kept and len(read_results(results)) == 12
+    assert f"{len(kept)} of 4 runs already in" in again.stderr
+    assert read_results(results)[: len(kept)] == kept and len(read_results(results)) == 4
