@@ -3,11 +3,13 @@ counted while the display keeps running on the valid traffic."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import subprocess
 import sys
 import time
 import zlib
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import cv2
@@ -82,20 +84,16 @@ def put_bad_input(s: zenoh.Session) -> None:
         s.put(keys.camera(V, "omni", "h264"), unit, attachment=unknown)
 
 
-def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
+@contextlib.contextmanager
+def _onboard_and_ground(
+    onboard_args: Sequence[str], ground_args: Sequence[str], frames: int
+) -> Iterator[tuple[Process, Probe]]:
+    """Both services on loopback (no link between them), a probe on the ground's side watching the
+    composite and the ground's health once ``frames`` composites came; both stopped, each cleanly, after."""
     onboard_port, ground_port = free_port(), free_port()
-    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}"])
-    ground = Process(
-        [
-            "ground",
-            "--connect",
-            f"tcp/{LOOPBACK}:{onboard_port}",
-            "--listen",
-            f"tcp/{LOOPBACK}:{ground_port}",
-            "--size",
-            "640x360",
-        ]
-    )
+    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", *onboard_args])
+    ground = Process(["ground", "--connect", f"tcp/{LOOPBACK}:{onboard_port}",
+                      "--listen", f"tcp/{LOOPBACK}:{ground_port}", *ground_args])  # fmt: skip
     probe = None
     try:
         onboard.wait_for("onboard uav1: up", 60)
@@ -103,7 +101,17 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
         probe = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
         probe.watch(COMPOSITE)
         probe.watch(GROUND_HEALTH)
-        probe.wait_count(COMPOSITE, 30, 60)
+        probe.wait_count(COMPOSITE, frames, 60)
+        yield ground, probe
+    finally:
+        if probe is not None:
+            probe.close()
+        codes = {"ground": ground.stop(), "onboard": onboard.stop()}  # both stopped before judging either
+        assert codes == {"ground": 0, "onboard": 0}, "\n".join(ground.lines[-40:])
+
+
+def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
+    with _onboard_and_ground([], ["--size", "640x360"], 30) as (_, probe):
         put_bad_input(probe.session)
 
         def health() -> dict[str, float | int | str]:
@@ -144,11 +152,6 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             SLOW,
             "a live composite after the bad input",
         )
-    finally:
-        if probe is not None:
-            probe.close()
-        codes = {"ground": ground.stop(), "onboard": onboard.stop()}  # both stopped before judging either
-        assert codes == {"ground": 0, "onboard": 0}, "\n".join(ground.lines[-40:])
 
 
 def _wait_delay(probe: Probe, delay: float, since: float) -> None:
@@ -171,29 +174,14 @@ def _wait_delay(probe: Probe, delay: float, since: float) -> None:
 def test_the_display_delay_set_while_the_ground_runs_holds_the_frames_that_long() -> None:
     """``display/delay`` (a study session's next case): the composites' content age follows it, and the
     ground's health says the delay it holds."""
-    onboard_port, ground_port = free_port(), free_port()
-    onboard = Process(["onboard", "--listen", f"tcp/{LOOPBACK}:{onboard_port}", "--ptz-fps", "15"])
-    ground = Process([
-        "ground", "--connect", f"tcp/{LOOPBACK}:{onboard_port}", "--listen", f"tcp/{LOOPBACK}:{ground_port}",
-        "--size", "320x180", "--delay", "0.2",
-    ])  # fmt: skip
-    probe = None
-    try:
-        onboard.wait_for("onboard uav1: up", 60)
-        ground.wait_for("ground uav1: up", 60)
-        probe = Probe([f"tcp/{LOOPBACK}:{ground_port}"])
-        probe.watch(COMPOSITE)
-        probe.watch(GROUND_HEALTH)
-        probe.wait_count(COMPOSITE, 10, 60)
+    with _onboard_and_ground(["--ptz-fps", "15"], ["--size", "320x180", "--delay", "0.2"], 10) as (
+        ground,
+        probe,
+    ):
         for delay in (1.2, 0.2):
             probe.put(keys.display_delay(V), messages.encode(messages.DisplayDelay(sent_ns=1, delay_s=delay)))
             ground.wait_for(f"display delay now {delay:.2f} s", 10)
             _wait_delay(probe, delay, time.monotonic())
-    finally:
-        if probe is not None:
-            probe.close()
-        codes = {"ground": ground.stop(), "onboard": onboard.stop()}
-        assert codes == {"ground": 0, "onboard": 0}, "\n".join(ground.lines[-40:])
 
 
 def test_rerun_recording_holds_every_stream(tmp_path: Path) -> None:

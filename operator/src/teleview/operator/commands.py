@@ -24,8 +24,20 @@ def register(groups: Groups) -> None:
     _register_session(groups)
 
 
-def _register_session(groups: Groups) -> None:
+def _page_arguments(parser: argparse.ArgumentParser) -> None:
+    """What serving the page takes: the rig, the network, where to serve it."""
     from teleview.common.sections import OperatorConfig
+
+    add_config_argument(parser, "operator")
+    add_network_arguments(parser)
+    parser.add_argument(
+        "--http",
+        metavar="HOST:PORT",
+        help=f"where to serve the page {config_default(OperatorConfig(), 'http')}",
+    )
+
+
+def _register_session(groups: Groups) -> None:
     from teleview.ground.study.commands import GROUP_HELP
 
     s = groups.command(
@@ -37,13 +49,7 @@ def _register_session(groups: Groups) -> None:
         run_session,
         group_help=GROUP_HELP,
     )
-    add_config_argument(s, "operator")
-    add_network_arguments(s)
-    s.add_argument(
-        "--http",
-        metavar="HOST:PORT",
-        help=f"where to serve the page {config_default(OperatorConfig(), 'http')}",
-    )
+    _page_arguments(s)
     s.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
     s.add_argument("--participant", required=True, help="who is taking part (a name or a code)")
     s.add_argument(
@@ -59,18 +65,11 @@ def _register_session(groups: Groups) -> None:
 
 
 def _register_operator(groups: Groups) -> None:
-    from teleview.common.sections import OperatorConfig
 
     o = groups.command(
         None, "operator", "the operator's web page: composite, HUD, keyboard and gamepad", run_operator
     )
-    add_config_argument(o, "operator")
-    add_network_arguments(o)
-    o.add_argument(
-        "--http",
-        metavar="HOST:PORT",
-        help=f"where to serve the page {config_default(OperatorConfig(), 'http')}",
-    )
+    _page_arguments(o)
     o.add_argument(
         "--vehicles",
         type=lambda text: [v.strip() for v in text.split(",") if v.strip()],
