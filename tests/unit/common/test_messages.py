@@ -19,7 +19,7 @@ def test_round_trip_keeps_every_field() -> None:
 
 def test_other_major_version_is_refused_before_decoding() -> None:
     future = msgspec.msgpack.encode({"schema": [2, 0], "seq": 1, "capture_ns": "a string now"})
-    with pytest.raises(messages.SchemaMismatch, match=r"peer speaks schema 2\.0, we speak 1\.3") as info:
+    with pytest.raises(messages.SchemaMismatch, match=r"peer speaks schema 2\.0, we speak 1\.4") as info:
         messages.decode(future, messages.AttitudeSample)
     assert info.value.reason == "schema"
     newer_minor = msgspec.msgpack.encode(

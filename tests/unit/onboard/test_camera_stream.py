@@ -289,3 +289,37 @@ def test_a_still_picture_is_sent_as_repeats_until_a_keyframe_is_asked_for(
             assert f.data == b"" and not f.keyframe and f.seq in (1, 2)
     stamps = [f.capture_ns for f in out]
     assert all(b > a for a, b in itertools.pairwise(stamps))  # every frame a new capture time
+
+
+@pytest.mark.parametrize("refine_db", [40.0, 0.0])
+def test_a_still_picture_is_refined_before_repeats(world: World, rig: RigConfig, refine_db: float) -> None:
+    """A still picture that one keyframe cannot carry (960x540 at 0.3 Mbit/s) is coded again, each inter
+    picture raising the encoder's PSNR of it, until it reaches ``refine_db`` or a GOP is used up; only
+    then come repeats. With ``refine_db`` 0 the repeats start at once."""
+    sources = SimSources(
+        world=world, rig=rig, gimbal=lambda: IDENTITY_QUAT, zoom_mm=lambda: 5.0, body=lambda: IDENTITY_QUAT
+    )
+    cfg = SimCamera(fps=20.0, scale=0.5, bitrate_mbps=0.3, gop_s=1.0, refine_db=refine_db)
+    out: list[EncodedFrame] = []
+    done = threading.Event()
+
+    def publish(frame: EncodedFrame) -> None:
+        out.append(frame)
+        if len(out) == 30:
+            done.set()
+
+    stream = CameraStream("ptz", lambda: make_camera("ptz", cfg, sources=sources), cfg, publish)
+    run_stream(stream, done)
+    coded = [f for f in out if not f.repeat]
+    assert out[0].keyframe and out[0].coded_psnr_db is not None and out[0].coded_psnr_db < 40.0
+    assert all(f.qp is not None for f in coded)
+    if refine_db == 0.0:
+        assert len(coded) == 1 and all(f.repeat for f in out[1:])
+        return
+    first_repeat = next(i for i, f in enumerate(out) if f.repeat)
+    assert first_repeat == len(coded) and all(f.repeat for f in out[first_repeat:])  # then only repeats
+    refined = coded[1:]
+    assert refined and not any(f.keyframe for f in refined) and all(f.data for f in refined)
+    psnr = [f.coded_psnr_db or 0.0 for f in coded]
+    assert psnr[-1] > psnr[0] + 2.0, psnr
+    assert psnr[-1] >= refine_db or len(coded) == round(cfg.gop_s * cfg.fps), psnr  # the target, or a GOP

@@ -14,6 +14,7 @@ Seconds = Annotated[float, msgspec.Meta(ge=0, le=3600)]
 
 
 Codec = Literal["jpeg", "h264", "hevc"]
+Preset = Literal["ultrafast", "superfast", "veryfast", "faster", "fast", "medium"]
 
 
 class CameraBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_field="type"):
@@ -23,6 +24,10 @@ class CameraBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_fi
     the most the stream is given, the link controller sets less when the link carries less) or ``jpeg``
     (every frame on its own, at ``jpeg_quality``). A keyframe comes every ``gop_s`` seconds and whenever
     the ground asks for one; ``intra_refresh`` spreads each over a GOP's pictures instead (no spikes).
+    ``preset`` is x264's (x265's): a slower one keeps more of a large picture at the same bitrate.
+    ``keyframe_bpp``: the least a keyframe may take, in bits per pixel (the VBV sized to the picture).
+    ``refine_db``: a still camera's picture is coded again (inter pictures that refine it) until the
+    encoder's own PSNR of it reaches this, or for at most a GOP; only then are repeats sent (0: at once).
     """
 
     encoding: Codec = "h264"
@@ -31,6 +36,9 @@ class CameraBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_fi
     bitrate_mbps: Annotated[float, msgspec.Meta(ge=0.05, le=100)] = 4.0
     gop_s: Annotated[float, msgspec.Meta(ge=0.1, le=60)] = 2.0
     intra_refresh: bool = False
+    preset: Preset = "ultrafast"
+    keyframe_bpp: Annotated[float, msgspec.Meta(ge=0, le=4)] = 0.2
+    refine_db: Annotated[float, msgspec.Meta(ge=0, le=60)] = 40.0
 
 
 class SimCamera(CameraBase, frozen=True, tag="sim"):
@@ -134,7 +142,9 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """The onboard service's devices. The defaults run the simulated rig."""
 
     ptz: CameraConfig = SimCamera(fps=30.0)
-    omni: CameraConfig = SimCamera(fps=15.0, bitrate_mbps=2.0)
+    # The omni's 3008x1504 at half the PTZ's bitrate: superfast keeps 2.5 dB more of it than ultrafast
+    # for 40 % more encoding (``teleview bench codec``), and a still body codes it only until refined.
+    omni: CameraConfig = SimCamera(fps=15.0, bitrate_mbps=2.0, preset="superfast")
     gimbal: GimbalConfig = SimGimbal()
     limits: GimbalLimits = GimbalLimits()
     command_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 0.5

@@ -11,7 +11,7 @@ from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
-SCHEMA: tuple[int, int] = (1, 3)
+SCHEMA: tuple[int, int] = (1, 4)
 MAX_MESSAGE_BYTES = 64 * 1024
 Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
 
@@ -56,6 +56,10 @@ class FrameHeader(Message, kw_only=True):
     # A simulated camera's true pointing for the picture (w, x, y, z): for tests that render the truth.
     sim_q: tuple[float, float, float, float] | None = None
     drops: int = 0
+    # What the encoder says of the coded picture: its quantizer and its luma PSNR against the encoder's
+    # input (H.264/H.265; None for JPEG, a repeat, or an encoder that does not say).
+    qp: float | None = None
+    coded_psnr_db: float | None = None
     # A frame sent in pieces (:mod:`teleview.common.chunks`): this is piece ``chunk`` of ``chunks``, of a
     # frame of ``size`` bytes. Whole frames keep the defaults.
     chunk: int = 0

@@ -7,13 +7,22 @@ VBV buffer of :data:`VBV_S` seconds of the stream's most, and a target that can 
 runs: libx264 takes a new one at the next picture; libx265 cannot, so an H.265 encoder is opened again
 (its next picture an IDR) when the target has moved by more than :data:`HEVC_REOPEN_RATIO`, at most
 every :data:`HEVC_REOPEN_S`.
+
+The VBV is sized to the picture as well as to the bitrate (:data:`KEYFRAME_BPP`): a keyframe of a large
+picture at a modest bitrate (the omni camera's 3008x1504 at 2 Mbit/s) is otherwise starved to a blur.
+Each access unit carries the encoder's own measure of what it coded: the quantizer and the luma PSNR of
+the reconstruction against the input (FFmpeg's encoder statistics), so a stream's quality is known where
+it is made.
 """
 
 from __future__ import annotations
 
 import fractions
 import logging
+import math
+import struct
 import time
+import typing
 from dataclasses import dataclass
 
 import av
@@ -22,6 +31,7 @@ import numpy as np
 from av.video.frame import PictureType
 
 from teleview.common.annexb import VideoCodec
+from teleview.common.devices import Preset
 from teleview.common.images import Image
 
 log = logging.getLogger("teleview.onboard.camera")
@@ -32,6 +42,15 @@ log = logging.getLogger("teleview.onboard.camera")
 #: Mbit/s near 35 dB at about 45 KB, where 0.25 s let it take 70 KB (70 ms on a 1 MB/s radio, and the
 #: two pictures behind it late with it) for 1 dB more (``teleview bench codec``).
 VBV_S = 0.1
+#: The VBV's least size, in bits per pixel of the picture: what a keyframe may take. 0.2 leaves the 1080p
+#: PTZ at 4 Mbit/s as :data:`VBV_S` has it (415 against 400 kbit) and gives the omni's 3008x1504 at 2
+#: Mbit/s 113 KB instead of 25 KB: 29-31 dB instead of 25 (``teleview bench codec``). On the radio the
+#: large keyframe goes in paced pieces, as every large access unit does.
+KEYFRAME_BPP = 0.2
+#: x264's presets from quickest to most thorough, as a camera may name them.
+PRESETS: tuple[str, ...] = typing.get_args(Preset)
+#: FFmpeg's lambda per quantizer step (``FF_QP2LAMBDA``): the encoder statistics give the QP times this.
+QP2LAMBDA = 118
 HEVC_REOPEN_RATIO = 1.25
 HEVC_REOPEN_S = 2.0
 LIBRARY = {"h264": "libx264", "hevc": "libx265"}
@@ -49,6 +68,8 @@ class AccessUnit:
 
     data: bytes
     keyframe: bool
+    qp: float | None = None  # the picture's quantizer, as the encoder reports it
+    psnr_db: float | None = None  # the encoder's luma PSNR of the coded picture against its input
 
 
 class VideoEncoder:
@@ -67,9 +88,14 @@ class VideoEncoder:
         intra_refresh: bool = False,
         name: str = "",
         threads: int = 0,
+        preset: str = "ultrafast",
+        keyframe_bpp: float = KEYFRAME_BPP,
     ) -> None:
         if width % 2 or height % 2:
             raise EncoderError(f"{name}: {codec} needs an even picture size, got {width}x{height}")
+        if preset not in PRESETS:
+            raise EncoderError(f"{name}: unknown preset {preset!r}: one of {', '.join(PRESETS)}")
+        self.preset, self.keyframe_bpp = preset, keyframe_bpp
         self.codec, self.width, self.height = codec, width, height
         self.fps, self.gop_s, self.intra_refresh, self.name = fps, gop_s, intra_refresh, name
         self.threads = threads  # 0: the library's choice; 1: one thread, the same bytes every run
@@ -93,11 +119,11 @@ class VideoEncoder:
         ctx.max_b_frames = 0
         if self.threads:
             ctx.thread_count = self.threads
-        # The VBV at the stream's most (libx264 takes a new average while running, not a new VBV).
-        vbv = str(max(1000, int(self.max_bps * VBV_S)))
+        ctx.flags |= av.codec.context.Flags.psnr  # the statistics then carry the coded picture's error
+        vbv = str(self.vbv_bits)
         if self.codec == "h264":
             ctx.options = {
-                "preset": "ultrafast",
+                "preset": self.preset,
                 "tune": "zerolatency",
                 "maxrate": str(self.max_bps),
                 "bufsize": vbv,
@@ -112,12 +138,18 @@ class VideoEncoder:
                 f"vbv-bufsize={int(vbv) // 1000}",
                 *(["intra-refresh=1"] if self.intra_refresh else []),
             ]
-            ctx.options = {"preset": "ultrafast", "tune": "zerolatency", "x265-params": ":".join(params)}
+            ctx.options = {"preset": self.preset, "tune": "zerolatency", "x265-params": ":".join(params)}
         try:
             ctx.open()
         except av.error.FFmpegError as exc:
             raise EncoderError(f"{self.name}: cannot open {LIBRARY[self.codec]}: {exc}") from exc
         return ctx
+
+    @property
+    def vbv_bits(self) -> int:
+        """The rate controller's buffer: :data:`VBV_S` of the stream's most (libx264 takes a new average
+        while running, not a new VBV), and at least :data:`KEYFRAME_BPP` of the picture."""
+        return max(1000, int(self.max_bps * VBV_S), int(self.keyframe_bpp * self.width * self.height))
 
     def set_bitrate(self, bitrate_bps: int) -> None:
         """The target from the next picture on (H.265: when the encoder is next opened again)."""
@@ -155,4 +187,23 @@ class VideoEncoder:
             packets = self._ctx.encode(frame)
         except av.error.FFmpegError as exc:
             raise EncoderError(f"{self.name}: {LIBRARY[self.codec]} failed: {exc}") from exc
-        return [AccessUnit(bytes(p), bool(p.is_keyframe)) for p in packets]
+        return [AccessUnit(bytes(p), bool(p.is_keyframe), *self._statistics(p)) for p in packets]
+
+    def _statistics(self, packet: av.Packet) -> tuple[float | None, float | None]:
+        """The picture's QP and luma PSNR from FFmpeg's encoder statistics (``AVPacketSideData`` of type
+        quality_stats: int32 quality = QP x :data:`QP2LAMBDA`, uint8 picture type, uint8 error count, two
+        reserved bytes, then the squared error of each plane as uint64), or None where there are none."""
+        for side in packet.iter_sidedata():
+            if side.data_type != "quality_stats":
+                continue
+            raw = bytes(memoryview(side))
+            if len(raw) < 8:
+                return None, None
+            quality, _kind, errors = struct.unpack_from("<iBB", raw)
+            qp = round(quality / QP2LAMBDA, 2)
+            if errors < 1 or len(raw) < 16:
+                return qp, None
+            (sse,) = struct.unpack_from("<Q", raw, 8)
+            mse = sse / (self.width * self.height)
+            return qp, (99.0 if mse <= 0 else round(10 * math.log10(255 * 255 / mse), 2))
+        return None, None

@@ -74,6 +74,8 @@ class FramePublisher:
             sim_q=frame.sim_q,
             focal_mm=frame.focal_mm,
             drops=frame.drops,
+            qp=frame.qp,
+            coded_psnr_db=frame.coded_psnr_db,
         )
         pub = self._pub[(frame.camera, frame.codec)]
         link = self.link

@@ -26,6 +26,8 @@ class EncodedFrame:
     keyframe: bool = True
     repeat: bool = False  # the picture of frame ``seq`` again, at a new capture time: no bytes
     sim_q: tuple[float, float, float, float] | None = None
+    qp: float | None = None  # the encoder's quantizer and PSNR (dB) of the coded picture
+    coded_psnr_db: float | None = None
 
 
 #: How many access units a device coded itself may wait for the encoder thread (2 s at 30 fps).

@@ -32,6 +32,37 @@ log = logging.getLogger("teleview.onboard.camera")
 KEYFRAME_MIN_INTERVAL_S = 0.25
 
 
+class Refinement:
+    """A still camera's picture, coded again until it is good enough: then repeats (no bytes) follow.
+
+    One keyframe cannot carry a large picture at a modest bitrate (a 3008x1504 omni at 2 Mbit/s codes to
+    about 29 dB), and a still camera sends nothing new after it, so the ground would keep that picture for
+    the whole of a hover. Each inter picture of the same input refines it (from 29 to 36 dB in 2 s at 15
+    fps). It is refined until the encoder's PSNR of it reaches ``target_db``, or for the frames left
+    before the GOP's next keyframe (which would start it over), or, where the encoder gives no PSNR
+    (libx265), for :data:`FRAMES_WITHOUT_PSNR`.
+    """
+
+    FRAMES_WITHOUT_PSNR = 15
+
+    def __init__(self, target_db: float, gop_frames: int) -> None:
+        self.target_db, self.gop_frames = target_db, max(1, gop_frames)
+        self.frames = 0  # inter pictures of the same input since it was new (or a keyframe)
+        self.done = target_db <= 0
+        self.refined = 0  # pictures coded to refine one (counted for health)
+
+    def coded(self, *, new: bool, keyframe: bool, psnr_db: float | None) -> None:
+        """A picture was coded: a new input (``new``), or the same again to refine it."""
+        self.frames = 0 if new or keyframe else self.frames + 1
+        self.refined += 0 if new else 1
+        if self.target_db <= 0:
+            self.done = True
+        elif psnr_db is not None:
+            self.done = psnr_db >= self.target_db or self.frames >= self.gop_frames - 1
+        else:
+            self.done = self.frames >= min(self.FRAMES_WITHOUT_PSNR, self.gop_frames - 1)
+
+
 class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
     """Runs one camera until :meth:`stop`; hands each encoded frame to ``publish``."""
 
@@ -66,6 +97,7 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
         self._encoder: VideoEncoder | None = None
         self._last_picture: tuple[Image | None, Applied] | None = None  # the picture last encoded
         self._keyframe_wanted = False
+        self._refine = Refinement(config.refine_db, round(config.gop_s * fps))
         self._keyframe_forced_at = -KEYFRAME_MIN_INTERVAL_S
         self.keyframe_requests = 0
         self.keyframe_requests_limited = 0
@@ -113,7 +145,14 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
         return self._encode_video(frame, setting, self.config.encoding)
 
     def _numbered(
-        self, frame: CapturedFrame, data: bytes, size: tuple[int, int], codec: Codec, key: bool
+        self,
+        frame: CapturedFrame,
+        data: bytes,
+        size: tuple[int, int],
+        codec: Codec,
+        key: bool,
+        *,
+        quality: tuple[float | None, float | None] = (None, None),
     ) -> EncodedFrame:
         with self._lock:
             self._seq += 1
@@ -129,6 +168,8 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
             codec,
             key,
             sim_q=frame.sim_q,
+            qp=quality[0],
+            coded_psnr_db=quality[1],
         )
 
     def _picture(self, frame: CapturedFrame, scale: float, *, even: bool = False) -> Image | None:
@@ -151,8 +192,8 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
     def _encode_video(self, frame: CapturedFrame, setting: Applied, codec: Codec) -> EncodedFrame | None:
         """One access unit: a coded frame the camera delivered in this codec passes through untouched;
         any other is encoded, a keyframe if the ground asked for one. The very picture the driver handed
-        over last time again (the simulator's still camera) is a repeat: no access unit, only the new
-        capture time, numbered as the picture it repeats."""
+        over last time again (the simulator's still camera) is coded again until refined, then sent as a
+        repeat: no access unit, only the new capture time, numbered as the picture it repeats."""
         assert codec != "jpeg"
         if frame.coded is not None and frame.codec == codec:
             self._steer_device(setting)
@@ -179,6 +220,8 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
                     gop_s=self.config.gop_s,
                     intra_refresh=self.config.intra_refresh,
                     name=self.name,
+                    preset=self.config.preset,
+                    keyframe_bpp=self.config.keyframe_bpp,
                 )
             except EncoderError as exc:
                 self.errors += 1
@@ -198,8 +241,13 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
         if not units:
             return None
         data = b"".join(u.data for u in units)
+        keyframe = any(u.keyframe for u in units)
+        last = self._last_picture
+        new = last is None or frame.image is None or last[0] is not frame.image or last[1] != setting
+        quality = (units[-1].qp, units[-1].psnr_db)
+        self._refine.coded(new=new, keyframe=keyframe, psnr_db=quality[1])
         self._last_picture = (frame.image, setting)
-        return self._numbered(frame, data, (width, height), codec, any(u.keyframe for u in units))
+        return self._numbered(frame, data, (width, height), codec, keyframe, quality=quality)
 
     def _steer_device(self, setting: Applied) -> None:
         """A camera that codes its own stream gets the keyframe the ground asked for and the link's
@@ -215,9 +263,12 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
             camera.set_bitrate(setting.bitrate_bps)
 
     def _repeat(self, frame: CapturedFrame, setting: Applied, codec: Codec) -> EncodedFrame | None:
-        """A repeat of the last picture encoded, if this is that very picture and no keyframe is wanted."""
+        """A repeat of the last picture encoded, if this is that very picture, refined enough
+        (:class:`Refinement`), and no keyframe is wanted."""
         last, encoder = self._last_picture, self._encoder
         if frame.image is None or last is None or last[0] is not frame.image or last[1] != setting:
+            return None
+        if not self._refine.done:
             return None
         if encoder is None or encoder.codec != codec:
             return None
@@ -279,6 +330,7 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
             "errors": self.errors,
             "encode_ms_p50": round(encode[len(encode) // 2], 2) if encode else 0.0,
             "skipped": self.skipped,
+            "refined": self._refine.refined,
             "codec": self.config.encoding,
             "keyframe_requests": self.keyframe_requests,
             "keyframe_requests_limited": self.keyframe_requests_limited,
