@@ -129,6 +129,16 @@ class CompositeHeader(Message, kw_only=True):
     ptz_stages_ms: dict[str, float] = {}
     omni_stages_ms: dict[str, float] = {}
     render_hz: float = 0.0  # the rate the display loop runs at now (it slows down when the CPU is short)
+    # What the composite was made of, for a reader that scores it against the truth (``teleview bench
+    # fidelity``): the attitude it shows (display time plus ``ahead_ns``) and the PTZ frame's capture
+    # attitude, both as the ground's history has them (w, x, y, z), and the zoom shown and captured.
+    q_display: tuple[float, float, float, float] | None = None
+    q_capture: tuple[float, float, float, float] | None = None
+    ahead_ns: int = 0
+    zoom_mm: float | None = None
+    # Each stream's coded quality, for the pictures shown: the encoder's ``qp`` and ``psnr_db`` (of
+    # the picture against its input) and ``bpp`` (bits per pixel of its access unit).
+    quality: dict[str, dict[str, float]] = {}
 
 
 #: The stages a camera frame goes through from capture to a published composite, in order; their sum is the

@@ -315,6 +315,7 @@ def onboard_and_ground(
     *,
     onboard_args: Sequence[str] = (),
     ground_size: str = "320x180",
+    ground_args: Sequence[str] = (),
 ) -> Iterator[LinkedServices]:
     """Start both with ``profile`` on the link between them, wait until both are up, and stop both
     (each must exit cleanly) when the block ends."""
@@ -325,7 +326,16 @@ def onboard_and_ground(
         link.apply(profile)
     ground_endpoint = f"tcp/{LOOPBACK}:{ground_port}"
     ground = Process(
-        ["ground", "--connect", link.endpoint, "--listen", ground_endpoint, "--size", ground_size]
+        [
+            "ground",
+            "--connect",
+            link.endpoint,
+            "--listen",
+            ground_endpoint,
+            "--size",
+            ground_size,
+            *ground_args,
+        ]
     )
     try:
         onboard.wait_for("onboard uav1: up", 60)

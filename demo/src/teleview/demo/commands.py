@@ -14,6 +14,7 @@ from teleview.common.cli import (
     wait_for_signal,
     within,
 )
+from teleview.common.netem import PROFILES
 from teleview.operator.commands import host_port
 
 
@@ -22,6 +23,7 @@ def register(groups: Groups) -> None:
     _register_bench_demo(groups)
     _register_bench_motion_to_photon(groups)
     _register_bench_tls(groups)
+    _register_bench_fidelity(groups)
 
 
 def _register_demo(groups: Groups) -> None:
@@ -96,6 +98,63 @@ def _register_bench_tls(groups: Groups) -> None:
     t.add_argument("--seconds", type=float, default=10.0, metavar="S", help="seconds measured per round")
     t.add_argument("--rounds", type=int, default=2, metavar="N", help="rounds per link (alternating)")
     t.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+
+
+def _register_bench_fidelity(groups: Groups) -> None:
+    f = groups.command(
+        "bench",
+        "fidelity",
+        "onboard and ground as processes through a network profile, the gimbal still, panning at 30 °/s "
+        "and stepping at each display delay: every published view scored against the simulator's truth, "
+        "in the PTZ footprint, the omni fill and the seam, beside its offline twin (no codecs, no link)",
+        run_bench_fidelity,
+    )
+    f.add_argument(
+        "--profile",
+        action="append",
+        metavar="NAME",
+        help="a network profile between drone and ground (repeatable; default: wifi-good): "
+        + ", ".join(PROFILES),
+    )
+    f.add_argument("--duration", type=float, default=6.0, metavar="S", help="seconds of each motion")
+    f.add_argument(
+        "--delay",
+        type=float,
+        action="append",
+        metavar="S",
+        help="a display delay to run the motions at (repeatable; default: 0 and 1.0)",
+    )
+    f.add_argument("--size", type=size_text, default="960x540", metavar="WxH", help="composite size")
+    f.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="the ground's display rate")
+    f.add_argument(
+        "--onboard-config",
+        metavar="FILE",
+        help="the onboard service's --config (the cameras' coding, to compare settings); also the rig scored",
+    )
+    f.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+
+
+def run_bench_fidelity(args: argparse.Namespace) -> int:
+    from teleview.demo.bench_fidelity import Script
+    from teleview.demo.fidelity_report import main
+
+    profiles = args.profile or ["wifi-good"]
+    for name in profiles:
+        if name not in PROFILES:
+            raise UsageError(f"--profile: unknown profile {name!r}: one of {', '.join(PROFILES)}")
+    delays = tuple(args.delay if args.delay is not None else [0.0, 1.0])
+    for delay in delays:
+        within("--delay", delay, 0, 10, "s")
+    within("--duration", args.duration, 2, 120, "s")
+    within("--rate", args.rate, 1, 240, "Hz")
+    return main(
+        profiles=profiles,
+        script=Script(motion_s=args.duration, delays_s=delays),
+        size=args.size,
+        rate_hz=args.rate,
+        onboard_config=args.onboard_config,
+        json_path=args.json,
+    )
 
 
 def run_bench_tls(args: argparse.Namespace) -> int:

@@ -31,6 +31,7 @@ from teleview.ground.history import AttitudeHistory
 from teleview.ground.paper import PaperBaseline, plane_homography
 from teleview.ground.predict import InspectionPlane, apply_homography, border_distance
 from teleview.ground.predictive import MAX_OMNI_STRIDE, PredictiveCompositor, View
+from teleview.ground.regions import region_labels
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -133,6 +134,14 @@ class Compositor:
     def reset(self) -> None:
         """Forget the gain estimate (a new scene or camera)."""
         self._predictive.reset()
+
+    def regions(self, size: tuple[int, int]) -> NDArray[np.uint8]:
+        """Where each pixel of the last ``predictive`` composite (of ``size``) came from
+        (:func:`teleview.ground.regions.region_labels`)."""
+        coarse = self._predictive.last_coarse
+        if coarse is None:
+            raise ValueError("no predictive composite made yet")
+        return region_labels(coarse, size)
 
     def _omni_at(self, width: int) -> DualFisheye | KannalaBrandt:
         """The omni model for a frame decoded at ``width`` pixels (frames may arrive downscaled)."""

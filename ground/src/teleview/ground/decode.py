@@ -33,6 +33,8 @@ class Shown:
     headers: dict[str, messages.FrameHeader | None] = field(default_factory=lambda: dict.fromkeys(CAMERAS))
     times: dict[str, FrameTimes | None] = field(default_factory=lambda: dict.fromkeys(CAMERAS))
     jpegs: dict[str, bytes] = field(default_factory=dict)
+    #: Each stream's last coded picture as its encoder saw it (:func:`coded_quality`).
+    quality: dict[str, dict[str, float]] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def older_than_shown(self, camera: str, capture_ns: int) -> bool:
@@ -43,6 +45,15 @@ class Shown:
     def current(self, camera: str) -> tuple[Frame | None, bytes | None]:
         with self.lock:
             return self.frames[camera], self.jpegs.get(camera)
+
+    def coded(self, camera: str, header: messages.FrameHeader, size: int) -> None:
+        """A picture of ``camera`` was decoded from an access unit of ``size`` bytes."""
+        with self.lock:
+            self.quality[camera] = coded_quality(header, size)
+
+    def qualities(self) -> dict[str, dict[str, float]]:
+        with self.lock:
+            return {camera: dict(q) for camera, q in self.quality.items()}
 
     def snapshot(self) -> tuple[Frame | None, Frame | None, dict[str, FrameTimes | None]]:
         """The PTZ and omni pictures and their times, as one consistent set."""
@@ -112,6 +123,8 @@ class Decoding:
             if decoded is None:
                 return
             image, item = decoded
+            last = next(it for it in reversed(items) if not it.header.repeat)
+            self.shown.coded(camera, last.header, len(last.data))
         elif previous is not None and previous_jpeg == item.data:  # the same picture again: a new time only
             self._show_again(camera, previous, item, taken)
             return
@@ -175,6 +188,17 @@ class Decoding:
         out_px_per_rad = self.rig.ptz.model().focal_px(focal) * self.size[0] / self.rig.ptz.width
         omni_px_per_rad = self.rig.omni.front.fx
         return 2 if out_px_per_rad * 2 <= omni_px_per_rad else 1
+
+
+def coded_quality(header: messages.FrameHeader, size: int) -> dict[str, float]:
+    """What a coded picture's header says of its quality, and its bits per pixel; a starved stream
+    shows as a high QP, a low PSNR or a bpp near zero."""
+    quality = {"bpp": round(8 * size / max(1, header.width * header.height), 4)}
+    if header.qp is not None:
+        quality["qp"] = header.qp
+    if header.coded_psnr_db is not None:
+        quality["psnr_db"] = header.coded_psnr_db
+    return quality
 
 
 def frame_times(item: Received, taken_ns: int, decoded_ns: int) -> FrameTimes:

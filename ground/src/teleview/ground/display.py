@@ -15,7 +15,7 @@ import cv2
 import zenoh
 
 from teleview.common import messages
-from teleview.common.geometry import euler_from_quat
+from teleview.common.geometry import Quat, euler_from_quat
 from teleview.common.rig import RigConfig
 from teleview.ground.composite import Composite, Compositor, Frame, FrameError
 from teleview.ground.decode import Shown
@@ -58,6 +58,10 @@ class _Composed:
     arrival: int  # that sample's arrival (ground clock)
     display_ns: int
     times: dict[str, FrameTimes | None]
+
+
+def quat_tuple(q: Quat) -> tuple[float, float, float, float]:
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 def watched(pub: zenoh.Publisher) -> bool:
@@ -224,6 +228,11 @@ class Display:
             ptz_stages_ms=stages.get("ptz", {}),
             omni_stages_ms=stages.get("omni", {}),
             render_hz=round(self.pacer.rate_hz, 1),
+            q_display=quat_tuple(m.q_display),
+            q_capture=quat_tuple(self.history.at(item.ptz.capture_ns)),
+            ahead_ns=self.settings.ahead_ns if item.view == "composite" else 0,
+            zoom_mm=item.ptz.focal_mm,
+            quality=self.shown.qualities(),
         )
 
     def _publish(self, item: _Composed) -> None:

@@ -86,6 +86,11 @@ class PredictiveCompositor:
         self._maps_kept: Maps | None = None
         self._grid: dict[tuple[int, int], F64] = {}
 
+    @property
+    def last_coarse(self) -> Coarse | None:
+        """The grid behind the last composite: its PTZ weights and where the omni sees."""
+        return self._coarse_last
+
     def reset(self) -> None:
         """Forget the gain estimate (a new scene or camera)."""
         self.gain = np.ones(3)

@@ -244,11 +244,16 @@ class GroundService(ServiceBase):
 
     def health(self) -> messages.Health:
         now = time.time_ns()
+        quality = self.display.shown.qualities()
         return messages.Health(
             service="ground",
             stamp_ns=now,
-            cameras={  # how each stream arrived over the last second, and its p95 age over 30 s
-                name: {**msgspec.structs.asdict(r), "age_p95_ms_30s": stats.age_p95_ms(now) or 0.0}
+            cameras={  # how each stream arrived over the last second, its p95 age over 30 s, its quality
+                name: {
+                    **msgspec.structs.asdict(r),
+                    "age_p95_ms_30s": stats.age_p95_ms(now) or 0.0,
+                    **{f"coded_{k}": v for k, v in quality.get(name, {}).items()},
+                }
                 for name, stats in self.ingest.arrivals_by_stream().items()
                 if (r := stats.report(now)) is not None
             },

@@ -169,6 +169,7 @@ class OperatorServer(ServiceBase):
                     "pitchDeg": round(header.pitch_deg, 3),
                     "omniFraction": round(header.omni_fraction, 3),
                     "emptyFraction": round(header.empty_fraction, 3),
+                    "quality": header.quality,
                     "controlHeld": controller == viewer.name,
                     "controller": controller,
                 }

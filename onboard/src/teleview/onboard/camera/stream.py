@@ -278,7 +278,17 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
             seq, drops = self._seq, self.drops
         size = (encoder.width, encoder.height)
         return EncodedFrame(
-            self.name, seq, frame.capture_ns, *size, b"", frame.focal_mm, drops, codec, False, True
+            self.name,
+            seq,
+            frame.capture_ns,
+            *size,
+            b"",
+            frame.focal_mm,
+            drops,
+            codec,
+            False,
+            True,
+            frame.sim_q,
         )
 
     def _encode_jpeg(self, frame: CapturedFrame, setting: Applied) -> EncodedFrame | None:
