@@ -72,6 +72,37 @@ class AccessUnit:
     psnr_db: float | None = None  # the encoder's luma PSNR of the coded picture against its input
 
 
+class Refinement:
+    """A still camera's picture, coded again until it is good enough: then repeats (no bytes) follow.
+
+    One keyframe cannot carry a large picture at a modest bitrate (a 3008x1504 omni at 2 Mbit/s codes to
+    about 29 dB), and a still camera sends nothing new after it, so the ground would keep that picture for
+    the whole of a hover. Each inter picture of the same input refines it (from 29 to 36 dB in 2 s at 15
+    fps). It is refined until the encoder's PSNR of it reaches ``target_db``, or for the frames left
+    before the GOP's next keyframe (which would start it over), or, where the encoder gives no PSNR
+    (libx265), for :data:`FRAMES_WITHOUT_PSNR`.
+    """
+
+    FRAMES_WITHOUT_PSNR = 15
+
+    def __init__(self, target_db: float, gop_frames: int) -> None:
+        self.target_db, self.gop_frames = target_db, max(1, gop_frames)
+        self.frames = 0  # inter pictures of the same input since it was new (or a keyframe)
+        self.done = target_db <= 0
+        self.refined = 0  # pictures coded to refine one (counted for health)
+
+    def coded(self, *, new: bool, keyframe: bool, psnr_db: float | None) -> None:
+        """A picture was coded: a new input (``new``), or the same again to refine it."""
+        self.frames = 0 if new or keyframe else self.frames + 1
+        self.refined += 0 if new else 1
+        if self.target_db <= 0:
+            self.done = True
+        elif psnr_db is not None:
+            self.done = psnr_db >= self.target_db or self.frames >= self.gop_frames - 1
+        else:
+            self.done = self.frames >= min(self.FRAMES_WITHOUT_PSNR, self.gop_frames - 1)
+
+
 class VideoEncoder:
     """Encodes one camera's pictures of one size. Not thread-safe: the camera's encoder thread calls it."""
 

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from teleview.common.rig import load_rig
-from teleview.demo.bench_fidelity import Script, run
+from teleview.demo.bench_fidelity import Recording, Script, run
 from teleview.demo.fidelity_score import OmniStill, Row, Truth, as_json, omni_still, score_views, summarize
 from teleview.sim.world import default_world
 
@@ -39,6 +39,15 @@ def format_still(profile: str, still: OmniStill) -> str:
     )
 
 
+def stream_quality(recording: Recording) -> dict[str, dict[str, float | int | str]]:
+    """Each stream's coded quality in the ground's last health report that has both cameras."""
+    for health in reversed(recording.ground_health):
+        cameras = {c: health.cameras.get(c, {}) for c in ("ptz", "omni")}
+        if all("coded_bpp" in figures for figures in cameras.values()):
+            return {c: {k: v for k, v in f.items() if k.startswith("coded_")} for c, f in cameras.items()}
+    return {}
+
+
 def main(
     *,
     profiles: Sequence[str],
@@ -55,6 +64,7 @@ def main(
     world = default_world()
     rows: list[Row] = []
     stills: dict[str, OmniStill] = {}
+    coded: dict[str, dict[str, dict[str, float | int | str]]] = {}
     load_before = os.getloadavg()
     for profile in profiles:
         recording = run(
@@ -69,11 +79,13 @@ def main(
         truth = Truth(world, rig, recording.ptz)
         rows += summarize(profile, score_views(recording, truth, rig))
         stills[profile] = omni_still(recording, truth)
+        coded[profile] = stream_quality(recording)
     print(format_rows(rows))
     for profile, still in stills.items():
         print(format_still(profile, still))
     if json_path:
         doc = as_json(rows, stills) | {
+            "ground_quality": coded,
             "settings": {
                 "motion_s": script.motion_s,
                 "delays_s": list(script.delays_s),

@@ -210,7 +210,9 @@ def score_views(recording: Recording, truth: Truth, rig: RigConfig, *, progress:
     scorer = Scorer(truth, rig)
     views = sorted(recording.views, key=lambda v: (v[1].attitude_seq, v[1].view == "delayed", v[1].seq))
     out = []
-    for jpeg, h in tqdm(views, desc="bench fidelity: scoring", disable=not progress, file=sys.stderr):
+    for jpeg, h in tqdm(
+        views, desc="bench fidelity: scoring", disable=not progress, file=sys.stderr, mininterval=5.0
+    ):
         segment = segment_of(recording.segments, h.display_ns + h.ahead_ns)
         if segment is not None and (scored := scorer.score(jpeg, h, segment)) is not None:
             out.append(scored)

@@ -65,12 +65,29 @@ def _register_benches(groups: Groups) -> None:
     bv = groups.command(
         "bench",
         "codec",
-        "H.264, H.265 and JPEG on the simulated PTZ during a 30 deg/s pan: bytes, ms, PSNR, SSIM",
+        "H.264, H.265 and JPEG on the simulated PTZ and omni, still and during a 30 deg/s pan, with each "
+        "camera's coding settings: bytes, ms, PSNR, SSIM",
         run_bench_codec,
         group_help=BENCH_HELP,
     )
     bv.add_argument(
-        "--seconds", type=float, default=4.0, metavar="S", help="seconds of the pan coded (at 30 fps)"
+        "--seconds",
+        type=float,
+        default=4.0,
+        metavar="S",
+        help="seconds of each motion coded (at each camera's rate)",
+    )
+    bv.add_argument(
+        "--camera",
+        action="append",
+        choices=("ptz", "omni"),
+        help="a camera to code (repeatable; default: both)",
+    )
+    bv.add_argument(
+        "--motion",
+        action="append",
+        choices=("pan", "still"),
+        help="a motion to code (repeatable; default: both)",
     )
     bv.add_argument(
         "--bitrates",
@@ -174,7 +191,13 @@ def run_bench_codec(args: argparse.Namespace) -> int:
         raise UsageError(f"--seconds must be within 0.5..60, got {args.seconds}")
     if any(not 0.05 <= b <= 100 for b in args.bitrates):
         raise UsageError(f"--bitrates must be within 0.05..100 Mbit/s, got {args.bitrates}")
-    results = bv.run_bench(seconds=args.seconds, bitrates=args.bitrates, progress=not args.no_progress)
+    results = bv.run_bench(
+        seconds=args.seconds,
+        bitrates=args.bitrates,
+        cameras=args.camera or bv.CAMERAS,
+        motions=args.motion or bv.MOTIONS,
+        progress=not args.no_progress,
+    )
     print(bv.format_results(results))
     if args.json:
         with open(args.json, "w") as fh:
