@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 import socket
 import statistics
 import time
@@ -317,3 +318,12 @@ def test_a_second_viewer_watches_and_is_told_who_has_control(page: Page, delayed
         assert other.evaluate("window.televiewStats.controlHeld") is False
     finally:
         other.close()
+
+
+def test_the_hud_shows_each_streams_coded_quality(page: Page) -> None:
+    """The HUD says each H.264 stream's QP, its encoder's PSNR and its bits per pixel, as the ground got
+    them: a starved stream shows there."""
+    page.wait_for_function("document.getElementById('hud').textContent.includes('omni QP')", timeout=30_000)
+    text = page.evaluate("document.getElementById('hud').textContent")
+    for camera in ("ptz", "omni"):
+        assert re.search(rf"{camera} QP \d+ [\d.]+ dB [\d.]+ bpp", text), text

@@ -38,7 +38,8 @@ def test_masked_psnr_counts_only_the_region() -> None:
 
 def test_the_regions_follow_the_turn(world: World) -> None:
     """Turned 20° right of the PTZ frame: the PTZ footprint on the left, the omni fill on the right, and
-    a seam band between them; nothing is empty (the omni sees all around)."""
+    a seam band between them (and along the frame's top and bottom edges, which show too); nothing is
+    empty (the omni sees all around)."""
     rig = RigConfig()
     compositor = Compositor(rig)
     q0, q1 = quat_from_euler(0.0, 0.0), quat_from_euler(math.radians(20.0), 0.0)
@@ -54,16 +55,19 @@ def test_the_regions_follow_the_turn(world: World) -> None:
     )
     labels = compositor.regions(size)
     assert labels.shape == (180, 320)
-    assert (labels[:, :40] == PTZ).all() and (labels[:, -40:] == OMNI).all()
+    middle = labels[50:130]  # the PTZ frame's top and bottom edges show too: seams along them
+    assert (middle[:, :40] == PTZ).all() and (middle[:, -40:] == OMNI).all()
     row = labels[90]
     first_omni = int(np.argmax(row == OMNI))
     assert (row[:first_omni] != OMNI).all() and SEAM in row[:first_omni]  # PTZ, then the seam, then omni
     assert set(np.unique(labels)) == {PTZ, SEAM, OMNI}
 
 
-def header(capture_ns: int, yaw: float) -> messages.FrameHeader:
+def header(capture_ns: int, yaw: float, seq: int, *, repeat: bool = False) -> messages.FrameHeader:
     q = quat_from_euler(math.radians(yaw), 0.0)
     return messages.FrameHeader(
+        seq=seq,
+        repeat=repeat,
         camera="ptz",
         capture_ns=capture_ns,
         publish_ns=capture_ns,
@@ -76,15 +80,16 @@ def header(capture_ns: int, yaw: float) -> messages.FrameHeader:
 
 
 def test_the_truth_is_the_true_pointing_between_frames(world: World) -> None:
-    """Between two frames' true pointings the truth slerps; a view's frame is found within 10 ms (the
-    clock mapping's error), and none beyond."""
-    truth = Truth(world, RigConfig(), [header(0, 0.0), header(33_000_000, 1.0), header(66_000_000, 2.0)])
+    """Between two frames' true pointings the truth slerps; a view's frame is the picture its number
+    names, not a repeat of it."""
+    frames = [header(0, 0.0, 1), header(33_000_000, 1.0, 2), header(66_000_000, 2.0, 2, repeat=True)]
+    truth = Truth(world, RigConfig(), frames)
     assert truth.covers(50_000_000) and not truth.covers(70_000_000)
     yaw = math.degrees(2 * math.atan2(truth.pointing.at(49_500_000)[3], truth.pointing.at(49_500_000)[0]))
     assert yaw == pytest.approx(1.5, abs=1e-6)
-    found = truth.ptz_frame(35_000_000)
-    assert found is not None and found.capture_ns == 33_000_000
-    assert truth.ptz_frame(50_000_000) is None
+    found = truth.ptz_frame(2)
+    assert found is not None and found.capture_ns == 33_000_000 and not found.repeat
+    assert truth.ptz_frame(3) is None
 
 
 def test_the_summary_is_by_delay_motion_view_and_region() -> None:

@@ -136,6 +136,8 @@ class CompositeHeader(Message, kw_only=True):
     q_capture: tuple[float, float, float, float] | None = None
     ahead_ns: int = 0
     zoom_mm: float | None = None
+    ptz_seq: int = 0  # the stream's numbers of the pictures shown (FrameHeader.seq)
+    omni_seq: int = 0
     # Each stream's coded quality, for the pictures shown: the encoder's ``qp`` and ``psnr_db`` (of
     # the picture against its input) and ``bpp`` (bits per pixel of its access unit).
     quality: dict[str, dict[str, float]] = {}

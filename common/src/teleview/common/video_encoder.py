@@ -51,6 +51,8 @@ KEYFRAME_BPP = 0.2
 PRESETS: tuple[str, ...] = typing.get_args(Preset)
 #: FFmpeg's lambda per quantizer step (``FF_QP2LAMBDA``): the encoder statistics give the QP times this.
 QP2LAMBDA = 118
+#: The library's own keyframe interval when ours is in use: never, in practice (an hour at 30 fps).
+NO_PERIODIC_KEYFRAME = 108_000
 HEVC_REOPEN_RATIO = 1.25
 HEVC_REOPEN_S = 2.0
 LIBRARY = {"h264": "libx264", "hevc": "libx265"}
@@ -78,9 +80,9 @@ class Refinement:
     One keyframe cannot carry a large picture at a modest bitrate (a 3008x1504 omni at 2 Mbit/s codes to
     about 29 dB), and a still camera sends nothing new after it, so the ground would keep that picture for
     the whole of a hover. Each inter picture of the same input refines it (from 29 to 36 dB in 2 s at 15
-    fps). It is refined until the encoder's PSNR of it reaches ``target_db``, or for the frames left
-    before the GOP's next keyframe (which would start it over), or, where the encoder gives no PSNR
-    (libx265), for :data:`FRAMES_WITHOUT_PSNR`.
+    fps). It is refined until the encoder's PSNR of it reaches ``target_db``, or for a GOP's frames, or,
+    where the encoder gives no PSNR (libx265), for :data:`FRAMES_WITHOUT_PSNR`; no periodic keyframe
+    comes meanwhile (:meth:`VideoEncoder.encode`'s ``refresh``).
     """
 
     FRAMES_WITHOUT_PSNR = 15
@@ -137,6 +139,7 @@ class VideoEncoder:
         self._ctx = self._open(bitrate_bps)
         self._yuv = np.empty((height * 3 // 2, width), np.uint8)
         self._pts = -1
+        self._since_key = 0  # pictures coded since the last keyframe
         self.reopened = 0
 
     def _open(self, bitrate_bps: int) -> av.VideoCodecContext:
@@ -146,7 +149,9 @@ class VideoEncoder:
         ctx.time_base = TIME_BASE
         ctx.framerate = fractions.Fraction(round(self.fps * 1000), 1000)
         ctx.bit_rate = bitrate_bps
-        ctx.gop_size = max(1, round(self.gop_s * self.fps))
+        # The periodic keyframe is ours (:meth:`encode`), not the library's: a still picture being refined
+        # needs none. With intra refresh the library sweeps the picture over each GOP itself.
+        ctx.gop_size = self.gop_frames if self.intra_refresh else NO_PERIODIC_KEYFRAME
         ctx.max_b_frames = 0
         if self.threads:
             ctx.thread_count = self.threads
@@ -201,8 +206,16 @@ class VideoEncoder:
         self.reopened += 1
         return True
 
-    def encode(self, image: Image, capture_ns: int, *, keyframe: bool = False) -> list[AccessUnit]:
-        """The access units for one BGR picture of the encoder's size (one, with ``zerolatency``)."""
+    @property
+    def gop_frames(self) -> int:
+        return max(1, round(self.gop_s * self.fps))
+
+    def encode(
+        self, image: Image, capture_ns: int, *, keyframe: bool = False, refresh: bool = True
+    ) -> list[AccessUnit]:
+        """The access units for one BGR picture of the encoder's size (one, with ``zerolatency``): a
+        keyframe if asked for, and every ``gop_s`` while ``refresh`` (False for a still picture coded
+        again to refine it: a keyframe would start its refinement over; a ground that joins asks)."""
         if image.shape[:2] != (self.height, self.width):
             size = f"{image.shape[1]}x{image.shape[0]}"
             raise EncoderError(f"{self.name}: picture {size} for a {self.width}x{self.height} encoder")
@@ -212,13 +225,16 @@ class VideoEncoder:
         # Timestamps from the capture time, always increasing (the encoder's rate control reads them).
         self._pts = max(self._pts + 1, capture_ns * 90 // 1_000_000)
         frame.pts = self._pts
-        if keyframe or reopened:
+        periodic = refresh and not self.intra_refresh and self._since_key >= self.gop_frames
+        if keyframe or reopened or periodic:
             frame.pict_type = PictureType.I
         try:
             packets = self._ctx.encode(frame)
         except av.error.FFmpegError as exc:
             raise EncoderError(f"{self.name}: {LIBRARY[self.codec]} failed: {exc}") from exc
-        return [AccessUnit(bytes(p), bool(p.is_keyframe), *self._statistics(p)) for p in packets]
+        units = [AccessUnit(bytes(p), bool(p.is_keyframe), *self._statistics(p)) for p in packets]
+        self._since_key = 1 if any(u.keyframe for u in units) else self._since_key + 1
+        return units
 
     def _statistics(self, packet: av.Packet) -> tuple[float | None, float | None]:
         """The picture's QP and luma PSNR from FFmpeg's encoder statistics (``AVPacketSideData`` of type

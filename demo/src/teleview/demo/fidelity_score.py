@@ -83,12 +83,12 @@ class Truth:
     def __init__(self, world: World, rig: RigConfig, ptz: list[messages.FrameHeader]) -> None:
         self.world, self.rig, self.model = world, rig, rig.ptz.model()
         self.pointing = AttitudeHistory(duration_s=3600.0, max_extrapolation_s=0.0)
-        self.frames: dict[int, messages.FrameHeader] = {}
+        self.frames: dict[int, messages.FrameHeader] = {}  # by number: the picture (not its repeats)
         for h in ptz:
             if h.sim_q is not None:
                 self.pointing.add(h.capture_ns, h.sim_q)
-                self.frames.setdefault(h.capture_ns, h)
-        self._captures = np.array(sorted(self.frames), np.int64)
+                if not h.repeat or h.seq not in self.frames:
+                    self.frames[h.seq] = h
         self._rendered: dict[int, Image] = {}
         omni = rig.omni
         self.omni_exact = render_omni(world, omni.camera(), omni.r_bo(), omni.t_bo())
@@ -101,19 +101,14 @@ class Truth:
         """The exact PTZ render at the true attitude at ``t_ns``."""
         return render_ptz(self.world, self.model, self.pointing.at(t_ns), zoom_mm, size=size)
 
-    def ptz_frame(self, capture_ns: int) -> messages.FrameHeader | None:
-        """The PTZ frame captured at ``capture_ns`` (ground clock: within 10 ms of the drone's; frames
-        are 33 ms apart)."""
-        if not len(self._captures):
-            return None
-        i = int(np.clip(np.searchsorted(self._captures, capture_ns), 1, len(self._captures) - 1))
-        best = min((i - 1, i), key=lambda j: abs(int(self._captures[j]) - capture_ns))
-        t = int(self._captures[best])
-        return self.frames[t] if abs(t - capture_ns) < 10_000_000 else None
+    def ptz_frame(self, seq: int) -> messages.FrameHeader | None:
+        """The PTZ picture numbered ``seq`` (a view's header names it; its capture time is on the
+        ground's clock, which the clock mapping puts off the drone's by up to the link's jitter)."""
+        return self.frames.get(seq)
 
     def ptz_sent(self, frame: messages.FrameHeader) -> Image:
         """The PTZ picture the camera rendered (as the onboard simulator does), before any coding."""
-        key = frame.capture_ns
+        key = frame.seq
         if key not in self._rendered:
             if len(self._rendered) > 64:
                 self._rendered.pop(next(iter(self._rendered)))
@@ -145,7 +140,7 @@ class Scorer:
         self, h: messages.CompositeHeader, size: tuple[int, int]
     ) -> tuple[Image, NDArray[np.uint8]] | None:
         """The offline twin of a view and the regions of the predictive composite at its time."""
-        frame = self.truth.ptz_frame(h.ptz_capture_ns)
+        frame = self.truth.ptz_frame(h.ptz_seq)
         if frame is None or h.q_display is None or h.q_capture is None:
             return None
         ptz = Frame(self.truth.ptz_sent(frame), h.ptz_capture_ns, frame.focal_mm)

@@ -126,7 +126,7 @@ def bench_video(job: Job, pictures: list[Image]) -> CodecResult:
             sizes.append((0, False))
             continue
         t0 = time.perf_counter()
-        units = encoder.encode(picture, round(i * 1e9 / fps))
+        units = encoder.encode(picture, round(i * 1e9 / fps), refresh=new)
         encode_ms.append((time.perf_counter() - t0) * 1e3)
         data = b"".join(u.data for u in units)
         key = any(u.keyframe for u in units)

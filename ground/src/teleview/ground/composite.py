@@ -44,11 +44,13 @@ class FrameError(ValueError):
 
 @dataclass(frozen=True)
 class Frame:
-    """A decoded camera frame: BGR pixels, capture time (ground clock, ns), zoom at capture (PTZ only)."""
+    """A decoded camera frame: BGR pixels, capture time (ground clock, ns), zoom at capture (PTZ only), and
+    the stream's number of the picture (a repeat keeps the number of the picture it repeats)."""
 
     image: Image
     capture_ns: int
     focal_mm: float | None = None
+    seq: int = 0
 
 
 @dataclass(frozen=True)

@@ -133,7 +133,7 @@ class Decoding:
             if jpeg is None:
                 return
             image = jpeg
-        frame = Frame(image, item.capture_ns, item.header.focal_mm)
+        frame = Frame(image, item.capture_ns, item.header.focal_mm, item.header.seq)
         times = frame_times(item, taken, time.time_ns())
         self.shown.show(camera, frame, item.header, times, b"" if item.coded else item.data)
         self.arrivals.wake_all()
@@ -170,7 +170,7 @@ class Decoding:
 
     def _show_again(self, camera: str, previous: Frame, item: Received, taken: int) -> None:
         """The picture on display, captured again at ``item``'s time (a still camera)."""
-        frame = Frame(previous.image, item.capture_ns, item.header.focal_mm)
+        frame = Frame(previous.image, item.capture_ns, item.header.focal_mm, item.header.seq)
         self.shown.show(camera, frame, item.header, frame_times(item, taken, taken), None)
 
     def decode_size(self, camera: str, header: messages.FrameHeader) -> tuple[int, int]:

@@ -232,6 +232,8 @@ class Display:
             q_capture=quat_tuple(self.history.at(item.ptz.capture_ns)),
             ahead_ns=self.settings.ahead_ns if item.view == "composite" else 0,
             zoom_mm=item.ptz.focal_mm,
+            ptz_seq=item.ptz.seq,
+            omni_seq=0 if item.omni is None else item.omni.seq,
             quality=self.shown.qualities(),
         )
 

@@ -200,8 +200,11 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
             encoder.set_bitrate(setting.bitrate_bps)
         with self._lock:
             key, self._keyframe_wanted = self._keyframe_wanted, False
+        last = self._last_picture
+        still = last is not None and frame.image is not None and last[0] is frame.image
+        new = not still or last is None or last[1] != setting  # refinement starts over at a new bitrate
         try:
-            units = encoder.encode(image, frame.capture_ns, keyframe=key)
+            units = encoder.encode(image, frame.capture_ns, keyframe=key, refresh=not still)
         except EncoderError as exc:
             self.errors += 1
             self._encoder = None
@@ -211,8 +214,6 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
             return None
         data = b"".join(u.data for u in units)
         keyframe = any(u.keyframe for u in units)
-        last = self._last_picture
-        new = last is None or frame.image is None or last[0] is not frame.image or last[1] != setting
         quality = (units[-1].qp, units[-1].psnr_db)
         self._refine.coded(new=new, keyframe=keyframe, psnr_db=quality[1])
         self._last_picture = (frame.image, setting)
