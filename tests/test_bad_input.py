@@ -24,6 +24,7 @@ CASES: dict[str, tuple[list[str], str]] = {
     "bench demo": (["--duration", "1"], "--duration must be within 5..3600"),
     "bench motion-to-photon": (["--presses", "0"], "--presses"),
     "bench tls": (["--seconds", "0"], "--seconds"),
+    "bench fidelity": (["--profile", "moon"], "--profile: unknown profile 'moon'"),
     "bench servo-vision": (["--pairs", "0"], "--pairs must be at least 1"),
     "bench stereo": (["--repeat", "0"], "--repeat must be at least 1"),
     "ground": (["--rate", "-5"], "--rate -5.0: Expected `float` > 0"),

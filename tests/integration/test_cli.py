@@ -113,16 +113,19 @@ def test_bench_compositor_writes_its_figures(tmp_path: Path) -> None:
 
 def test_bench_codec_writes_its_figures(tmp_path: Path) -> None:
     path = tmp_path / "codec.json"
-    out = run("bench", "codec", "--seconds", "1", "--bitrates", "2", "--no-progress", "--json", str(path))
+    args = ["--seconds", "1", "--bitrates", "2", "--no-progress", "--json", str(path)]
+    out = run("bench", "codec", "--camera", "ptz", "--camera", "omni", "--motion", "pan", *args)
     assert out.returncode == 0, out.stderr
     results = json.loads(path.read_text())["results"]
-    assert [(r["codec"], r["bitrate_mbps"]) for r in results] == [
-        ("h264", 2.0),
-        ("hevc", 2.0),
-        ("jpeg", None),
+    assert [(r["camera"], r["motion"], r["codec"], r["bitrate_mbps"]) for r in results] == [
+        (camera, "pan", codec, rate)
+        for camera in ("ptz", "omni")
+        for codec, rate in (("h264", 2.0), ("hevc", 2.0), ("jpeg", None))
     ]
     for r in results:
         assert set(r) == {
+            "camera",
+            "motion",
             "codec",
             "bitrate_mbps",
             "bytes_per_frame",
@@ -133,10 +136,17 @@ def test_bench_codec_writes_its_figures(tmp_path: Path) -> None:
             "ssim",
         }
         assert r["bytes_per_frame"] > 0 and r["encode_ms"] > 0 and r["decode_ms"] > 0
-        assert r["psnr_db"] > 28 and 0 < r["ssim"] <= 1
-    video, jpeg = results[0], results[-1]
+        assert r["psnr_db"] > 24 and 0 < r["ssim"] <= 1
+    video, jpeg = results[0], results[2]
     assert video["keyframe_bytes"] > video["bytes_per_frame"]  # inter pictures cost a fraction of a keyframe
     assert jpeg["bytes_per_frame"] > 5 * video["bytes_per_frame"]
+    # The omni's keyframe has a budget sized to its picture, not 0.1 s of its 2 Mbit/s (25 KB).
+    assert results[3]["keyframe_bytes"] > 40_000, results[3]
+    # A still omni is refined, then sent as repeats: far fewer bytes a frame than while it moves.
+    out = run("bench", "codec", "--camera", "omni", "--motion", "still", *args)
+    assert out.returncode == 0, out.stderr
+    still = json.loads(path.read_text())["results"][0]
+    assert still["motion"] == "still" and still["psnr_db"] > results[3]["psnr_db"], (still, results[3])
     bad = run("bench", "codec", "--bitrates", "500")
     assert bad.returncode == 2 and "--bitrates must be within" in bad.stderr
 

@@ -25,7 +25,7 @@ from skimage.metrics import structural_similarity
 from tqdm import tqdm
 
 from teleview.common.annexb import VideoCodec
-from teleview.common.devices import CameraBase, OnboardConfig
+from teleview.common.devices import CameraBase
 from teleview.common.geometry import quat_from_euler, quat_to_matrix
 from teleview.common.images import Image
 from teleview.common.messages import FrameHeader
@@ -200,13 +200,13 @@ def run_bench(
     codecs: Sequence[VideoCodec] = CODECS,
     cameras: Sequence[str] = CAMERAS,
     motions: Sequence[str] = MOTIONS,
-    settings: OnboardConfig | None = None,
+    rig: RigConfig | None = None,
     progress: bool = True,
 ) -> list[CodecResult]:
     """Every camera and motion, every codec at every bitrate, and JPEG, on the same pictures, with each
-    camera's coding settings from ``settings`` (default: the onboard service's)."""
-    rig, world = RigConfig(), default_world()
-    onboard = settings or OnboardConfig()
+    camera's coding settings from ``rig`` (default: the built-in rig's)."""
+    rig, world = rig or RigConfig(), default_world()
+    onboard = rig.onboard
     results = []
     for camera in cameras:
         cfg = getattr(onboard, camera)

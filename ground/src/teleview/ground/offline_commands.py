@@ -70,6 +70,7 @@ def _register_benches(groups: Groups) -> None:
         run_bench_codec,
         group_help=BENCH_HELP,
     )
+    add_config_argument(bv)
     bv.add_argument(
         "--seconds",
         type=float,
@@ -185,14 +186,17 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
 def run_bench_codec(args: argparse.Namespace) -> int:
     import json
 
+    from teleview.common.rig import load_rig
     from teleview.ground import bench_codec as bv
 
     if not 0.5 <= args.seconds <= 60:
         raise UsageError(f"--seconds must be within 0.5..60, got {args.seconds}")
     if any(not 0.05 <= b <= 100 for b in args.bitrates):
         raise UsageError(f"--bitrates must be within 0.05..100 Mbit/s, got {args.bitrates}")
+    rig = load_rig(args.config)
     results = bv.run_bench(
         seconds=args.seconds,
+        rig=rig,
         bitrates=args.bitrates,
         cameras=args.camera or bv.CAMERAS,
         motions=args.motion or bv.MOTIONS,
