@@ -100,19 +100,24 @@ class Job:
     settings: CameraBase
 
 
-def bench_video(job: Job, pictures: list[Image]) -> CodecResult:
-    height, width = pictures[0].shape[:2]
-    fps, cfg = FPS[job.camera], job.settings
-    encoder = VideoEncoder(
+def _encoder(job: Job, width: int, height: int) -> VideoEncoder:
+    cfg = job.settings
+    return VideoEncoder(
         job.codec,
         width,
         height,
-        fps=fps,
+        fps=FPS[job.camera],
         bitrate_bps=round(job.bitrate_mbps * 1e6),
         gop_s=cfg.gop_s,
         preset=cfg.preset,
         keyframe_bpp=cfg.keyframe_bpp,
     )
+
+
+def bench_video(job: Job, pictures: list[Image]) -> CodecResult:
+    height, width = pictures[0].shape[:2]
+    fps, cfg = FPS[job.camera], job.settings
+    encoder = _encoder(job, width, height)
     refine = Refinement(cfg.refine_db, round(cfg.gop_s * fps))
     decoder = StreamDecoder(job.camera, lambda _reason: None)
     sizes: list[tuple[int, bool]] = []

@@ -54,14 +54,7 @@ def _register_eval(groups: Groups) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def _register_benches(groups: Groups) -> None:
-    b = groups.command(
-        "bench",
-        "compositor",
-        "time predictive and paper composites against one plain warpPerspective",
-        run_bench_compositor,
-        group_help=BENCH_HELP,
-    )
+def _register_bench_codec(groups: Groups) -> None:
     bv = groups.command(
         "bench",
         "codec",
@@ -100,6 +93,17 @@ def _register_benches(groups: Groups) -> None:
     )
     bv.add_argument("--json", metavar="FILE", help="also write the results as JSON to FILE")
     bv.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _register_benches(groups: Groups) -> None:
+    b = groups.command(
+        "bench",
+        "compositor",
+        "time predictive and paper composites against one plain warpPerspective",
+        run_bench_compositor,
+        group_help=BENCH_HELP,
+    )
+    _register_bench_codec(groups)
     bg = groups.command(
         "bench",
         "ground",
