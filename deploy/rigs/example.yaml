@@ -41,6 +41,9 @@ onboard:
     bitrate_mbps: 4.0  # the most the stream gets; the link controller gives less when the link carries less
     gop_s: 2.0         # a keyframe this often (and whenever the ground asks)
     intra_refresh: false  # true: refresh a column at a time instead of whole keyframes (no spikes)
+    preset: ultrafast  # x264's: ultrafast | superfast | veryfast | faster | fast | medium
+    keyframe_bpp: 0.2  # a keyframe may take at least this many bits per pixel (the VBV sized to the picture)
+    refine_db: 40.0    # a still picture is coded again until the encoder's PSNR of it reaches this (0: never)
     jpeg_quality: 85   # encoding: jpeg
     scale: 1.0         # downscale before encoding
   # ptz: {type: v4l2, device: /dev/video0, width: 1920, height: 1080, fps: 30, fourcc: MJPG}
@@ -50,6 +53,7 @@ onboard:
     type: sim
     fps: 15
     bitrate_mbps: 2.0  # the omni fills in: half the PTZ's
+    preset: superfast  # 3008x1504 at 2 Mbit/s: 2.5 dB more than ultrafast during a turn, for 40 % more encoding
   gimbal:
     type: mavlink      # mavlink | sim
     endpoint: udp:127.0.0.1:14560

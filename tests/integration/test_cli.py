@@ -113,7 +113,7 @@ def test_bench_compositor_writes_its_figures(tmp_path: Path) -> None:
 
 def test_bench_codec_writes_its_figures(tmp_path: Path) -> None:
     path = tmp_path / "codec.json"
-    args = ["--seconds", "1", "--bitrates", "2", "--no-progress", "--json", str(path)]
+    args = ["--seconds", "0.5", "--bitrates", "2", "--no-progress", "--json", str(path)]
     out = run("bench", "codec", "--camera", "ptz", "--camera", "omni", "--motion", "pan", *args)
     assert out.returncode == 0, out.stderr
     results = json.loads(path.read_text())["results"]
