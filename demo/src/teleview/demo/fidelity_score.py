@@ -8,7 +8,8 @@ header's display and capture attitudes) and the same frames uncompressed: the si
 frame's true pointing. The gap between the live view and its twin is what the live path costs: the
 codecs, the link, the decoders and the composite's own JPEG. Each view is scored over the whole picture
 and over each region of its predictive composite (PTZ footprint, omni fill, seam band); a delayed view
-is split by the regions of the composite made beside it.
+is split by the regions of the composite made beside it. The body holds still (the simulated vehicle's
+default), so the omni's truth is one render.
 """
 
 from __future__ import annotations
@@ -165,7 +166,9 @@ class Scorer:
             zoom_mm=h.zoom_mm,
         )
         labels = self.compositor.regions(size)
-        self._labels = {h.attitude_seq: labels, **dict(list(self._labels.items())[-8:])}
+        self._labels[h.attitude_seq] = labels  # the delayed view made beside it comes next
+        while len(self._labels) > 8:
+            self._labels.pop(next(iter(self._labels)))
         return out.image, labels
 
     def score(self, jpeg: bytes, h: messages.CompositeHeader, segment: Segment) -> Scored | None:
