@@ -6,13 +6,24 @@ JPEG frames and composites are ``foxglove.CompressedImage``, H.264/H.265 frames
 Each message also keeps what went over Zenoh: the attachment (``teleview_attachment``) and, where the
 Foxglove fields do not hold the payload itself, the payload (``teleview_payload``), both base64;
 Foxglove ignores the extra fields.
+
+The recorder flushes a chunk at least every second, so a crash loses at most that; :func:`read_messages`
+reads a recording that a crash cut short.
 """
 
 from __future__ import annotations
 
 import base64
 import json
+import struct
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
+
+from mcap.exceptions import EndOfFile
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
 
 #: Foxglove's time: seconds and nanoseconds.
 TIME_SCHEMA: dict[str, Any] = {
@@ -104,3 +115,37 @@ def unb64(text: str | None) -> bytes | None:
 
 def stamp(ns: int) -> dict[str, int]:
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+@dataclass
+class Recorded:
+    """A recording read from its start to its end, or to where a crash cut it (``cut``: no footer;
+    every chunk whole before the cut is read)."""
+
+    path: Path
+    cut: bool = False
+    messages: int = 0
+
+
+def read_messages(
+    path: str | Path, recorded: Recorded | None = None
+) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """Every message of a recording in the order it was written, with its channel and schema, through the
+    ``mcap`` library's own stream reader: a file cut by SIGKILL (no summary, no footer, a last chunk half
+    written) yields every chunk written whole before the cut, and ``recorded.cut`` says so."""
+    info = recorded or Recorded(Path(path))
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    with Path(path).open("rb") as fh:
+        try:
+            for record in StreamReader(fh, validate_crcs=True).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    channel = channels[record.channel_id]
+                    info.messages += 1
+                    yield schemas.get(channel.schema_id), channel, record
+        except (EndOfFile, struct.error):  # a record cut short: the stream reader reads past the end
+            info.cut = True  # the writer never finished: a crash, or a copy of a file still being written

@@ -4,6 +4,7 @@ benchmarks: :mod:`teleview.ground.offline_commands`)."""
 from __future__ import annotations
 
 import argparse
+import os
 from typing import TYPE_CHECKING
 
 from teleview.common.cli import (
@@ -89,6 +90,7 @@ def _register_recording(groups: Groups) -> None:
     add_config_argument(r)
     add_network_arguments(r)
     r.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: on Ctrl-C)")
+    r.add_argument("--force", action="store_true", help="overwrite OUT.mcap if it exists (default: refuse)")
 
     rp = groups.command(None, "replay", "publish a recording on Zenoh with its recorded timing", run_replay)
     rp.add_argument("recording", metavar="IN.mcap")
@@ -168,10 +170,12 @@ def run_record(args: argparse.Namespace) -> int:
     vehicle = rig_for_command(args).vehicle
     if args.duration is not None and not 0 < args.duration <= 86400:
         raise UsageError(f"--duration must be within 0..86400 s, got {args.duration}")
+    if os.path.exists(args.out) and not args.force:
+        raise UsageError(f"{args.out} exists: record refuses to overwrite it without --force")
     stop = wait_for_signal()
     session = _session_for(args)
     try:
-        recorder = Recorder(session, vehicle=vehicle, path=args.out)
+        recorder = Recorder(session, vehicle=vehicle, path=args.out, overwrite=args.force)
     except ValueError as exc:
         session.close()
         raise UsageError(f"{args.out}: {exc}") from None

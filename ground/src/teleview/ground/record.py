@@ -16,7 +16,6 @@ from typing import IO, Any
 
 import msgspec
 import zenoh
-from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from teleview.common import chunks, keys, messages, recording
@@ -25,6 +24,8 @@ from teleview.common.recording import b64, stamp, unb64
 log = logging.getLogger("teleview.record")
 
 
+#: The longest a received message waits in the writer's open chunk before it is in the file (s).
+FLUSH_S = 0.5
 #: The keys whose payloads are camera frames (and may come in pieces).
 FRAME_SUFFIXES = ("/jpeg", "/h264", "/hevc")
 
@@ -94,10 +95,14 @@ def encode_sample(key: str, payload: bytes, attachment: bytes | None) -> tuple[s
 class Recorder:
     """Writes every sample under ``teleview/{vehicle}/**`` to ``path`` until :meth:`close`."""
 
-    def __init__(self, session: zenoh.Session, *, vehicle: str, path: str | Path) -> None:
+    def __init__(
+        self, session: zenoh.Session, *, vehicle: str, path: str | Path, overwrite: bool = False
+    ) -> None:
         self.path = Path(path)
         try:
-            self._file: IO[bytes] = self.path.open("wb")
+            self._file: IO[bytes] = self.path.open("wb" if overwrite else "xb")
+        except FileExistsError:
+            raise ValueError(f"recording {self.path} exists; it is not overwritten") from None
         except OSError as exc:
             raise ValueError(f"cannot write recording {self.path}: {exc.strerror or exc}") from exc
         self._writer = Writer(self._file)
@@ -109,6 +114,18 @@ class Recorder:
         self._closed = False
         self._assemblers: dict[str, chunks.Assembler] = {}
         self._sub = session.declare_subscriber(keys.everything(vehicle), self._on_sample)
+        self._stop_flushing = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_loop, name="record-flush", daemon=True)
+        self._flusher.start()
+
+    def _flush_loop(self) -> None:
+        """The chunk being filled goes to the file at least every :data:`FLUSH_S`: a crash (SIGKILL, power
+        aside) loses at most that much of the recording, which :func:`recording.read_messages` reads."""
+        while not self._stop_flushing.wait(FLUSH_S):
+            with self._lock:
+                if self._closed:
+                    return
+                self._writer.flush()
 
     def _channel(self, key: str, schema: str) -> int:
         if key not in self._channels:
@@ -161,6 +178,8 @@ class Recorder:
 
     def close(self) -> None:
         self._sub.undeclare()
+        self._stop_flushing.set()
+        self._flusher.join()
         with self._lock:
             self._closed = True
             self._writer.finish()
@@ -208,29 +227,34 @@ def replay(
             matched.set()
 
     listeners = []
-    with p.open("rb") as fh:
-        summary = make_reader(fh).get_summary()
-        for channel in [] if summary is None else summary.channels.values():
-            pub = publishers[channel.topic] = _replay_publisher(session, channel.topic)
-            listeners.append(pub.declare_matching_listener(on_matching))
+    topics = dict.fromkeys(channel.topic for _, channel, _ in recording.read_messages(p))
+    for topic in topics:
+        pub = publishers[topic] = _replay_publisher(session, topic)
+        listeners.append(pub.declare_matching_listener(on_matching))
     matched.wait(wait_for_subscribers_s)
     first: int | None = None
     start = time.monotonic()
-    with p.open("rb") as fh:
-        for _, channel, message in make_reader(fh, validate_crcs=True).iter_messages(log_time_order=True):
-            if first is None:
-                first = message.log_time
-            if speed > 0:
-                due = start + (message.log_time - first) / 1e9 / speed
-                if stop.wait(max(0.0, due - time.monotonic())):  # keeps the recorded timing
-                    break
-            elif stop.is_set():
+    read = recording.Recorded(p)
+    for _, channel, message in recording.read_messages(p, read):
+        if first is None:
+            first = message.log_time
+        if speed > 0:
+            due = start + (message.log_time - first) / 1e9 / speed
+            if stop.wait(max(0.0, due - time.monotonic())):  # keeps the recorded timing
                 break
-            payload, attachment = recorded_bytes(message.data)
-            if channel.topic not in publishers:
-                publishers[channel.topic] = _replay_publisher(session, channel.topic)
-            publishers[channel.topic].put(payload, attachment=attachment)
-            counts[channel.topic] += 1
+        elif stop.is_set():
+            break
+        payload, attachment = recorded_bytes(message.data)
+        if channel.topic not in publishers:
+            publishers[channel.topic] = _replay_publisher(session, channel.topic)
+        publishers[channel.topic].put(payload, attachment=attachment)
+        counts[channel.topic] += 1
+    if read.cut:
+        log.warning(
+            "%s ends without its footer (a recording cut short): replayed the %d messages before the cut",
+            p,
+            read.messages,
+        )
     for listener in listeners:
         listener.undeclare()
     for pub in publishers.values():

@@ -18,11 +18,10 @@ from typing import IO, Any
 import cv2
 import numpy as np
 from mcap.exceptions import McapError
-from mcap.reader import make_reader
 
 from teleview.common.devices import ReplayCamera
 from teleview.common.keys import CODECS
-from teleview.common.recording import COMPRESSED_IMAGE, COMPRESSED_VIDEO, read_compressed_image
+from teleview.common.recording import COMPRESSED_IMAGE, COMPRESSED_VIDEO, read_compressed_image, read_messages
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
 
 
@@ -40,14 +39,14 @@ class ReplayCameraDriver(Camera):
     def _iter(self) -> Iterator[tuple[int, bytes, dict[str, Any], str]]:
         """(recorded capture ns, data, teleview header, codec) of each of this camera's frames."""
         assert self._file is not None
-        reader = make_reader(self._file)
-        topics = [self.config.topic] if self.config.topic else None
         ours = tuple(f"/cam/{self.name}/{codec}" for codec in CODECS)
-        try:
-            for schema, channel, message in reader.iter_messages(topics=topics):
+        try:  # a recording cut by a crash plays up to the cut
+            for schema, channel, message in read_messages(self.config.path):
                 if schema is None or schema.name not in (COMPRESSED_IMAGE, COMPRESSED_VIDEO):
                     continue
-                if self.config.topic or channel.topic.endswith(ours):
+                if channel.topic == self.config.topic or (
+                    not self.config.topic and channel.topic.endswith(ours)
+                ):
                     stamp, data, header = read_compressed_image(message.data)
                     yield stamp, data, header, channel.topic.rsplit("/", 1)[1]
         except (McapError, ValueError, KeyError) as exc:
