@@ -5,6 +5,7 @@ rig file is a rig teleview reads."""
 from __future__ import annotations
 
 import configparser
+import re
 import shlex
 import shutil
 import subprocess
@@ -73,6 +74,31 @@ def test_systemd_accepts_the_units(tmp_path: Path) -> None:
         if line.strip() and "mavlink-router.service" not in line and "User" not in line
     ]
     assert done.returncode == 0 and not complaints, "\n".join(complaints)
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze")
+@pytest.mark.parametrize("path", UNITS, ids=lambda p: p.stem)
+def test_each_unit_is_hardened(path: Path) -> None:
+    """systemd's own exposure score of the unit, offline: under 3.0 ("OK"; a unit with no hardening
+    scores 9.6, ours scored 8.5 before it was hardened)."""
+    done = subprocess.run(
+        ["systemd-analyze", "security", "--offline=yes", "--no-pager", str(path)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    found = re.search(r"Overall exposure level for \S+: ([\d.]+)", done.stdout)
+    assert found is not None, done.stdout[-2000:] + done.stderr
+    assert float(found.group(1)) <= 3.0, done.stdout
+
+
+@pytest.mark.parametrize("path", UNITS, ids=lambda p: p.stem)
+def test_each_unit_is_watched_by_systemd(path: Path) -> None:
+    """Each service tells systemd when it is up and beats while it lives (teleview.common.sd_notify);
+    the unit waits for the one and restarts it when the other stops."""
+    service = unit(path)["Service"]
+    assert service["Type"] == "notify" and service["NotifyAccess"] == "main"
+    assert 5 <= int(service["WatchdogSec"]) <= 60
 
 
 def test_the_jetson_rig_file_is_a_rig_with_its_cameras_and_gimbal() -> None:

@@ -10,6 +10,8 @@ from teleview.common.cli import Groups, UsageError
 
 #: Where a router listens when neither ``--listen`` nor its file says.
 DEFAULT_ROUTER_LISTEN = "tcp/127.0.0.1:7447"
+#: How often the router tells systemd it lives (its units' WatchdogSec is ten of these).
+HEARTBEAT_S = 1.0
 
 
 def register(groups: Groups) -> None:
@@ -119,7 +121,8 @@ def run_router(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from teleview.common.cli import block_until, wait_for_signal
+    from teleview.common import sd_notify
+    from teleview.common.cli import wait_for_signal
     from teleview.common.logs import setup_logging
     from teleview.common.session import base_config, open_session
 
@@ -134,9 +137,12 @@ def run_router(args: argparse.Namespace) -> int:
     session = open_session(listen=listen, zenoh_config=args.config, mode="router")
     log = logging.getLogger("teleview.router")
     log.info("router %s: up (listen %s)", session.info.zid(), ", ".join(listen) or "the file's")
+    sd_notify.notify("READY=1")
     try:
-        block_until(stop)
+        while not stop.wait(HEARTBEAT_S):  # the beat systemd's watchdog listens for
+            sd_notify.notify("WATCHDOG=1")
     finally:
+        sd_notify.notify("STOPPING=1")
         session.close()
         log.info("router: stopped")
     return 0

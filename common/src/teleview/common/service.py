@@ -16,7 +16,7 @@ from typing import Any
 
 import zenoh
 
-from teleview.common import keys, messages
+from teleview.common import keys, messages, sd_notify
 from teleview.common.memory import MemoryReturner
 from teleview.common.peers import PeerWatch
 from teleview.common.session import HOUSEKEEPING, close_session, open_session, publisher, session_config
@@ -114,9 +114,11 @@ class ServiceBase:
             n += 1
             memory.release()
             tick(n)
+            sd_notify.notify("WATCHDOG=1")  # the beat systemd's watchdog listens for
 
     def announce_up(self, detail: str = "") -> None:
         self._up = True
+        sd_notify.notify("READY=1")
         self._log.info(
             "%s %s: up (listen %s, connect %s%s)",
             self.label,
@@ -139,6 +141,7 @@ class ServiceBase:
 
     def close_base(self, join_s: float = 3.0, detail: str = "") -> None:
         """Threads first (asked to stop), then what was declared, then the session; says so if it was up."""
+        sd_notify.notify("STOPPING=1")
         self.join_threads(join_s)
         if self.peers is not None:
             self.peers.close()
