@@ -14,7 +14,7 @@ import zenoh
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from teleview.common.certs import add_hosts, make_certs
+from teleview.common.certs import Authority, add_hosts, make_certs
 from teleview.common.config import UsageError
 from teleview.common.session import session_config
 from teleview.common.testing import LOOPBACK, free_port, run_teleview
@@ -120,14 +120,53 @@ def test_the_command_writes_the_files_and_says_where(tmp_path: Path) -> None:
     done = run_teleview("deploy", "certs", "--out", str(tmp_path), "--hosts", "drone1,ground")
     assert done.returncode == 0, done.stderr
     assert {p.name for p in tmp_path.iterdir()} == {
+        "ca",  # the CA's key, in a folder of its own
         "ca.pem",
-        "ca.key",
         "drone1.pem",
         "drone1.key",
         "ground.pem",
         "ground.key",
     }
+    assert {p.name for p in (tmp_path / "ca").iterdir()} == {"ca.pem", "ca.key"}
+    assert stat.S_IMODE((tmp_path / "ca").stat().st_mode) == 0o700
     assert "drone1:" in done.stdout and "keep it off the hosts" in done.stdout
+
+
+def test_the_ca_outlives_its_hosts_and_no_host_outlives_the_ca(tmp_path: Path) -> None:
+    """The CA for ten years, a host for one (the whole fleet does not expire on one day); a host asked
+    for longer than its CA has left is cut at the CA's expiry."""
+    written = make_certs(tmp_path, ["drone1"])
+    ca, drone = load(written.ca_cert), load(written.hosts["drone1"][0])
+    assert (ca.not_valid_after_utc - ca.not_valid_before_utc).days >= 3649
+    assert 364 <= (drone.not_valid_after_utc - drone.not_valid_before_utc).days <= 366
+    short = make_certs(tmp_path / "short", ["drone1"], authority=Authority(days=30))
+    long_host = add_hosts(tmp_path / "short", ["drone2"], days=3650).hosts["drone2"][0]
+    assert load(long_host).not_valid_after_utc == load(short.ca_cert).not_valid_after_utc
+
+
+def test_the_ca_key_is_in_no_host_bundle_and_may_be_encrypted(tmp_path: Path) -> None:
+    """The hosts' folder holds each host's pair and the CA's certificate, never its key; the key can be
+    kept elsewhere (--ca-dir) and encrypted, and signs new hosts only with the passphrase."""
+    keep = tmp_path / "offline"
+    authority = Authority(keep, b"correct horse")
+    written = make_certs(tmp_path / "hosts", ["drone1", "ground"], authority=authority)
+    assert written.ca_key == keep / "ca.key"
+    ca_pem = written.ca_key.read_bytes()
+    assert b"ENCRYPTED PRIVATE KEY" in ca_pem
+    for path in (tmp_path / "hosts").rglob("*"):
+        assert not path.is_file() or path.read_bytes() != ca_pem, path
+    with pytest.raises(UsageError, match="--add: no CA to sign with"):
+        add_hosts(tmp_path / "hosts", ["drone2"], authority=Authority(keep))  # no passphrase
+    added = add_hosts(tmp_path / "hosts", ["drone2"], authority=authority)
+    load(added.hosts["drone2"][0]).verify_directly_issued_by(load(written.ca_cert))
+
+
+def test_a_host_may_only_sign_and_the_ca_only_certify(tmp_path: Path) -> None:
+    written = make_certs(tmp_path, ["drone1"])
+    host = load(written.hosts["drone1"][0]).extensions.get_extension_for_class(x509.KeyUsage).value
+    assert host.digital_signature and not (host.key_agreement or host.key_encipherment or host.key_cert_sign)
+    ca = load(written.ca_cert).extensions.get_extension_for_class(x509.KeyUsage).value
+    assert ca.key_cert_sign and ca.crl_sign and not ca.digital_signature
 
 
 def test_a_host_added_later_is_signed_by_the_same_ca_and_the_others_keep_theirs(tmp_path: Path) -> None:

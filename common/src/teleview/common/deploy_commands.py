@@ -171,7 +171,20 @@ def _register_certs(groups: Groups) -> None:
         metavar="HOST=NAME[,NAME]",
         help="more DNS names or IP addresses HOST is reached by (repeatable)",
     )
-    c.add_argument("--days", type=int, default=365, help="how long the certificates are valid")
+    c.add_argument(
+        "--days", type=int, default=365, help="how long the hosts' certificates are valid (never past the CA)"
+    )
+    c.add_argument("--ca-days", type=int, default=3650, help="how long a new CA is valid (default: 10 years)")
+    c.add_argument(
+        "--ca-dir",
+        metavar="DIR",
+        help="where the CA's key is kept, apart from the hosts' files (default: ca/ under --out, 0700)",
+    )
+    c.add_argument(
+        "--ca-passphrase-file",
+        metavar="FILE",
+        help="encrypt the CA's key with the passphrase in FILE (and read it so with --add)",
+    )
     c.add_argument("--force", action="store_true", help="replace files that exist")
     c.add_argument(
         "--add",
@@ -191,11 +204,27 @@ def _alt_names(specs: list[str]) -> dict[str, list[str]]:
 
 
 def run_certs(args: argparse.Namespace) -> int:
-    from teleview.common.certs import add_hosts, make_certs
+    from teleview.common.certs import Authority, add_hosts, make_certs
 
     hosts = [h.strip() for h in args.hosts.split(",") if h.strip()]
+    passphrase = None
+    if args.ca_passphrase_file:
+        try:
+            passphrase = Path(args.ca_passphrase_file).read_bytes().strip()
+        except OSError as exc:
+            raise UsageError(
+                f"--ca-passphrase-file {args.ca_passphrase_file}: {exc.strerror or exc}"
+            ) from None
+        if not passphrase:
+            raise UsageError(f"--ca-passphrase-file {args.ca_passphrase_file} is empty")
+    authority = Authority(Path(args.ca_dir) if args.ca_dir else None, passphrase, args.ca_days)
     written = (add_hosts if args.add else make_certs)(
-        Path(args.out), hosts, alt_names=_alt_names(args.san), days=args.days, force=args.force
+        Path(args.out),
+        hosts,
+        alt_names=_alt_names(args.san),
+        days=args.days,
+        authority=authority,
+        force=args.force,
     )
     if not args.add:
         print(f"CA: {written.ca_cert} (key {written.ca_key}, 0600: keep it off the hosts)")
