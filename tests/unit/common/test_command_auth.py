@@ -3,12 +3,14 @@ deployment's CA, with a signature over this command on this key, newer than the 
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
 
 from teleview.common import messages
 from teleview.common.certs import make_certs
+from teleview.common.clock import RemoteClock
 from teleview.common.command_auth import CommandRefused, CommandSigner, CommandVerifier, verifier_for
 from teleview.common.config import ConfigError
 
@@ -62,3 +64,29 @@ def test_senders_without_a_ca_to_check_them_by_are_named(tmp_path: Path) -> None
         verifier_for(("operator1",), None, None, field="onboard")
     with pytest.raises(ConfigError, match=r"command_ca .*missing.pem"):
         verifier_for(("operator1",), str(tmp_path / "missing.pem"), None, field="onboard")
+
+
+def receiver(boot: str, offset_s: float = 0.0) -> RemoteClock:
+    """A receiver's clock as a sender knows it: its boot, and its clock ``offset_s`` from ours."""
+    clock = RemoteClock("teleview/uav1/clock")
+    t0 = time.time_ns()
+    remote = t0 + round(offset_s * 1e9)
+    clock.estimator.add(t0, remote, remote, t0)
+    clock.boot_id = boot
+    return clock
+
+
+def test_a_receiver_with_a_boot_takes_commands_for_it_stamped_now(pki: dict, tmp_path: Path) -> None:
+    """Signed for another boot (a recording from before a restart), for none, or stamped 2 s off the
+    receiver's clock (the receiver here is this host: a mapping 2 s off is a command 2 s old, or ahead):
+    refused, each by its reason."""
+    ours = make_certs(tmp_path / "pki", ["operator1"])
+    verifier = CommandVerifier(ours.ca_cert, frozenset({"operator1"}), boot_id="b2", window_s=1.0)
+    signer, data = CommandSigner(*ours.hosts["operator1"]), payload()
+    assert verifier.check(KEY, data, signer.attachment(KEY, data, receiver=receiver("b2"))) == "operator1"
+    assert refusal(verifier, KEY, data, signer.attachment(KEY, data, receiver=receiver("b1"))) == "other_boot"
+    assert refusal(verifier, KEY, data, signer.attachment(KEY, data)) == "other_boot"  # no boot named
+    late = CommandSigner(*ours.hosts["operator1"])  # a fresh sender: its stamps start anew
+    assert refusal(verifier, KEY, data, late.attachment(KEY, data, receiver=receiver("b2", -2.0))) == "stale"
+    ahead = CommandSigner(*ours.hosts["operator1"])
+    assert refusal(verifier, KEY, data, ahead.attachment(KEY, data, receiver=receiver("b2", 2.0))) == "future"

@@ -12,6 +12,7 @@ slow ones is worth more than their mean.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import Counter, deque
 from dataclasses import dataclass
@@ -93,9 +94,10 @@ class ClockOffsetEstimator:
         return remote_ns if offset is None else round(remote_ns - offset)
 
 
-def answer_clock_query(query: zenoh.Query, rejected: Counter[str]) -> None:
+def answer_clock_query(query: zenoh.Query, rejected: Counter[str], boot_id: str = "") -> None:
     """The server's side of an exchange (the onboard ``clock`` queryable): its receive and reply times
-    with the client's send time handed back; a request it cannot read is counted in ``rejected``."""
+    with the client's send time handed back, and its boot id; a request it cannot read is counted in
+    ``rejected``."""
     received = time.time_ns()
     sent = 0
     payload = query.payload
@@ -104,5 +106,62 @@ def answer_clock_query(query: zenoh.Query, rejected: Counter[str]) -> None:
             sent = messages.decode(payload.to_bytes(), messages.ClockRequest).sent_ns
         except messages.MessageError as exc:
             rejected[f"clock_{exc.reason}"] += 1
-    reply = messages.ClockReply(request_sent_ns=sent, received_ns=received, replied_ns=time.time_ns())
+    reply = messages.ClockReply(
+        request_sent_ns=sent, received_ns=received, replied_ns=time.time_ns(), boot_id=boot_id
+    )
     query.reply(query.key_expr, messages.encode(reply))
+
+
+#: How often a :class:`RemoteClock` asks: quickly until the estimate has its fill, then steadily (s).
+CLOCK_START_S = 0.05
+CLOCK_PERIOD_S = 0.5
+CLOCK_TIMEOUT_S = 5.0
+
+
+class RemoteClock:
+    """A remote service's clock (its ``clock`` queryable), as a client that stamps or maps times by it
+    needs it: the offset estimate and the service's boot id, kept up by :meth:`loop`."""
+
+    def __init__(self, key: str) -> None:
+        self.key = key
+        self.estimator = ClockOffsetEstimator()
+        self.boot_id = ""
+        self._answered = threading.Event()
+
+    def period_s(self) -> float:
+        return CLOCK_START_S if len(self.estimator) < self.estimator.best_count else CLOCK_PERIOD_S
+
+    def exchange(self, session: zenoh.Session) -> None:
+        """One timed exchange; :class:`messages.MessageError` for a reply it cannot read, ``zenoh.ZError``
+        for a query that failed."""
+        t0 = time.time_ns()
+        request = messages.encode(messages.ClockRequest(sent_ns=t0))
+        for reply in session.get(self.key, payload=request, timeout=CLOCK_TIMEOUT_S):
+            t3 = time.time_ns()
+            if reply.ok is None:
+                continue
+            r = messages.decode(reply.ok.payload.to_bytes(), messages.ClockReply)
+            if r.request_sent_ns == t0 and self.estimator.add(t0, r.received_ns, r.replied_ns, t3):
+                self.boot_id = r.boot_id
+                self._answered.set()
+
+    def loop(self, session: zenoh.Session, stop: threading.Event, errors: Counter[str]) -> None:
+        """Exchanges until ``stop``; what fails is counted in ``errors`` and tried again."""
+        import zenoh  # noqa: PLC0415 - this module is imported where Zenoh is not
+
+        while not stop.wait(self.period_s()):
+            try:
+                self.exchange(session)
+            except messages.MessageError as exc:
+                errors[f"clock_{exc.reason}"] += 1
+            except zenoh.ZError:
+                errors["clock_query"] += 1
+
+    def wait(self, timeout_s: float) -> bool:
+        """Until the remote answered once (its boot id is known)."""
+        return self._answered.wait(timeout_s)
+
+    def now_ns(self) -> int:
+        """Now on the remote's clock (this host's until an exchange gave the offset)."""
+        offset = self.estimator.offset_ns
+        return time.time_ns() + (0 if offset is None else round(offset))

@@ -8,6 +8,12 @@ configured with the senders it expects (``command_senders``: common names) takes
 is signed, its certificate is of the CA and names an expected sender, the signature holds, and its stamp
 is newer than the last one taken from that sender (a recorded command played again is refused). Each
 refusal is counted by reason and logged with the sender it claimed.
+
+A receiver that has a boot id (a random one per start, which its clock queryable answers with) also
+takes a command only when it was signed for that boot and its stamp, the sender's time mapped to the
+receiver's clock (:class:`~teleview.common.clock.RemoteClock`), is within ``window_s`` of now: a
+command recorded before a restart, or held back and played later, is refused, though the memory of the
+last stamps went with the restart.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ from cryptography.x509.oid import NameOID
 
 from teleview.common import messages
 from teleview.common.certs import load_key_pair
+from teleview.common.clock import RemoteClock
 from teleview.common.config import ConfigError
 from teleview.common.tls_check import tls_settings
 
@@ -38,8 +45,10 @@ class CommandRefused(ValueError):
         self.reason = reason
 
 
-def _signed_bytes(key: str, stamp_ns: int, payload: bytes) -> bytes:
-    return b"\0".join((b"teleview-command-1", key.encode(), str(stamp_ns).encode(), payload))
+def _signed_bytes(key: str, stamp_ns: int, boot_id: str, payload: bytes) -> bytes:
+    return b"\0".join(
+        (b"teleview-command-2", key.encode(), str(stamp_ns).encode(), boot_id.encode(), payload)
+    )
 
 
 class CommandSigner:
@@ -55,19 +64,28 @@ class CommandSigner:
         self._last = 0
         self._lock = threading.Lock()
 
-    def attachment(self, key: str, payload: bytes) -> bytes:
+    def attachment(self, key: str, payload: bytes, *, receiver: RemoteClock | None = None) -> bytes:
+        """The signature of a command for ``receiver`` (its clock and boot; None: this host's clock and no
+        boot, which a receiver with a boot id refuses)."""
+        now = receiver.now_ns() if receiver is not None else time.time_ns()
+        boot = receiver.boot_id if receiver is not None else ""
         with self._lock:  # stamps strictly increase, even within one clock tick
-            self._last = stamp = max(time.time_ns(), self._last + 1)
-        signature = self._key.sign(_signed_bytes(key, stamp, payload), ec.ECDSA(hashes.SHA256()))
+            self._last = stamp = max(now, self._last + 1)
+        signature = self._key.sign(_signed_bytes(key, stamp, boot, payload), ec.ECDSA(hashes.SHA256()))
         return messages.encode(
-            messages.CommandSignature(certificate=self._cert, stamp_ns=stamp, signature=signature)
+            messages.CommandSignature(
+                certificate=self._cert, stamp_ns=stamp, signature=signature, boot_id=boot
+            )
         )
 
 
 class CommandVerifier:
     """Takes commands only from ``senders`` (certificate common names) of the CA in ``ca``."""
 
-    def __init__(self, ca: Path, senders: frozenset[str]) -> None:
+    def __init__(
+        self, ca: Path, senders: frozenset[str], *, boot_id: str | None = None, window_s: float = 1.0
+    ) -> None:
+        self.boot_id, self.window_ns = boot_id, int(window_s * 1e9)
         try:
             self._ca = x509.load_pem_x509_certificate(ca.read_bytes())
         except (OSError, ValueError) as exc:
@@ -118,10 +136,13 @@ class CommandVerifier:
             )
         try:
             public.verify(
-                signed.signature, _signed_bytes(key, signed.stamp_ns, payload), ec.ECDSA(hashes.SHA256())
+                signed.signature,
+                _signed_bytes(key, signed.stamp_ns, signed.boot_id, payload),
+                ec.ECDSA(hashes.SHA256()),
             )
         except InvalidSignature:
             raise CommandRefused("bad_signature", f"{name}'s signature does not match the command") from None
+        self._check_fresh(name, signed)
         with self._lock:
             if signed.stamp_ns <= self._last.get(name, 0):
                 raise CommandRefused(
@@ -129,6 +150,21 @@ class CommandVerifier:
                 )
             self._last[name] = signed.stamp_ns
         return name
+
+    def _check_fresh(self, name: str, signed: messages.CommandSignature) -> None:
+        """For a receiver with a boot id: signed for this boot, and stamped within the window of now."""
+        if self.boot_id is None:
+            return
+        if signed.boot_id != self.boot_id:
+            raise CommandRefused(
+                "other_boot",
+                f"{name}'s command is for boot {signed.boot_id or '(none)'}, this is {self.boot_id}",
+            )
+        age = time.time_ns() - signed.stamp_ns
+        if age > self.window_ns:
+            raise CommandRefused("stale", f"{name}'s command is {age / 1e9:.2f} s old")
+        if age < -self.window_ns:
+            raise CommandRefused("future", f"{name}'s command is stamped {-age / 1e9:.2f} s ahead")
 
 
 class RefusalLog:
@@ -169,7 +205,13 @@ def signer_for(zenoh_config: str | None) -> CommandSigner | None:
 
 
 def verifier_for(
-    senders: Sequence[str], ca: str | None, zenoh_config: str | None, *, field: str
+    senders: Sequence[str],
+    ca: str | None,
+    zenoh_config: str | None,
+    *,
+    field: str,
+    boot_id: str | None = None,
+    window_s: float = 1.0,
 ) -> CommandVerifier | None:
     """A verifier for ``senders`` (none: every command is taken, as on the loopback demo), with ``ca`` or
     else the ``root_ca_certificate`` of the service's ``--zenoh-config``; ``field`` names the setting."""
@@ -181,4 +223,4 @@ def verifier_for(
             f"{field}.command_senders is set but there is no CA to check them by: give {field}.command_ca or "
             "a --zenoh-config with transport/link/tls/root_ca_certificate"
         )
-    return CommandVerifier(Path(root), frozenset(senders))
+    return CommandVerifier(Path(root), frozenset(senders), boot_id=boot_id, window_s=window_s)

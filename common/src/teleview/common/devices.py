@@ -160,6 +160,8 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     command_senders: tuple[str, ...] = ()
     #: The CA their certificates are of (default: the --zenoh-config's root_ca_certificate).
     command_ca: str | None = None
+    #: A signed command stamped further than this from now (the sender's clock mapped to ours) is refused.
+    command_window_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 1.0
     #: Simulated cameras only: a calibration board in the scene.
     sim_board: SimBoard | None = None
     #: Simulated cameras only: a study's task in the scene.

@@ -178,6 +178,7 @@ class ClockReply(Message, kw_only=True):
     request_sent_ns: int
     received_ns: int
     replied_ns: int
+    boot_id: str = ""  # the answering service's start (a command signed for another is refused)
 
 
 class ServoPose(Message, kw_only=True):
@@ -218,8 +219,9 @@ class CommandSignature(Message, kw_only=True):
     (:mod:`teleview.common.command_auth`)."""
 
     certificate: bytes
-    stamp_ns: int
+    stamp_ns: int  # the receiver's clock, as the sender maps its own to it
     signature: bytes
+    boot_id: str = ""  # the receiver's boot the command is for (its clock's answer says it)
 
 
 class Health(Message, kw_only=True):

@@ -276,7 +276,7 @@ class _ProbeSession:
             # Not to its own subscribers: what it watches is what others let through to it.
             payload = base64.b64decode(request["payload"])
             signed = request.get("signed") and self.signer is not None
-            attachment = self.signer.attachment(key, payload) if signed and self.signer else None
+            attachment = self._signature(key, payload) if signed else None
             self.session.put(key, payload, attachment=attachment, allowed_destination=zenoh.Locality.REMOTE)
         elif op == "routers":
             answer["routers"] = len(list(self.session.info.routers_zid()))
@@ -284,6 +284,18 @@ class _ProbeSession:
             with self.lock:
                 answer["keys"] = sorted(self.seen.get(key, ()))
         return answer
+
+    def _signature(self, key: str, payload: bytes) -> bytes | None:
+        """Signed for the receiver's clock and boot, as a service's sender signs (one exchange with its
+        clock first; a receiver with none, a servo cell, gets this host's time)."""
+        from teleview.common import keys  # noqa: PLC0415
+        from teleview.common.clock import RemoteClock  # noqa: PLC0415
+
+        if self.signer is None:
+            return None
+        receiver = RemoteClock(keys.clock(key.split("/")[1]))
+        receiver.exchange(self.session)
+        return self.signer.attachment(key, payload, receiver=receiver)
 
     def close(self) -> None:
         for sub in self.subs:

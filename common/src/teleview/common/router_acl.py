@@ -127,11 +127,15 @@ def _station_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]
 
 def _operator_rules(vs: Sequence[str]) -> list[dict[str, Any]]:
     """An operator page's server steers the gimbals, sets the display delay (a study's runs) and watches
-    the views (and a calibration's coverage); a viewer only watches."""
+    the views (and a calibration's coverage); it asks each vehicle's clock, whose time and boot its signed
+    commands carry. A viewer only watches."""
     views = [f"{k}/{view}" for k in vs for view in (*_VIEWS, _COVERAGE)]
     own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "display/delay", "health/operator")]
+    clocks = [f"{k}/clock" for k in vs]
     return [
         _rule("operator-publishes", ["put", "liveliness_token"], "ingress", own),
+        _rule("operator-clock", ["query"], "ingress", clocks),
+        _rule("operator-clock-replies", ["reply"], "egress", clocks),
         _rule("operator-reads", ["declare_subscriber"], "ingress", views),
         _rule("operator-receives", ["put", "declare_subscriber"], "egress", [*views, *own]),
         _rule("viewer", ["declare_subscriber", "put"], ["ingress", "egress"], views),
@@ -148,7 +152,17 @@ def _subjects_and_policies(fleet: Fleet) -> tuple[list[dict[str, Any]], list[dic
         )
     for role, hosts, names in (
         ("stations", fleet.stations, ["station-publishes", "station-reads", "station-receives"]),
-        ("operators", fleet.operators, ["operator-publishes", "operator-reads", "operator-receives"]),
+        (
+            "operators",
+            fleet.operators,
+            [
+                "operator-publishes",
+                "operator-clock",
+                "operator-clock-replies",
+                "operator-reads",
+                "operator-receives",
+            ],
+        ),
         ("viewers", fleet.viewers, ["viewer"]),
     ):
         if hosts:

@@ -9,14 +9,17 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import secrets
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import zenoh
 
 from teleview.common import keys, messages, sd_notify
+from teleview.common.clock import RemoteClock
 from teleview.common.memory import MemoryReturner
 from teleview.common.peers import PeerWatch
 from teleview.common.session import HOUSEKEEPING, close_session, open_session, publisher, session_config
@@ -49,6 +52,9 @@ class ServiceBase:
         self.peers: PeerWatch | None = None
         self._pub_health: zenoh.Publisher | None = None
         self._up = False
+        #: This start of the service: random, so no two share one; a command signed for another is refused.
+        self.boot_id = secrets.token_hex(8)
+        self.clock_errors: Counter[str] = Counter()
 
     def open(self) -> zenoh.Session:
         """The session, the watch on the ``--connect`` peers, the liveliness token and health publisher."""
@@ -86,6 +92,19 @@ class ServiceBase:
     @property
     def stopping(self) -> threading.Event:
         return self._stop
+
+    def follow_clocks(self, entities: Sequence[str]) -> dict[str, RemoteClock]:
+        """Each entity's clock and boot (its ``clock`` queryable), kept up on a thread of the service's:
+        what a sender of signed commands stamps them for (:mod:`teleview.common.command_auth`); failed
+        exchanges are counted in :attr:`clock_errors`."""
+        assert self.session is not None, "open() first"
+        clocks = {e: RemoteClock(keys.clock(e)) for e in entities}
+        for entity, clock in clocks.items():
+            session = self.session
+            self.spawn(
+                functools.partial(clock.loop, session, self._stop, self.clock_errors), f"clock-{entity}"
+            )
+        return clocks
 
     def publish_health(self, health: bytes) -> None:
         if self._pub_health is not None:

@@ -17,7 +17,7 @@ import numpy as np
 import zenoh
 
 from teleview.common import annexb, chunks, keys, messages
-from teleview.common.clock import ClockOffsetEstimator
+from teleview.common.clock import ClockOffsetEstimator, RemoteClock
 from teleview.ground.frame_queue import FrameQueue, Received
 from teleview.ground.history import AttitudeHistory, Commanded
 from teleview.ground.link_report import ReceptionStats
@@ -29,11 +29,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("teleview.ground")
 MAX_FRAME_BYTES = 8 * 1024 * 1024
-CLOCK_PERIOD_S = 0.5
-#: Longer than any link's round trip (a satellite link's is over a second): a late reply still counts.
-CLOCK_TIMEOUT_S = 5.0
-#: The query period until the clock estimate has all the exchanges it averages.
-CLOCK_START_S = 0.05
 #: How far ahead of the ground clock a capture stamp may be before it is refused as a bad stamp.
 FUTURE_TOLERANCE_NS = 2_000_000_000
 #: Attitude samples remembered to recognise a repeat (a few seconds at 100 Hz).
@@ -268,31 +263,12 @@ class Ingest:
             self.received["body"] += 1
 
     # -- the clock -------------------------------------------------------------------------------------
-    def clock_period(self) -> float:
-        return CLOCK_START_S if len(self.clock) < self.clock.best_count else CLOCK_PERIOD_S
-
     def clock_loop(self, session: zenoh.Session, vehicle: str, stop: threading.Event) -> None:
-        """Asks the vehicle's clock: quickly at first, until the estimate has its fill of exchanges (the
-        first seconds' stamps need it), then every :data:`CLOCK_PERIOD_S`."""
-        key = keys.clock(vehicle)
-        while not stop.wait(self.clock_period()):
-            t0 = time.time_ns()
-            try:
-                replies = session.get(
-                    key, payload=messages.encode(messages.ClockRequest(sent_ns=t0)), timeout=CLOCK_TIMEOUT_S
-                )
-                for reply in replies:
-                    t3 = time.time_ns()
-                    if reply.ok is None:
-                        continue
-                    r = messages.decode(reply.ok.payload.to_bytes(), messages.ClockReply)
-                    if r.request_sent_ns == t0:
-                        self.clock.add(t0, r.received_ns, r.replied_ns, t3)
-            except messages.MessageError as exc:
-                self.rejected[f"clock_{exc.reason}"] += 1
-            except zenoh.ZError as exc:
-                self.errors["clock_query"] += 1
-                log.debug("clock query failed: %s", exc)
+        """Asks the vehicle's clock (:class:`~teleview.common.clock.RemoteClock`): quickly at first,
+        until the estimate has its fill of exchanges (the first seconds' stamps need it), then steadily."""
+        remote = RemoteClock(keys.clock(vehicle))
+        remote.estimator = self.clock
+        remote.loop(session, stop, self.rejected)
 
 
 def from_the_future(capture_ns: int) -> bool:

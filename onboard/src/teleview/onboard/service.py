@@ -60,7 +60,12 @@ class OnboardService(ServiceBase):
         self.gimbal = make_gimbal(self.config.gimbal)
         self.rejected: Counter[str] = Counter()
         verifier = verifier_for(
-            self.config.command_senders, self.config.command_ca, zenoh_config, field="onboard"
+            self.config.command_senders,
+            self.config.command_ca,
+            zenoh_config,
+            field="onboard",
+            boot_id=self.boot_id,
+            window_s=self.config.command_window_s,
         )
         self.gate = CommandGate(rig, self.gimbal, self.rejected, verifier)
         self.frames: FramePublisher | None = None
@@ -90,7 +95,8 @@ class OnboardService(ServiceBase):
         }
         self.declare(
             session.declare_queryable(
-                keys.clock(v), functools.partial(answer_clock_query, rejected=self.rejected)
+                keys.clock(v),
+                functools.partial(answer_clock_query, rejected=self.rejected, boot_id=self.boot_id),
             ),
             session.declare_subscriber(keys.gimbal_cmd(v), self.gate.on_command),
             session.declare_subscriber(keys.link_feedback(v), self.frames.on_feedback),

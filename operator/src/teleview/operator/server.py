@@ -208,7 +208,9 @@ class OperatorServer(ServiceBase):
         if self._signer is None:
             self._pub_cmd[vehicle].put(payload)
         else:  # who sent it, for a vehicle that takes commands from named senders only
-            signature = self._signer.attachment(keys.gimbal_cmd(vehicle), payload)
+            signature = self._signer.attachment(
+                keys.gimbal_cmd(vehicle), payload, receiver=self._clocks[vehicle]
+            )
             self._pub_cmd[vehicle].put(payload, attachment=signature)
         self.commands_sent += 1
 
@@ -339,6 +341,7 @@ class OperatorServer(ServiceBase):
             await self.close()
             raise
         self._pub_cmd = {v: publisher(session, keys.gimbal_cmd(v), COMMANDS) for v in self.vehicles}
+        self._clocks = self.follow_clocks(self.vehicles) if self._signer else {}
         self._pub_delay = {v: publisher(session, keys.display_delay(v), COMMANDS) for v in self.vehicles}
         self.declare(
             *(
