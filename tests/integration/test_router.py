@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from teleview.common import keys
 from teleview.common.certs import make_certs
 from teleview.common.config import ConfigError
 from teleview.common.router_acl import Fleet, router_config
@@ -75,6 +76,7 @@ def test_the_shipped_router_file_is_the_generators_for_the_example_fleet() -> No
         operators=["operator1"],
         viewers=["viewer1"],
         cells={"cell1": "cell1"},
+        cell_commanders=["ground"],  # the example cell takes its stop from the station (cell.yaml names it)
     )
     made = router_config(fleet, listen="tls/0.0.0.0:7447", certs="/etc/teleview/certs", host="ground")
     assert (DEPLOY / "ground-router.json5").read_text() == made, (
@@ -151,5 +153,73 @@ def test_two_vehicles_through_one_router_each_on_its_own_keys(tmp_path: Path) ->
             sub.undeclare()
     finally:
         for session in sessions:
+            session.close()
+        assert router.stop(15) == 0, router.tail()
+
+
+def test_each_role_puts_only_what_it_may_through_a_live_router(tmp_path: Path) -> None:
+    """Through a real router with the generated access control: a viewer's forged composite, a station's
+    servo command (the station is not a cell commander) and an operator's display delay are refused,
+    while the same puts from the hosts that may make them arrive (so the refusals are not a declaration
+    that has not gone round yet)."""
+    certs = tmp_path / "certs"
+    hosts = ["ground", "drone1", "operator1", "viewer1", "cellhost", "commander1", "study1"]
+    make_certs(certs, hosts, alt_names={"ground": [LOOPBACK]})
+    fleet = Fleet(
+        vehicles={"uav1": "drone1"},
+        stations=["ground"],
+        operators=["operator1"],
+        viewers=["viewer1"],
+        cells={"cell1": "cellhost"},
+        cell_commanders=["commander1"],
+        studies=["study1"],
+    )
+    endpoint = f"tls/{LOOPBACK}:{free_port()}"
+    config = tmp_path / "router.json5"
+    config.write_text(router_config(fleet, listen=endpoint, certs=str(certs), host="ground"))
+    router = Process(["router", "--config", str(config)])
+    sessions: dict[str, zenoh.Session] = {}
+    try:
+        router.wait_for(r"router \S+: up", 60)
+        for h in hosts:
+            sessions[h] = open_session(
+                connect=[endpoint], zenoh_config=client_file(tmp_path / f"{h}.json5", certs, h)
+            )
+        got: dict[str, list[bytes]] = {"view": [], "servo": [], "delay": []}
+        lock = threading.Lock()
+
+        def note(what: str) -> Callable[[zenoh.Sample], None]:
+            def on_sample(sample: zenoh.Sample) -> None:
+                with lock:
+                    got[what].append(sample.payload.to_bytes())
+
+            return on_sample
+
+        subs = [
+            sessions["operator1"].declare_subscriber(keys.view("uav1"), note("view")),
+            sessions["cellhost"].declare_subscriber(keys.servo_cmd("cell1"), note("servo")),
+            sessions["ground"].declare_subscriber(keys.display_delay("uav1"), note("delay")),
+        ]
+        puts = [
+            ("viewer1", keys.view("uav1"), b"forged"),
+            ("ground", keys.view("uav1"), b"ok"),
+            ("ground", keys.servo_cmd("cell1"), b"forged"),
+            ("commander1", keys.servo_cmd("cell1"), b"ok"),
+            ("operator1", keys.display_delay("uav1"), b"forged"),
+            ("study1", keys.display_delay("uav1"), b"ok"),
+        ]
+        deadline = time.monotonic() + 30
+        while not all(b"ok" in got[w] for w in got):
+            assert time.monotonic() < deadline, got  # puts until the declarations went round the router
+            for host, key, payload in puts:
+                sessions[host].put(key, payload)
+            time.sleep(0.1)  # the next round of puts, until each allowed one arrived
+        with lock:
+            forged_arrived = {w: b"forged" in got[w] for w in got}
+        assert forged_arrived == {"view": False, "servo": False, "delay": False}, forged_arrived
+        for sub in subs:
+            sub.undeclare()
+    finally:
+        for session in sessions.values():
             session.close()
         assert router.stop(15) == 0, router.tail()

@@ -53,6 +53,20 @@ def _register_router_config(groups: Groups) -> None:
     r.add_argument("--viewer", action="append", default=[], metavar="HOST", help="a host that may watch")
     r.add_argument("--cell", action="append", default=[], metavar="ID=HOST", help="a servo cell and its host")
     r.add_argument(
+        "--cell-commander",
+        action="append",
+        default=[],
+        metavar="HOST",
+        help="a host that may command the cells' servos (none unless named, not even a station)",
+    )
+    r.add_argument(
+        "--study",
+        action="append",
+        default=[],
+        metavar="HOST",
+        help="a host that may set the display delay besides the stations (a study's operator page)",
+    )
+    r.add_argument(
         "--listen", default="tls/0.0.0.0:7447", metavar="ENDPOINT", help="where the router listens"
     )
     r.add_argument("--certs", default="/etc/teleview/certs", metavar="DIR", help="where the certificates are")
@@ -74,6 +88,8 @@ def run_router_config(args: argparse.Namespace) -> int:
             operators=args.operator,
             viewers=args.viewer,
             cells=_pairs("--cell", args.cell),
+            cell_commanders=args.cell_commander,
+            studies=args.study,
         ).check()
         check_endpoint(args.listen, role="listen")
     except ValueError as exc:

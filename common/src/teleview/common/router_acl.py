@@ -27,13 +27,18 @@ _COVERAGE = "calibrate/coverage"
 @dataclass(frozen=True)
 class Fleet:
     """Who is who: vehicle id -> its onboard host, the ground stations' hosts, the operators', viewers',
-    and cell id -> its host (servo and stereo source). Hosts are certificate common names."""
+    and cell id -> its host (servo and stereo source). Hosts are certificate common names.
+    ``cell_commanders``: the hosts that may command the cells' servos (start, stop, a goal): none unless
+    named, not even a station. ``studies``: the hosts that may set the vehicles' display delay (a study's
+    runs) besides the stations."""
 
     vehicles: Mapping[str, str]
     stations: Sequence[str]
     operators: Sequence[str] = ()
     viewers: Sequence[str] = ()
     cells: Mapping[str, str] = field(default_factory=dict)
+    cell_commanders: Sequence[str] = ()
+    studies: Sequence[str] = ()
 
     def check(self) -> Fleet:
         if not self.vehicles:
@@ -101,14 +106,26 @@ def _cell_rules(c: str) -> list[dict[str, Any]]:
 
 def _station_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]:
     """The ground station: reads everything of the vehicles and cells; puts the views, its link reports,
-    keyframe requests, its health, a calibration capture's coverage and the cells' commands."""
-    puts = ("link/feedback", "cam/*/keyframe", "health/ground", "health/calibrate", _COVERAGE)
+    keyframe requests, the display delay, its health and a calibration capture's coverage (of a
+    vehicle's cameras or a cell's stereo pair); not the cells' commands unless it is a cell commander."""
+    puts = (
+        "link/feedback",
+        "cam/*/keyframe",
+        "display/delay",
+        "health/ground",
+        "health/calibrate",
+        _COVERAGE,
+    )
+    calibrating = ("health/calibrate", _COVERAGE)
     return [
         _rule(
             "station-publishes",
             ["put", "liveliness_token"],
             "ingress",
-            [*(f"{k}/{key}" for k in vs for key in (*_VIEWS, *puts)), *(f"{k}/servo/cmd" for k in cs)],
+            [
+                *(f"{k}/{key}" for k in vs for key in (*_VIEWS, *puts)),
+                *(f"{k}/{key}" for k in cs for key in calibrating),
+            ],
         ),
         _rule(
             "station-reads",
@@ -130,7 +147,7 @@ def _operator_rules(vs: Sequence[str]) -> list[dict[str, Any]]:
     the views (and a calibration's coverage); it asks each vehicle's clock, whose time and boot its signed
     commands carry. A viewer only watches."""
     views = [f"{k}/{view}" for k in vs for view in (*_VIEWS, _COVERAGE)]
-    own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "display/delay", "health/operator")]
+    own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "health/operator")]
     clocks = [f"{k}/clock" for k in vs]
     return [
         _rule("operator-publishes", ["put", "liveliness_token"], "ingress", own),
@@ -138,8 +155,19 @@ def _operator_rules(vs: Sequence[str]) -> list[dict[str, Any]]:
         _rule("operator-clock-replies", ["reply"], "egress", clocks),
         _rule("operator-reads", ["declare_subscriber"], "ingress", views),
         _rule("operator-receives", ["put", "declare_subscriber"], "egress", [*views, *own]),
-        _rule("viewer", ["declare_subscriber", "put"], ["ingress", "egress"], views),
+        # A viewer subscribes to the views and is sent them; it puts nothing (a forged view included).
+        _rule("viewer-reads", ["declare_subscriber"], "ingress", views),
+        _rule("viewer-receives", ["put"], "egress", views),
     ]
+
+
+def _grant_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]:
+    """What only the hosts named for it may do: command the cells' servos, set the display delay."""
+    rules = [
+        _rule("commands-cells", ["put"], "ingress", [f"{k}/servo/cmd" for k in cs]),
+        _rule("sets-delay", ["put"], "ingress", [f"{k}/display/delay" for k in vs]),
+    ]
+    return [r for r in rules if r["key_exprs"]]  # Zenoh refuses a rule on no keys (a fleet with no cells)
 
 
 def _subjects_and_policies(fleet: Fleet) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
@@ -163,7 +191,9 @@ def _subjects_and_policies(fleet: Fleet) -> tuple[list[dict[str, Any]], list[dic
                 "operator-receives",
             ],
         ),
-        ("viewers", fleet.viewers, ["viewer"]),
+        ("viewers", fleet.viewers, ["viewer-reads", "viewer-receives"]),
+        ("cell-commanders", fleet.cell_commanders if fleet.cells else (), ["commands-cells"]),
+        ("studies", fleet.studies, ["sets-delay"]),
     ):
         if hosts:
             subjects.append({"id": role, "cert_common_names": list(hosts)})
@@ -179,7 +209,7 @@ def access_control(fleet: Fleet) -> dict[str, Any]:
     fleet.check()
     vs, cs = [prefix(v) for v in fleet.vehicles], [prefix(c) for c in fleet.cells]
     rules = [r for v in fleet.vehicles for r in _vehicle_rules(v)]
-    rules += [*_station_rules(vs, cs), *_operator_rules(vs)]
+    rules += [*_station_rules(vs, cs), *_operator_rules(vs), *_grant_rules(vs, cs)]
     rules += [r for c in fleet.cells for r in _cell_rules(c)]
     subjects, policies = _subjects_and_policies(fleet)
     return {
