@@ -16,15 +16,25 @@ import socket
 import time
 from pathlib import Path
 
+import numpy as np
+
 from teleview.common import keys, messages
 from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
 
 CELL = "cell1"
 STATE = keys.servo_state(CELL)
+HEALTH = keys.health(CELL, "servo")
 # The image path measures each pair in ~60 ms on a shared 2-core machine that also runs the camera
 # simulator; a 1 s timeout rides out a scheduling stall there. The watchdog's own bound is checked
 # against whatever the timeout is.
 IMAGE_VISION_TIMEOUT_S = 1.0
+
+
+def counter(probe: Probe, name: str) -> int:
+    """A counter of the servo's newest health (0 before the first); called with the probe's lock held or
+    not."""
+    samples = probe.samples[HEALTH]
+    return 0 if not samples else int(messages.decode(samples[-1][1], messages.Health).commands.get(name, 0))
 
 
 def state(probe: Probe) -> messages.ServoState:
@@ -73,6 +83,7 @@ def run_from_images(tmp: Path, controller: str) -> tuple[Process, Process, Probe
             f"tcp/{LOOPBACK}:{port}",
             "--teach",
             str(taught_at_the_goal(tmp)),
+            "--start-running",  # a simulated cell: it starts on vision's first pose
             "--controller",
             controller,
             "--vision-timeout",
@@ -207,9 +218,14 @@ def test_servo_on_poses_converges_stops_on_command_and_on_a_silent_vision() -> N
         vision.wait_for("sim vision cell1: up", 60)
         probe = Probe([f"tcp/{LOOPBACK}:{port}"])
         probe.watch(STATE)
+        probe.watch(HEALTH)
         probe.wait_count(STATE, 1, 10)
         start = state(probe)
         assert start.error_mm > 99 and start.error_deg > 14.9
+        # Stopped until told: the poses come, and nothing moves.
+        probe.wait_until(lambda: counter(probe, "poses") >= 5, 30, "poses reaching the stopped servo")
+        assert counter(probe, "armed") == 0 and np.allclose(state(probe).tcp, start.tcp), state(probe)
+        probe.put(keys.servo_cmd(CELL), messages.encode(messages.ServoCommand(action="start", source="test")))
         servo.wait_for("vision is in", 10)
         engaged = time.monotonic()
         probe.wait_until(

@@ -41,7 +41,9 @@ def test_a_pair_becomes_a_pose_and_a_failing_measurement_is_survived() -> None:
     rec, _, points = teach(*cell.render(GOAL), (320, 240), cam)
     vision = FailingOnce(Taught(rec, points, GOAL, cell.size), cam, mount=cell.mount, desired_tcp=GOAL)
     endpoint = f"tcp/{LOOPBACK}:{free_port()}"
-    service = ServoService("cell1", SimRobot(START), GOAL, ServoConfig(), listen=[endpoint], vision=vision)
+    service = ServoService(
+        "cell1", SimRobot(START), GOAL, ServoConfig(), listen=[endpoint], vision=vision, start_running=True
+    )
     service.start()
     probe = Probe([endpoint])
     try:

@@ -13,7 +13,10 @@ import msgspec
 
 SCHEMA: tuple[int, int] = (1, 4)
 MAX_MESSAGE_BYTES = 64 * 1024
+#: A number that is one: NaN and the infinities fail the bounds, so a message carrying one is refused as
+#: malformed (and counted) before any service acts on it.
 Finite = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
+Pose6 = tuple[Finite, Finite, Finite, Finite, Finite, Finite]
 
 
 class MessageError(ValueError):
@@ -86,8 +89,8 @@ class AttitudeSample(Message, kw_only=True):
     """A gimbal or body attitude. ``frame`` says what the quaternion is relative to."""
 
     capture_ns: int
-    q: tuple[float, float, float, float]
-    rate: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    q: tuple[Finite, Finite, Finite, Finite]
+    rate: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
     frame: Literal["earth", "vehicle"] = "earth"
     flags: int = 0
 
@@ -99,7 +102,7 @@ class GimbalCommand(Message, kw_only=True):
     mode: Literal["rate", "angle"] = "rate"
     yaw: Finite = 0.0
     pitch: Finite = 0.0
-    zoom_mm: float | None = None
+    zoom_mm: Finite | None = None
     source: str = ""
 
 
@@ -185,7 +188,7 @@ class ServoPose(Message, kw_only=True):
     """A TCP pose [x, y, z, rx, ry, rz] (m, axis-angle rad), as vision measured it at ``capture_ns``."""
 
     capture_ns: int
-    pose: tuple[float, float, float, float, float, float]
+    pose: Pose6
 
 
 class ServoCommand(Message, kw_only=True):
@@ -194,7 +197,7 @@ class ServoCommand(Message, kw_only=True):
     action: Literal["stop", "start"]
     source: str = ""
     reason: str = ""
-    goal: tuple[float, float, float, float, float, float] | None = None
+    goal: Pose6 | None = None
 
 
 class ServoState(Message, kw_only=True):

@@ -94,13 +94,16 @@ def _cell_rules(c: str) -> list[dict[str, Any]]:
     out = ("servo/state", "servo/pose", "servo/cmd", "stereo/jpeg", "health/servo", "health/stereo-source")
     return [
         _rule(f"{c}-publishes", ["put", "liveliness_token"], "ingress", [f"{k}/{key}" for key in out]),
+        _rule(f"{c}-clock", ["declare_queryable", "reply"], "ingress", [f"{k}/clock"]),
         _rule(
             f"{c}-reads",
             ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
             "ingress",
             [f"{k}/**"],
         ),
-        _rule(f"{c}-receives", ["put", "liveliness_token", "declare_subscriber"], "egress", [f"{k}/**"]),
+        _rule(
+            f"{c}-receives", ["put", "query", "liveliness_token", "declare_subscriber"], "egress", [f"{k}/**"]
+        ),
     ]
 
 
@@ -165,6 +168,9 @@ def _grant_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]:
     """What only the hosts named for it may do: command the cells' servos, set the display delay."""
     rules = [
         _rule("commands-cells", ["put"], "ingress", [f"{k}/servo/cmd" for k in cs]),
+        # The cells' clocks and boots, which its signed commands carry.
+        _rule("asks-cells", ["query"], "ingress", [f"{k}/clock" for k in cs]),
+        _rule("hears-cells", ["reply"], "egress", [f"{k}/clock" for k in cs]),
         _rule("sets-delay", ["put"], "ingress", [f"{k}/display/delay" for k in vs]),
     ]
     return [r for r in rules if r["key_exprs"]]  # Zenoh refuses a rule on no keys (a fleet with no cells)
@@ -192,7 +198,11 @@ def _subjects_and_policies(fleet: Fleet) -> tuple[list[dict[str, Any]], list[dic
             ],
         ),
         ("viewers", fleet.viewers, ["viewer-reads", "viewer-receives"]),
-        ("cell-commanders", fleet.cell_commanders if fleet.cells else (), ["commands-cells"]),
+        (
+            "cell-commanders",
+            fleet.cell_commanders if fleet.cells else (),
+            ["commands-cells", "asks-cells", "hears-cells"],
+        ),
         ("studies", fleet.studies, ["sets-delay"]),
     ):
         if hosts:
@@ -200,7 +210,9 @@ def _subjects_and_policies(fleet: Fleet) -> tuple[list[dict[str, Any]], list[dic
             policies.append({"rules": names, "subjects": [role]})
     for c, host in fleet.cells.items():
         subjects.append({"id": c, "cert_common_names": [host]})
-        policies.append({"rules": [f"{c}-{p}" for p in ("publishes", "reads", "receives")], "subjects": [c]})
+        policies.append(
+            {"rules": [f"{c}-{p}" for p in ("publishes", "clock", "reads", "receives")], "subjects": [c]}
+        )
     return subjects, policies
 
 

@@ -65,6 +65,14 @@ class ServoConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     #: The predictor model's dead time: ``auto`` (each pose's measured age) or seconds.
     dead_time: Annotated[float, msgspec.Meta(ge=0)] | Literal["auto"] = "auto"
     vision_timeout: Positive = 0.5
+    #: A pose older than this stops the arm (none: twice t_d); so does one stamped at or before the last.
+    max_pose_age: Positive | None = None
+    #: Start on vision's first pose without a start command: a simulated cell only (the demo's). A real
+    #: arm starts stopped, and a restarted servo waits for a (signed) start.
+    start_running: bool = False
+    #: The box the TCP must stay in (m, the base frame): leaving it stops the arm; a goal outside is refused.
+    workspace_min: tuple[float, float, float] = (-0.8, -0.8, 0.0)
+    workspace_max: tuple[float, float, float] = (0.8, 0.8, 0.9)
     #: Take start and stop commands only from these senders (certificate common names), signed (none:
     #: from anyone); their CA (default: the --zenoh-config's root_ca_certificate).
     command_senders: tuple[str, ...] = ()

@@ -156,6 +156,7 @@ def servo_cell(servo_ep: str, servo_dir: str) -> tuple[list[list[str]], list[tup
                 "servo",
                 "--listen",
                 servo_ep,
+                "--start-running",  # the simulated cell starts on vision's first pose
                 "--teach",
                 teach,
                 "--focal-px",

@@ -32,6 +32,8 @@ if TYPE_CHECKING:
     import numpy as np
     from numpy.typing import NDArray
 
+    from teleview.ground.servo.loop import ServoConfig as LoopConfig
+
 
 def register(groups: Groups) -> None:
     register_service(groups)
@@ -111,8 +113,10 @@ def run_bench_vision(args: argparse.Namespace) -> int:
 
 
 def register_service(groups: Groups) -> None:
+    from teleview.ground.servo.sim_vision_commands import register_sim_vision
+
     _register_servo(groups)
-    _register_servo_sim_vision(groups)
+    register_sim_vision(groups)
 
 
 def _register_servo(groups: Groups) -> None:
@@ -154,6 +158,12 @@ def _register_servo(groups: Groups) -> None:
         metavar="X,Y,Z,RX,RY,RZ",
         help="the simulated arm's initial TCP pose: metres, degrees (default: the config's robot.start, "
         f"{','.join(f'{v:g}' for v in SimRobotConfig().start)})",
+    )
+    s.add_argument(
+        "--start-running",
+        action="store_true",
+        help="start on vision's first pose, no start command needed: a simulated cell only "
+        "(servo.start_running)",
     )
     _add_controller_arguments(s)
     _register_teach(s.add_subparsers(title="commands", metavar="COMMAND", required=False))
@@ -214,21 +224,22 @@ def _register_teach(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     t.add_argument("--t-sigma", type=float, default=0.65, help="online-correction threshold (2.4)")
 
 
-def _register_servo_sim_vision(groups: Groups) -> None:
-    v = groups.command(
-        None, "servo-sim-vision", "the simulated cell's vision: the arm's pose, t_d late", run_sim_vision
-    )
-    add_network_arguments(v, serves="cell")
-    v.add_argument(
-        "--vision-delay",
-        type=float,
-        default=2.5,
-        metavar="S",
-        help="the vision dead time: each pose is published S seconds after the arm was at it",
-    )
-
-
 DEFAULT_GOAL = (0.3, 0.1, 0.4, 0.0, 0.0, 0.0)
+
+
+def _loop_config(servo: ServoConfig) -> LoopConfig:
+    """The loop's settings from the servo section of the config."""
+    from teleview.ground.servo.loop import ServoConfig as Loop
+
+    return Loop(
+        controller=servo.controller,
+        lam=servo.lam,
+        t_d=servo.t_d,
+        t_m=None if servo.dead_time == "auto" else servo.dead_time,
+        vision_timeout_s=servo.vision_timeout,
+        workspace_min=servo.workspace_min,
+        workspace_max=servo.workspace_max,
+    )
 
 
 def run_servo(args: argparse.Namespace) -> int:
@@ -238,7 +249,6 @@ def run_servo(args: argparse.Namespace) -> int:
     from teleview.common.config import ConfigError
     from teleview.common.logs import setup_logging
     from teleview.common.rig import rig_for_command
-    from teleview.ground.servo.loop import ServoConfig as LoopConfig
     from teleview.ground.servo.pose import ur_pose
     from teleview.ground.servo.robot.base import make_robot
     from teleview.ground.servo.service import ServoService
@@ -249,13 +259,7 @@ def run_servo(args: argparse.Namespace) -> int:
     servo = rig_for_command(args, "servo").servo
     if args.start is not None and isinstance(servo.robot, SimRobotConfig):
         servo = msgspec.structs.replace(servo, robot=SimRobotConfig(start=args.start))
-    config = LoopConfig(
-        controller=servo.controller,
-        lam=servo.lam,
-        t_d=servo.t_d,
-        t_m=None if servo.dead_time == "auto" else servo.dead_time,
-        vision_timeout_s=servo.vision_timeout,
-    )
+    config = _loop_config(servo)
     vision = None
     goal = ur_pose(servo.goal if servo.goal is not None else DEFAULT_GOAL)
     if servo.vision == "stereo":
@@ -275,32 +279,22 @@ def run_servo(args: argparse.Namespace) -> int:
     robot = make_robot(servo.robot, control_hz=config.control_hz)
     verifier = verifier_for(servo.command_senders, servo.command_ca, args.zenoh_config, field="servo")
     stop = wait_for_signal()
-    service = ServoService(servo.cell, robot, goal, config, vision=vision, verifier=verifier, **network(args))
+    service = ServoService(
+        servo.cell,
+        robot,
+        goal,
+        config,
+        vision=vision,
+        verifier=verifier,
+        start_running=servo.start_running or args.start_running,
+        max_pose_age_s=servo.max_pose_age,
+        **network(args),
+    )
     service.start()
     try:
         block_until(stop)
     finally:
         service.close()
-    return 0
-
-
-def run_sim_vision(args: argparse.Namespace) -> int:
-    from teleview.common.cli import block_until, network, wait_for_signal
-    from teleview.common.logs import setup_logging
-    from teleview.common.rig import rig_for_command
-    from teleview.ground.servo.service import SimVision
-
-    setup_logging(verbose=args.verbose)
-    if not 0 <= args.vision_delay <= 60:
-        raise UsageError(f"--vision-delay must be within 0..60 s, got {args.vision_delay}")
-    cell = rig_for_command(args, "servo").servo.cell
-    stop = wait_for_signal()
-    vision = SimVision(cell, delay_s=args.vision_delay, **network(args))
-    vision.start()
-    try:
-        block_until(stop)
-    finally:
-        vision.close()
     return 0
 
 

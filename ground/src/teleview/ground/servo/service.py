@@ -6,10 +6,16 @@ service measured, on ``teleview/{c}/servo/pose`` (the TCP pose vision measured, 
 controller per axis at the control rate on its own thread, drives the arm, publishes
 ``teleview/{c}/servo/state`` at 10 Hz, and obeys ``stop``/``start`` on ``teleview/{c}/servo/cmd``. Every stop
 (command, vision watchdog, workspace, protective stop) is logged with its reason and published in the state.
+
+It starts stopped: nothing moves until a start command (signed, where senders are configured), however
+many poses come, and a restarted service waits for a new one (``start_running``: a simulated cell that
+starts on vision's first pose, as the demo's). A pose older than ``max_pose_age_s``, or stamped at or
+before the last, stops the arm; a goal outside the workspace box is refused.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import threading
 import time
@@ -21,6 +27,7 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
+from teleview.common.clock import answer_clock_query
 from teleview.common.command_auth import CommandRefused, CommandVerifier, RefusalLog
 from teleview.common.delay_line import DelayLine
 from teleview.common.messages import M
@@ -62,10 +69,15 @@ class ServoService(ServiceBase):
         zenoh_config: str | None = None,
         vision: StereoVision | None = None,
         verifier: CommandVerifier | None = None,
+        start_running: bool = False,
+        max_pose_age_s: float | None = None,
     ) -> None:
-        """``verifier``: who may start and stop it (:mod:`teleview.common.command_auth`); None: anyone."""
+        """``verifier``: who may start and stop it (:mod:`teleview.common.command_auth`); None: anyone.
+        ``max_pose_age_s``: default twice the dead time the tuning assumes."""
         super().__init__("servo", cell, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.verifier = verifier
+        if verifier is not None:  # a start signed for an earlier run of this service is another boot's
+            verifier.boot_id = self.boot_id
         self.refused: Counter[str] = Counter()
         self._refusals = RefusalLog(logging.getLogger("teleview.servo"), "servo command")
         self.cell = keys.check_id(cell)
@@ -81,13 +93,24 @@ class ServoService(ServiceBase):
         self.loop = ServoLoop(robot, self.goal, config)
         self._lock = threading.Lock()
         self.rejected = 0
-        self.engaged = False  # until vision's first pose
+        self.engaged = False  # until vision's first pose after a start
+        self.armed = start_running  # a start command came (or the cell is simulated and starts so)
+        self.max_pose_age_s = max_pose_age_s if max_pose_age_s is not None else 2 * config.t_d
+        self._last_capture_ns = 0
+        self.pose_faults: Counter[str] = Counter()
 
     def start(self) -> None:
         self.robot.connect()
         s = self.open()
         self._pub_state = publisher(s, keys.servo_state(self.cell), HOUSEKEEPING)
-        self.declare(s.declare_subscriber(keys.servo_cmd(self.cell), self._on_cmd))
+        self.declare(
+            s.declare_subscriber(keys.servo_cmd(self.cell), self._on_cmd),
+            # Its clock and boot, which a signed command is stamped for (as the onboard service's).
+            s.declare_queryable(
+                keys.clock(self.cell),
+                functools.partial(answer_clock_query, rejected=self.clock_errors, boot_id=self.boot_id),
+            ),
+        )
         if self.vision is None:
             self.declare(s.declare_subscriber(keys.servo_pose(self.cell), self._on_pose))
         else:
@@ -106,6 +129,8 @@ class ServoService(ServiceBase):
             "pairs_measured": self.pairs_measured,
             "rejected": self.rejected,
             **{f"refused_{k}": v for k, v in dict(self.refused).items()},
+            **{f"pose_{k}": v for k, v in dict(self.pose_faults).items()},
+            "armed": int(self.armed),
             "engaged": int(self.engaged),
             "vision_error": self.vision_error or "",
         }
@@ -132,6 +157,14 @@ class ServoService(ServiceBase):
         age_s = (time.time_ns() - capture_ns) / 1e9
         self.vision_age_ms = age_s * 1000
         with self._lock:
+            fault = self._pose_fault(capture_ns, age_s)
+            if fault is not None:
+                if self.engaged:
+                    self.loop.stop(f"vision: {fault}", now)
+                return
+            self._last_capture_ns = capture_ns
+            if not self.armed:
+                return  # stopped until a start command: poses are watched, nothing moves
             if not self.engaged and self.loop.stopped is None:
                 # Vision's first pose: the loop starts from the arm at rest where it is.
                 self.loop.start(self.robot.tcp_pose(), now)
@@ -140,6 +173,17 @@ class ServoService(ServiceBase):
                     "servo %s: vision is in; servoing towards %s", self.cell, np.round(self.goal, 4).tolist()
                 )
             self.loop.on_pose(pose, now, captured_at=now - age_s)
+
+    def _pose_fault(self, capture_ns: int, age_s: float) -> str | None:
+        """Why a pose must not be taken (counted), or None: stamped at or before the last (a repeat, a
+        replay, a clock that went back), or older than the most the loop takes as a dead time."""
+        if age_s > self.max_pose_age_s:
+            self.pose_faults["too_old"] += 1
+            return f"a pose {age_s:.2f} s old (at most {self.max_pose_age_s:.2f} s)"
+        if capture_ns <= self._last_capture_ns:
+            self.pose_faults["repeated_stamp"] += 1
+            return f"a pose stamped {(self._last_capture_ns - capture_ns) / 1e6:.0f} ms at or before the last"
+        return None
 
     def _on_pair(self, sample: zenoh.Sample) -> None:
         attachment = sample.attachment
@@ -225,16 +269,24 @@ class ServoService(ServiceBase):
         now = time.monotonic()
         with self._lock:
             if cmd.action == "stop":
-                self.engaged = True  # a stop holds even before vision is in
+                self.engaged, self.armed = True, False  # a stop holds even before vision is in, until a start
                 self.loop.stop(
                     f"stop command from {cmd.source or 'someone'}: {cmd.reason or 'no reason given'}", now
                 )
             else:
+                if cmd.goal is not None and not self._in_workspace(np.array(cmd.goal, np.float64)):
+                    self.refused["goal_outside_workspace"] += 1
+                    log.warning("servo %s: start refused: goal %s outside the workspace", self.cell, cmd.goal)
+                    return
                 if cmd.goal is not None:
                     self.goal = np.array(cmd.goal, np.float64)
                 self.loop = ServoLoop(self.robot, self.goal, self.config)  # fresh: the old stop is over
-                self.engaged = False  # again from vision's next pose
+                self.engaged, self.armed = False, True  # again from vision's next pose
                 log.info("servo %s: start towards %s", self.cell, np.round(self.goal, 4).tolist())
+
+    def _in_workspace(self, pose: F64) -> bool:
+        lo, hi = np.array(self.config.workspace_min), np.array(self.config.workspace_max)
+        return bool(np.all(pose[:3] >= lo) and np.all(pose[:3] <= hi))
 
     def _control_loop(self) -> None:
         period = 1.0 / self.config.control_hz
