@@ -36,6 +36,9 @@ CASES: dict[str, tuple[list[str], str]] = {
     "demo": (["--delay", "-1"], "--delay"),
     "servo": (["--lam", "0"], "--lam 0.0: Expected `float` > 0"),
     "servo teach": ([f"{MISSING}/goal.png", "--at", "1,1", "--out", "{tmp}/t.yaml"], f"{MISSING}/goal.png"),
+    "servo start": (["--config", f"{MISSING}/cell.yaml"], f"{MISSING}/cell.yaml: cannot read"),
+    "servo stop": (["--config", f"{MISSING}/cell.yaml"], f"{MISSING}/cell.yaml: cannot read"),
+    "servo goal": (["1,2"], "expected six numbers x,y,z,rx,ry,rz, got 2"),
     "servo-sim-vision": (["--vision-delay", "-1"], "--vision-delay must be within 0..60"),
     "stereo disparity": (
         [f"{MISSING}/l.png", f"{MISSING}/r.png", "--out", "{tmp}/d.npy"],

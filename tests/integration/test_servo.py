@@ -225,7 +225,7 @@ def test_servo_on_poses_converges_stops_on_command_and_on_a_silent_vision() -> N
         # Stopped until told: the poses come, and nothing moves.
         probe.wait_until(lambda: counter(probe, "poses") >= 5, 30, "poses reaching the stopped servo")
         assert counter(probe, "armed") == 0 and np.allclose(state(probe).tcp, start.tcp), state(probe)
-        probe.put(keys.servo_cmd(CELL), messages.encode(messages.ServoCommand(action="start", source="test")))
+        teleview("servo", "start", "--connect", f"tcp/{LOOPBACK}:{port}")  # as an operator starts it
         servo.wait_for("vision is in", 10)
         engaged = time.monotonic()
         probe.wait_until(
@@ -252,13 +252,8 @@ def test_servo_on_poses_converges_stops_on_command_and_on_a_silent_vision() -> N
         assert stopped.startswith("vision watchdog") and time.monotonic() - silent < 0.5 + 0.1 + 0.02 + 0.2
         servo.wait_for("servo: stop \\(vision watchdog", 1)
         # A stop command is obeyed with its reason.
-        probe.put(keys.servo_cmd(CELL), messages.encode(messages.ServoCommand(action="start", source="test")))
-        probe.put(
-            keys.servo_cmd(CELL),
-            messages.encode(
-                messages.ServoCommand(action="stop", source="test", reason="operator pressed stop")
-            ),
-        )
+        teleview("servo", "goal", "0.3,0.1,0.4,0,0,0", "--connect", f"tcp/{LOOPBACK}:{port}")
+        teleview("servo", "stop", "--reason", "operator pressed stop", "--connect", f"tcp/{LOOPBACK}:{port}")
         probe.wait_until(
             lambda: "operator pressed stop" in (state(probe).stopped or ""), 5, "the stop command"
         )

@@ -90,3 +90,19 @@ def test_a_receiver_with_a_boot_takes_commands_for_it_stamped_now(pki: dict, tmp
     assert refusal(verifier, KEY, data, late.attachment(KEY, data, receiver=receiver("b2", -2.0))) == "stale"
     ahead = CommandSigner(*ours.hosts["operator1"])
     assert refusal(verifier, KEY, data, ahead.attachment(KEY, data, receiver=receiver("b2", 2.0))) == "future"
+
+
+def test_a_deployment_without_senders_refuses_every_command(pki: dict, tmp_path: Path) -> None:
+    """With a CA to check by (a deployment's TLS) and no senders named, the servo takes no command at all,
+    not anyone's; without a CA (the loopback demo) it takes every command."""
+    ours = make_certs(tmp_path / "pki", ["operator1"])
+    zenoh_config = tmp_path / "servo.json5"
+    zenoh_config.write_text(
+        f'{{"transport": {{"link": {{"tls": {{"root_ca_certificate": "{ours.ca_cert}"}}}}}}}}'
+    )
+    verifier = verifier_for((), None, str(zenoh_config), field="servo", refuse_without_senders=True)
+    assert verifier is not None
+    data = payload()
+    signed = CommandSigner(*ours.hosts["operator1"]).attachment(KEY, data)
+    assert refusal(verifier, KEY, data, signed) == "unexpected_sender"
+    assert verifier_for((), None, None, field="servo", refuse_without_senders=True) is None

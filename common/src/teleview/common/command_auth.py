@@ -212,11 +212,22 @@ def verifier_for(
     field: str,
     boot_id: str | None = None,
     window_s: float = 1.0,
+    refuse_without_senders: bool = False,
 ) -> CommandVerifier | None:
     """A verifier for ``senders`` (none: every command is taken, as on the loopback demo), with ``ca`` or
-    else the ``root_ca_certificate`` of the service's ``--zenoh-config``; ``field`` names the setting."""
+    else the ``root_ca_certificate`` of the service's ``--zenoh-config``; ``field`` names the setting.
+    ``refuse_without_senders``: in a deployment (a CA to check by) no senders means no command is
+    taken, and the log says so, rather than anyone's."""
     if not senders:
-        return None
+        root = ca or _tls(zenoh_config).get("root_ca_certificate")
+        if not refuse_without_senders or not root:
+            return None
+        logging.getLogger("teleview.command_auth").warning(
+            "%s.command_senders is empty in a deployment: every command is refused (name the hosts that may "
+            "send them)",
+            field,
+        )
+        return CommandVerifier(Path(root), frozenset(), boot_id=boot_id, window_s=window_s)
     root = ca or _tls(zenoh_config).get("root_ca_certificate")
     if not root:
         raise ConfigError(

@@ -166,7 +166,11 @@ def _register_servo(groups: Groups) -> None:
         "(servo.start_running)",
     )
     _add_controller_arguments(s)
-    _register_teach(s.add_subparsers(title="commands", metavar="COMMAND", required=False))
+    from teleview.ground.servo.send_commands import register_send
+
+    sub = s.add_subparsers(title="commands", metavar="COMMAND", required=False)
+    _register_teach(sub)
+    register_send(sub)
 
 
 def _default(field: str) -> str:
@@ -277,7 +281,9 @@ def run_servo(args: argparse.Namespace) -> int:
         except (ConfigError, TeachError, StereoError) as exc:
             raise UsageError(str(exc)) from None
     robot = make_robot(servo.robot, control_hz=config.control_hz)
-    verifier = verifier_for(servo.command_senders, servo.command_ca, args.zenoh_config, field="servo")
+    verifier = verifier_for(
+        servo.command_senders, servo.command_ca, args.zenoh_config, field="servo", refuse_without_senders=True
+    )
     stop = wait_for_signal()
     service = ServoService(
         servo.cell,
