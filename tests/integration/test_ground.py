@@ -128,9 +128,8 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             "rejected_ptz_malformed": 3,
             "rejected_ptz_schema": 3,
             "rejected_omni_too_large": 3,
-            "rejected_attitude_malformed": 3,
-            "history_rejected_nan": 3,
-            "history_rejected_bad_rate": 3,
+            # Not a message, a NaN quaternion, an infinite rate: each refused at decoding (messages.Finite).
+            "rejected_attitude_malformed": 9,
             "rejected_attitude_future": 3,
             "rejected_ptz_future": 3,
             "rejected_omni_damaged": 3,
