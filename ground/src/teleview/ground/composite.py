@@ -72,6 +72,8 @@ class CompositeMeta:
     gain: tuple[float, float, float] = (1.0, 1.0, 1.0)
     #: The gimbal attitude the view was made for (display time plus any look-ahead).
     q_display: Quat = field(default_factory=IDENTITY_QUAT.copy)
+    #: The gimbal attitude the PTZ frame was captured at, as the history had it when the view was made.
+    q_capture: Quat = field(default_factory=IDENTITY_QUAT.copy)
 
 
 @dataclass(frozen=True)
@@ -236,6 +238,7 @@ class Compositor:
             extrapolation_clamped=job.clamped,
             gain=(float(gain[0]), float(gain[1]), float(gain[2])),
             q_display=job.q_display,
+            q_capture=job.q_capture,
         )
 
     def _view(

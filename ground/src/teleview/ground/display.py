@@ -200,8 +200,9 @@ class Display:
         self, item: _Composed, published_ns: int, stages: dict[str, dict[str, float]]
     ) -> messages.CompositeHeader:
         m = item.out.meta
-        # The attitude the composite was made for; the delayed view shows its frame's capture attitude.
-        q = m.q_display if item.view == "composite" else self.history.at(item.ptz.capture_ns)
+        # The attitude the composite was made for; the delayed view shows its frame's capture attitude (as
+        # the history had it then: by now the history may have let it go, after an outage).
+        q = m.q_display if item.view == "composite" else m.q_capture
         yaw, pitch, _ = euler_from_quat(q)
         size = self.settings.size
         return messages.CompositeHeader(
@@ -229,7 +230,7 @@ class Display:
             omni_stages_ms=stages.get("omni", {}),
             render_hz=round(self.pacer.rate_hz, 1),
             q_display=quat_tuple(m.q_display),
-            q_capture=quat_tuple(self.history.at(item.ptz.capture_ns)),
+            q_capture=quat_tuple(m.q_capture),
             ahead_ns=self.settings.ahead_ns if item.view == "composite" else 0,
             zoom_mm=item.ptz.focal_mm,
             ptz_seq=item.ptz.seq,
