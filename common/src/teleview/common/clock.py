@@ -122,9 +122,10 @@ class RemoteClock:
     """A remote service's clock (its ``clock`` queryable), as a client that stamps or maps times by it
     needs it: the offset estimate and the service's boot id, kept up by :meth:`loop`."""
 
-    def __init__(self, key: str) -> None:
+    def __init__(self, key: str, estimator: ClockOffsetEstimator | None = None) -> None:
+        """``estimator``: one a caller maps times with itself (the ground's ingest), else a new one."""
         self.key = key
-        self.estimator = ClockOffsetEstimator()
+        self.estimator = estimator or ClockOffsetEstimator()
         self.boot_id = ""
         self._answered = threading.Event()
 

@@ -266,9 +266,7 @@ class Ingest:
     def clock_loop(self, session: zenoh.Session, vehicle: str, stop: threading.Event) -> None:
         """Asks the vehicle's clock (:class:`~teleview.common.clock.RemoteClock`): quickly at first,
         until the estimate has its fill of exchanges (the first seconds' stamps need it), then steadily."""
-        remote = RemoteClock(keys.clock(vehicle))
-        remote.estimator = self.clock
-        remote.loop(session, stop, self.rejected)
+        RemoteClock(keys.clock(vehicle), self.clock).loop(session, stop, self.rejected)
 
 
 def from_the_future(capture_ns: int) -> bool:
