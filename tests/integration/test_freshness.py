@@ -71,7 +71,7 @@ def test_omni_fill_follows_the_first_omni_frame_and_stages_add_up() -> None:
         ground_side.watch(GROUND_HEALTH)
         ground_side.wait_until(lambda: ground_side.count(GROUND_HEALTH) > 0, 10, "a ground health message")
         health = messages.decode(ground_side.samples[GROUND_HEALTH][-1][1], messages.Health)
-        clock_error_ms = float(health.commands["clock_error_ms"])
+        clock_error_ms = float(health.commands["clock_error_ms"])  # -1: no exchange has reached the ingest
         print(f"clock offset error bound {clock_error_ms:.2f} ms")
         assert 0 <= clock_error_ms < 50, health.commands
         t0 = time.monotonic()

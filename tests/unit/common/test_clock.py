@@ -1,9 +1,13 @@
 from __future__ import annotations
 
+from collections import Counter
+
 import numpy as np
 import pytest
 
-from teleview.common.clock import ClockOffsetEstimator
+from teleview.common.clock import ClockOffsetEstimator, RemoteClock, answer_clock_query
+from teleview.common.session import open_session
+from teleview.common.testing import LOOPBACK, free_port
 
 
 def exchange(
@@ -61,3 +65,30 @@ def test_one_quick_exchange_outweighs_slow_ones_and_the_error_bound_says_so() ->
     assert est.offset_ns == 0.0
     assert est.error_ns == 500_000
     assert est.rtt_ns == 1_000_000
+
+
+def test_a_remote_clock_feeds_the_estimator_its_caller_maps_times_with() -> None:
+    """The ground's ingest maps capture times with its own estimator and hands it to the clock loop; an
+    exchange over a real session must land in that one (an empty estimator is falsy, so ``estimator or
+    ClockOffsetEstimator()`` once replaced it with a new one and the ground never had an offset)."""
+    port = free_port()
+    server = open_session(listen=[f"tcp/{LOOPBACK}:{port}"])
+    client = open_session(connect=[f"tcp/{LOOPBACK}:{port}"])
+    rejected: Counter[str] = Counter()
+    try:
+        queryable = server.declare_queryable(
+            "teleview/uav1/clock", lambda q: answer_clock_query(q, rejected, boot_id="boot-7")
+        )
+        mine = ClockOffsetEstimator()
+        clock = RemoteClock("teleview/uav1/clock", mine)
+        assert clock.estimator is mine
+        for _ in range(50):  # the first query may go out before the two sessions have met
+            clock.exchange(client)
+            if clock.wait(0.1):
+                break
+        assert len(mine) >= 1 and mine.offset_ns is not None, "no exchange reached the caller's estimator"
+        assert clock.boot_id == "boot-7" and not rejected
+        queryable.undeclare()
+    finally:
+        client.close()
+        server.close()

@@ -125,7 +125,8 @@ class RemoteClock:
     def __init__(self, key: str, estimator: ClockOffsetEstimator | None = None) -> None:
         """``estimator``: one a caller maps times with itself (the ground's ingest), else a new one."""
         self.key = key
-        self.estimator = estimator or ClockOffsetEstimator()
+        # Not ``estimator or ...``: an empty estimator has length 0 and is falsy.
+        self.estimator = ClockOffsetEstimator() if estimator is None else estimator
         self.boot_id = ""
         self._answered = threading.Event()
 
