@@ -97,7 +97,7 @@ def test_a_live_capture_saves_what_is_missing_and_says_so_on_the_page(
         try:
             operator.wait_for("operator uav1: up", 60)
             page = browser.new_page(viewport={"width": 640, "height": 360})
-            page.goto(f"http://{LOOPBACK}:{http}/")
+            page.goto(operator.page_url())
             capture.wait_for(r"calibrate capture: saved ptz_z5_000\.png", 90)
             page.wait_for_function("(window.televiewStats.calibration || {}).saved >= 1", timeout=30_000)
             partial = page.evaluate("window.televiewStats.calibration")

@@ -49,7 +49,7 @@ def test_onboard_takes_commands_only_from_the_senders_it_expects(tmp_path: Path)
             probe.put(key, data, attachment=signer.attachment(key, data))
         operator = CommandSigner(*certs.hosts["operator1"])
         clock = RemoteClock(keys.clock(V))  # the onboard's clock and boot, as the operator server keeps them
-        clock.exchange(probe.session)
+        assert clock.reach(probe.session, 10.0)
         data = command()
         signed = operator.attachment(key, data, receiver=clock)
         probe.put(key, data, attachment=signed)
@@ -101,7 +101,7 @@ def after_restart(
         probe.wait_until(lambda: len(probe.since(health, since)) > 0, 60, "the restarted onboard's health")
         probe.put(key, recorded[0], attachment=recorded[1])
         clock = RemoteClock(keys.clock(V))
-        clock.exchange(probe.session)
+        assert clock.reach(probe.session, 10.0)
         old = RemoteClock(keys.clock(V))  # this boot, but a stamp two seconds old
         t0 = time.time_ns()
         old.estimator.add(t0, t0 - 2_000_000_000, t0 - 2_000_000_000, t0)

@@ -228,7 +228,7 @@ def test_operator_ground_and_onboard_stop_at_once_while_they_work() -> None:
         onboard.wait_for("onboard uav1: up", START_S)
         ground.wait_for("ground uav1: up", START_S)
         operator.wait_for("operator uav1: up", START_S)
-        viewer = Viewer(f"http://{LOOPBACK}:{http}/ws")
+        viewer = Viewer(operator.page_url().replace("/?", "/ws?"))
         assert viewer.frame.wait(START_S), "no composite reached the page"
         for name, proc in (("operator", operator), ("ground", ground), ("onboard", onboard)):
             times[name] = stop_time(proc)

@@ -135,7 +135,7 @@ def radio(toxiproxy: ToxiproxyServer) -> Iterator[Radio]:
             with sync_playwright() as pw:
                 browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
                 page = browser.new_page()
-                page.goto(f"http://{LOOPBACK}:{http}/")
+                page.goto(web.page_url())
                 page.wait_for_function("window.televiewStats.framesPainted > 5", timeout=60_000)
                 yield Radio(cell.onboard, cell.ground, cell.link, commands, viewer, operator, page)
                 browser.close()

@@ -3,11 +3,14 @@ and with a 1 s display delay the composite answers at once while the delayed vie
 
 from __future__ import annotations
 
+import http.server
 import itertools
+import json
 import math
 import re
 import socket
 import statistics
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -31,12 +34,15 @@ V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
 DELAYED = f"teleview/{V}/view/delayed"
 ATTITUDE = keys.gimbal_attitude(V)
+ONBOARD_HEALTH = keys.health(V, "onboard")
+OPERATOR_HEALTH = keys.health(V, "operator")
 PRESSES = 6
 
 
 class DemoRig:
     def __init__(self, delay_s: float) -> None:
         self.http = free_port()
+        self.operator_endpoint = f"tcp/{LOOPBACK}:{free_port()}"
         self.zenoh = free_port()
         while True:  # three consecutive free ports: onboard, ground, (spare)
             if all(_free(self.zenoh + i) for i in range(3)):
@@ -53,6 +59,8 @@ class DemoRig:
                 str(self.zenoh),
                 "--gimbal-port",
                 str(free_port(socket.SOCK_DGRAM)),
+                "--operator-listen",  # its health, to the test's probe
+                self.operator_endpoint,
                 # The browser, the test and the four services share two cores: a smaller composite
                 # leaves them room.
                 "--size",
@@ -63,9 +71,24 @@ class DemoRig:
         )
         self.demo.wait_for(r"operator \S+: up", 60)
         self.demo.wait_for(r"onboard uav1: up", 60)
-        self.probe = Probe([f"tcp/{LOOPBACK}:{self.zenoh}", f"tcp/{LOOPBACK}:{self.zenoh + 1}"])
-        for key in (COMPOSITE, DELAYED, ATTITUDE):
+        self.probe = Probe(
+            [f"tcp/{LOOPBACK}:{self.zenoh}", f"tcp/{LOOPBACK}:{self.zenoh + 1}", self.operator_endpoint]
+        )
+        for key in (COMPOSITE, DELAYED, ATTITUDE, ONBOARD_HEALTH, OPERATOR_HEALTH):
             self.probe.watch(key)
+
+    def health(self, key: str, since: float) -> messages.Health:
+        """The first health message on ``key`` published after ``since`` (monotonic s)."""
+        self.probe.wait_until(lambda: bool(self.probe.since(key, since)), 10, f"{key} after {since}")
+        return messages.decode(self.probe.since(key, since)[0][1], messages.Health)
+
+    def yaw(self) -> float:
+        """The gimbal's yaw in its newest attitude sample, degrees."""
+        return math.degrees(
+            euler_from_quat(messages.decode(self.probe.samples[ATTITUDE][-1][1], messages.AttitudeSample).q)[
+                0
+            ]
+        )
 
     def close(self) -> int:
         self.probe.close()
@@ -92,8 +115,9 @@ def delayed_demo() -> Iterator[DemoRig]:
 def page(delayed_demo: DemoRig) -> Iterator[Page]:
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        page = browser.new_page(viewport={"width": 1280, "height": 720})
-        page.goto(f"http://{LOOPBACK}:{delayed_demo.http}/")
+        # A context of its own (one browser profile): a page of another site can be opened beside it.
+        page = browser.new_context(viewport={"width": 1280, "height": 720}).new_page()
+        page.goto(delayed_demo.demo.page_url())
         page.wait_for_function("window.televiewStats.framesPainted > 5", timeout=60_000)
         print("chromium threads set back to normal priority:", normal_priority_for_children("chromium"))
         yield page
@@ -306,7 +330,7 @@ def test_a_second_viewer_watches_and_is_told_who_has_control(page: Page, delayed
     page.wait_for_function("window.televiewStats.controlHeld", timeout=10_000)
     other = page.context.browser.new_page()  # type: ignore[union-attr]
     try:
-        other.goto(f"http://{LOOPBACK}:{delayed_demo.http}/")
+        other.goto(delayed_demo.demo.page_url())
         other.wait_for_function("window.televiewStats.framesPainted > 5", timeout=30_000)
         other.keyboard.down("ArrowLeft")
         other.wait_for_function(
@@ -314,7 +338,7 @@ def test_a_second_viewer_watches_and_is_told_who_has_control(page: Page, delayed
         )
         other.keyboard.up("ArrowLeft")
         text = other.evaluate("document.getElementById('control').textContent")
-        assert text.startswith("viewer-") and "has control" in text
+        assert text.startswith("pilot-") and "has control" in text
         assert other.evaluate("window.televiewStats.controlHeld") is False
     finally:
         other.close()
@@ -327,3 +351,97 @@ def test_the_hud_shows_each_streams_coded_quality(page: Page) -> None:
     text = page.evaluate("document.getElementById('hud').textContent")
     for camera in ("ptz", "omni"):
         assert re.search(rf"{camera} QP \d+ [\d.]+ dB [\d.]+ bpp", text), text
+
+
+def _commands_taken(health: messages.Health) -> dict[str, float | int | str]:
+    """What the onboard service counts of the commands it got: accepted by mode, and refused by reason."""
+    return {k: v for k, v in health.commands.items() if k.startswith(("accepted_", "rejected_"))}
+
+
+def _holds_still(rig: DemoRig, before: tuple[float, dict[str, float | int | str]]) -> None:
+    """In the onboard health of a second from now (whatever was sent has arrived by then): the counters
+    as they were ``before``, and the gimbal where it was."""
+    yaw, taken = before
+    later = rig.health(ONBOARD_HEALTH, time.monotonic() + 1.0)
+    assert _commands_taken(later) == taken, (taken, _commands_taken(later))
+    assert abs(rig.yaw() - yaw) < 0.05, (yaw, rig.yaw())
+
+
+def test_a_viewers_page_cannot_steer_zoom_or_take_control(page: Page, delayed_demo: DemoRig) -> None:
+    """The viewer's URL: the page watches, and what a tampered one sends (inputs, zoom, a study start, a
+    release) is refused and counted; the gimbal and the onboard counters do not move."""
+    viewer = page.context.browser.new_page()  # type: ignore[union-attr]  # a browser with no pilot cookie
+    try:
+        viewer.goto(delayed_demo.demo.page_url("viewer"))
+        viewer.wait_for_function("window.televiewStats.framesPainted > 3", timeout=30_000)
+        assert viewer.evaluate("window.televiewStats.role") == "viewer"
+        assert "watching only" in viewer.inner_text("#control")
+        start = time.monotonic()
+        before = (delayed_demo.yaw(), _commands_taken(delayed_demo.health(ONBOARD_HEALTH, start)))
+        viewer.keyboard.down("ArrowRight")
+        viewer.keyboard.press("+")
+        tampered = [
+            {"type": "input", "yaw": 1, "pitch": 0},
+            {"type": "input", "yaw": 0, "pitch": 0, "zoom": 1},
+            {"type": "release"},
+            {"type": "study-start", "task": "tracking"},
+        ]
+        for msg in tampered:  # the page's own socket, as a page with its script changed would use it
+            viewer.evaluate(f"for (let i = 0; i < 10; i++) ws.send({json.dumps(json.dumps(msg))})")
+        viewer.wait_for_function("(window.televiewStats.lastError || '').includes('viewer')", timeout=10_000)
+        refused = delayed_demo.health(OPERATOR_HEALTH, time.monotonic()).commands
+        viewer.keyboard.up("ArrowRight")
+        assert int(refused.get("refused_viewer", 0)) >= 40, refused
+        _holds_still(delayed_demo, before)
+        assert viewer.evaluate("window.televiewStats.controlHeld") is False
+    finally:
+        viewer.close()
+
+
+ATTACKER_PAGE = """<!doctype html><title>another site</title><script>
+window.result = "pending";
+const ws = new WebSocket("ws://127.0.0.1:%d/ws");
+ws.onopen = () => { window.result = "open";
+  setInterval(() => ws.send(JSON.stringify({ type: "input", yaw: 1, pitch: 0 })), 50); };
+ws.onclose = (e) => { if (window.result === "pending") window.result = "refused " + e.code; };
+</script>"""
+
+
+def test_a_page_of_another_origin_with_the_pilots_cookie_cannot_open_the_socket(
+    page: Page, delayed_demo: DemoRig
+) -> None:
+    """A page served from another port of this host, in the browser that holds the pilot's cookie (the
+    same site: SameSite lets the cookie ride along), opens the operator's WebSocket: 403, nothing moves."""
+
+    class Attacker(http.server.BaseHTTPRequestHandler):
+        def do_GET(self) -> None:
+            body = (ATTACKER_PAGE % delayed_demo.http).encode()
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *_args: object) -> None:
+            pass  # the test's output stays the services'
+
+    server = http.server.ThreadingHTTPServer((LOOPBACK, 0), Attacker)
+    serving = threading.Thread(target=server.serve_forever, daemon=True)
+    serving.start()
+    attack = page.context.new_page()  # the pilot's browser: its cookie is there
+    try:
+        start = time.monotonic()
+        before = (delayed_demo.yaw(), _commands_taken(delayed_demo.health(ONBOARD_HEALTH, start)))
+        counted = delayed_demo.health(OPERATOR_HEALTH, start).commands
+        attack.goto(f"http://{LOOPBACK}:{server.server_port}/")
+        attack.wait_for_function("window.result !== 'pending'", timeout=10_000)
+        assert attack.evaluate("window.result").startswith("refused"), attack.evaluate("window.result")
+        after = delayed_demo.health(OPERATOR_HEALTH, time.monotonic()).commands
+        # Refused by its origin, not for want of the cookie: the browser did send it.
+        assert int(after.get("refused_origin", 0)) == int(counted.get("refused_origin", 0)) + 1, after
+        assert after.get("refused_unauthorized", 0) == counted.get("refused_unauthorized", 0), after
+        _holds_still(delayed_demo, before)
+    finally:
+        attack.close()
+        server.shutdown()
+        server.server_close()

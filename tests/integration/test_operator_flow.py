@@ -16,6 +16,7 @@ from teleview.operator.server import OperatorServer
 from teleview.operator.viewer import MAX_IN_FLIGHT
 
 KEY = "teleview/uav1/view/composite"
+TOKENS = {"pilot": "pilot-token-of-the-test", "viewer": "viewer-token-of-the-test"}
 
 
 def _header(seq: int) -> bytes:
@@ -56,10 +57,15 @@ async def _scenario() -> None:
     zenoh_port, http = free_port(), free_port()
     session = open_session(listen=[f"tcp/{LOOPBACK}:{zenoh_port}"])
     pub = publisher(session, KEY, FRAMES)
-    server = OperatorServer(vehicle="uav1", connect=[f"tcp/{LOOPBACK}:{zenoh_port}"], port=http)
+    server = OperatorServer(
+        vehicle="uav1", connect=[f"tcp/{LOOPBACK}:{zenoh_port}"], port=http, tokens=TOKENS
+    )
     await server.start()
     try:
-        async with aiohttp.ClientSession() as client, client.ws_connect(f"http://{LOOPBACK}:{http}/ws") as ws:
+        async with (
+            aiohttp.ClientSession() as client,
+            client.ws_connect(f"http://{LOOPBACK}:{http}/ws?token={TOKENS['pilot']}") as ws,
+        ):
             assert json.loads((await ws.receive(timeout=10)).data)["type"] == "hello"
             seq = 0
             first: list[int] = []
@@ -98,11 +104,18 @@ async def _full_stick(full_stick_deg_s: float) -> list[messages.GimbalCommand]:
         lambda s: got.append(messages.decode(s.payload.to_bytes(), messages.GimbalCommand)),
     )
     server = OperatorServer(
-        vehicle="uav1", connect=[f"tcp/{LOOPBACK}:{zenoh_port}"], port=http, full_stick_deg_s=full_stick_deg_s
+        vehicle="uav1",
+        connect=[f"tcp/{LOOPBACK}:{zenoh_port}"],
+        port=http,
+        full_stick_deg_s=full_stick_deg_s,
+        tokens=TOKENS,
     )
     await server.start()
     try:
-        async with aiohttp.ClientSession() as client, client.ws_connect(f"http://{LOOPBACK}:{http}/ws") as ws:
+        async with (
+            aiohttp.ClientSession() as client,
+            client.ws_connect(f"http://{LOOPBACK}:{http}/ws?token={TOKENS['pilot']}") as ws,
+        ):
             assert json.loads((await ws.receive(timeout=10)).data)["type"] == "hello"
             deadline = time.monotonic() + 30
             while not got:  # until the operator's publisher has met our subscriber

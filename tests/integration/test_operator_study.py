@@ -109,13 +109,13 @@ def rig() -> Iterator[tuple[Probe, Composites, int, int]]:
 @pytest.fixture
 def study(
     rig: tuple[Probe, Composites, int, int], tmp_path: Path
-) -> Iterator[tuple[Probe, Composites, int, Path]]:
+) -> Iterator[tuple[Probe, Composites, str, Path]]:
     probe, composites, port, http = rig
     results = tmp_path / "study.jsonl"
     server = _serve("operator", "--connect", f"tcp/{LOOPBACK}:{port}", "--http", f"{LOOPBACK}:{http}",
                     "--study", str(results), "--participant", "P1")  # fmt: skip
     try:
-        yield probe, composites, http, results
+        yield probe, composites, server.page_url(), results
     finally:
         code = server.stop(20)
         assert code == 0, server.tail()
@@ -132,14 +132,14 @@ def _run(page: Page, composites: Composites, task: str, path: Callable[[float], 
 
 
 def test_a_tracking_and_an_acquisition_run_are_logged_scored_and_rated(
-    study: tuple[Probe, Composites, int, Path],
+    study: tuple[Probe, Composites, str, Path],
 ) -> None:
-    probe, composites, http, results = study
+    probe, composites, url, results = study
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
             page = browser.new_page(viewport={"width": 800, "height": 450})
-            page.goto(f"http://{LOOPBACK}:{http}/")
+            page.goto(url)
             page.wait_for_selector("#study", state="visible", timeout=30_000)
             _run(page, composites, "tracking", along_line)
             assert "desired" in page.inner_text("#study-status")
@@ -210,10 +210,10 @@ def _fly(page: Page, composites: Composites, views: set[str], rating: int, saved
     return page.inner_text("#study-status")
 
 
-def _session_page(pw: Playwright, http: int) -> tuple[Browser, Page]:
+def _session_page(pw: Playwright, url: str) -> tuple[Browser, Page]:
     browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
     page = browser.new_page(viewport={"width": 800, "height": 450})
-    page.goto(f"http://{LOOPBACK}:{http}/")
+    page.goto(url)
     page.wait_for_selector("#study-next", state="visible", timeout=30_000)
     return browser, page
 
@@ -230,7 +230,7 @@ def test_a_session_calibrates_the_rater_sets_each_delay_unseen_and_goes_on_after
     first = load_protocol(protocol).conditions("B")[0]
     try:
         with sync_playwright() as pw:
-            browser, page = _session_page(pw, http)
+            browser, page = _session_page(pw, server.page_url())
             assert page.inner_text("#study-next") == "next: calibration example 1 of 1: tracking"
             assert page.is_hidden("#study-pick")
             assert "baseline rating for this case is 3" in _fly(page, composites, {"composite"}, 3, 1)
@@ -249,7 +249,7 @@ def test_a_session_calibrates_the_rater_sets_each_delay_unseen_and_goes_on_after
         server.stop(20)  # as a crash would: the next start goes on where this one stopped
         server = _serve(*serve)
         with sync_playwright() as pw:
-            browser, page = _session_page(pw, http)
+            browser, page = _session_page(pw, server.page_url())
             second = load_protocol(protocol).conditions("B")[1]
             assert page.inner_text("#study-next") == f"next: run 2 of 6: {second.task}"
             browser.close()

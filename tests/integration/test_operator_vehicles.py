@@ -4,9 +4,14 @@ only. The vehicles' composites come from the test (a colour per vehicle); the pa
 
 from __future__ import annotations
 
+import contextlib
+import http.client
 import threading
 import time
+import urllib.error
+import urllib.request
 from collections.abc import Iterator
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -15,7 +20,7 @@ from playwright.sync_api import Page, sync_playwright
 
 from teleview.common import keys, messages
 from teleview.common.session import FRAMES, publisher
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
 from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
 
 COLOURS = {"uav1": (0, 0, 255), "uav2": (255, 0, 0)}  # BGR: red for uav1, blue for uav2
@@ -35,9 +40,10 @@ def composite(vehicle: str, seq: int) -> tuple[bytes, bytes]:
     return jpeg.tobytes(), messages.encode(header)
 
 
-@pytest.fixture
-def grounds() -> Iterator[tuple[Probe, int]]:
-    """Two vehicles' composites at 10 Hz from the test's session, and the operator server for both."""
+@contextlib.contextmanager
+def serving(*operator_args: str) -> Iterator[tuple[Probe, str]]:
+    """Two vehicles' composites at 10 Hz from the test's session, and the operator server for both: the
+    probe, and the pilot's URL the operator printed."""
     port, http = free_port(), free_port()
     probe = Probe(listen=[f"tcp/{LOOPBACK}:{port}"])
     for vehicle in COLOURS:
@@ -56,21 +62,12 @@ def grounds() -> Iterator[tuple[Probe, int]]:
     thread = threading.Thread(target=publish, daemon=True)
     thread.start()
     server = Process(
-        [
-            "operator",
-            "--id",
-            "uav1",
-            "--vehicles",
-            "uav2",
-            "--connect",
-            f"tcp/{LOOPBACK}:{port}",
-            "--http",
-            f"{LOOPBACK}:{http}",
-        ]
-    )
+        ["operator", "--id", "uav1", "--vehicles", "uav2", "--connect", f"tcp/{LOOPBACK}:{port}",
+         "--http", f"{LOOPBACK}:{http}", *operator_args]
+    )  # fmt: skip
     try:
         server.wait_for(r"operator uav1: up", 60)
-        yield probe, http
+        yield probe, server.page_url()
     finally:
         stop.set()
         thread.join(5)
@@ -79,6 +76,12 @@ def grounds() -> Iterator[tuple[Probe, int]]:
             pub.undeclare()
         probe.close()
         assert code == 0, server.tail()
+
+
+@pytest.fixture
+def grounds() -> Iterator[tuple[Probe, str]]:
+    with serving() as served:
+        yield served
 
 
 def centre_colour(page: Page) -> list[int]:
@@ -92,14 +95,14 @@ def centre_colour(page: Page) -> list[int]:
     )
 
 
-def test_pages_pick_their_vehicle_and_steer_it_at_the_same_time(grounds: tuple[Probe, int]) -> None:
-    probe, http = grounds
+def test_pages_pick_their_vehicle_and_steer_it_at_the_same_time(grounds: tuple[Probe, str]) -> None:
+    probe, url = grounds
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
             first, second = (browser.new_page(viewport={"width": 640, "height": 360}) for _ in range(2))
             for page in (first, second):
-                page.goto(f"http://{LOOPBACK}:{http}/")
+                page.goto(url)
                 page.wait_for_function("window.televiewStats.lastVehicle === 'uav1'", timeout=60_000)
             assert first.evaluate("window.televiewStats.vehicles") == ["uav1", "uav2"]
             assert first.is_visible("#vehicle")
@@ -126,3 +129,36 @@ def test_pages_pick_their_vehicle_and_steer_it_at_the_same_time(grounds: tuple[P
     }
     assert max(yaws["uav2"]) > 0 and min(yaws["uav1"]) < 0, yaws  # right on uav2, left on uav1
     assert yaws["uav1"][-1] == yaws["uav2"][-1] == 0.0, yaws  # released: both stopped
+
+
+def test_the_page_works_over_https_with_wss(tmp_path: Path) -> None:
+    """``operator.tls`` with the station's certificate from ``teleview deploy certs``: the printed URL is
+    https://, the page's socket wss://, the picture paints and a key steers."""
+    certs = tmp_path / "certs"
+    made = run_teleview(
+        "deploy", "certs", "--out", str(certs), "--hosts", "ground", "--san", "ground=127.0.0.1"
+    )
+    assert made.returncode == 0, made.stderr
+    with serving("--tls", f"cert={certs / 'ground.pem'},key={certs / 'ground.key'}") as (probe, url):
+        assert url.startswith(f"https://{LOOPBACK}:"), url
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                # The deployment's own CA is not in this browser's store: its errors are let pass, the
+                # connection is TLS all the same.
+                page = browser.new_context(ignore_https_errors=True).new_page()
+                page.goto(url)
+                page.wait_for_function("window.televiewStats.framesPainted > 3", timeout=60_000)
+                assert page.evaluate("location.protocol") == "https:"
+                assert page.evaluate("window.televiewStats.socketUrl").startswith(f"wss://{LOOPBACK}:")
+                cookie = next(c for c in page.context.cookies() if c["name"].startswith("teleview_session"))
+                assert cookie["secure"] and cookie["httpOnly"] and cookie["sameSite"] == "Strict", cookie
+                before = probe.count(keys.gimbal_cmd("uav1"))
+                page.keyboard.down("ArrowRight")
+                probe.wait_count(keys.gimbal_cmd("uav1"), before + 3, 20)
+                page.keyboard.up("ArrowRight")
+            finally:
+                browser.close()
+        plain = urllib.request.Request(url.replace("https://", "http://"))
+        with pytest.raises((urllib.error.URLError, ConnectionError, http.client.HTTPException)):
+            urllib.request.urlopen(plain, timeout=10)  # no plain HTTP beside it

@@ -266,7 +266,7 @@ def test_the_operator_page_steers_the_gimbal_through_the_router(
         browser = pw.chromium.launch(executable_path=str(wrapper), args=CHROMIUM_ARGS)
         try:
             page = browser.new_page(viewport={"width": 960, "height": 540})
-            page.goto("http://127.0.0.1:8080/")
+            page.goto(d.processes["operator"].page_url())
             page.wait_for_function("window.televiewStats.framesPainted > 3", timeout=90_000)
             yaw, accepted = d.yaw(), d.onboard_health().commands.get("accepted_rate", 0)
             page.keyboard.down("ArrowRight")

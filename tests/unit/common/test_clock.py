@@ -82,10 +82,7 @@ def test_a_remote_clock_feeds_the_estimator_its_caller_maps_times_with() -> None
         mine = ClockOffsetEstimator()
         clock = RemoteClock("teleview/uav1/clock", mine)
         assert clock.estimator is mine
-        for _ in range(50):  # the first query may go out before the two sessions have met
-            clock.exchange(client)
-            if clock.wait(0.1):
-                break
+        assert clock.reach(client, 10.0)  # the first query may go out before the two sessions have met
         assert len(mine) >= 1 and mine.offset_ns is not None, "no exchange reached the caller's estimator"
         assert clock.boot_id == "boot-7" and not rejected
         queryable.undeclare()

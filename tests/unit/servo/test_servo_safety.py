@@ -76,10 +76,16 @@ class Poses:
         self.thread.join(5)
 
 
+def servo_clock(c: Cell) -> RemoteClock:
+    """The servo's clock and boot, once it has answered."""
+    clock = RemoteClock(keys.clock(CELL))
+    assert clock.reach(c.probe.session, 10.0), "the servo's clock never answered"
+    return clock
+
+
 def start_command(c: Cell, **fields: object) -> tuple[bytes, bytes]:
     """A start, signed for the servo's clock and boot as the operator's server signs it."""
-    clock = RemoteClock(keys.clock(CELL))
-    clock.exchange(c.probe.session)
+    clock = servo_clock(c)
     data = messages.encode(messages.ServoCommand(action="start", source="test", **fields))  # type: ignore[arg-type]
     return data, c.signer.attachment(keys.servo_cmd(CELL), data, receiver=clock)
 
@@ -165,8 +171,7 @@ def test_a_nan_goal_and_one_outside_the_workspace_are_refused_and_the_service_li
     try:
         rejected = service.rejected
         nan = msgspec.msgpack.encode({"schema": [1, 4], "action": "start", "goal": [float("nan")] * 6})
-        clock = RemoteClock(keys.clock(CELL))
-        clock.exchange(cell.probe.session)
+        clock = servo_clock(cell)
         cell.probe.put(
             keys.servo_cmd(CELL),
             nan,

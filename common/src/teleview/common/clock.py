@@ -163,6 +163,18 @@ class RemoteClock:
         """Until the remote answered once (its boot id is known)."""
         return self._answered.wait(timeout_s)
 
+    def reach(self, session: zenoh.Session, timeout_s: float) -> bool:
+        """Exchanges until the remote has answered once, asking again every 0.1 s (a new session's
+        queries reach it once the routes are in; a command signed before that names no boot, and is
+        refused as another boot's); False if it has not within ``timeout_s``."""
+        deadline = time.monotonic() + timeout_s
+        while not self._answered.is_set():
+            if time.monotonic() >= deadline:
+                return False
+            self.exchange(session)
+            self._answered.wait(0.1)  # the next query, if this one found no queryable yet
+        return True
+
     def now_ns(self) -> int:
         """Now on the remote's clock (this host's until an exchange gave the offset)."""
         offset = self.estimator.offset_ns

@@ -286,15 +286,15 @@ class _ProbeSession:
         return answer
 
     def _signature(self, key: str, payload: bytes) -> bytes | None:
-        """Signed for the receiver's clock and boot, as a service's sender signs (one exchange with its
-        clock first; a receiver with none, a servo cell, gets this host's time)."""
+        """Signed for the receiver's clock and boot, as a service's sender signs (its clock reached
+        first; one that does not answer within 5 s gets this host's time and no boot)."""
         from teleview.common import keys  # noqa: PLC0415
         from teleview.common.clock import RemoteClock  # noqa: PLC0415
 
         if self.signer is None:
             return None
         receiver = RemoteClock(keys.clock(key.split("/")[1]))
-        receiver.exchange(self.session)
+        receiver.reach(self.session, 5.0)
         return self.signer.attachment(key, payload, receiver=receiver)
 
     def close(self) -> None:

@@ -35,6 +35,13 @@ class GroundConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     attitude_trigger: bool = True
 
 
+class PageTls(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
+    """``operator.tls``: the PEM files of the page's HTTPS."""
+
+    cert: str
+    key: str
+
+
 class OperatorConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """The operator page: where it is served, and the gimbal rate a full stick (or a held arrow key)
     commands, within the onboard service's rate limits."""
@@ -43,6 +50,13 @@ class OperatorConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     full_stick_deg_s: Positive = 60.0
     #: More vehicles a page may pick, beside the rig's own (``--id``), which a new page shows.
     vehicles: tuple[Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")], ...] = ()
+    #: Files holding each role's token (``pilot``, ``viewer``); a role without one gets a new token at
+    #: each start, shown only in the URL the operator prints.
+    tokens: dict[Literal["pilot", "viewer"], str] = msgspec.field(default_factory=dict)
+    #: Serve HTTPS with this certificate and key (the station's, from ``teleview deploy certs``).
+    tls: PageTls | None = None
+    #: Names the page is reached by (besides IP addresses and ``localhost``): other ``Host``s get 403.
+    hostnames: tuple[str, ...] = ()
 
 
 class ServoConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):

@@ -117,6 +117,11 @@ class Process:
                     )
                 self._cond.wait(remaining)
 
+    def page_url(self, role: str = "pilot", timeout: float = 120.0) -> str:
+        """The operator page's URL for ``role``, token and all, as ``teleview operator`` (alone, or in
+        the demo) printed it."""
+        return self.wait_for(rf"operator \S+: {role} (https?://\S+)", timeout).group(1)
+
     def tail(self, n: int = 30) -> str:
         """The last ``n`` lines it wrote, for a failure's message."""
         with self._cond:

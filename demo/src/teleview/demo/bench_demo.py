@@ -113,7 +113,7 @@ def run_bench(
             probe.wait_until(lambda: _has_omni(probe, run.key), 120, "a composite with omni fill") - started
         )
         progress(f"first composite after {run.first_s:.1f} s, with omni fill after {run.first_omni_s:.1f} s")
-        return _measure_with_page(run, live.http_port) if browser else _measure(run, None)
+        return _measure_with_page(run, demo.page_url()) if browser else _measure(run, None)
     finally:
         probe.close()
         code = demo.stop(30)
@@ -129,8 +129,8 @@ def _has_omni(probe: Probe, key: str) -> bool:
     return h.omni_capture_ns is not None and h.omni_fraction > 0
 
 
-def _measure_with_page(run: _Run, http: int) -> DemoFigures:
-    with headless_page(http) as page:
+def _measure_with_page(run: _Run, url: str) -> DemoFigures:
+    with headless_page(url) as page:
         return _measure(run, page)
 
 

@@ -315,7 +315,7 @@ def run_bench(
             progress(f"delay {delay_s:g} s: starting the demo")
             for up in (r"onboard \S+: up", r"ground \S+: up", r"operator \S+: up"):
                 live.demo.wait_for(up, 180)
-            with headless_page(live.http_port) as page:
+            with headless_page(live.demo.page_url()) as page:
                 session = _Session(live, operator_endpoint, page, vehicle)
                 try:
                     views: list[View] = ["composite", "delayed"] if delay_s > 0 else ["composite"]

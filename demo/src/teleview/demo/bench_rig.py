@@ -65,7 +65,7 @@ def start_demo(*, delay_s: float, size: str, rate_hz: float, extra_args: Sequenc
 
 
 @contextlib.contextmanager
-def headless_page(http_port: int) -> Iterator[Page]:
+def headless_page(url: str) -> Iterator[Page]:
     """The operator's page in headless Chromium, once it has painted a few frames."""
     from playwright.sync_api import sync_playwright  # noqa: PLC0415 - only the browser runs need it
 
@@ -73,7 +73,7 @@ def headless_page(http_port: int) -> Iterator[Page]:
         browser = pw.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 720})
-            page.goto(f"http://{LOOPBACK}:{http_port}/")
+            page.goto(url)
             page.wait_for_function("window.televiewStats.framesPainted > 5", timeout=60_000)
             # Chromium as root raises its display threads' priority; an operator's browser would be on
             # another machine, so here it gets no more than the services it shares the cores with.

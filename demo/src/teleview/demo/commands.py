@@ -287,7 +287,9 @@ def run_demo(args: argparse.Namespace) -> int:
         return code
     if stop.is_set():  # stopped while starting
         return demo.stop()
-    print(f"teleview demo: open http://{host}:{port}/", flush=True)
+    page = f"http://[{host}]:{port}/" if ":" in host else f"http://{host}:{port}/"
+    print(f"teleview demo: open {page}?token={demo.tokens['pilot']}", flush=True)
+    print(f"  (to watch only, without steering: {page}?token={demo.tokens['viewer']})", flush=True)
     print("  arrow keys or WASD steer, +/- zoom, P toggles prediction, Ctrl-C stops", flush=True)
     failed = 0
     try:

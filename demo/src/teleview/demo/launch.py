@@ -5,11 +5,15 @@ connects to the ground."""
 from __future__ import annotations
 
 import os
+import secrets
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 from collections.abc import Sequence
+from pathlib import Path
 
 from teleview.common.lifeline import Lifeline
 
@@ -38,6 +42,15 @@ class Demo:
         onboard_ep = f"tcp/{LOOP}:{zenoh_port}"
         ground_ep = f"tcp/{LOOP}:{zenoh_port + 1}"
         cfg = ["--config", config] if config else []
+        #: The page's tokens (the pilot's, the viewer's), handed to the operator in files only it reads.
+        self.tokens = {role: secrets.token_urlsafe(32) for role in ("pilot", "viewer")}
+        self._token_dir = Path(tempfile.mkdtemp(prefix="teleview-demo-"))  # 0700
+        token_files = []
+        for role, token in self.tokens.items():
+            path = self._token_dir / role
+            path.touch(0o600)
+            path.write_text(token + "\n", encoding="utf-8")
+            token_files.append(f"{role}={path}")
         self.specs: list[tuple[str, list[str]]] = [
             ("sim-gimbal", ["sim-gimbal", "--listen", f"udp:{LOOP}:{gimbal_port}", "--status-s", "30"]),
             # Everything shares this machine's cores: by default the omni camera runs at 10 fps, enough for
@@ -54,7 +67,11 @@ class Demo:
             # and the onboard service for its commands directly.
             (
                 "operator",
-                operator_args(cfg, (ground_ep, onboard_ep), http, operator_listen),
+                [
+                    *operator_args(cfg, (ground_ep, onboard_ep), http, operator_listen),
+                    "--tokens",
+                    ",".join(token_files),
+                ],
             ),
         ]
         # Commands run to the end before the services start.
@@ -80,6 +97,7 @@ class Demo:
             done = subprocess.run([sys.executable, "-m", "teleview.common.cli", *args], check=False)
             if done.returncode != 0:
                 print(f"teleview demo: {' '.join(args[:2])} failed ({done.returncode})", file=sys.stderr)
+                shutil.rmtree(self._token_dir, ignore_errors=True)
                 return done.returncode
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         for name, args in self.specs:
@@ -121,6 +139,7 @@ class Demo:
                 self._reported.add(name)
                 worst = worst or 1
         self.lifeline.close()
+        shutil.rmtree(self._token_dir, ignore_errors=True)
         return worst
 
 

@@ -2,7 +2,9 @@
 
 The page gets the composite (or the delayed view, toggled with ``P``) over a WebSocket as binary JPEG,
 each preceded by its metadata as JSON, and paints it at once. Keyboard and gamepad input arrive as JSON
-and become gimbal rate commands on Zenoh. Many viewers may watch; one holds control at a time.
+and become gimbal rate commands on Zenoh. Many pages may watch; one pilot's page holds control at a time.
+Who may open the page, and from where, is :mod:`teleview.operator.page_access`; what a page may send, and
+how much, :mod:`teleview.operator.page_limits`.
 """
 
 from __future__ import annotations
@@ -13,18 +15,22 @@ import itertools
 import json
 import logging
 import os
-import threading
+import ssl
 import time
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Mapping, Sequence
 from importlib import resources
 
-import zenoh
-from aiohttp import WSMsgType, web
+from aiohttp import WSCloseCode, WSMsgType, web
 
 from teleview.common import keys, messages
 from teleview.common.command_auth import signer_for
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, EndpointError, check_endpoint, publisher
+from teleview.operator import page_limits as limits
+from teleview.operator.outbox import Outbox
+from teleview.operator.page_access import ROLE, ROLES, PageAccess, load_tokens
+from teleview.operator.relay import ViewRelay
 from teleview.operator.stick import shape_input
 from teleview.operator.study_desk import StudyDesk
 from teleview.operator.viewer import Viewer
@@ -52,7 +58,13 @@ class OperatorServer(ServiceBase):
         zoom_range_mm: tuple[float, float] = (5.0, 50.0),
         full_stick_deg_s: float = 60.0,
         study: StudyDesk | None = None,
+        tokens: Mapping[str, str] | None = None,
+        tls: ssl.SSLContext | None = None,
+        hostnames: Sequence[str] = (),
     ) -> None:
+        """``tokens``: each role's (:data:`~teleview.operator.page_access.ROLES`; None: made now);
+        ``tls``: serve HTTPS with it; ``hostnames``: the names the page may be reached by, besides IP
+        addresses and ``localhost``."""
         super().__init__("operator", vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.vehicle = vehicle
         #: What a page may pick: the service's own vehicle first (a new page's), then the others.
@@ -65,22 +77,25 @@ class OperatorServer(ServiceBase):
         self.connect = [check_endpoint(e, role="connect") for e in connect]  # bad input before any start
         self.listen = [check_endpoint(e, role="listen") for e in listen]
         self.host, self.port = host, port
+        self.tls = tls
+        self.access = PageAccess(
+            load_tokens({}) if tokens is None else tokens,
+            port=port,
+            tls=tls is not None,
+            hostnames=tuple(hostnames),
+        )
         self.viewers: dict[str, Viewer] = {}
-        #: Who steers each vehicle: one page at a time per vehicle.
+        #: Who steers each vehicle: one pilot's page at a time per vehicle.
         self.controllers: dict[str, str | None] = dict.fromkeys(self.vehicles)
+        self.relay = ViewRelay(vehicle, self.viewers, self.controllers)
+        self.relay.study = study
         self._names = itertools.count(1)
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._latest: dict[tuple[str, str], tuple[bytes, bytes]] = {}  # (vehicle, view) -> the newest
-        self._incoming: dict[tuple[str, str], tuple[bytes, bytes]] = {}  # from Zenoh's threads, for the loop
-        self._incoming_lock = threading.Lock()
-        self._subs: dict[tuple[str, str], zenoh.Subscriber[None]] = {}
         #: Each vehicle's newest calibration coverage (``teleview calibrate capture``), as the page gets it.
         self.coverage: dict[str, str] = {}
-        self._pub_cmd: dict[str, zenoh.Publisher] = {}
-        self._pub_delay: dict[str, zenoh.Publisher] = {}
-        self.commands_sent = 0
+        self.outbox: Outbox | None = None
+        #: What the pages sent that was refused, by reason (the access checks count theirs apart).
+        self.refused: Counter[str] = Counter()
         self.runner: web.AppRunner | None = None
-        self._tasks: set[asyncio.Future[None]] = set()
 
     # -- Zenoh side (callbacks on Zenoh threads hand over to the event loop) --------------------------
     @property
@@ -88,102 +103,21 @@ class OperatorServer(ServiceBase):
         """Who steers the service's own vehicle."""
         return self.controllers[self.vehicle]
 
-    def _on_view(self, source: tuple[str, str], sample: zenoh.Sample) -> None:
-        attachment = sample.attachment
-        if attachment is None or self._loop is None:
-            return
-        item = (attachment.to_bytes(), sample.payload.to_bytes())
-        # Newest wins on the way into the event loop too: a loop that falls behind (a busy CPU) finds the
-        # newest composite of each view when it gets to it, never a queue of callbacks holding old ones.
-        with self._incoming_lock:
-            first = not self._incoming
-            self._incoming[source] = item
-        if first:
-            self._loop.call_soon_threadsafe(self._take_incoming)
-
-    def _on_coverage(self, vehicle: str, sample: zenoh.Sample) -> None:
+    def _on_coverage(self, loop: asyncio.AbstractEventLoop, vehicle: str, sample: object) -> None:
         """A live calibration capture's state: to the pages watching ``vehicle`` (a bad one is dropped)."""
         try:
-            state = json.loads(sample.payload.to_bytes())
+            state = json.loads(sample.payload.to_bytes())  # type: ignore[attr-defined]
         except ValueError:
             return
-        if not isinstance(state, dict) or self._loop is None:
-            return
-        text = json.dumps({**state, "type": "calibration", "vehicle": vehicle})
-        self._loop.call_soon_threadsafe(self._deliver_coverage, vehicle, text)
+        if isinstance(state, dict):
+            text = json.dumps({**state, "type": "calibration", "vehicle": vehicle})
+            loop.call_soon_threadsafe(self._deliver_coverage, vehicle, text)
 
     def _deliver_coverage(self, vehicle: str, text: str) -> None:
         self.coverage[vehicle] = text
         for viewer in self.viewers.values():
             if viewer.vehicle == vehicle and not viewer.ws.closed:
-                self._send_text(viewer, text)
-
-    def _send_text(self, viewer: Viewer, text: str) -> None:
-        task = asyncio.ensure_future(viewer.ws.send_str(text))
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
-
-    def _take_incoming(self) -> None:
-        with self._incoming_lock:
-            incoming, self._incoming = self._incoming, {}
-        for source, item in incoming.items():
-            self._deliver(source, item)
-
-    def _deliver(self, source: tuple[str, str], item: tuple[bytes, bytes]) -> None:
-        self._latest[source] = item
-        vehicle, view = source
-        for viewer in self.viewers.values():
-            if viewer.vehicle == vehicle and (view == "composite") == viewer.predicting:
-                viewer.pending[view] = item  # newest wins: a slow browser skips frames, it never queues them
-                self._kick(viewer)
-
-    def _kick(self, viewer: Viewer) -> None:
-        """Send what is pending for ``viewer`` if it is not being sent already."""
-        if not viewer.sending and viewer.pending:
-            viewer.sending = True
-            task = asyncio.ensure_future(self._send_pending(viewer))
-            self._tasks.add(task)
-            task.add_done_callback(self._tasks.discard)
-
-    async def _send_pending(self, viewer: Viewer) -> None:
-        try:
-            while viewer.pending and not viewer.ws.closed and viewer.ready(time.monotonic()):
-                _, (header_bytes, jpeg) = viewer.pending.popitem()
-                try:
-                    header = messages.decode(header_bytes, messages.CompositeHeader)
-                except messages.MessageError:
-                    continue
-                controller = self.controllers[viewer.vehicle]
-                meta = {
-                    "type": "frame",
-                    "vehicle": viewer.vehicle,
-                    "view": header.view,
-                    "predicting": header.predicting,
-                    "contentAgeMs": round(header.content_age_s * 1000, 1),
-                    "seq": header.seq,
-                    "displayNs": header.display_ns,
-                    "publishNs": header.publish_ns,
-                    "sentNs": time.time_ns(),
-                    "stale": header.stale,
-                    "yawDeg": round(header.yaw_deg, 3),
-                    "pitchDeg": round(header.pitch_deg, 3),
-                    "omniFraction": round(header.omni_fraction, 3),
-                    "emptyFraction": round(header.empty_fraction, 3),
-                    "quality": header.quality,
-                    "controlHeld": controller == viewer.name,
-                    "controller": controller,
-                }
-                if self.study is not None:
-                    self.study.on_meta(
-                        meta, viewer.run, header
-                    )  # the run's state; nothing that tells a delay
-                viewer.in_flight[header.seq] = time.monotonic()
-                await viewer.ws.send_str(json.dumps(meta))
-                await viewer.ws.send_bytes(jpeg)
-        except (ConnectionResetError, RuntimeError):
-            pass
-        finally:
-            viewer.sending = False
+                self.relay.send_text(viewer, text)
 
     def send_command(
         self,
@@ -195,7 +129,9 @@ class OperatorServer(ServiceBase):
         *,
         mode: str = "rate",
     ) -> None:
-        """Rates (deg/s), or with ``mode="angle"`` angles (deg), to ``vehicle``'s gimbal."""
+        """Rates (deg/s), or with ``mode="angle"`` angles (deg), to ``vehicle``'s gimbal: signed and put
+        by the :class:`Outbox`'s thread, not here on the event loop."""
+        assert self.outbox is not None, "start() first"
         cmd = messages.GimbalCommand(
             sent_ns=time.time_ns(),
             mode="angle" if mode == "angle" else "rate",
@@ -204,15 +140,7 @@ class OperatorServer(ServiceBase):
             zoom_mm=zoom_mm,
             source=source,
         )
-        payload = messages.encode(cmd)
-        if self._signer is None:
-            self._pub_cmd[vehicle].put(payload)
-        else:  # who sent it, for a vehicle that takes commands from named senders only
-            signature = self._signer.attachment(
-                keys.gimbal_cmd(vehicle), payload, receiver=self._clocks[vehicle]
-            )
-            self._pub_cmd[vehicle].put(payload, attachment=signature)
-        self.commands_sent += 1
+        self.outbox.gimbal(vehicle, cmd)
 
     # -- web side -------------------------------------------------------------------------------------
     async def index(self, _request: web.Request) -> web.Response:
@@ -220,12 +148,16 @@ class OperatorServer(ServiceBase):
         return web.Response(text=page, content_type="text/html")
 
     async def websocket(self, request: web.Request) -> web.WebSocketResponse:
-        ws = web.WebSocketResponse(heartbeat=10.0)
+        if len(self.viewers) >= limits.MAX_CONNECTIONS:
+            self.refused["connections"] += 1
+            raise web.HTTPServiceUnavailable(text=f"{limits.MAX_CONNECTIONS} pages are connected already\n")
+        ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=limits.MAX_MESSAGE_BYTES)
         await ws.prepare(request)
-        viewer = Viewer(f"viewer-{next(self._names)}", ws, self.vehicle)
+        role = request[ROLE]
+        viewer = Viewer(f"{role}-{next(self._names)}", ws, self.vehicle, role=role)
         self.viewers[viewer.name] = viewer
         log.info("operator: %s connected (%d watching)", viewer.name, len(self.viewers))
-        hello = {"type": "hello", "name": viewer.name, "controller": self.controller}
+        hello = {"type": "hello", "name": viewer.name, "role": role, "controller": self.controller}
         await ws.send_str(json.dumps(hello | {"vehicle": viewer.vehicle, "vehicles": self.vehicles}))
         if self.study is not None:
             await ws.send_str(json.dumps(self.study.hello()))
@@ -233,55 +165,81 @@ class OperatorServer(ServiceBase):
             await ws.send_str(self.coverage[viewer.vehicle])
         try:
             async for msg in ws:
-                if msg.type == WSMsgType.TEXT:
-                    await self._on_message(viewer, msg.data)
+                await self._on_frame(viewer, msg)
         finally:
             del self.viewers[viewer.name]
-            self._follow_views()
+            self.relay.follow()
             self._release(viewer)
             log.info("operator: %s left (%d watching)", viewer.name, len(self.viewers))
         return ws
 
-    async def _on_message(self, viewer: Viewer, data: str) -> None:
-        try:
-            msg = json.loads(data)
-            kind = msg["type"]
-        except (ValueError, KeyError, TypeError):
-            return
-        if kind == "painted":  # the page has a frame on screen and may take the next
-            viewer.in_flight.pop(int(msg.get("seq", -1)), None)
+    async def _on_frame(self, viewer: Viewer, msg: object) -> None:
+        """One WebSocket message: a text one handled; one over the size limit refused (aiohttp closes
+        that socket: reading on would take the memory the limit is there to keep); a binary one answered
+        as malformed."""
+        kind, data = msg.type, msg.data  # type: ignore[attr-defined]
+        if kind == WSMsgType.TEXT:
+            try:
+                await self._on_message(viewer, limits.read_message(data))
+            except limits.Malformed as exc:
+                self.refused["malformed"] += 1
+                await viewer.ws.send_str(json.dumps({"type": "error", "error": f"malformed: {exc}"}))
+        elif kind == WSMsgType.ERROR and getattr(data, "code", None) == WSCloseCode.MESSAGE_TOO_BIG:
+            self.refused["oversize"] += 1
+            log.warning("operator: %s sent more than %d bytes at once", viewer.name, limits.MAX_MESSAGE_BYTES)
+        elif kind == WSMsgType.BINARY:
+            self.refused["malformed"] += 1
+            await viewer.ws.send_str(json.dumps({"type": "error", "error": "malformed: the page sends text"}))
+
+    async def _on_message(self, viewer: Viewer, msg: dict[str, object]) -> None:
+        kind = str(msg["type"])
+        if viewer.role != "pilot" and kind not in limits.VIEWER_MESSAGES:
+            self.refused["viewer"] += 1
+            await viewer.ws.send_str(
+                json.dumps({"type": "error", "error": f"a viewer's page may not {kind}"})
+            )
+        elif kind == "painted":  # the page has a frame on screen and may take the next
+            viewer.in_flight.pop(int(limits.number(msg, "seq", -1, -1, 2**63)), None)
             viewer.painted += 1
-            self._kick(viewer)
+            self.relay.kick(viewer)
         elif kind == "mode" and not (self.study is not None and self.study.session):
-            viewer.predicting = bool(msg.get("predicting", True))
-            self._follow_views()
+            viewer.predicting = limits.flag(msg, "predicting", True)
+            self.relay.follow()
         elif kind == "vehicle":
-            await self._pick(viewer, str(msg.get("vehicle", "")))
+            await self._pick(viewer, limits.text(msg, "vehicle"))
         elif kind == "input":
-            v = viewer.vehicle
-            if self.controllers[v] not in (None, viewer.name):
-                await viewer.ws.send_str(
-                    json.dumps({"type": "control", "controller": self.controllers[v], "held": False})
-                )
-                return
-            if self.controllers[v] is None:
-                self.controllers[v] = viewer.name
-                log.info("operator: %s took control of %s", viewer.name, v)
-            yaw = shape_input(float(msg.get("yaw", 0.0))) * self.full_stick_deg_s
-            pitch = shape_input(float(msg.get("pitch", 0.0))) * self.full_stick_deg_s
-            step = msg.get("zoom")
-            if step is not None:  # zoom keys: one step of 25 % in or out, within the lens range
-                factor = 1.25 if float(step) > 0 else 0.8
-                self.zoom_mm[v] = min(self.zoom_max_mm, max(self.zoom_min_mm, self.zoom_mm[v] * factor))
-            self.send_command(v, yaw, pitch, self.zoom_mm[v] if step is not None else None, viewer.name)
+            await self._on_input(viewer, msg)
         elif kind.startswith("study-") and self.study is not None:
             await self._on_study(viewer, msg)
         elif kind == "release" and self.controllers[viewer.vehicle] == viewer.name:
             self.controllers[viewer.vehicle] = None
 
+    async def _on_input(self, viewer: Viewer, msg: dict[str, object]) -> None:
+        """A stick or key input: the page takes control if nobody holds it, then the command goes out
+        (at most :data:`~teleview.operator.page_limits.MAX_INPUTS_PER_S` a second per page)."""
+        yaw = shape_input(limits.number(msg, "yaw", 0.0, -1.0, 1.0)) * self.full_stick_deg_s
+        pitch = shape_input(limits.number(msg, "pitch", 0.0, -1.0, 1.0)) * self.full_stick_deg_s
+        step = limits.optional_number(msg, "zoom", -1.0, 1.0)
+        v = viewer.vehicle
+        if self.controllers[v] not in (None, viewer.name):
+            await viewer.ws.send_str(
+                json.dumps({"type": "control", "controller": self.controllers[v], "held": False})
+            )
+            return
+        if not viewer.inputs.take(time.monotonic()):
+            self.refused["input_rate"] += 1
+            return
+        if self.controllers[v] is None:
+            self.controllers[v] = viewer.name
+            log.info("operator: %s took control of %s", viewer.name, v)
+        if step is not None:  # zoom keys: one step of 25 % in or out, within the lens range
+            factor = 1.25 if step > 0 else 0.8
+            self.zoom_mm[v] = min(self.zoom_max_mm, max(self.zoom_min_mm, self.zoom_mm[v] * factor))
+        self.send_command(v, yaw, pitch, self.zoom_mm[v] if step is not None else None, viewer.name)
+
     async def _on_study(self, viewer: Viewer, msg: dict[str, object]) -> None:
         """A study message: the page's run started (the gimbal sent to the task's start), stopped, rated."""
-        assert self.study is not None
+        assert self.study is not None and self.outbox is not None
         try:
             viewer.run, answer, start = self.study.message(viewer.run, msg, viewer.predicting)
         except ValueError as exc:
@@ -289,11 +247,10 @@ class OperatorServer(ServiceBase):
             return
         if start is not None and viewer.run is not None:  # a run starts: the ground set to its delay
             self.send_command(viewer.vehicle, start[0], start[1], None, viewer.name, mode="angle")
-            delay = messages.DisplayDelay(sent_ns=time.time_ns(), delay_s=viewer.run.delay_s)
-            self._pub_delay[viewer.vehicle].put(messages.encode(delay))
+            self.outbox.display_delay(viewer.vehicle, viewer.run.delay_s)
             if self.study.session:  # ... and the page to the case's view
                 viewer.predicting = viewer.run.prediction
-                self._follow_views()
+                self.relay.follow()
         await viewer.ws.send_str(json.dumps(answer))
 
     def _release(self, viewer: Viewer) -> None:
@@ -313,7 +270,7 @@ class OperatorServer(ServiceBase):
             viewer.vehicle = vehicle
             viewer.pending.clear()
             viewer.in_flight.clear()
-            self._follow_views()
+            self.relay.follow()
             log.info("operator: %s watches %s", viewer.name, vehicle)
         answer = {"type": "vehicle", "vehicle": vehicle, "controller": self.controllers[vehicle]}
         await viewer.ws.send_str(json.dumps(answer))
@@ -323,72 +280,63 @@ class OperatorServer(ServiceBase):
     async def start(self) -> None:
         """Serve the page, then join Zenoh; :class:`ServeError` naming the address when it cannot be
         served (whatever was started is closed again)."""
-        self._loop = asyncio.get_running_loop()
-        app = web.Application()
+        app = web.Application(middlewares=[self.access.middleware])
         app.router.add_get("/", self.index)
         app.router.add_get("/ws", self.websocket)
         self.runner = web.AppRunner(app)
         await self.runner.setup()
+        where = f"{self.access.scheme}://{self.host}:{self.port}/"
         try:
-            await web.TCPSite(self.runner, self.host, self.port).start()
+            await web.TCPSite(self.runner, self.host, self.port, ssl_context=self.tls).start()
         except OSError as exc:
             await self.close()
             reason = os.strerror(exc.errno).lower() if exc.errno and exc.errno > 0 else str(exc)
-            raise ServeError(f"cannot serve http://{self.host}:{self.port}/: {reason}") from None
+            raise ServeError(f"cannot serve {where}: {reason}") from None
         try:
             session = self.open()
         except EndpointError:
             await self.close()
             raise
-        self._pub_cmd = {v: publisher(session, keys.gimbal_cmd(v), COMMANDS) for v in self.vehicles}
-        self._clocks = self.follow_clocks(self.vehicles) if self._signer else {}
-        self._pub_delay = {v: publisher(session, keys.display_delay(v), COMMANDS) for v in self.vehicles}
+        self.outbox = Outbox(
+            {v: publisher(session, keys.gimbal_cmd(v), COMMANDS) for v in self.vehicles},
+            {v: publisher(session, keys.display_delay(v), COMMANDS) for v in self.vehicles},
+            self._signer,
+            self.follow_clocks(self.vehicles) if self._signer else {},
+        )
+        on_coverage = functools.partial(self._on_coverage, asyncio.get_running_loop())
         self.declare(
             *(
-                session.declare_subscriber(keys.calibration(v), functools.partial(self._on_coverage, v))
+                session.declare_subscriber(keys.calibration(v), functools.partial(on_coverage, v))
                 for v in self.vehicles
             )
         )
-        self._follow_views()
+        self.relay.attach(asyncio.get_running_loop(), session)
         self.start_health(HEALTH_PERIOD_S, self._counters)
-        self.announce_up(f"serving http://{self.host}:{self.port}/")
+        for role in ROLES:  # the only place the tokens are ever written: the URLs to open
+            log.info("operator %s: %s %s", self.vehicle, role, self.access.url(self.host, role))
+        self.announce_up(f"serving {where}")
 
     def _counters(self) -> dict[str, float | int | str]:
         """Read from the health thread; the event loop writes them."""
         controllers = dict(self.controllers)
+        refused = Counter(dict(self.refused)) + Counter(dict(self.access.refused))  # copies first
         return {
-            "sent": self.commands_sent,
+            "sent": 0 if self.outbox is None else self.outbox.sent,
             "viewers": len(self.viewers),
             "controller": controllers[self.vehicle] or "",
             "vehicles": ",".join(self.vehicles),
+            **{f"refused_{reason}": n for reason, n in sorted(refused.items())},
         }
-
-    def _follow_views(self) -> None:
-        """Subscribe to what the pages show: the own vehicle's composite always, another vehicle's while a
-        page watches it, a delayed view only while a page shows it (the ground makes it only for a
-        subscriber, and nobody watching it is work the cameras need the CPU for)."""
-        if self.session is None:
-            return
-        wanted = {(self.vehicle, "composite")} | {
-            (v.vehicle, "composite" if v.predicting else "delayed") for v in self.viewers.values()
-        }
-        for source in set(self._subs) - wanted:
-            self._subs.pop(source).undeclare()
-        for source in sorted(wanted - set(self._subs)):
-            key = keys.view(*source)
-            self._subs[source] = self.session.declare_subscriber(
-                key, functools.partial(self._on_view, source)
-            )
 
     async def close(self) -> None:
-        """Stop what :meth:`start` started, however far it got: Zenoh first, so no frame arrives for a
-        loop that is ending, then the viewers and the web server."""
-        for sub in self._subs.values():
-            sub.undeclare()
-        self._subs.clear()
-        self.close_base()
+        """Stop what :meth:`start` started, however far it got: Zenoh's views first, so no frame arrives
+        for a loop that is ending, then the viewers (each pilot's stop sent), the web server, Zenoh."""
+        self.relay.close()
         for viewer in list(self.viewers.values()):
             await viewer.ws.close()
         if self.runner is not None:
             await self.runner.cleanup()
             self.runner = None
+        if self.outbox is not None:
+            self.outbox.close()
+        self.close_base()

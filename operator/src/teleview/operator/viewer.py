@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 from aiohttp import web
 
+from teleview.operator.page_limits import InputRate
 from teleview.operator.study_desk import PageRun
 
 #: Frames sent to one page and not yet painted there: a page that paints slower than frames come gets the
@@ -20,12 +21,14 @@ class Viewer:
     name: str
     ws: web.WebSocketResponse
     vehicle: str
+    role: str = "pilot"  # or "viewer": watches only (teleview.operator.page_access)
     predicting: bool = True
     sending: bool = False
     pending: dict[str, tuple[bytes, bytes]] = field(default_factory=dict)
     run: PageRun | None = None  # study mode: the run on this page
     in_flight: dict[int, float] = field(default_factory=dict)  # composite seq -> when it was sent
     painted: int = 0
+    inputs: InputRate = field(default_factory=InputRate)
 
     def ready(self, now: float) -> bool:
         """Whether the page may take a frame: fewer than ``MAX_IN_FLIGHT`` unpainted (stale ones dropped)."""

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import threading
-import time
 from typing import TYPE_CHECKING
 
 from teleview.common.cli import UsageError, add_config_argument, add_network_arguments
@@ -39,17 +37,11 @@ def register_send(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> N
 
 
 def cell_clock(session: zenoh.Session, key: str) -> RemoteClock | None:
-    """The cell's clock once it answered (a new session's queries reach it once the routes are in: asked
-    again every 0.1 s), or None after :data:`CELL_WAIT_S`."""
+    """The cell's clock once it answered, or None after :data:`CELL_WAIT_S`."""
     from teleview.common.clock import RemoteClock
 
-    clock, deadline, pause = RemoteClock(key), time.monotonic() + CELL_WAIT_S, threading.Event()
-    while not clock.wait(0.0):
-        if time.monotonic() >= deadline:
-            return None
-        clock.exchange(session)
-        pause.wait(0.1)  # the next query, if this one found no queryable yet
-    return clock
+    clock = RemoteClock(key)
+    return clock if clock.reach(session, CELL_WAIT_S) else None
 
 
 def run_send(args: argparse.Namespace) -> int:
