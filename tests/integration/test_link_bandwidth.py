@@ -29,6 +29,7 @@ ONBOARD_HEALTH = keys.health(V, "onboard")
 PTZ = keys.camera(V, "ptz", "h264")
 SETTLE_S = 30.0  # the controller finds the link's rate from a conservative start
 MEASURE_S = 60.0
+GOOD_MEASURE_S = 20.0  # in `make test`; MEASURE_S in `make test-slow`
 WINDOW_S = 30.0  # the ground's health carries each stream's p95 age over the last 30 s
 PAN_DEG_S = 20.0
 PAN_LEG_S = 8.0  # back and forth, within the yaw limits
@@ -168,8 +169,17 @@ def decoder_counts(probe: Probe) -> dict[str, dict[str, str]]:
 def test_a_good_link_carries_full_rate_video_without_a_keyframe_request(
     toxiproxy: ToxiproxyServer, tmp_path: Path
 ) -> None:
-    """``wifi-good`` (20±5 ms, 5 MB/s), the gimbal panning: 30 fps PTZ and 15 fps omni for 60 s, and the
-    decoders never had to ask for a keyframe once they had joined."""
+    """``wifi-good`` (20±5 ms, 5 MB/s), the gimbal panning: 30 fps PTZ and 15 fps omni for 20 s, and the
+    decoders never had to ask for a keyframe once they had joined (60 s in ``make test-slow``)."""
+    good_link(toxiproxy, tmp_path, GOOD_MEASURE_S)
+
+
+@pytest.mark.slow
+def test_a_good_link_carries_full_rate_video_for_a_minute(toxiproxy: ToxiproxyServer, tmp_path: Path) -> None:
+    good_link(toxiproxy, tmp_path, MEASURE_S)
+
+
+def good_link(toxiproxy: ToxiproxyServer, tmp_path: Path, measure_s: float) -> None:
     # One machine for the drone, the ground and the test: the camera threads at the ground's priority, as
     # in the demo (on a drone they have its computer to themselves), and the simulated PTZ rendered at
     # 1280x720 (the same field of view and bitrate): a busy loop beside a 1920x1080 render at 30 fps left
@@ -197,7 +207,9 @@ def test_a_good_link_carries_full_rate_video_without_a_keyframe_request(
             )
             joined = decoder_counts(probe)
             measured_from = time.monotonic()
-            probe.wait_until(lambda: time.monotonic() - measured_from >= MEASURE_S, MEASURE_S + 5, "60 s")
+            probe.wait_until(
+                lambda: time.monotonic() - measured_from >= measure_s, measure_s + 5, f"{measure_s:g} s"
+            )
             after = decoder_counts(probe)
             reports = [
                 messages.decode(b, messages.Health).cameras for _, b, _ in probe.since(HEALTH, measured_from)

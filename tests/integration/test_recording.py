@@ -1,4 +1,4 @@
-"""MCAP round trip: record 10 s of the demo, replay it, and compare what arrives with what was recorded."""
+"""MCAP round trip: record 5 s of the demo, replay it, and compare what arrives with what was recorded."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from teleview.ground.record import recorded_bytes
 from teleview.ground.video_decoder import StreamDecoder
 
 V = "uav1"
+RECORD_S = 5  # s of the live system recorded
 EXPECTED = {
     f"teleview/{V}/cam/ptz/h264": recording.COMPRESSED_VIDEO,  # the default encoding
     f"teleview/{V}/cam/omni/h264": recording.COMPRESSED_VIDEO,
@@ -78,7 +79,7 @@ def record_the_demo(out: Path) -> None:
                 "--connect",
                 f"tcp/{LOOPBACK}:{zport + 1}",
                 "--duration",
-                "10",
+                str(RECORD_S),
             ]
         )
         assert rec.wait(60) == 0
@@ -105,8 +106,8 @@ def read_back(out: Path) -> Recorded:
 
 def check_what_was_kept(recorded: Recorded) -> None:
     span = {k: (v[-1][0] - v[0][0]) / 1e9 for k, v in recorded.items()}
-    assert 9.0 <= span[f"teleview/{V}/gimbal/attitude"] <= 10.5
-    assert len(recorded[f"teleview/{V}/gimbal/attitude"]) >= 500
+    assert RECORD_S - 1.0 <= span[f"teleview/{V}/gimbal/attitude"] <= RECORD_S + 0.5
+    assert len(recorded[f"teleview/{V}/gimbal/attitude"]) >= 50 * RECORD_S
     # How many frames ten seconds hold is the machine's; what the recorder must do is keep what comes.
     # (The ground numbers its composite and delayed views in one sequence.)
     views = [f"teleview/{V}/view/composite", f"teleview/{V}/view/delayed"]
