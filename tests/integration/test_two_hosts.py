@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import datetime
 import math
+import os
 import stat
 import threading
 import time
@@ -324,3 +325,93 @@ def test_the_router_restarts_mid_flight_and_every_client_is_back_within_5_s(depl
         pilot.close()
     # The views flow again: drone -> router -> ground -> router -> observer.
     d.observer.wait_count(keys.view(V, "composite"), d.observer.count(keys.view(V, "composite")) + 5, 30)
+
+
+def _client(d: Deployment, tmp_path: Path, host: str) -> Path:
+    certs = d.etc / "certs"
+    return write_client_config(
+        tmp_path / f"{host}.json5", certs / "ca.pem", (certs / f"{host}.pem", certs / f"{host}.key")
+    )
+
+
+def test_a_viewer_may_not_forge_a_view_and_an_operator_may_not_set_the_display_delay(
+    deployment: Deployment, tmp_path: Path
+) -> None:
+    """The router's rules by role, with the deployment's own certificates: what a viewer puts on the views
+    (a picture the pilot would trust) and the display delay an operator's host puts (10 s, unsigned) never
+    reach the ground; the operator's gimbal command beside them does."""
+    d, o = deployment, deployment.observer
+    forged = b"a picture forged by a viewer " + os.urandom(8)
+    forged_views = [keys.view(V, "composite"), keys.view(V, "delayed"), keys.calibration(V)]
+    for key in (*forged_views, keys.display_delay(V)):
+        o.watch(key)
+    viewer = RemoteProbe(d.hosts, "ground", connect=ROUTER, zenoh_config=str(_client(d, tmp_path, "viewer1")))
+    operator = RemoteProbe(
+        d.hosts, "ground", connect=ROUTER, zenoh_config=str(_client(d, tmp_path, "operator1"))
+    )
+    try:
+        viewer.watch(keys.view(V, "composite"))
+        viewer.wait_count(
+            keys.view(V, "composite"), 3, 60
+        )  # its session is up: the router serves it the views
+        for key in forged_views:
+            viewer.put(key, forged)
+        delays = o.count(keys.display_delay(V))
+        operator.put(
+            keys.display_delay(V),
+            messages.encode(messages.DisplayDelay(sent_ns=time.time_ns(), delay_s=10.0)),
+        )
+        # The operator's own right, after the refused puts, on the same router: its arrival bounds the wait.
+        commands = o.count(keys.gimbal_cmd(V))
+        operator.put(keys.gimbal_cmd(V), command(0.0))
+        o.wait_count(keys.gimbal_cmd(V), commands + 1, 30)
+        o.wait_count(keys.view(V, "composite"), o.count(keys.view(V, "composite")) + 10, 60)
+        for key in forged_views:
+            assert not o.seen(key, forged), f"a viewer's put on {key} reached the ground"
+        assert o.count(keys.display_delay(V)) == delays, "an operator's display delay reached the ground"
+    finally:
+        viewer.close()
+        operator.close()
+
+
+def test_the_station_may_command_the_servo_only_where_the_router_names_it(
+    deployment: Deployment, tmp_path: Path
+) -> None:
+    """A router whose access control names operator1, not the station, as the cells' commander: the
+    station's servo command is refused, operator1's (sent after it) reaches the cell."""
+    d = deployment
+    config = tmp_path / "router.json5"
+    made = d.hosts.call(
+        "ground",
+        ["teleview", "deploy", "router-config", "--vehicle", f"{V}=drone1", "--station", "ground",
+         "--operator", "operator1", "--cell", "cell1=cell1", "--cell-commander", "operator1",
+         "--listen", "tls/127.0.0.1:7449", "--certs", str(d.etc / "certs"), "--out", str(config)],
+    )  # fmt: skip
+    assert made.returncode == 0, made.stderr
+    router = d.hosts.run("ground", ["router", "--config", str(config)])
+    probes: list[RemoteProbe] = []
+    try:
+        router.wait_for(r"router \S+: up", 60)
+        cell, station, operator = (
+            RemoteProbe(
+                d.hosts, "ground", connect="tls/127.0.0.1:7449", zenoh_config=str(_client(d, tmp_path, h))
+            )
+            for h in ("cell1", "ground", "operator1")
+        )
+        probes += [cell, station, operator]
+        assert cell.routers() == station.routers() == operator.routers() == 1
+        cell.watch(keys.servo_cmd("cell1"))
+        ours = messages.encode(messages.ServoCommand(action="stop", source="station", reason="test"))
+        theirs = messages.encode(messages.ServoCommand(action="stop", source="operator1", reason="test"))
+        for _ in range(100):  # until the router has the cell's subscription: operator1's stop arrives
+            station.put(keys.servo_cmd("cell1"), ours)
+            operator.put(keys.servo_cmd("cell1"), theirs)
+            if cell.seen(keys.servo_cmd("cell1"), theirs):
+                break
+            time.sleep(0.1)  # the pace of the retries, not a synchronisation: the arrival ends the loop
+        assert cell.seen(keys.servo_cmd("cell1"), theirs), "operator1's stop never reached the cell"
+        assert not cell.seen(keys.servo_cmd("cell1"), ours), "the station's servo command reached the cell"
+    finally:
+        for probe in probes:
+            probe.close()
+        assert router.stop(30) == 0, router.tail()

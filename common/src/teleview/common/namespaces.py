@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import base64
 import contextlib
+import hashlib
 import json
 import os
 import select
@@ -210,6 +211,10 @@ class RemoteProbe:
         """``signed``: with the probe's own TLS identity, as an operator's commands are."""
         self.ask({"op": "put", "key": key, "payload": base64.b64encode(payload).decode(), "signed": signed})
 
+    def seen(self, key: str, payload: bytes) -> bool:
+        """Whether a sample with exactly ``payload`` came to the watch on ``key``."""
+        return bool(self.ask({"op": "seen", "key": key, "payload": base64.b64encode(payload).decode()})["seen"])
+
     def keys(self, key: str) -> list[str]:
         """The keys of the samples that came to the watch on ``key``."""
         return list(self.ask({"op": "keys", "key": key})["keys"])
@@ -246,6 +251,7 @@ class _ProbeSession:
         self.counts: dict[str, int] = {}
         self.last: dict[str, bytes] = {}
         self.seen: dict[str, set[str]] = {}  # watched key expression -> the keys its samples came on
+        self.digests: dict[str, set[bytes]] = {}  # watched key expression -> its payloads' SHA-256
         self.lock = threading.Lock()
         self.subs: list[Any] = []
 
@@ -254,6 +260,7 @@ class _ProbeSession:
             self.counts[key] += 1
             self.last[key] = sample.payload.to_bytes()
             self.seen.setdefault(key, set()).add(str(sample.key_expr))
+            self.digests.setdefault(key, set()).add(hashlib.sha256(self.last[key]).digest())
 
     def answer(self, op: str, key: str, request: dict[str, Any]) -> dict[str, Any]:
         import zenoh  # noqa: PLC0415 - only the probe process needs it
@@ -261,7 +268,7 @@ class _ProbeSession:
         if op in ("watch", "count"):
             self.counts.setdefault(key, 0)
         if self.session is None:
-            return {"session": False, "count": 0, "payload": None, "routers": 0, "keys": []}
+            return {"session": False, "count": 0, "payload": None, "routers": 0, "keys": [], "seen": False}
         answer: dict[str, Any] = {"session": True}
         if op == "watch":
             self.subs.append(self.session.declare_subscriber(key, lambda s, k=key: self.on_sample(k, s)))
@@ -283,6 +290,10 @@ class _ProbeSession:
         elif op == "keys":
             with self.lock:
                 answer["keys"] = sorted(self.seen.get(key, ()))
+        elif op == "seen":
+            digest = hashlib.sha256(base64.b64decode(request["payload"])).digest()
+            with self.lock:
+                answer["seen"] = digest in self.digests.get(key, ())
         return answer
 
     def _signature(self, key: str, payload: bytes) -> bytes | None:
