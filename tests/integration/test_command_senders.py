@@ -73,7 +73,11 @@ def test_onboard_takes_commands_only_from_the_senders_it_expects(tmp_path: Path)
         onboard.wait_for(r"gimbal command refused: unexpected_sender: viewer1 is not among operator1", 5)
         assert onboard.stop(30) == 0, onboard.tail()
         onboard = None
+        first_boot = messages.decode(probe.since(health, 0)[-1][1], messages.Health).boot_id
+        assert first_boot == clock.boot_id != "", (first_boot, clock.boot_id)  # its health names its boot
         after_restart(rig, client, endpoint, probe, recorded=(data, signed), pair=certs.hosts["operator1"])
+        restarted = messages.decode(probe.since(health, 0)[-1][1], messages.Health).boot_id
+        assert restarted not in ("", first_boot), (first_boot, restarted)
     finally:
         if probe is not None:
             probe.close()

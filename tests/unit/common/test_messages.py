@@ -19,11 +19,12 @@ def test_round_trip_keeps_every_field() -> None:
 
 def test_other_major_version_is_refused_before_decoding() -> None:
     future = msgspec.msgpack.encode({"schema": [2, 0], "seq": 1, "capture_ns": "a string now"})
-    with pytest.raises(messages.SchemaMismatch, match=r"peer speaks schema 2\.0, we speak 1\.4") as info:
+    ours = rf"{messages.SCHEMA[0]}\.{messages.SCHEMA[1]}"
+    with pytest.raises(messages.SchemaMismatch, match=rf"peer speaks schema 2\.0, we speak {ours}") as info:
         messages.decode(future, messages.AttitudeSample)
     assert info.value.reason == "schema"
     newer_minor = msgspec.msgpack.encode(
-        {"schema": [1, 5], "capture_ns": 3, "q": [1, 0, 0, 0], "extra": True}
+        {"schema": [1, messages.SCHEMA[1] + 1], "capture_ns": 3, "q": [1, 0, 0, 0], "extra": True}
     )
     assert messages.decode(newer_minor, messages.AttitudeSample).capture_ns == 3  # minor versions add fields
 

@@ -170,7 +170,9 @@ def test_a_nan_goal_and_one_outside_the_workspace_are_refused_and_the_service_li
     service = servo(cell)
     try:
         rejected = service.rejected
-        nan = msgspec.msgpack.encode({"schema": [1, 4], "action": "start", "goal": [float("nan")] * 6})
+        nan = msgspec.msgpack.encode(
+            {"schema": list(messages.SCHEMA), "action": "start", "goal": [float("nan")] * 6}
+        )
         clock = servo_clock(cell)
         cell.probe.put(
             keys.servo_cmd(CELL),

@@ -11,7 +11,7 @@ from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
-SCHEMA: tuple[int, int] = (1, 4)
+SCHEMA: tuple[int, int] = (1, 5)
 MAX_MESSAGE_BYTES = 64 * 1024
 #: A number that is one: NaN and the infinities fail the bounds, so a message carrying one is refused as
 #: malformed (and counted) before any service acts on it.
@@ -237,6 +237,9 @@ class Health(Message, kw_only=True):
     commands: dict[str, float | int | str] = {}
     stages: dict[str, dict[str, float]] = {}  # per stream, p50/p95 of each stage over the last seconds
     peers: dict[str, float | int | str] = {}  # the --connect endpoints: reached or waited for
+    #: This start of the service (as its ``clock`` replies name it): a new one is a restart, and a command
+    #: signed for the old one is refused.
+    boot_id: str = ""
 
 
 M = TypeVar("M", bound=Message)

@@ -213,7 +213,9 @@ class RemoteProbe:
 
     def seen(self, key: str, payload: bytes) -> bool:
         """Whether a sample with exactly ``payload`` came to the watch on ``key``."""
-        return bool(self.ask({"op": "seen", "key": key, "payload": base64.b64encode(payload).decode()})["seen"])
+        return bool(
+            self.ask({"op": "seen", "key": key, "payload": base64.b64encode(payload).decode()})["seen"]
+        )
 
     def keys(self, key: str) -> list[str]:
         """The keys of the samples that came to the watch on ``key``."""

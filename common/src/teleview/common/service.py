@@ -118,6 +118,7 @@ class ServiceBase:
             health = messages.Health(
                 service=self.role,
                 stamp_ns=time.time_ns(),
+                boot_id=self.boot_id,
                 commands=counters(),
                 peers=self.peers.health() if self.peers is not None else {},
             )

@@ -248,6 +248,7 @@ class GroundService(ServiceBase):
         return messages.Health(
             service="ground",
             stamp_ns=now,
+            boot_id=self.boot_id,
             cameras={  # how each stream arrived over the last second, its p95 age over 30 s, its quality
                 name: {
                     **msgspec.structs.asdict(r),

@@ -209,6 +209,7 @@ class OnboardService(ServiceBase):
             seq=self._next_seq("health"),
             service="onboard",
             stamp_ns=time.time_ns(),
+            boot_id=self.boot_id,
             cameras={name: stream.stats() for name, stream in self.streams.items()},
             gimbal={
                 **self.gimbal.link(),
