@@ -4,6 +4,7 @@ only the ground station's address ``ground.example`` replaced by the test's."""
 
 from __future__ import annotations
 
+import os
 import re
 import shlex
 from collections.abc import Iterator
@@ -23,6 +24,16 @@ README = ROOT / "deploy" / "README.md"
 BLOCK = re.compile(r"^```sh host=(\w+)( service)?\n(.*?)^```", re.MULTILINE | re.DOTALL)
 #: The line each service writes when it is up.
 UP = {"router": r"router \S+: up", "sim-gimbal": "sim-gimbal: listening"}
+
+
+#: The service user's uid and gid: one no account of the machine's has.
+SERVICE_UID = 64213
+
+
+def _uid(pid: int) -> int:
+    """The real uid a process runs as."""
+    status = Path(f"/proc/{pid}/status").read_text()
+    return int(next(line for line in status.splitlines() if line.startswith("Uid:")).split()[1])
 
 
 @dataclass(frozen=True)
@@ -46,11 +57,16 @@ def test_the_readme_has_a_step_for_each_part_in_order() -> None:
 @pytest.fixture
 def two_hosts(tmp_path: Path) -> Iterator[Hosts]:
     etc = tmp_path / "etc-teleview"
-    # What the README's first step (the install, with sudo) makes: the folders under /etc/teleview.
-    for sub in ("certs", "zenoh"):
-        (etc / sub).mkdir(parents=True)
-    with etc_mount_point(), hosts() as h:
-        yield replace(h, etc=etc)
+    # What the README's first step (the install, with sudo) makes: the user `teleview` (in the hosts' own
+    # /etc/passwd and /etc/group) and the folders under /etc/teleview, root's and readable by its group.
+    for folder in (etc, etc / "certs", etc / "zenoh"):
+        folder.mkdir(mode=0o750, exist_ok=True)
+        os.chown(folder, 0, SERVICE_UID)
+        folder.chmod(0o750)
+    with etc_mount_point(), hosts() as made:
+        h = replace(made, etc=etc)
+        h.service_user("teleview", SERVICE_UID)
+        yield h
 
 
 def test_the_deployment_readme_runs_as_written(two_hosts: Hosts) -> None:
@@ -68,6 +84,9 @@ def test_the_deployment_readme_runs_as_written(two_hosts: Hosts) -> None:
             proc = h.run(step.host, argv[1:])
             procs.append(proc)
             proc.wait_for(UP.get(argv[1], rf"{argv[1]} uav1: up"), 60)
+        for proc in procs:  # each service as the user `teleview`, reading its key as the README lets it
+            uid = _uid(proc.proc.pid)
+            assert uid == SERVICE_UID, f"{proc.command[0]} runs as uid {uid}, not teleview's {SERVICE_UID}"
         onboard = next(p for p in procs if p.command[0] == "onboard")
         onboard.wait_for(r"reached the peer at tls/", 30)
         # The ground station's view of it, through the router, as the ground's own certificate sees it.

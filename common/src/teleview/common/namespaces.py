@@ -63,6 +63,8 @@ class Hosts:
     names: dict[str, str]
     #: A folder each host sees at ``/etc/teleview`` (its own mount namespace binds it there), or None.
     etc: Path | None = None
+    #: The user :meth:`run` runs the services as (in the hosts' ``/etc/passwd``); None: root. Needs ``etc``.
+    user: str | None = None
 
     def address(self, role: str) -> str:
         """The host's address on its link to the ground (for ``ground``: its side of the drone's link)."""
@@ -72,18 +74,36 @@ class Hosts:
         """The ground's address on the link to ``role``."""
         return LINKS[role][1]
 
-    def prefix(self, role: str) -> list[str]:
+    def prefix(self, role: str, *, user: str | None = None) -> list[str]:
+        """What runs a command on host ``role``: as root, or as ``user`` (:meth:`service_user`)."""
         netns = ["ip", "netns", "exec", self.names[role]]
         if self.etc is None:
             return netns
         # A mount namespace of the process's own, in which the test's folder is /etc/teleview: the
         # commands and files of deploy/ run as written, and the machine's own /etc/teleview is untouched.
         bind = 'mount --bind "$0" /etc/teleview && exec "$@"'
+        if user is not None:  # ... and, as the service user, the interpreter it needs to run
+            bind = f'mount --bind "$0" /etc/teleview && {_reachable_interpreter()}exec setpriv ' + (
+                f'--reuid={user} --regid={user} --init-groups -- "$@"'
+            )
         return [*netns, "unshare", "--mount", "--propagation", "private", "sh", "-c", bind, str(self.etc)]
 
+    def service_user(self, user: str, uid: int) -> None:
+        """``user`` (uid and gid ``uid``) in each host's ``/etc/passwd`` and ``/etc/group`` (``ip netns
+        exec`` binds ``/etc/netns/NAME/`` over ``/etc``), and :meth:`run` runs the services as it."""
+        for name in self.names.values():
+            etc = Path("/etc/netns") / name
+            etc.mkdir(parents=True, exist_ok=True)
+            passwd = Path("/etc/passwd").read_text()
+            etc.joinpath("passwd").write_text(
+                f"{passwd}{user}:x:{uid}:{uid}::/nonexistent:/usr/sbin/nologin\n"
+            )
+            etc.joinpath("group").write_text(f"{Path('/etc/group').read_text()}{user}:x:{uid}:\n")
+        self.user = user
+
     def run(self, role: str, args: Sequence[str], *, env: dict[str, str] | None = None) -> Process:
-        """``teleview ARGS`` as a process on host ``role``."""
-        return Process(args, env=env, prefix=self.prefix(role))
+        """``teleview ARGS`` as a process on host ``role`` (as the service user, once there is one)."""
+        return Process(args, env=env, prefix=self.prefix(role, user=self.user))
 
     def call(
         self, role: str, argv: Sequence[str], *, timeout: float = 60.0, cwd: Path | None = None
@@ -99,6 +119,22 @@ class Hosts:
             cwd=cwd,
             env={**os.environ, "PATH": path},
         )
+
+
+def _reachable_interpreter() -> str:
+    """Shell that lets any user reach this Python: an overlay (of this mount namespace only, its upper
+    layer beside the test's ``/etc/teleview`` folder) over the highest folder on its path that others
+    may not enter (``/root``, for a Python under ``~/.pyenv``), with the folder's own mode opened;
+    nothing when every folder on the way is open. A deployment installs Python where its users reach it."""
+    real = Path(os.path.realpath(sys.executable))
+    closed = next((p for p in reversed(real.parents) if not os.stat(p).st_mode & 0o001), None)
+    if closed is None:
+        return ""
+    return (
+        'top=$(mktemp -d -p "$(dirname "$0")") && mkdir "$top/upper" "$top/work" && '
+        'chmod 0755 "$top/upper" && mount -t overlay overlay -o '
+        f'lowerdir={closed},upperdir="$top/upper",workdir="$top/work" {closed} && '
+    )
 
 
 @contextlib.contextmanager
@@ -142,6 +178,7 @@ def hosts(tag: str | None = None) -> Iterator[Hosts]:
         for name in reversed(made):
             with contextlib.suppress(NamespaceError):  # one that failed must not keep the others
                 _ip("netns", "del", name)
+            shutil.rmtree(Path("/etc/netns") / name, ignore_errors=True)  # a service user's files, if any
 
 
 class RemoteProbe:
