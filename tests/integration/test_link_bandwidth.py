@@ -205,6 +205,10 @@ def good_link(toxiproxy: ToxiproxyServer, tmp_path: Path, measure_s: float) -> N
                 60,
                 "both streams decoding",
             )
+            # The baseline from the next health message: the one that said "decoding" counts the second
+            # before it, in which the decoder may have joined on a keyframe and met a gap just after.
+            seen = probe.count(HEALTH)
+            probe.wait_until(lambda: probe.count(HEALTH) > seen, 10, "the next ground health")
             joined = decoder_counts(probe)
             measured_from = time.monotonic()
             probe.wait_until(

@@ -68,6 +68,10 @@ def test_a_killed_recorder_leaves_a_file_that_replays_up_to_a_second_before_the_
     }
     assert read.cut  # no footer: the recorder never finished it
     wanted = [seq for seq, at in sent if at <= killed - 1.0]
+    newest = max((at for seq, at in sent if seq in got), default=killed)
+    print(f"SIGKILL after 10 s: {len(got)} of {len(sent)} messages sent are in the cut file, all "
+          f"{len(wanted)} sent up to 1 s before the kill among them; the newest kept was sent "
+          f"{killed - newest:.2f} s before the kill")  # fmt: skip
     assert wanted and set(wanted) <= got, f"{len(set(wanted) - got)} of {len(wanted)} missing"
     replay = run_teleview("replay", str(out), "--speed", "0", "--listen", f"tcp/{LOOPBACK}:{free_port()}")
     assert replay.returncode == 0, replay.stderr

@@ -135,7 +135,8 @@ def test_a_replayed_pose_stops_the_arm_at_once_and_frozen_poses_within_the_watch
         sent = time.monotonic()
         cell.probe.put(keys.servo_pose(CELL), messages.encode(old))
         until("the stop", lambda: service.loop.stopped is not None)
-        assert time.monotonic() - sent < 0.1 + 0.05
+        replay_stop_s = time.monotonic() - sent
+        assert replay_stop_s < 0.1 + 0.05
         assert "at or before the last" in (service.loop.stopped or ""), service.loop.stopped
         assert service.pose_faults["repeated_stamp"] >= 1
         data, signed = start_command(cell)
@@ -144,7 +145,10 @@ def test_a_replayed_pose_stops_the_arm_at_once_and_frozen_poses_within_the_watch
         poses.close()  # vision freezes
         frozen = time.monotonic()
         until("the watchdog", lambda: service.loop.stopped is not None)
-        assert time.monotonic() - frozen < CONFIG.vision_timeout_s + 0.1 + 0.05
+        frozen_stop_s = time.monotonic() - frozen
+        print(f"a replayed pose stopped the arm in {replay_stop_s * 1000:.0f} ms; frozen poses in "
+              f"{frozen_stop_s:.3f} s (the watchdog {CONFIG.vision_timeout_s:g} s)")  # fmt: skip
+        assert frozen_stop_s < CONFIG.vision_timeout_s + 0.1 + 0.05
         assert (service.loop.stopped or "").startswith("vision watchdog")
     finally:
         poses.close()
