@@ -1,5 +1,9 @@
-"""Where code may reach: ``ground`` never imports ``onboard`` (the simulator both use is ``teleview.sim``),
-``sim`` and ``common`` import neither, so each side ships and runs without the other's code."""
+"""Where code may reach. ``common`` and ``sim`` import no other portion of ours. The display station
+(``ground``) imports neither the drone's code nor the servo cell, the calibration or the study, and the
+operator's page imports nothing of the ground (it relays what the ground publishes). The servo cell is a
+system of its own. Calibration and the study build on the display station's compositor, history and
+ingest, and calibration on the cell's stereo model: the interfaces ARCHITECTURE.md names. Nothing
+imports the demo, which starts everything."""
 
 from __future__ import annotations
 
@@ -9,15 +13,28 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-#: portion -> the portions it must not import
-FORBIDDEN = {
-    "ground": ("teleview.onboard", "teleview.demo"),
-    "sim": ("teleview.onboard", "teleview.ground", "teleview.operator", "teleview.demo"),
-    "common": ("teleview.onboard", "teleview.ground", "teleview.operator", "teleview.sim", "teleview.demo"),
-    # The demo starts every component; no component starts the demo.
-    "onboard": ("teleview.demo",),
-    "operator": ("teleview.demo",),
+OURS = ("common", "sim", "onboard", "ground", "cell", "calibrate", "study", "operator", "demo")
+#: portion -> the portions it may import (besides itself)
+ALLOWED = {
+    "common": (),
+    "sim": ("common",),
+    "onboard": ("common", "sim"),
+    "ground": ("common", "sim"),
+    "cell": ("common", "sim"),
+    "calibrate": ("common", "sim", "ground", "cell"),
+    "study": ("common", "sim", "ground"),
+    "operator": ("common", "study"),
+    "demo": ("common", "sim", "onboard", "ground", "cell", "calibrate", "study", "operator"),
 }
+FORBIDDEN = {
+    portion: tuple(f"teleview.{other}" for other in OURS if other != portion and other not in allowed)
+    for portion, allowed in ALLOWED.items()
+}
+
+
+def test_every_portion_has_its_rule() -> None:
+    on_disk = {p.parent.parent.name for p in ROOT.glob("*/src/teleview")}
+    assert on_disk == set(OURS) == set(ALLOWED), on_disk ^ set(ALLOWED)
 
 
 def imported_modules(path: Path) -> list[tuple[int, str]]:

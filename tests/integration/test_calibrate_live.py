@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 from playwright.sync_api import sync_playwright
 
+from teleview.calibrate.fitting import Detection
+from teleview.calibrate.ptz import calibrate_zoom
+from teleview.cell.stereo import Calibration
 from teleview.common import keys, messages
 from teleview.common.board import Board
 from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
 from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
-from teleview.ground.calibrate.fitting import Detection
-from teleview.ground.calibrate.ptz import calibrate_zoom
-from teleview.ground.servo.stereo import Calibration
 
 RIG = """\
 onboard:
@@ -146,7 +146,7 @@ def test_a_live_capture_of_the_stereo_pair_calibrates_it(tmp_path: Path) -> None
     """The stereo source's side-by-side JPEG pairs come from the test (rendered through a known pair, each
     held for a moment as a board is); the capture keeps the pairs that add coverage, the calibration from
     them gives the baseline."""
-    from teleview.ground.calibrate.stereo_pair import cell_pair, render_stereo_views  # noqa: PLC0415
+    from teleview.calibrate.stereo_pair import cell_pair, render_stereo_views  # noqa: PLC0415
 
     truth = cell_pair()
     pairs = []

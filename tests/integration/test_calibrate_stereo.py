@@ -14,13 +14,13 @@ import cv2
 import numpy as np
 import pytest
 
+from teleview.calibrate.stereo_command import capture_stereo
+from teleview.calibrate.stereo_pair import rectification
+from teleview.calibrate.synthetic import Pinhole
+from teleview.cell.sim_cell import texture
+from teleview.cell.stereo import Calibration
 from teleview.common.cameras import pixel_grid
 from teleview.common.testing import run_teleview
-from teleview.ground.calibrate.stereo_command import capture_stereo
-from teleview.ground.calibrate.stereo_pair import rectification
-from teleview.ground.calibrate.synthetic import Pinhole
-from teleview.ground.servo.sim_cell import texture
-from teleview.ground.servo.stereo import Calibration
 
 BASELINE_M = 0.03
 

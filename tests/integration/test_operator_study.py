@@ -24,9 +24,9 @@ from teleview.common.session import FRAMES, publisher
 from teleview.common.study_tasks import attitude_towards
 from teleview.common.testing import LOOPBACK, Probe, Process, free_port
 from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
-from teleview.ground.study.protocol import load_protocol
-from teleview.ground.study.results import read_results
-from teleview.ground.study.scoring import score_tracking
+from teleview.study.protocol import load_protocol
+from teleview.study.results import read_results
+from teleview.study.scoring import score_tracking
 
 PROTOCOL = load_protocol(None)
 TRACKING, ACQUISITION = PROTOCOL.tasks()

@@ -13,7 +13,7 @@ from playwright.sync_api import sync_playwright
 
 from teleview.common.testing import Process, run_teleview
 from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
-from teleview.ground.study.results import read_results
+from teleview.study.results import read_results
 
 
 @pytest.fixture(scope="module")

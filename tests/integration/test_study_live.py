@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from teleview.common.testing import Process, run_teleview
-from teleview.ground.study.results import read_results
+from teleview.study.results import read_results
 
 #: The issue's bound on the live runs' disagreement with the in-process ones.
 AGREE = 0.25
@@ -93,7 +93,7 @@ def test_a_live_service_that_dies_ends_the_protocol_naming_it_and_keeping_finish
 def test_a_protocol_whose_tasks_the_simulated_scene_does_not_show_is_refused_before_anything_starts(
     tmp_path: Path,
 ) -> None:
-    default = Path(__file__).parents[2] / "ground/src/teleview/ground/study/protocol.yaml"
+    default = Path(__file__).parents[2] / "study/src/teleview/study/protocol.yaml"
     protocol = tmp_path / "wide.yaml"
     protocol.write_text(default.read_text().replace("half_length_m: 1.1", "half_length_m: 1.4"))
     done = run_teleview(

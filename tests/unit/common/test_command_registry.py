@@ -21,7 +21,7 @@ def test_every_portion_registers_through_an_entry_point() -> None:
         "teleview.onboard.commands",
         "teleview.ground.commands",
         "teleview.operator.commands",
-        "teleview.ground.servo.commands",
+        "teleview.cell.commands",
         "teleview.common.commands",
     } <= registered
     names = subcommands(cli.build_parser())

@@ -112,7 +112,10 @@ def test_bad_quaternions_are_refused_with_a_counted_reason(q: list[float], reaso
 def test_bad_rates_are_refused() -> None:
     h = AttitudeHistory()
     assert not h.add(0, yaw(0), [math.inf, 0, 0])
-    assert h.rejected["bad_rate"] == 1
+    # Finite but no gimbal's: extrapolating by it overflowed the rotation angle (found by the fuzz test).
+    assert not h.add(1, yaw(0), [0, 0, 1.34e154])
+    assert h.rejected["bad_rate"] == 2
+    assert h.add(2, yaw(0), [0, 0, 5.0]) and np.all(np.isfinite(h.at(2 + 10**8)))
 
 
 def test_constructor_checks_its_bounds() -> None:

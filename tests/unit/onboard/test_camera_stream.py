@@ -187,10 +187,15 @@ def test_a_video_stream_sends_access_units_and_a_keyframe_when_asked(world: Worl
     """The default encoding: one H.264 access unit per frame, a keyframe first and then on request (not
     twice within the request interval), each numbered without a gap."""
     yaw = [0.0]
+
+    def panning() -> np.ndarray:  # every capture a new pointing: no picture repeats the one before
+        yaw[0] += 0.01
+        return quat_from_euler(yaw[0], 0.0, 0.0)
+
     sources = SimSources(
         world=world,
         rig=rig,
-        gimbal=lambda: quat_from_euler(yaw[0], 0.0, 0.0),
+        gimbal=panning,
         zoom_mm=lambda: 5.0,
         body=lambda: IDENTITY_QUAT,
     )
@@ -203,7 +208,6 @@ def test_a_video_stream_sends_access_units_and_a_keyframe_when_asked(world: Worl
 
     def publish(frame: EncodedFrame) -> None:
         out.append(frame)
-        yaw[0] += 0.01  # panning: every picture new
         if len(out) == 5:  # the ground asks, twice in a row
             honoured.extend([streams[0].request_keyframe(), streams[0].request_keyframe()])
         if len(out) == 10:

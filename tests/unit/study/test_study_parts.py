@@ -23,11 +23,11 @@ from teleview.common.study_tasks import (
     cursor_on_plane,
     tracking_picture,
 )
-from teleview.ground.study.operators import Operator, OperatorModel, find_blue
-from teleview.ground.study.protocol import load_protocol, williams_row, williams_rows
-from teleview.ground.study.results import ResultsError, read_results, write_results
-from teleview.ground.study.scoring import cooper_harper, score_acquisition, score_tracking
-from teleview.ground.study.session import Case, calibration_outcome, next_case
+from teleview.study.operators import Operator, OperatorModel, find_blue
+from teleview.study.protocol import load_protocol, williams_row, williams_rows
+from teleview.study.results import ResultsError, read_results, write_results
+from teleview.study.scoring import cooper_harper, score_acquisition, score_tracking
+from teleview.study.session import Case, calibration_outcome, next_case
 
 TRACK = TrackingTask()
 BULLSEYE = AcquisitionTask()

@@ -30,6 +30,11 @@ from teleview.common.geometry import (
 NS = 1_000_000_000
 
 
+#: A measured rate beyond this is no gimbal's (a fast one turns at 10 rad/s), rad/s: refused, since the
+#: extrapolation's rotation angle would overflow.
+MAX_RATE_RAD_S = 100.0
+
+
 class HistoryError(LookupError):
     """A time the history cannot answer for."""
 
@@ -124,7 +129,7 @@ class AttitudeHistory:
         w = None
         if rate is not None:
             w = np.asarray(rate, dtype=np.float64)
-            if w.shape != (3,) or not np.all(np.isfinite(w)):
+            if w.shape != (3,) or not np.all(np.isfinite(w)) or float(np.abs(w).max()) > MAX_RATE_RAD_S:
                 self.rejected["bad_rate"] += 1
                 return False
         t = int(t_ns)

@@ -78,7 +78,7 @@ def _pairs(flag: str, names: tuple[str, ...], *, need_all: bool = False) -> Call
 
 
 def _register_session(groups: Groups) -> None:
-    from teleview.ground.study.commands import GROUP_HELP
+    from teleview.study.commands import GROUP_HELP
 
     s = groups.command(
         "study",
@@ -140,9 +140,9 @@ def _study_desk(args: argparse.Namespace) -> StudyDesk | None:
     from pathlib import Path
 
     from teleview.common.config import ConfigError
-    from teleview.ground.study.protocol import load_protocol
-    from teleview.ground.study.results import ResultsError
     from teleview.operator.study_desk import StudyDesk
+    from teleview.study.protocol import load_protocol
+    from teleview.study.results import ResultsError
 
     try:
         protocol = load_protocol(args.protocol)

@@ -14,10 +14,10 @@ from typing import TYPE_CHECKING, Any
 
 from teleview.common.geometry import quat_from_euler
 from teleview.common.study_tasks import attitude_towards, cursor_on_plane
-from teleview.ground.study.protocol import Protocol
-from teleview.ground.study.results import read_results, write_results
-from teleview.ground.study.scoring import RunResult, score_acquisition, score_tracking
-from teleview.ground.study.session import Case, calibration_outcome, next_case
+from teleview.study.protocol import Protocol
+from teleview.study.results import read_results, write_results
+from teleview.study.scoring import RunResult, score_acquisition, score_tracking
+from teleview.study.session import Case, calibration_outcome, next_case
 
 if TYPE_CHECKING:
     from teleview.common.messages import CompositeHeader
