@@ -14,6 +14,7 @@ import select
 import signal
 import socket
 import subprocess
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -299,7 +300,13 @@ def wait_gone(pids: list[int], timeout: float) -> list[int]:
             os.close(fd)
 
 
+def _token_folders() -> set[Path]:
+    """The demo's token folders in this host's temporary directory."""
+    return set(Path(tempfile.gettempdir()).glob("teleview-demo-*"))
+
+
 def test_killed_demo_leaves_no_orphans() -> None:
+    before = _token_folders()
     demo = Process(
         [
             "demo",
@@ -312,12 +319,18 @@ def test_killed_demo_leaves_no_orphans() -> None:
             demo.wait_for(line, START_S)
         children = children_of(demo.proc.pid)
         assert len(children) == 4, children
+        # The operator has read its tokens: the demo removes their files once all are up (no event tells
+        # the test when; a bounded look every 50 ms), so a SIGKILL leaves no secret on disk.
+        deadline = time.monotonic() + 10
+        while _token_folders() - before and time.monotonic() < deadline:
+            time.sleep(0.05)
         os.kill(demo.proc.pid, signal.SIGKILL)  # the demo only: its children are in sessions of their own
         assert demo.proc.wait(10) == -signal.SIGKILL
         started = time.monotonic()
         left = wait_gone(children, 30)
         elapsed = time.monotonic() - started
         assert not left, f"still running after the demo was killed: {left}"
+        assert not _token_folders() - before, "the killed demo left its token files"
     finally:
         demo.stop()
     print(f"the demo's {len(children)} children were gone {elapsed:.2f} s after it was killed")

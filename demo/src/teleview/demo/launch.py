@@ -104,6 +104,9 @@ class Demo:
             self.lifeline.spawn(name, [sys.executable, "-m", "teleview.common.cli", *args], env=env)
         failed = self.lifeline.wait_up(stop, timeout)
         if failed is None:
+            # The operator read its tokens as it started: the files go now, so a demo killed outright
+            # (SIGKILL, nothing of it left to clean up) leaves no secret behind.
+            shutil.rmtree(self._token_dir, ignore_errors=True)
             return 0
         code = failed.proc.poll()
         why = f"not up after {timeout:g} s" if code is None else f"exited with status {code}"
