@@ -11,7 +11,8 @@ import cv2
 import numpy as np
 import pytest
 
-from teleview.cell.camera.base import StereoCameraError, make_stereo_camera, side_by_side, split
+from teleview.cell.camera.base import StereoCameraError, side_by_side, split
+from teleview.cell.camera.factory import make_stereo_camera
 from teleview.cell.camera.sim import SimStereoCamera
 from teleview.cell.camera.v4l2 import V4l2StereoCamera
 from teleview.cell.sim_cell import SimCell

@@ -16,7 +16,8 @@ from teleview.common import annexb, recording
 from teleview.common.devices import GstreamerCamera, ReplayCamera, SimCamera, V4l2Camera
 from teleview.common.geometry import IDENTITY_QUAT, quat_from_euler
 from teleview.common.rig import RigConfig
-from teleview.onboard.camera.base import CameraError, make_camera
+from teleview.onboard.camera.base import CameraError
+from teleview.onboard.camera.factory import make_camera
 from teleview.onboard.camera.frames import EncodedFrame
 from teleview.onboard.camera.sim import SimSources
 from teleview.onboard.camera.stream import CameraStream

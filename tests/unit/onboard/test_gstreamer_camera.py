@@ -17,7 +17,8 @@ from teleview.common import annexb
 from teleview.common.devices import GstreamerCamera
 from teleview.common.messages import FrameHeader
 from teleview.ground.video_decoder import StreamDecoder
-from teleview.onboard.camera.base import CameraError, make_camera
+from teleview.onboard.camera.base import CameraError
+from teleview.onboard.camera.factory import make_camera
 from teleview.onboard.camera.frames import EncodedFrame
 from teleview.onboard.camera.gstreamer import GstreamerCameraDriver
 from teleview.onboard.camera.stream import CameraStream

@@ -19,7 +19,8 @@ from teleview.common.devices import SimCamera
 from teleview.common.geometry import IDENTITY_QUAT, quat_from_euler, quat_to_matrix
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
-from teleview.onboard.camera.base import CameraError, make_camera
+from teleview.onboard.camera.base import CameraError
+from teleview.onboard.camera.factory import make_camera
 from teleview.onboard.camera.sim import SimSources
 from teleview.sim import disk_cache
 from teleview.sim import world as sim_world

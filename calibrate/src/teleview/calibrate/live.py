@@ -17,11 +17,12 @@ from teleview.common.rig import RigConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, FRAMES, publisher
 from teleview.ground.composite import Frame
-from teleview.ground.decode import CAMERAS, Decoding, Shown
+from teleview.ground.decode import Decoding
 from teleview.ground.frame_queue import FrameQueue
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.ingest import Arrivals, Ingest
 from teleview.ground.service import command_model
+from teleview.ground.shown import CAMERAS, Shown
 from teleview.ground.stages import StageCpu
 
 #: Frames held per camera between arrival and decoding: a capture wants the newest, not every one.

@@ -250,7 +250,7 @@ def run_servo(args: argparse.Namespace) -> int:
     import msgspec
 
     from teleview.cell.pose import ur_pose
-    from teleview.cell.robot.base import make_robot
+    from teleview.cell.robot.factory import make_robot
     from teleview.cell.service import ServoService
     from teleview.cell.stereo import StereoError
     from teleview.cell.vision import StereoVision, Taught, TeachError

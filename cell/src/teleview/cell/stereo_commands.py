@@ -183,7 +183,8 @@ def _sim_cell(args: argparse.Namespace) -> SimCell:
 def run_stereo_source(args: argparse.Namespace) -> int:
     import msgspec
 
-    from teleview.cell.camera.base import StereoCameraError, make_stereo_camera
+    from teleview.cell.camera.base import StereoCameraError
+    from teleview.cell.camera.factory import make_stereo_camera
     from teleview.cell.stereo_source import StereoSource
     from teleview.common.cell_devices import SimStereoConfig, V4l2StereoConfig
     from teleview.common.cli import block_until, network, wait_for_signal

@@ -18,11 +18,11 @@ from teleview.common import messages
 from teleview.common.geometry import Quat, euler_from_quat
 from teleview.common.rig import RigConfig
 from teleview.ground.composite import Composite, Compositor, Frame, FrameError
-from teleview.ground.decode import Shown
 from teleview.ground.handoff import Handoff
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.ingest import Arrivals
 from teleview.ground.pacing import DisplayClock, RenderPacer
+from teleview.ground.shown import Shown
 from teleview.ground.stages import FrameTimes, StageCpu, StageStats
 
 if TYPE_CHECKING:

@@ -24,8 +24,8 @@ from teleview.ground.link_report import ReceptionStats
 from teleview.ground.stages import StageCpu
 
 if TYPE_CHECKING:
-    from teleview.ground.decode import Shown
     from teleview.ground.rerun_log import RerunLogger
+    from teleview.ground.shown import Shown
 
 log = logging.getLogger("teleview.ground")
 MAX_FRAME_BYTES = 8 * 1024 * 1024

@@ -32,12 +32,13 @@ from teleview.common.session import (
     FRAMES,
     publisher,
 )
-from teleview.ground.decode import CAMERAS, Decoding, Shown
+from teleview.ground.decode import Decoding
 from teleview.ground.display import Display, DisplaySettings
 from teleview.ground.frame_queue import FrameQueue
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.ingest import Arrivals, CommandModel, Ingest
 from teleview.ground.pacing import CpuPressure, RenderPacer
+from teleview.ground.shown import CAMERAS, Shown
 from teleview.ground.stages import StageCpu
 
 if TYPE_CHECKING:

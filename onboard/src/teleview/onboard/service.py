@@ -27,11 +27,12 @@ from teleview.common.geometry import IDENTITY_QUAT, Quat
 from teleview.common.rig import RigConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import ATTITUDE, FRAMES, publisher
-from teleview.onboard.camera.base import make_camera
+from teleview.onboard.camera.factory import make_camera
 from teleview.onboard.camera.stream import CameraStream
 from teleview.onboard.command_gate import CommandGate
 from teleview.onboard.frame_publisher import FramePublisher
-from teleview.onboard.gimbal.base import AttitudeReading, make_gimbal
+from teleview.onboard.gimbal.base import AttitudeReading
+from teleview.onboard.gimbal.factory import make_gimbal
 
 if TYPE_CHECKING:
     from teleview.onboard.camera.sim import SimSources

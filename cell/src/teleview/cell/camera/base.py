@@ -14,11 +14,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from teleview.common import cell_devices
-
 if TYPE_CHECKING:
-    from teleview.cell.sim_cell import SimCell
-    from teleview.common.cell_devices import StereoCameraConfig
+    pass
 
 Image = NDArray[np.uint8]
 
@@ -67,18 +64,3 @@ def split(image: Image) -> tuple[Image, Image]:
         raise StereoCameraError(f"a side-by-side pair needs an even width, got {image.shape[1]}")
     half = image.shape[1] // 2
     return image[:, :half], image[:, half:]
-
-
-def make_stereo_camera(config: StereoCameraConfig, *, sim_cell: SimCell | None = None) -> StereoCamera:
-    """The driver ``config`` names (``type: sim``: the simulated cell, ``sim_cell`` or the default one;
-    ``type: v4l2``: one device with both halves side by side, or two), imported only now."""
-    if isinstance(config, cell_devices.SimStereoConfig):
-        from teleview.cell.camera.sim import SimStereoCamera
-        from teleview.cell.sim_cell import SimCell
-
-        return SimStereoCamera(sim_cell if sim_cell is not None else SimCell())
-    from teleview.cell.camera.v4l2 import V4l2StereoCamera
-
-    return V4l2StereoCamera(
-        config.left, config.right, width=config.width, height=config.height, fps=config.fps
-    )

@@ -12,9 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from teleview.common import cell_devices
-from teleview.common.cell_devices import RobotConfig
-
 F64 = NDArray[np.float64]
 
 
@@ -75,15 +72,3 @@ class Robot(abc.ABC):
     @abc.abstractmethod
     def close(self) -> None:
         """Stop and release the connection."""
-
-
-def make_robot(config: RobotConfig, *, control_hz: float) -> Robot:
-    """The driver ``config`` names (``type: sim``, ``type: ur``), imported only now."""
-    if isinstance(config, cell_devices.SimRobotConfig):
-        from teleview.cell.pose import ur_pose
-        from teleview.cell.robot.sim import SimRobot
-
-        return SimRobot(ur_pose(config.start), dt=1.0 / control_hz)
-    from teleview.cell.robot.ur_rtde import UrRtdeRobot
-
-    return UrRtdeRobot(config.host, control_period_s=1.0 / control_hz)

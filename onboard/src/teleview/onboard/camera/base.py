@@ -14,11 +14,10 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from teleview.common.annexb import VideoCodec
-from teleview.common.devices import CameraConfig
 from teleview.common.images import Image
 
 if TYPE_CHECKING:
-    from teleview.onboard.camera.sim import SimSources
+    pass
 
 
 class CameraError(RuntimeError):
@@ -68,26 +67,3 @@ class Camera(abc.ABC):
 
     def stop(self) -> None:  # noqa: B027 - optional hook: drivers that block in read() override it
         """Make a blocked :meth:`read` return soon (called from another thread)."""
-
-
-def make_camera(name: str, config: CameraConfig, *, sources: SimSources | None = None) -> Camera:
-    """The driver ``config`` names, imported only now (the ground never imports Jetson drivers)."""
-    from teleview.common import devices
-
-    if isinstance(config, devices.SimCamera):
-        from teleview.onboard.camera.sim import SimCameraDriver
-
-        if sources is None:
-            raise CameraError(f"{name}: the sim camera needs the simulated rig's attitude sources")
-        return SimCameraDriver(name, config, sources)
-    if isinstance(config, devices.V4l2Camera):
-        from teleview.onboard.camera.v4l2 import V4l2CameraDriver
-
-        return V4l2CameraDriver(name, config)
-    if isinstance(config, devices.GstreamerCamera):
-        from teleview.onboard.camera.gstreamer import GstreamerCameraDriver
-
-        return GstreamerCameraDriver(name, config)
-    from teleview.onboard.camera.replay import ReplayCameraDriver
-
-    return ReplayCameraDriver(name, config)

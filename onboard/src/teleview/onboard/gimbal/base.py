@@ -15,7 +15,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from teleview.common.devices import GimbalConfig
 from teleview.common.geometry import Quat
 
 
@@ -98,16 +97,3 @@ class Gimbal(abc.ABC):
     @abc.abstractmethod
     def link(self) -> dict[str, float | int | str]:
         """Link state and counters, for health."""
-
-
-def make_gimbal(config: GimbalConfig) -> Gimbal:
-    """The driver ``config`` names, imported only now."""
-    from teleview.common import devices
-
-    if isinstance(config, devices.SimGimbal):
-        from teleview.onboard.gimbal.sim import SimGimbalDriver
-
-        return SimGimbalDriver(config)
-    from teleview.onboard.gimbal.mavlink import MavlinkGimbalDriver
-
-    return MavlinkGimbalDriver(config)
