@@ -15,7 +15,7 @@ import pytest
 
 from teleview.calibrate.capture_sim import ptz_camera
 from teleview.calibrate.coverage import Coverage
-from teleview.calibrate.recorder import CaptureError, Recorder
+from teleview.calibrate.recorder import CaptureError, ViewRecorder
 from teleview.calibrate.synthetic import Renderer, _rotation_towards
 from teleview.common.board import Board
 from teleview.common.geometry import R_BODY_OPTICAL, quat_from_euler, quat_to_matrix
@@ -72,7 +72,7 @@ def test_a_fisheyes_cells_outside_its_circle_need_nothing() -> None:
 
 
 def test_the_recorder_saves_steady_views_at_a_zoom_step_and_keeps_capture_json(tmp_path: Path) -> None:
-    recorder = Recorder(tmp_path, RIG, BOARD, "ptz", wanted=2, zooms=(5.0, 10.0))
+    recorder = ViewRecorder(tmp_path, RIG, BOARD, "ptz", wanted=2, zooms=(5.0, 10.0))
     picture = _ptz_view((0.1, 0.05, 1.0))
     assert recorder.offer(Frame(picture, 1, 7.0), None, None) is None
     assert "not a step: set it to 5 mm" in recorder.note
@@ -94,7 +94,7 @@ def test_the_recorder_cuts_one_lens_from_the_dual_image(tmp_path: Path) -> None:
         *_pose((-1.0, 0.2, -0.4), 0.45), rng=np.random.default_rng(1)
     )
     dual = cv2.cvtColor(view.image, cv2.COLOR_GRAY2BGR)
-    recorder = Recorder(tmp_path, RIG, BOARD, "omni", wanted=3, lens="back")
+    recorder = ViewRecorder(tmp_path, RIG, BOARD, "omni", wanted=3, lens="back")
     recorder.offer(None, Frame(dual, 1), None)
     saved_as = recorder.offer(None, Frame(dual, 2), None)
     assert saved_as is not None and saved_as.startswith("saved view000.png: "), recorder.note
@@ -121,7 +121,7 @@ def test_the_recorder_pairs_the_ptz_and_omni_views_with_the_attitude(tmp_path: P
     def frames(n: int) -> tuple[Frame, Frame]:  # the n-th frames of both cameras: the same pictures
         return Frame(images[0], 2 * n, 5.0), Frame(images[1], 2 * n + 1, 5.0)
 
-    recorder = Recorder(tmp_path, RIG, board, "rig", wanted=4)
+    recorder = ViewRecorder(tmp_path, RIG, board, "rig", wanted=4)
     assert recorder.offer(*frames(0), None) is None and "waiting" in recorder.note
     recorder.offer(*frames(1), q)
     assert recorder.offer(*frames(1), q) is None  # the same frames again: no evidence of standing still
@@ -132,7 +132,7 @@ def test_the_recorder_pairs_the_ptz_and_omni_views_with_the_attitude(tmp_path: P
 
 
 def test_frames_of_another_size_than_the_rigs_are_named(tmp_path: Path) -> None:
-    recorder = Recorder(tmp_path, RIG, BOARD, "ptz", wanted=2)
+    recorder = ViewRecorder(tmp_path, RIG, BOARD, "ptz", wanted=2)
     small = cv2.resize(_ptz_view((0.0, 0.0, 1.0)), (960, 540))
     with pytest.raises(CaptureError, match="the PTZ frames are 960x540, the rig's 1920x1080"):
         recorder.offer(Frame(small, 1, 5.0), None, None)

@@ -11,7 +11,7 @@ from collections import deque
 import numpy as np
 import pytest
 
-from teleview.cell.loop import ServoConfig, ServoLoop
+from teleview.cell.loop import LoopSettings, ServoLoop
 from teleview.cell.robot.base import Limits
 from teleview.cell.robot.sim import SimRobot
 
@@ -29,7 +29,7 @@ def run(
     t_m: float | None = None,
 ) -> tuple[ServoLoop, SimRobot, np.ndarray]:
     """The loop on the simulated arm, its poses ``dead_time`` late (plus up to ``jitter``, uniformly)."""
-    config = ServoConfig(controller=controller, t_m=t_m)
+    config = LoopSettings(controller=controller, t_m=t_m)
     dt = 1.0 / config.control_hz
     robot = SimRobot(START, limits=Limits(speed=0.05, angular_speed=0.3, acceleration=0.25), dt=dt)
     loop = ServoLoop(robot, DESIRED, config)
@@ -100,7 +100,7 @@ def test_a_dead_time_longer_than_the_nominal_one_is_followed_when_measured() -> 
 
 
 def test_a_capture_time_the_clock_cannot_have_is_taken_as_t_d_old(caplog: pytest.LogCaptureFixture) -> None:
-    loop = ServoLoop(SimRobot(START), DESIRED, ServoConfig())
+    loop = ServoLoop(SimRobot(START), DESIRED, LoopSettings())
     loop.start(START, 100.0)
     for now, captured in ((100.1, 97.4), (100.2, 100.5), (100.3, 80.0)):  # 2.7 s; the future; 20.3 s
         loop.on_pose(START, now, captured_at=captured)
@@ -114,7 +114,7 @@ def test_a_capture_time_the_clock_cannot_have_is_taken_as_t_d_old(caplog: pytest
 
 
 def test_the_vision_watchdog_stops_within_one_period() -> None:
-    config = ServoConfig(vision_timeout_s=0.1)
+    config = LoopSettings(vision_timeout_s=0.1)
     robot = SimRobot(START, dt=1 / config.control_hz)
     loop = ServoLoop(robot, DESIRED, config)
     loop.start(START, 0.0)
@@ -132,7 +132,7 @@ def test_the_vision_watchdog_stops_within_one_period() -> None:
 
 
 def test_leaving_the_workspace_stops_with_its_reason() -> None:
-    config = ServoConfig(workspace_max=(0.35, 0.8, 0.9))  # START is at x = 0.4
+    config = LoopSettings(workspace_max=(0.35, 0.8, 0.9))  # START is at x = 0.4
     robot = SimRobot(START, dt=1 / config.control_hz)
     loop = ServoLoop(robot, DESIRED, config)
     loop.start(START, 0.0)
@@ -141,4 +141,4 @@ def test_leaving_the_workspace_stops_with_its_reason() -> None:
 
 def test_unknown_controller_is_named() -> None:
     with pytest.raises(ValueError, match="'pid'"):
-        ServoLoop(SimRobot(), DESIRED, ServoConfig(controller="pid"))
+        ServoLoop(SimRobot(), DESIRED, LoopSettings(controller="pid"))

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from teleview.cell.camera.base import Image, side_by_side
-from teleview.cell.loop import ServoConfig
+from teleview.cell.loop import LoopSettings
 from teleview.cell.robot.sim import SimRobot
 from teleview.cell.service import ServoService
 from teleview.cell.sim_cell import SimCell
@@ -42,7 +42,7 @@ def test_a_pair_becomes_a_pose_and_a_failing_measurement_is_survived() -> None:
     vision = FailingOnce(Taught(rec, points, GOAL, cell.size), cam, mount=cell.mount, desired_tcp=GOAL)
     endpoint = f"tcp/{LOOPBACK}:{free_port()}"
     service = ServoService(
-        "cell1", SimRobot(START), GOAL, ServoConfig(), listen=[endpoint], vision=vision, start_running=True
+        "cell1", SimRobot(START), GOAL, LoopSettings(), listen=[endpoint], vision=vision, start_running=True
     )
     service.start()
     probe = Probe([endpoint])

@@ -15,7 +15,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from teleview.cell.loop import ServoConfig
+from teleview.cell.loop import LoopSettings
 from teleview.cell.robot.sim import SimRobot
 from teleview.cell.service import ServoService
 from teleview.common import keys, messages
@@ -27,7 +27,7 @@ from teleview.common.testing import LOOPBACK, Probe, free_port
 CELL = "cell1"
 GOAL = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])
 START = np.array([0.4, 0.1, 0.4, 0.0, 0.0, 0.2])
-CONFIG = ServoConfig(controller="p", vision_timeout_s=0.3)
+CONFIG = LoopSettings(controller="p", vision_timeout_s=0.3)
 POSE = (0.4, 0.1, 0.4, 0.0, 0.0, 0.2)
 
 

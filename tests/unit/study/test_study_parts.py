@@ -27,7 +27,7 @@ from teleview.study.operators import Operator, OperatorModel, find_blue
 from teleview.study.protocol import load_protocol, williams_row, williams_rows
 from teleview.study.results import ResultsError, read_results, write_results
 from teleview.study.scoring import cooper_harper, score_acquisition, score_tracking
-from teleview.study.session import Case, calibration_outcome, next_case
+from teleview.study.session import SessionCase, calibration_outcome, next_case
 
 TRACK = TrackingTask()
 BULLSEYE = AcquisitionTask()
@@ -155,7 +155,7 @@ def test_the_simulated_scene_shows_the_task_where_the_gimbal_points(tmp_path: Pa
     assert blue[85:95, 165:175].any() and not blue[:40].any()
 
 
-def _flown(case: Case, rating: int, who: str = "B") -> dict[str, object]:
+def _flown(case: SessionCase, rating: int, who: str = "B") -> dict[str, object]:
     return {"operator": who, "rating": rating, **case.fields(), "task": case.condition.task}
 
 

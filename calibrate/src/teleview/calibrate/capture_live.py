@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from teleview.calibrate.live import LiveCameras
-from teleview.calibrate.recorder import CaptureError, Recorder
+from teleview.calibrate.recorder import CaptureError, ViewRecorder
 from teleview.calibrate.stereo_live import LiveStereo
 from teleview.common.board import Board
 from teleview.common.cli import UsageError, network, wait_for_signal
@@ -117,7 +117,7 @@ def capture_live(
     setup_logging(verbose=args.verbose)
     if args.camera == "stereo":
         return _capture_stereo(args, rig, board, out)
-    recorder = Recorder(out, rig, board, args.camera, args.views, tuple(zooms or [rig.onboard.zoom_mm]),
+    recorder = ViewRecorder(out, rig, board, args.camera, args.views, tuple(zooms or [rig.onboard.zoom_mm]),
                         args.lens, args.tilt_deg)  # fmt: skip
     live = LiveCameras(rig, CAMERAS[args.camera], **network(args))
 

@@ -61,7 +61,7 @@ def steady(before: Found | None, found: Found) -> bool:
 
 
 @dataclass
-class Recorder:
+class ViewRecorder:
     """``camera`` ``ptz`` (at each of ``zooms``), ``omni`` (the ``lens`` half of the dual image) or ``rig``
     (the PTZ and the omni camera together, with the gimbal's attitude): ``wanted`` views each."""
 

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from teleview.calibrate.fitting import CalibrationError, fit_dropping_outliers
-from teleview.calibrate.synthetic import Pinhole, Renderer, View, pinhole_poses
+from teleview.calibrate.synthetic import BoardView, Pinhole, Renderer, pinhole_poses
 from teleview.cell.optics import FOCAL_PX
 from teleview.cell.stereo import Calibration
 from teleview.common.board import Board
@@ -103,7 +103,7 @@ def cell_pair(baseline_m: float = 0.03, size: tuple[int, int] = CELL_SIZE) -> Ca
 
 def render_stereo_views(
     truth: Calibration, board: Board, count: int, *, seed: int = 0, noise: float = 2.0
-) -> Iterator[tuple[View, View]]:
+) -> Iterator[tuple[BoardView, BoardView]]:
     """``count`` pairs of views of ``board`` through ``truth``'s two cameras, the board at random poses in
     front of the left one (each view's pose is the board's in that camera)."""
     rng = np.random.default_rng(seed)

@@ -18,7 +18,7 @@ from teleview.common.cameras import F64, KannalaBrandt, Mask, homogeneous, pinho
 TEXTURE_PX = 60
 
 
-class Camera(Protocol):
+class RayCamera(Protocol):
     """What a view is rendered through: an image size and each pixel's ray."""
 
     @property
@@ -50,7 +50,7 @@ class Pinhole:
 
 
 @dataclass(frozen=True)
-class View:
+class BoardView:
     """A rendered view and the board pose it was rendered at (board -> camera)."""
 
     image: np.ndarray
@@ -117,7 +117,7 @@ def pinhole_poses(
 class Renderer:
     """Renders ``board`` through a camera at given poses; the camera's rays are unprojected once."""
 
-    def __init__(self, lens: Camera, board: Board) -> None:
+    def __init__(self, lens: RayCamera, board: Board) -> None:
         self.lens, self.board = lens, board
         self.texture = board.image(TEXTURE_PX).astype(np.float32)
         rays, self.valid = lens.unproject(pixel_grid(lens.width, lens.height))
@@ -125,7 +125,7 @@ class Renderer:
 
     def render(
         self, rotation: F64, translation: F64, *, rng: np.random.Generator, noise: float = 2.0
-    ) -> View:
+    ) -> BoardView:
         normal = rotation[:, 2]
         along = self.rays @ normal
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -141,12 +141,12 @@ class Renderer:
         )
         picture = np.asarray(cv2.GaussianBlur(picture, (0, 0), 0.7), np.float32)
         picture += rng.normal(0, noise, picture.shape).astype(np.float32)
-        return View(np.clip(picture, 0, 255).astype(np.uint8), rotation, translation)
+        return BoardView(np.clip(picture, 0, 255).astype(np.uint8), rotation, translation)
 
 
 def render_views(
     lens: KannalaBrandt | Pinhole, board: Board, count: int, *, seed: int = 0, noise: float = 2.0
-) -> list[View]:
+) -> list[BoardView]:
     """``count`` views of ``board`` through ``lens``: over a fisheye's whole field, or a pinhole's image."""
     rng = np.random.default_rng(seed)
     renderer = Renderer(lens, board)

@@ -84,7 +84,7 @@ def best_stereo_bm(pair: Pair) -> tuple[int, float]:
 
 
 @dataclass(frozen=True)
-class Row:
+class StereoRow:
     method: str
     bad: float  # share of the pixels with ground truth
     holes: float
@@ -98,7 +98,7 @@ class Row:
         )
 
 
-def measure(name: str, method: Callable[[U8, U8], F32], pair: Pair, repeat: int) -> Row:
+def measure(name: str, method: Callable[[U8, U8], F32], pair: Pair, repeat: int) -> StereoRow:
     """``method`` run ``repeat`` times on ``pair``: its figures against the truth and its median time."""
     times = []
     for _ in range(repeat):
@@ -107,7 +107,7 @@ def measure(name: str, method: Callable[[U8, U8], F32], pair: Pair, repeat: int)
         times.append(time.perf_counter() - start)
     known = np.isfinite(pair.truth)
     matched = known & np.isfinite(disp)
-    return Row(
+    return StereoRow(
         name,
         bad_pixel_rate(disp, pair.truth),
         float(1.0 - matched.sum() / known.sum()),
@@ -139,7 +139,7 @@ def methods(pair: Pair) -> Iterator[tuple[str, Callable[[U8, U8], F32]]]:
     )
 
 
-def table(pair: Pair, rows: list[Row]) -> str:
+def table(pair: Pair, rows: list[StereoRow]) -> str:
     """The figures of one pair as a text table."""
     known = np.isfinite(pair.truth)
     head = (

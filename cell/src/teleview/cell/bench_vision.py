@@ -24,7 +24,7 @@ GOAL = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])
 
 
 @dataclass(frozen=True)
-class Figures:
+class VisionFigures:
     pairs: int
     found: int
     decode_ms: tuple[float, float]  # mean, p95
@@ -48,7 +48,7 @@ def _stats(values: list[float]) -> tuple[float, float]:
     return (float(np.mean(values)), float(np.percentile(values, 95))) if values else (float("nan"),) * 2
 
 
-def bench(pairs: int, *, seed: int = 1, progress: Callable[[int], None] | None = None) -> Figures:
+def bench(pairs: int, *, seed: int = 1, progress: Callable[[int], None] | None = None) -> VisionFigures:
     if pairs < 1:
         raise ValueError(f"--pairs must be at least 1, got {pairs}")
     cell = SimCell()
@@ -74,4 +74,4 @@ def bench(pairs: int, *, seed: int = 1, progress: Callable[[int], None] | None =
             err_deg.append(deg)
         if progress is not None:
             progress(i + 1)
-    return Figures(pairs, len(err_mm), _stats(decode), _stats(measure), _stats(err_mm), _stats(err_deg))
+    return VisionFigures(pairs, len(err_mm), _stats(decode), _stats(measure), _stats(err_mm), _stats(err_deg))

@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     import numpy as np
     from numpy.typing import NDArray
 
-    from teleview.cell.loop import ServoConfig as LoopConfig
+    from teleview.cell.loop import LoopSettings
 
 
 def register(groups: Groups) -> None:
@@ -231,11 +231,11 @@ def _register_teach(sub: argparse._SubParsersAction[argparse.ArgumentParser]) ->
 DEFAULT_GOAL = (0.3, 0.1, 0.4, 0.0, 0.0, 0.0)
 
 
-def _loop_config(servo: ServoConfig) -> LoopConfig:
+def _loop_config(servo: ServoConfig) -> LoopSettings:
     """The loop's settings from the servo section of the config."""
-    from teleview.cell.loop import ServoConfig as Loop
+    from teleview.cell.loop import LoopSettings
 
-    return Loop(
+    return LoopSettings(
         controller=servo.controller,
         lam=servo.lam,
         t_d=servo.t_d,

@@ -21,7 +21,7 @@ K_P = 0.18
 
 
 @dataclass(frozen=True)
-class Case:
+class ServoCase:
     """One simulation; ``group`` names the plot it belongs to."""
 
     group: str
@@ -33,21 +33,25 @@ class Case:
     duration: float = 30.0
 
 
-def cases() -> list[Case]:
-    out = [Case("step", "p")] + [Case("step", "smith", lam) for lam in (0.2, 1.0, 2.0)]
+def cases() -> list[ServoCase]:
+    out = [ServoCase("step", "p")] + [ServoCase("step", "smith", lam) for lam in (0.2, 1.0, 2.0)]
     for at in (10.0, 3.0):
-        out += [Case(f"disturbance_{at:g}s", "p", disturbance_at=at, duration=60.0)]
+        out += [ServoCase(f"disturbance_{at:g}s", "p", disturbance_at=at, duration=60.0)]
         out += [
-            Case(f"disturbance_{at:g}s", "smith", lam, disturbance_at=at, duration=60.0)
+            ServoCase(f"disturbance_{at:g}s", "smith", lam, disturbance_at=at, duration=60.0)
             for lam in (0.2, 1.0, 2.0)
         ]
-    out += [Case("t_m_small_errors", "smith", 1.0, t_m=t_m) for t_m in (2.2, 2.3, 2.4, 2.5, 2.6, 2.7, 2.8)]
-    out += [Case("t_m_large_errors", "smith", 1.0, t_m=t_m) for t_m in (1.5, 2.5, 3.5)]
-    out += [Case("k_c2", "smith", 1.0, disturbance_at=10.0, k_c2=k, duration=60.0) for k in (0.1, 0.2, 0.3)]
+    out += [
+        ServoCase("t_m_small_errors", "smith", 1.0, t_m=t_m) for t_m in (2.2, 2.3, 2.4, 2.5, 2.6, 2.7, 2.8)
+    ]
+    out += [ServoCase("t_m_large_errors", "smith", 1.0, t_m=t_m) for t_m in (1.5, 2.5, 3.5)]
+    out += [
+        ServoCase("k_c2", "smith", 1.0, disturbance_at=10.0, k_c2=k, duration=60.0) for k in (0.1, 0.2, 0.3)
+    ]
     return out
 
 
-def run_case(case: Case, dt: float = 0.01) -> tuple[dict[str, Any], Response]:
+def run_case(case: ServoCase, dt: float = 0.01) -> tuple[dict[str, Any], Response]:
     if case.controller == "p":
         controller: CascadeSmith | PController = PController(K_P)
     else:

@@ -39,7 +39,7 @@ class FeatureError(ValueError):
 
 
 @dataclass(frozen=True)
-class Plane:
+class TargetPlane:
     """The target's plane, p·X = 1 in the left camera's frame (X in metres); ``rms_px``: how far the
     block-matching disparities lay from it."""
 
@@ -140,7 +140,7 @@ def plane_of(coef: F64, cam: Intrinsics) -> F64:
     return np.array([a, b, c / cam.focal_px]) / cam.baseline_m
 
 
-def outline(mask: Mask, plane: Plane, cam: Intrinsics) -> F64:
+def outline(mask: Mask, plane: TargetPlane, cam: Intrinsics) -> F64:
     """The convex hull of the mask, each vertex's line of sight met with the plane: (M, 3), in order."""
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
@@ -171,7 +171,7 @@ def _moments(q: F64) -> tuple[float, F64, F64]:
 class TargetPoints:
     points: F64  # (3, 3): g, g + s e1, g + s e2 in the left camera's frame, metres
     area_m2: float
-    plane: Plane
+    plane: TargetPlane
 
 
 def three_points(
@@ -185,7 +185,7 @@ def three_points(
 ) -> TargetPoints:
     """The module's rule, for one view."""
     coef, rms, used = disparity_plane(mask, disparity_px, cam)
-    plane = Plane(plane_of(refine(left, right, mask, coef, cam), cam), rms, used)
+    plane = TargetPlane(plane_of(refine(left, right, mask, coef, cam), cam), rms, used)
     poly = outline(mask, plane, cam)
     n = plane.normal
     a = np.cross(n, [0.0, 1.0, 0.0])

@@ -25,7 +25,7 @@ MAX_POSE_AGE_S = 10.0  # older than this, a pose's capture time is a clock that 
 
 
 @dataclass(frozen=True)
-class ServoConfig:
+class LoopSettings:
     control_hz: float = 50.0
     controller: str = "smith"  # or "p"
     lam: float = 2.0  # slow enough that a 100 mm step stays under the 0.05 m/s TCP limit
@@ -42,7 +42,7 @@ class ServoConfig:
 class ServoLoop:
     robot: Robot
     desired: F64
-    config: ServoConfig = field(default_factory=ServoConfig)
+    config: LoopSettings = field(default_factory=LoopSettings)
 
     def __post_init__(self) -> None:
         dt = 1.0 / self.config.control_hz

@@ -27,7 +27,7 @@ import numpy as np
 import zenoh
 
 from teleview.cell.camera.base import StereoCameraError, split
-from teleview.cell.loop import ServoConfig, ServoLoop
+from teleview.cell.loop import LoopSettings, ServoLoop
 from teleview.cell.robot.base import F64, Robot
 from teleview.cell.vision import JumpGate, StereoVision
 from teleview.common import keys, messages
@@ -62,7 +62,7 @@ class ServoService(ServiceBase):
         cell: str,
         robot: Robot,
         goal: F64,
-        config: ServoConfig,
+        config: LoopSettings,
         *,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),

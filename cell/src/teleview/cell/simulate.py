@@ -60,7 +60,7 @@ def fopdt(t: F64, *, lam: float, t_d: float, step_at: float, step: float = 1.0) 
 
 
 @dataclass(frozen=True)
-class Figures:
+class ServoFigures:
     settling_s: float
     overshoot_pct: float
     iae: float
@@ -70,7 +70,7 @@ class Figures:
 
 def figures(
     resp: Response, *, step_at: float, step: float = 1.0, disturbance_at: float | None = None
-) -> Figures:
+) -> ServoFigures:
     """Settling time (2 % band, from the step; before any disturbance), overshoot, IAE over the run, the
     largest deviation after the disturbance, and the error at the end."""
     t, r, y = resp.t, resp.r, resp.y
@@ -85,7 +85,7 @@ def figures(
     peak = None
     if disturbance_at is not None:
         peak = float(np.max(np.abs(y[t >= disturbance_at] - r[t >= disturbance_at])))
-    return Figures(
+    return ServoFigures(
         settling_s=float(settled_at - step_at),
         overshoot_pct=float(max(0.0, (np.max(y[after]) - step) / step * 100)) if after.any() else 0.0,
         iae=float(np.sum(np.abs(r - y)) * dt),

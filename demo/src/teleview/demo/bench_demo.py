@@ -78,7 +78,7 @@ def _cpu_by_role(pids: list[int]) -> dict[str, int]:
 
 
 @dataclass
-class _Run:
+class _DemoRun:
     probe: Probe
     key: str
     demo: Process
@@ -104,7 +104,7 @@ def run_bench(
     live = start_demo(delay_s=delay_s, size=size, rate_hz=rate_hz)
     demo = live.demo
     probe = Probe([live.ground_endpoint])
-    run = _Run(probe, keys.view(vehicle), demo, duration_s, delay_s, rate_hz, progress)
+    run = _DemoRun(probe, keys.view(vehicle), demo, duration_s, delay_s, rate_hz, progress)
     probe.watch(run.key)
     try:
         progress("waiting for the first composites")
@@ -129,12 +129,12 @@ def _has_omni(probe: Probe, key: str) -> bool:
     return h.omni_capture_ns is not None and h.omni_fraction > 0
 
 
-def _measure_with_page(run: _Run, url: str) -> DemoFigures:
+def _measure_with_page(run: _DemoRun, url: str) -> DemoFigures:
     with headless_page(url) as page:
         return _measure(run, page)
 
 
-def _measure(run: _Run, page: Any) -> DemoFigures:
+def _measure(run: _DemoRun, page: Any) -> DemoFigures:
     pids = [run.demo.proc.pid, *descendants(run.demo.proc.pid)]
     pids += [p for p in descendants(os.getpid()) if p not in pids]  # the browser, when there is one
     cpu0 = _cpu_by_role(pids)

@@ -11,11 +11,19 @@ from pathlib import Path
 
 from teleview.common.rig import load_rig
 from teleview.demo.bench_fidelity import Recording, Script, run
-from teleview.demo.fidelity_score import OmniStill, Row, Truth, as_json, omni_still, score_views, summarize
+from teleview.demo.fidelity_score import (
+    FidelityRow,
+    OmniStill,
+    Truth,
+    as_json,
+    omni_still,
+    score_views,
+    summarize,
+)
 from teleview.sim.world import default_world
 
 
-def format_rows(rows: Sequence[Row]) -> str:
+def format_rows(rows: Sequence[FidelityRow]) -> str:
     head = ("profile", "delay", "motion", "view", "region", "p50 dB", "p5 dB", "offline", "gap", "cover", "n")
     lines = ["{:<10} {:>5} {:<6} {:<10} {:<6} {:>7} {:>7} {:>7} {:>6} {:>6} {:>5}".format(*head)]
     for r in rows:
@@ -62,7 +70,7 @@ def main(
 
     rig = load_rig(onboard_config)
     world = default_world()
-    rows: list[Row] = []
+    rows: list[FidelityRow] = []
     stills: dict[str, OmniStill] = {}
     coded: dict[str, dict[str, dict[str, float | int | str]]] = {}
     load_before = os.getloadavg()

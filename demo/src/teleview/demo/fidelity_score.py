@@ -43,7 +43,7 @@ OMNI_STILL_DB = 30.0
 
 
 @dataclass(frozen=True)
-class Row:
+class FidelityRow:
     """One view, motion and delay's figures in one region (``--json``'s ``runs``)."""
 
     profile: str
@@ -217,7 +217,7 @@ def score_views(recording: Recording, truth: Truth, rig: RigConfig, *, progress:
     return out
 
 
-def summarize(profile: str, scored: list[Scored]) -> list[Row]:
+def summarize(profile: str, scored: list[Scored]) -> list[FidelityRow]:
     """p50 and p5 of each (delay, motion, view, region), beside the offline twin's p50."""
     groups: dict[tuple[float, str, str, str], list[Scored]] = {}
     for s in scored:
@@ -227,7 +227,7 @@ def summarize(profile: str, scored: list[Scored]) -> list[Row]:
     for (delay, motion, view, region), items in sorted(groups.items()):
         live = [s.live[region] for s in items]
         rows.append(
-            Row(
+            FidelityRow(
                 profile=profile,
                 delay_s=delay,
                 motion=motion,
@@ -290,5 +290,5 @@ def _reached(scores: list[tuple[int, float]], since_ns: int) -> float | None:
     return next(((t - since_ns) / 1e9 for t, p in scores if t >= since_ns and p >= OMNI_STILL_DB), None)
 
 
-def as_json(rows: list[Row], still: dict[str, OmniStill]) -> dict[str, object]:
+def as_json(rows: list[FidelityRow], still: dict[str, OmniStill]) -> dict[str, object]:
     return {"runs": [asdict(r) for r in rows], "omni_still": {k: asdict(v) for k, v in still.items()}}

@@ -30,7 +30,7 @@ from teleview.common.rig import RigConfig
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.paper import PaperBaseline, plane_homography
 from teleview.ground.predict import InspectionPlane, apply_homography, border_distance
-from teleview.ground.predictive import MAX_OMNI_STRIDE, PredictiveCompositor, View
+from teleview.ground.predictive import MAX_OMNI_STRIDE, CompositeView, PredictiveCompositor
 from teleview.ground.regions import region_labels
 
 F64 = NDArray[np.float64]
@@ -201,7 +201,7 @@ class Compositor:
         return Composite(image, meta)
 
     def _render_mode(
-        self, mode: str, job: View, ptz_img: Image, omni: Frame | None, omni_img: Image | None
+        self, mode: str, job: CompositeView, ptz_img: Image, omni: Frame | None, omni_img: Image | None
     ) -> tuple[Image, tuple[float, float, float]]:
         if mode == "delayed":
             return as_image(cv2.resize(ptz_img, job.size, interpolation=cv2.INTER_AREA)), (1.0, 0.0, 0.0)
@@ -215,7 +215,7 @@ class Compositor:
     def _meta(
         self,
         mode: str,
-        job: View,
+        job: CompositeView,
         *,
         ptz: Frame,
         omni: Frame | None,
@@ -250,10 +250,10 @@ class Compositor:
         gimbal: AttitudeHistory,
         display_ns: int,
         body: AttitudeHistory | None,
-    ) -> View:
+    ) -> CompositeView:
         now = gimbal.lookup(display_ns)
         q_capture = gimbal.at(capture_ns)
-        job = View(
+        job = CompositeView(
             ptz=ptz,
             size=(0, 0),
             k_cap=np.eye(3),
@@ -272,19 +272,19 @@ class Compositor:
             job.centre_o = r_wb @ self._t_bo
         return job
 
-    def _warp_only(self, job: View) -> tuple[Image, tuple[float, float, float]]:
+    def _warp_only(self, job: CompositeView) -> tuple[Image, tuple[float, float, float]]:
         g = job.homography
         image = as_image(cv2.warpPerspective(job.ptz, g, job.size))
         ptz_frac = self._ptz_coverage(job)
         return image, (ptz_frac, 0.0, 1.0 - ptz_frac)
 
-    def _ptz_coverage(self, job: View) -> float:
+    def _ptz_coverage(self, job: CompositeView) -> float:
         grid = grid_points(job.size[0], job.size[1], self.grid_step)
         src, front = apply_homography(np.linalg.inv(job.homography), grid)
         inside = front & (border_distance(src, job.ptz.shape[1], job.ptz.shape[0]) > 0)
         return float(inside.mean())
 
-    def _paper_mode(self, job: View, omni: Frame | None) -> tuple[Image, tuple[float, float, float]]:
+    def _paper_mode(self, job: CompositeView, omni: Frame | None) -> tuple[Image, tuple[float, float, float]]:
         if omni is None:
             return self._warp_only(job)
         model = self._omni_at(omni.image.shape[1])

@@ -37,7 +37,7 @@ ATTITUDE_HZ = 200.0
 
 
 @dataclass(frozen=True)
-class Case:
+class PredictionCase:
     """One scenario: how long the content is delayed, how fast the gimbal turns, zoom and yaw offset."""
 
     case: str
@@ -59,21 +59,23 @@ class Score:
     valid_fraction: float
 
 
-def standard_cases(delays: Sequence[float] = DELAYS_S, rates: Sequence[float] = RATES_DEG_S) -> list[Case]:
+def standard_cases(
+    delays: Sequence[float] = DELAYS_S, rates: Sequence[float] = RATES_DEG_S
+) -> list[PredictionCase]:
     """The delay x rate grid, zoom changes, and ±40° yaw offsets between the PTZ and the omni's axis."""
-    cases = [Case("rotation", d, r) for d in delays for r in rates]
+    cases = [PredictionCase("rotation", d, r) for d in delays for r in rates]
     d, r = (1.0 if 1.0 in delays else delays[0]), (30.0 if 30.0 in rates else rates[0])
     cases += [
-        Case("zoom-in", d, r, focal_capture_mm=5.0, focal_display_mm=8.0),
-        Case("zoom-out", d, r, focal_capture_mm=8.0, focal_display_mm=5.0),
-        Case("yaw+40", d, r, yaw_offset_deg=40.0),
-        Case("yaw-40", d, r, yaw_offset_deg=-40.0),
+        PredictionCase("zoom-in", d, r, focal_capture_mm=5.0, focal_display_mm=8.0),
+        PredictionCase("zoom-out", d, r, focal_capture_mm=8.0, focal_display_mm=5.0),
+        PredictionCase("yaw+40", d, r, yaw_offset_deg=40.0),
+        PredictionCase("yaw-40", d, r, yaw_offset_deg=-40.0),
     ]
     return cases
 
 
 @dataclass(frozen=True)
-class _Run:
+class _PredictionRun:
     """Simulated gimbal over one case: the history the ground would hold, and the true attitudes."""
 
     history: AttitudeHistory
@@ -83,7 +85,9 @@ class _Run:
     display_ns: int
 
 
-def _simulate(case: Case, dynamics: GimbalDynamicsConfig, rng: np.random.Generator) -> _Run:
+def _simulate(
+    case: PredictionCase, dynamics: GimbalDynamicsConfig, rng: np.random.Generator
+) -> _PredictionRun:
     direction = math.radians(TURN_DIRECTION_DEG)
     sign = -1.0 if case.yaw_offset_deg < 0 else 1.0
     yaw_rate = sign * case.rate_deg_s * math.cos(direction)
@@ -104,7 +108,7 @@ def _simulate(case: Case, dynamics: GimbalDynamicsConfig, rng: np.random.Generat
         q_display = state.q
         q_meas, rate_meas = measure(state, rng, dynamics.imu_noise_deg)
         history.add(round(i * dt * NS), q_meas, rate_meas)
-    return _Run(
+    return _PredictionRun(
         history=history,
         q_capture=q_capture,
         q_display=q_display,
@@ -125,7 +129,7 @@ def evaluate(
     *,
     rig: RigConfig,
     world: World,
-    cases: Iterable[Case],
+    cases: Iterable[PredictionCase],
     truth: RigConfig | None = None,
     size: tuple[int, int] = (960, 540),
     plane: InspectionPlane | None = None,

@@ -31,6 +31,7 @@ from teleview.ground.predictive_parts import (
     Buffers,
     Cells,
     Coarse,
+    CompositeView,
     Fill,
     Fractions,
     MapBuffers,
@@ -38,12 +39,11 @@ from teleview.ground.predictive_parts import (
     OmniModel,
     Run,
     Seam,
-    View,
     disjoint,
     omni_map,
 )
 
-__all__ = ["MAX_OMNI_STRIDE", "PredictiveCompositor", "View"]
+__all__ = ["MAX_OMNI_STRIDE", "CompositeView", "PredictiveCompositor"]
 
 
 class PredictiveCompositor:
@@ -97,7 +97,7 @@ class PredictiveCompositor:
         self._gain_measured = False
         self._gain_frames = None
 
-    def coarse(self, view: View, model: OmniModel | None) -> Coarse:
+    def coarse(self, view: CompositeView, model: OmniModel | None) -> Coarse:
         """PTZ feather weights and the omni map on the coarse grid of output pixels."""
         width, height = view.size
         grid = self._grid.get(view.size)
@@ -129,7 +129,9 @@ class PredictiveCompositor:
         # Where the omni has nothing, the PTZ is used at full weight right up to its edge.
         return Coarse(grid, np.where(ok, weight, ptz_in.astype(np.float64)), uv, ok, lens)
 
-    def render(self, view: View, omni: Image | None, model: OmniModel | None) -> tuple[Image, Fractions]:
+    def render(
+        self, view: CompositeView, omni: Image | None, model: OmniModel | None
+    ) -> tuple[Image, Fractions]:
         """The composite and the fractions of it from the PTZ, from the omni, and empty.
 
         The PTZ is warped straight into the output — on a worker thread, while this one fills the omni
@@ -279,7 +281,7 @@ class PredictiveCompositor:
             stride *= 2
         return stride
 
-    def _coarse_cached(self, view: View, model: OmniModel | None) -> Coarse:
+    def _coarse_cached(self, view: CompositeView, model: OmniModel | None) -> Coarse:
         """:meth:`coarse`, reused while the geometry it depends on is the same (a still gimbal)."""
         key = (
             view.size,
@@ -307,7 +309,7 @@ class PredictiveCompositor:
             self._maps_kept = None
         return buf
 
-    def _maps(self, view: View, model: OmniModel, c: Coarse) -> Maps:
+    def _maps(self, view: CompositeView, model: OmniModel, c: Coarse) -> Maps:
         """The omni maps of this grid: their sampling stride and exact seam entries, then per run
         (:meth:`_run_maps`) float maps on the grid's first composite and fixed point after that."""
         if self._maps_kept is None:
@@ -337,7 +339,7 @@ class PredictiveCompositor:
         cv2.multiply(omni, iw, dst=omni, scale=1 / 255)
         cv2.add(dst, omni, dst=dst)
 
-    def _seam(self, view: View, model: OmniModel, c: Coarse, stride: int) -> Seam | None:
+    def _seam(self, view: CompositeView, model: OmniModel, c: Coarse, stride: int) -> Seam | None:
         """Where the lenses meet inside a grid cell a bilinear map is wrong: map the samples there exactly."""
         cells = mixed_cells(c.lens)
         if not cells.any():
@@ -355,7 +357,7 @@ class PredictiveCompositor:
             return None
         return np.diag(self.gain).astype(np.float32)
 
-    def _match_gain(self, view: View, omni: Image, c: Coarse) -> None:
+    def _match_gain(self, view: CompositeView, omni: Image, c: Coarse) -> None:
         """Per-channel gain so the omni fill matches the PTZ exposure where both see the scene.
 
         Both sources are sampled at the grid points inside the PTZ footprint that the omni also sees, once

@@ -33,7 +33,7 @@ Fractions = tuple[float, float, float]
 
 
 @dataclass
-class View:
+class CompositeView:
     """One composite's cameras: the PTZ frame, intrinsics, attitudes at capture and display, omni pose."""
 
     ptz: Image
@@ -276,7 +276,7 @@ class Maps:
 
 
 def omni_map(
-    model: OmniModel, pixels: F64, view: View, plane: InspectionPlane
+    model: OmniModel, pixels: F64, view: CompositeView, plane: InspectionPlane
 ) -> tuple[F64, NDArray[np.bool_], NDArray[np.int8]]:
     """Omni pixel, validity and lens for output ``pixels`` of the predicted view."""
     rays_w = display_rays(view.k_out, view.r_display, pixels)

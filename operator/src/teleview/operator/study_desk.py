@@ -17,7 +17,7 @@ from teleview.common.study_tasks import attitude_towards, cursor_on_plane
 from teleview.study.protocol import Protocol
 from teleview.study.results import read_results, write_results
 from teleview.study.scoring import RunResult, score_acquisition, score_tracking
-from teleview.study.session import Case, calibration_outcome, next_case
+from teleview.study.session import SessionCase, calibration_outcome, next_case
 
 if TYPE_CHECKING:
     from teleview.common.messages import CompositeHeader
@@ -39,7 +39,7 @@ class PageRun:
     t0_ns: int | None = None
     path: list[tuple[float, float, float]] = field(default_factory=list)
     result: RunResult | None = None
-    case: Case | None = None  # a session's (``teleview study run``)
+    case: SessionCase | None = None  # a session's (``teleview study run``)
 
 
 class StudyDesk:

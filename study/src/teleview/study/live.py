@@ -146,7 +146,7 @@ class Services:
         self.lifeline.close()
 
 
-class Link:
+class StudyLink:
     """The operator's side of the services: the newest picture of a view, the newest gimbal attitude, and
     the stick as gimbal commands."""
 
@@ -234,7 +234,7 @@ def _attitude_deg(attitude: messages.AttitudeSample) -> tuple[float, float]:
     return math.degrees(yaw), math.degrees(pitch)
 
 
-def _to_start(link: Link, start: tuple[float, float], delay_s: float, stop: threading.Event) -> None:
+def _to_start(link: StudyLink, start: tuple[float, float], delay_s: float, stop: threading.Event) -> None:
     """The gimbal to the run's start, held there until the display, at the run's delay, has shown it
     still for the preroll."""
     deadline = time.monotonic() + AT_START_TIMEOUT_S
@@ -261,7 +261,7 @@ def _to_start(link: Link, start: tuple[float, float], delay_s: float, stop: thre
 
 
 def live_run(
-    link: Link,
+    link: StudyLink,
     condition: Condition,
     model: OperatorModel,
     *,
@@ -309,12 +309,12 @@ def live_run(
 @contextmanager
 def live_services(
     workdir: Path, settings: SimSettings, task: str, *, stop: threading.Event, vehicle: str
-) -> Iterator[Link]:
+) -> Iterator[StudyLink]:
     """The services for ``task`` up, and the operator's link to them, until the block ends."""
     services = Services(workdir, settings, task)
     services.start(stop)
     try:
-        link = Link(services, vehicle)
+        link = StudyLink(services, vehicle)
         try:
             yield link
         finally:

@@ -22,7 +22,7 @@ PHASES = ("example", "check", "run")
 
 
 @dataclass(frozen=True)
-class Case:
+class SessionCase:
     """A case the session asks for: its phase, where it stands, its condition, a calibration case's
     baseline rating."""
 
@@ -52,15 +52,15 @@ def proficient(ratings: Sequence[int], checks: Sequence[CalibrationCase], within
     )
 
 
-def _calibration(protocol: Protocol, done: Sequence[dict[str, Any]]) -> Iterator[Case]:
+def _calibration(protocol: Protocol, done: Sequence[dict[str, Any]]) -> Iterator[SessionCase]:
     cal, at = protocol.calibration, 0
     examples = cal.examples
     for rnd in range(1, cal.rounds + 1):
         for k, c in enumerate(examples):
-            yield Case("example", k + 1, len(examples), rnd, c.condition(), c.rating)
+            yield SessionCase("example", k + 1, len(examples), rnd, c.condition(), c.rating)
         at += len(examples)
         for k, c in enumerate(cal.checks):
-            yield Case("check", k + 1, len(cal.checks), rnd, c.condition(), c.rating)
+            yield SessionCase("check", k + 1, len(cal.checks), rnd, c.condition(), c.rating)
         rated = [int(r["rating"]) for r in done[at : at + len(cal.checks)]]
         at += len(cal.checks)
         if not cal.checks or not cal.more_examples or proficient(rated, cal.checks, cal.within):
@@ -70,13 +70,13 @@ def _calibration(protocol: Protocol, done: Sequence[dict[str, Any]]) -> Iterator
 
 def cases(
     protocol: Protocol, participant: str, done: Sequence[dict[str, Any]], order: int | None = None
-) -> Iterator[Case]:
+) -> Iterator[SessionCase]:
     """The session's cases in order (the runs in the protocol's row ``order``); a decision (proficient or
     not) is read from ``done``, the session's runs so far, when the cases before it are there."""
     yield from _calibration(protocol, done)
     runs = protocol.conditions(participant, order)
     for k, condition in enumerate(runs):
-        yield Case("run", k + 1, len(runs), 0, condition)
+        yield SessionCase("run", k + 1, len(runs), 0, condition)
 
 
 def session_records(records: Sequence[dict[str, Any]], participant: str) -> list[dict[str, Any]]:
@@ -86,7 +86,7 @@ def session_records(records: Sequence[dict[str, Any]], participant: str) -> list
 
 def next_case(
     protocol: Protocol, participant: str, records: Sequence[dict[str, Any]], order: int | None = None
-) -> Case | None:
+) -> SessionCase | None:
     """The case after those already in ``records`` (None: the session is complete)."""
     done = session_records(records, participant)
     for k, case in enumerate(cases(protocol, participant, done, order)):

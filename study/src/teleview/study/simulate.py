@@ -71,7 +71,7 @@ def start_attitude(
 PREROLL_S = 1.0
 
 
-class _Run:
+class _SimulatedRun:
     """One run's simulated rig: the gimbal, its IMU into the history, the camera's frames into the delay
     line, the display and the operator at the display rate."""
 
@@ -149,7 +149,7 @@ def run(
     focal = scene.ptz.focal_px(s.zoom_mm) * s.display_size[0] / scene.ptz.width
     operator = Operator(model, focal, rng, task=condition.task)
     start = start_attitude(condition, tracking, acquisition, s.distance_m)
-    sim = _Run(scene, condition, operator, start, rng)
+    sim = _SimulatedRun(scene, condition, operator, start, rng)
     limit = time_limit_s(condition, tracking, acquisition)
     first = -round((PREROLL_S + condition.delay_s) * s.attitude_hz)
     for i in range(first, round(limit * s.attitude_hz)):
