@@ -8,7 +8,7 @@ from pathlib import Path
 import teleview
 
 ROOT = Path(__file__).resolve().parents[1]
-PORTIONS = ("common", "sim", "onboard", "ground", "cell", "calibrate", "study", "operator", "demo")
+PORTIONS = ("common", "sim", "onboard", "ground", "cell", "calibrate", "study", "deploy", "operator", "demo")
 
 
 def test_no_portion_has_a_teleview_init() -> None:

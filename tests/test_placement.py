@@ -2,8 +2,9 @@
 (``ground``) imports neither the drone's code nor the servo cell, the calibration or the study, and the
 operator's page imports nothing of the ground (it relays what the ground publishes). The servo cell is a
 system of its own. Calibration and the study build on the display station's compositor, history and
-ingest, and calibration on the cell's stereo model: the interfaces ARCHITECTURE.md names. Nothing
-imports the demo, which starts everything."""
+ingest, and calibration on the cell's stereo model: the interfaces ARCHITECTURE.md names. The
+deployment tools (``deploy``) build on ``common`` only. Nothing imports the demo, which starts
+everything."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OURS = ("common", "sim", "onboard", "ground", "cell", "calibrate", "study", "operator", "demo")
+OURS = ("common", "sim", "onboard", "ground", "cell", "calibrate", "study", "deploy", "operator", "demo")
 #: portion -> the portions it may import (besides itself)
 ALLOWED = {
     "common": (),
@@ -23,6 +24,7 @@ ALLOWED = {
     "cell": ("common", "sim"),
     "calibrate": ("common", "sim", "ground", "cell"),
     "study": ("common", "sim", "ground"),
+    "deploy": ("common",),
     "operator": ("common", "study"),
     "demo": ("common", "sim", "onboard", "ground", "cell", "calibrate", "study", "operator"),
 }

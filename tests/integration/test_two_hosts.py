@@ -19,10 +19,10 @@ import pytest
 
 from teleview.common import keys, messages
 from teleview.common.certs import make_certs
-from teleview.common.deployment import install_zenoh_files
 from teleview.common.geometry import euler_from_quat
-from teleview.common.namespaces import Hosts, RemoteProbe, available, hosts
 from teleview.common.testing import Process
+from teleview.deploy.deployment import install_zenoh_files
+from teleview.deploy.namespaces import Hosts, RemoteProbe, available, hosts
 
 pytestmark = pytest.mark.skipif(available() is not None, reason=f"{available()}")
 

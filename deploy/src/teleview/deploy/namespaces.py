@@ -4,7 +4,7 @@
 the drone and the intruder each on a point-to-point link (a veth pair) to the ground. Addresses exist only
 inside those namespaces; nothing reaches the machine's own network. A process runs on a host through
 ``ip netns exec`` (:meth:`Hosts.run`), and a :class:`RemoteProbe` is a Zenoh session on a host that the
-test drives over the probe process's stdin and stdout (``python -m teleview.common.namespaces``).
+test drives over the probe process's stdin and stdout (``python -m teleview.deploy.namespaces``).
 """
 
 from __future__ import annotations
@@ -183,14 +183,14 @@ def hosts(tag: str | None = None) -> Iterator[Hosts]:
 
 class RemoteProbe:
     """A Zenoh session on another host: watches keys, counts and keeps the last sample, puts; driven
-    through a probe process (``python -m teleview.common.namespaces``) on that host."""
+    through a probe process (``python -m teleview.deploy.namespaces``) on that host."""
 
     def __init__(self, hosts_: Hosts, role: str, *, connect: str, zenoh_config: str | None) -> None:
         argv = [
             *hosts_.prefix(role),
             sys.executable,
             "-m",
-            "teleview.common.namespaces",
+            "teleview.deploy.namespaces",
             "--connect",
             connect,
         ]

@@ -11,7 +11,7 @@ import pytest
 import zenoh
 
 from teleview.common import keys
-from teleview.common.router_acl import Fleet, access_control
+from teleview.deploy.router_acl import Fleet, access_control
 
 FLEET = Fleet(
     vehicles={"uav1": "drone1"},

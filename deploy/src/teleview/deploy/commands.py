@@ -77,8 +77,8 @@ def run_router_config(args: argparse.Namespace) -> int:
     import os
     import sys
 
-    from teleview.common.router_acl import Fleet, router_config
     from teleview.common.session import check_endpoint
+    from teleview.deploy.router_acl import Fleet, router_config
 
     stations = args.station or ["ground"]
     try:
