@@ -27,7 +27,7 @@ CASES: dict[str, tuple[list[str], str]] = {
     "bench fidelity": (["--profile", "moon"], "--profile: unknown profile 'moon'"),
     "bench servo-vision": (["--pairs", "0"], "--pairs must be at least 1"),
     "bench stereo": (["--repeat", "0"], "--repeat must be at least 1"),
-    "ground": (["--rate", "-5"], "--rate -5.0: Expected `float` > 0"),
+    "ground": (["--rate", "-5"], "--rate -5.0: Expected `float` >= 1"),
     "record": (["{tmp}/out.mcap", "--duration", "0"], "--duration must be within"),
     "replay": ([f"{MISSING}/in.mcap"], f"{MISSING}/in.mcap"),
     "eval prediction": (["--scene-image", f"{MISSING}/scene.png", "--no-progress"], f"{MISSING}/scene.png"),

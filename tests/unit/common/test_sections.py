@@ -10,8 +10,11 @@ import pytest
 
 from teleview.common.cell_devices import SimRobotConfig, UrRobotConfig, V4l2StereoConfig
 from teleview.common.cli import build_parser
-from teleview.common.config import ConfigError, UsageError
+from teleview.common.config import ConfigError, UsageError, convert
 from teleview.common.rig import RigConfig, load_rig, rig_for_command
+from teleview.common.sections import DISPLAY_MODES, GroundConfig
+from teleview.ground.composite import MODES
+from teleview.ground.service import check_settings
 
 PARSER = build_parser()
 
@@ -101,7 +104,7 @@ def test_id_names_the_vehicle_of_a_vehicles_service(tmp_path: Path) -> None:
             ("ground",),
             "ground",
             ConfigError,
-            "rig.yaml: ground.rate: Expected `float` > 0",
+            "rig.yaml: ground.rate: Expected `float` >= 1",
         ),
         (
             "ground:\n  frame_rate: 30\n",
@@ -110,7 +113,7 @@ def test_id_names_the_vehicle_of_a_vehicles_service(tmp_path: Path) -> None:
             ConfigError,
             "rig.yaml: ground: Object contains unknown field `frame_rate`",
         ),
-        ("", ("ground", "--rate", "-5"), "ground", UsageError, "--rate -5.0: Expected `float` > 0"),
+        ("", ("ground", "--rate", "-5"), "ground", UsageError, "--rate -5.0: Expected `float` >= 1"),
         (
             "",
             ("ground", "--size", "20x9000"),
@@ -171,3 +174,20 @@ def test_the_example_file_spells_out_the_defaults_of_every_section() -> None:
     example = load_rig(Path(__file__).resolve().parents[3] / "deploy" / "rigs" / "example.yaml")
     for section in ("ground", "operator", "servo", "stereo_source"):
         assert getattr(example, section) == getattr(RigConfig(), section), section
+
+
+def test_the_ground_sections_bounds_are_the_services_own() -> None:
+    """The file and the flags take exactly what the ground service takes (the section was once looser:
+    a look-ahead of 1 s passed the file and failed the service)."""
+    assert MODES == DISPLAY_MODES
+    for field, bad, good in (("look_ahead", 0.21, 0.2), ("rate", 0.5, 1.0), ("delay", 10.5, 10.0)):
+        with pytest.raises(ConfigError):
+            convert({field: bad}, GroundConfig, source="ground")
+        section = convert({field: good}, GroundConfig, source="ground")
+        check_settings(ahead_s=section.look_ahead, delay_s=section.delay, rate_hz=section.rate)
+        with pytest.raises(ValueError):
+            check_settings(
+                ahead_s=bad if field == "look_ahead" else 0.0,
+                delay_s=bad if field == "delay" else 0.0,
+                rate_hz=bad if field == "rate" else 60.0,
+            )

@@ -40,12 +40,22 @@ class CameraBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_fi
     keyframe_bpp: Annotated[float, msgspec.Meta(ge=0, le=4)] = 0.2
     refine_db: Annotated[float, msgspec.Meta(ge=0, le=60)] = 40.0
 
+    @property
+    def planned_fps(self) -> float:
+        """The frame rate the link controller plans for, frames/s: a camera with a rate setting gives
+        it; a pipeline or a recording runs at its own, planned as 30."""
+        return 30.0
+
 
 class SimCamera(CameraBase, frozen=True, tag="sim"):
     """Renders the simulated rig at a set rate; ``delay_s`` holds each frame back (the seed's Δcomp)."""
 
     fps: Rate = 30.0
     delay_s: Annotated[float, msgspec.Meta(ge=0, le=5)] = 0.0
+
+    @property
+    def planned_fps(self) -> float:
+        return self.fps
 
 
 class V4l2Camera(CameraBase, frozen=True, tag="v4l2"):
@@ -56,6 +66,10 @@ class V4l2Camera(CameraBase, frozen=True, tag="v4l2"):
     height: int = 1080
     fps: Rate = 30.0
     fourcc: str = "MJPG"
+
+    @property
+    def planned_fps(self) -> float:
+        return self.fps
 
 
 class GstreamerCamera(CameraBase, frozen=True, tag="gstreamer"):

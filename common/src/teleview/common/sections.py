@@ -7,7 +7,7 @@ leave out (:func:`teleview.common.config.overlay`), the defaults here are the fl
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 import msgspec
 
@@ -17,6 +17,9 @@ Positive = Annotated[float, msgspec.Meta(gt=0)]
 Side = Annotated[int, msgspec.Meta(ge=16, le=8192)]
 #: A pose as the flags and the file spell it: x, y, z in metres, then a rotation vector in degrees.
 Pose = tuple[float, float, float, float, float, float]
+#: What the ground composes: the prediction, the paper's own steps, the PTZ warp alone, or the late picture.
+DisplayMode = Literal["predictive", "paper", "warp-only", "delayed"]
+DISPLAY_MODES: tuple[str, ...] = get_args(DisplayMode)
 
 
 class GroundConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
@@ -24,11 +27,11 @@ class GroundConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
     #: Display delay: frames are held until they are this old (the paper's condition), s.
     delay: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
-    rate: Annotated[float, msgspec.Meta(gt=0, le=240)] = 60.0
+    rate: Annotated[float, msgspec.Meta(ge=1, le=240)] = 60.0
     size: tuple[Side, Side] = (1280, 720)
-    mode: Literal["predictive", "paper", "warp-only", "delayed"] = "predictive"
+    mode: DisplayMode = "predictive"
     #: Predict the gimbal this far past the time a composite is made: the time until the operator sees it.
-    look_ahead: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.03
+    look_ahead: Annotated[float, msgspec.Meta(ge=0, le=0.2)] = 0.03
     #: Predict from the gimbal commands the ground hears as well as from the attitude samples.
     feed_forward: bool = True
     #: Start a render just after an attitude sample arrives (by up to 5 ms), and at once on a command.

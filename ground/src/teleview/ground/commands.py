@@ -32,7 +32,7 @@ def register(groups: Groups) -> None:
 
 
 def _register_ground(groups: Groups) -> None:
-    from teleview.common.sections import GroundConfig
+    from teleview.common.sections import DISPLAY_MODES, GroundConfig
 
     g = groups.command(
         None, "ground", "the live predictive display: composites published on Zenoh", run_ground
@@ -54,7 +54,7 @@ def _register_ground(groups: Groups) -> None:
     g.add_argument("--size", type=size_argument, metavar="WxH", help=f"composite size {default('size')}")
     g.add_argument(
         "--mode",
-        choices=["predictive", "paper", "warp-only", "delayed"],
+        choices=list(DISPLAY_MODES),
         help=f"compositor mode of view/composite {default('mode')}",
     )
     g.add_argument("--record", metavar="OUT.mcap", help="also record every teleview key of the vehicle")

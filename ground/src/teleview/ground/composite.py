@@ -27,6 +27,7 @@ from teleview.common.geometry import (
 from teleview.common.grid import grid_points
 from teleview.common.images import Image, as_image
 from teleview.common.rig import RigConfig
+from teleview.common.sections import DISPLAY_MODES
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.paper import PaperBaseline, plane_homography
 from teleview.ground.predict import InspectionPlane, apply_homography, border_distance
@@ -35,7 +36,7 @@ from teleview.ground.regions import region_labels
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
-MODES = ("predictive", "paper", "warp-only", "delayed")
+MODES = DISPLAY_MODES
 
 
 class FrameError(ValueError):

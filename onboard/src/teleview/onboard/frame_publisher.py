@@ -34,7 +34,7 @@ def link_adapter(config: OnboardConfig) -> LinkAdapter | None:
             name: Configured(
                 cfg.jpeg_quality,
                 cfg.scale,
-                getattr(cfg, "fps", 30.0),
+                cfg.planned_fps,
                 0 if cfg.encoding == "jpeg" else round(cfg.bitrate_mbps * 1e6),
             )
             for name, cfg in (("ptz", config.ptz), ("omni", config.omni))
