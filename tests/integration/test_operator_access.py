@@ -214,7 +214,9 @@ def test_a_flood_and_a_1_mib_message_are_refused_and_the_pilot_keeps_control() -
                 await pilot.send_str(json.dumps({"type": "painted", "seq": 1}))  # the socket is still up
                 refused = await s.refused()
                 assert s.server.controller == me
-            arrived = sorted(t for t, cmd in s.vehicle.commands if cmd.yaw == s.server.full_stick_deg_s)
+            arrived = sorted(
+                t for t, cmd in s.vehicle.commands if cmd.yaw == s.server.messages.full_stick_deg_s
+            )
             densest = max(sum(1 for u in arrived if t <= u < t + 1.0) for t in arrived)
             print(f"1,000 inputs: {len(arrived)} commands reached the vehicle, at most {densest} in one "
                   f"second; refused {refused}")  # fmt: skip

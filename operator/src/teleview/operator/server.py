@@ -21,17 +21,18 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from importlib import resources
 
-from aiohttp import WSCloseCode, WSMsgType, web
+from aiohttp import web
 
 from teleview.common import keys, messages
 from teleview.common.command_auth import signer_for
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, EndpointError, check_endpoint, publisher
 from teleview.operator import page_limits as limits
+from teleview.operator.control import Control
 from teleview.operator.outbox import Outbox
 from teleview.operator.page_access import ROLE, ROLES, PageAccess, load_tokens
+from teleview.operator.page_messages import PageMessages
 from teleview.operator.relay import ViewRelay
-from teleview.operator.stick import shape_input
 from teleview.operator.study_desk import StudyDesk
 from teleview.operator.viewer import Viewer
 
@@ -70,10 +71,7 @@ class OperatorServer(ServiceBase):
         #: What a page may pick: the service's own vehicle first (a new page's), then the others.
         self.vehicles = [keys.check_id(v) for v in dict.fromkeys([vehicle, *vehicles])]
         self._signer = signer_for(zenoh_config)
-        self.full_stick_deg_s = full_stick_deg_s  # the rig's operator.full_stick_deg_s
         self.study = study
-        self.zoom_min_mm, self.zoom_max_mm = zoom_range_mm
-        self.zoom_mm = dict.fromkeys(self.vehicles, zoom_range_mm[0])
         self.connect = [check_endpoint(e, role="connect") for e in connect]  # bad input before any start
         self.listen = [check_endpoint(e, role="listen") for e in listen]
         self.host, self.port = host, port
@@ -85,23 +83,30 @@ class OperatorServer(ServiceBase):
             hostnames=tuple(hostnames),
         )
         self.viewers: dict[str, Viewer] = {}
-        #: Who steers each vehicle: one pilot's page at a time per vehicle.
-        self.controllers: dict[str, str | None] = dict.fromkeys(self.vehicles)
-        self.relay = ViewRelay(vehicle, self.viewers, self.controllers)
+        self.control = Control(self.vehicles, zoom_range_mm)
+        self.relay = ViewRelay(vehicle, self.viewers, self.control.holders)
         self.relay.study = study
         self._names = itertools.count(1)
         #: Each vehicle's newest calibration coverage (``teleview calibrate capture``), as the page gets it.
         self.coverage: dict[str, str] = {}
         self.outbox: Outbox | None = None
-        #: What the pages sent that was refused, by reason (the access checks count theirs apart).
-        self.refused: Counter[str] = Counter()
+        self.messages = PageMessages(
+            vehicles=self.vehicles,
+            control=self.control,
+            relay=self.relay,
+            full_stick_deg_s=full_stick_deg_s,  # the rig's operator.full_stick_deg_s
+            command=self.send_command,
+            delay=self._set_delay,
+            coverage=self.coverage,
+        )
+        self.messages.study = study
         self.runner: web.AppRunner | None = None
 
     # -- Zenoh side (callbacks on Zenoh threads hand over to the event loop) --------------------------
     @property
     def controller(self) -> str | None:
         """Who steers the service's own vehicle."""
-        return self.controllers[self.vehicle]
+        return self.control.holders[self.vehicle]
 
     def _on_coverage(self, loop: asyncio.AbstractEventLoop, vehicle: str, sample: object) -> None:
         """A live calibration capture's state: to the pages watching ``vehicle`` (a bad one is dropped)."""
@@ -142,6 +147,10 @@ class OperatorServer(ServiceBase):
         )
         self.outbox.gimbal(vehicle, cmd)
 
+    def _set_delay(self, vehicle: str, delay_s: float) -> None:
+        assert self.outbox is not None, "start() first"
+        self.outbox.display_delay(vehicle, delay_s)
+
     # -- web side -------------------------------------------------------------------------------------
     async def index(self, _request: web.Request) -> web.Response:
         page = resources.files("teleview.operator").joinpath("static/index.html").read_text(encoding="utf-8")
@@ -149,7 +158,7 @@ class OperatorServer(ServiceBase):
 
     async def websocket(self, request: web.Request) -> web.WebSocketResponse:
         if len(self.viewers) >= limits.MAX_CONNECTIONS:
-            self.refused["connections"] += 1
+            self.access.refused["connections"] += 1
             raise web.HTTPServiceUnavailable(text=f"{limits.MAX_CONNECTIONS} pages are connected already\n")
         ws = web.WebSocketResponse(heartbeat=10.0, max_msg_size=limits.MAX_MESSAGE_BYTES)
         await ws.prepare(request)
@@ -165,117 +174,13 @@ class OperatorServer(ServiceBase):
             await ws.send_str(self.coverage[viewer.vehicle])
         try:
             async for msg in ws:
-                await self._on_frame(viewer, msg)
+                await self.messages.on_frame(viewer, msg)
         finally:
             del self.viewers[viewer.name]
             self.relay.follow()
-            self._release(viewer)
+            self.messages.release(viewer)
             log.info("operator: %s left (%d watching)", viewer.name, len(self.viewers))
         return ws
-
-    async def _on_frame(self, viewer: Viewer, msg: object) -> None:
-        """One WebSocket message: a text one handled; one over the size limit refused (aiohttp closes
-        that socket: reading on would take the memory the limit is there to keep); a binary one answered
-        as malformed."""
-        kind, data = msg.type, msg.data  # type: ignore[attr-defined]
-        if kind == WSMsgType.TEXT:
-            try:
-                await self._on_message(viewer, limits.read_message(data))
-            except limits.Malformed as exc:
-                self.refused["malformed"] += 1
-                await viewer.ws.send_str(json.dumps({"type": "error", "error": f"malformed: {exc}"}))
-        elif kind == WSMsgType.ERROR and getattr(data, "code", None) == WSCloseCode.MESSAGE_TOO_BIG:
-            self.refused["oversize"] += 1
-            log.warning("operator: %s sent more than %d bytes at once", viewer.name, limits.MAX_MESSAGE_BYTES)
-        elif kind == WSMsgType.BINARY:
-            self.refused["malformed"] += 1
-            await viewer.ws.send_str(json.dumps({"type": "error", "error": "malformed: the page sends text"}))
-
-    async def _on_message(self, viewer: Viewer, msg: dict[str, object]) -> None:
-        kind = str(msg["type"])
-        if viewer.role != "pilot" and kind not in limits.VIEWER_MESSAGES:
-            self.refused["viewer"] += 1
-            await viewer.ws.send_str(
-                json.dumps({"type": "error", "error": f"a viewer's page may not {kind}"})
-            )
-        elif kind == "painted":  # the page has a frame on screen and may take the next
-            viewer.in_flight.pop(int(limits.number(msg, "seq", -1, -1, 2**63)), None)
-            viewer.painted += 1
-            self.relay.kick(viewer)
-        elif kind == "mode" and not (self.study is not None and self.study.session):
-            viewer.predicting = limits.flag(msg, "predicting", True)
-            self.relay.follow()
-        elif kind == "vehicle":
-            await self._pick(viewer, limits.text(msg, "vehicle"))
-        elif kind == "input":
-            await self._on_input(viewer, msg)
-        elif kind.startswith("study-") and self.study is not None:
-            await self._on_study(viewer, msg)
-        elif kind == "release" and self.controllers[viewer.vehicle] == viewer.name:
-            self.controllers[viewer.vehicle] = None
-
-    async def _on_input(self, viewer: Viewer, msg: dict[str, object]) -> None:
-        """A stick or key input: the page takes control if nobody holds it, then the command goes out
-        (at most :data:`~teleview.operator.page_limits.MAX_INPUTS_PER_S` a second per page)."""
-        yaw = shape_input(limits.number(msg, "yaw", 0.0, -1.0, 1.0)) * self.full_stick_deg_s
-        pitch = shape_input(limits.number(msg, "pitch", 0.0, -1.0, 1.0)) * self.full_stick_deg_s
-        step = limits.optional_number(msg, "zoom", -1.0, 1.0)
-        v = viewer.vehicle
-        if self.controllers[v] not in (None, viewer.name):
-            await viewer.ws.send_str(
-                json.dumps({"type": "control", "controller": self.controllers[v], "held": False})
-            )
-            return
-        if not viewer.inputs.take(time.monotonic()):
-            self.refused["input_rate"] += 1
-            return
-        if self.controllers[v] is None:
-            self.controllers[v] = viewer.name
-            log.info("operator: %s took control of %s", viewer.name, v)
-        if step is not None:  # zoom keys: one step of 25 % in or out, within the lens range
-            factor = 1.25 if step > 0 else 0.8
-            self.zoom_mm[v] = min(self.zoom_max_mm, max(self.zoom_min_mm, self.zoom_mm[v] * factor))
-        self.send_command(v, yaw, pitch, self.zoom_mm[v] if step is not None else None, viewer.name)
-
-    async def _on_study(self, viewer: Viewer, msg: dict[str, object]) -> None:
-        """A study message: the page's run started (the gimbal sent to the task's start), stopped, rated."""
-        assert self.study is not None and self.outbox is not None
-        try:
-            viewer.run, answer, start = self.study.message(viewer.run, msg, viewer.predicting)
-        except ValueError as exc:
-            await viewer.ws.send_str(json.dumps({"type": "error", "error": str(exc)}))
-            return
-        if start is not None and viewer.run is not None:  # a run starts: the ground set to its delay
-            self.send_command(viewer.vehicle, start[0], start[1], None, viewer.name, mode="angle")
-            self.outbox.display_delay(viewer.vehicle, viewer.run.delay_s)
-            if self.study.session:  # ... and the page to the case's view
-                viewer.predicting = viewer.run.prediction
-                self.relay.follow()
-        await viewer.ws.send_str(json.dumps(answer))
-
-    def _release(self, viewer: Viewer) -> None:
-        """Control of the viewer's vehicle given up, the gimbal stopped, if it held it."""
-        if self.controllers[viewer.vehicle] == viewer.name:
-            self.controllers[viewer.vehicle] = None
-            self.send_command(viewer.vehicle, 0.0, 0.0, None, viewer.name)
-            log.info("operator: %s released control of %s", viewer.name, viewer.vehicle)
-
-    async def _pick(self, viewer: Viewer, vehicle: str) -> None:
-        """The page shows (and steers) another vehicle: control of the one it left is released."""
-        if vehicle not in self.vehicles:
-            await viewer.ws.send_str(json.dumps({"type": "error", "error": f"no vehicle {vehicle!r} here"}))
-            return
-        if vehicle != viewer.vehicle:
-            self._release(viewer)
-            viewer.vehicle = vehicle
-            viewer.pending.clear()
-            viewer.in_flight.clear()
-            self.relay.follow()
-            log.info("operator: %s watches %s", viewer.name, vehicle)
-        answer = {"type": "vehicle", "vehicle": vehicle, "controller": self.controllers[vehicle]}
-        await viewer.ws.send_str(json.dumps(answer))
-        if vehicle in self.coverage:
-            await viewer.ws.send_str(self.coverage[vehicle])
 
     async def start(self) -> None:
         """Serve the page, then join Zenoh; :class:`ServeError` naming the address when it cannot be
@@ -318,8 +223,8 @@ class OperatorServer(ServiceBase):
 
     def _counters(self) -> dict[str, float | int | str]:
         """Read from the health thread; the event loop writes them."""
-        controllers = dict(self.controllers)
-        refused = Counter(dict(self.refused)) + Counter(dict(self.access.refused))  # copies first
+        controllers = dict(self.control.holders)
+        refused = Counter(dict(self.messages.refused)) + Counter(dict(self.access.refused))  # copies first
         return {
             "sent": 0 if self.outbox is None else self.outbox.sent,
             "viewers": len(self.viewers),
