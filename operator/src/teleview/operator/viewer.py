@@ -21,7 +21,7 @@ class Viewer:
     name: str
     ws: web.WebSocketResponse
     vehicle: str
-    role: str = "pilot"  # or "viewer": watches only (teleview.operator.page_access)
+    role: str = "viewer"  # or "pilot", who may steer (teleview.operator.page_access): none by default
     predicting: bool = True
     sending: bool = False
     pending: dict[str, tuple[bytes, bytes]] = field(default_factory=dict)
