@@ -122,18 +122,21 @@ class Hosts:
 
 
 def _reachable_interpreter() -> str:
-    """Shell that lets any user reach this Python: an overlay (of this mount namespace only, its upper
-    layer beside the test's ``/etc/teleview`` folder) over the highest folder on its path that others
-    may not enter (``/root``, for a Python under ``~/.pyenv``), with the folder's own mode opened;
-    nothing when every folder on the way is open. A deployment installs Python where its users reach it."""
-    real = Path(os.path.realpath(sys.executable))
-    closed = next((p for p in reversed(real.parents) if not os.stat(p).st_mode & 0o001), None)
-    if closed is None:
-        return ""
-    return (
+    """Shell that lets any user reach this Python and teleview's code: an overlay (of this mount
+    namespace only, its upper layer beside the test's ``/etc/teleview`` folder) over each folder on
+    their paths that others may not enter (``/root``, for a Python under ``~/.pyenv``; a clone in a
+    0700 temporary folder), with the folder's own mode opened, outermost first; nothing when every
+    folder on the way is open. A deployment installs both where its users reach them."""
+    needed = [Path(os.path.realpath(sys.executable)), Path(os.path.realpath(__file__))]
+    closed = sorted(
+        {p for path in needed for p in path.parents if not os.stat(p).st_mode & 0o001},
+        key=lambda p: len(p.parts),
+    )
+    return "".join(
         'top=$(mktemp -d -p "$(dirname "$0")") && mkdir "$top/upper" "$top/work" && '
         'chmod 0755 "$top/upper" && mount -t overlay overlay -o '
-        f'lowerdir={closed},upperdir="$top/upper",workdir="$top/work" {closed} && '
+        f'lowerdir={folder},upperdir="$top/upper",workdir="$top/work" {folder} && '
+        for folder in closed
     )
 
 
