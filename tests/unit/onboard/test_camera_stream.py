@@ -16,11 +16,12 @@ from teleview.common import annexb, recording
 from teleview.common.devices import GstreamerCamera, ReplayCamera, SimCamera, V4l2Camera
 from teleview.common.geometry import IDENTITY_QUAT, quat_from_euler
 from teleview.common.rig import RigConfig
-from teleview.onboard.camera.base import CameraError
+from teleview.common.video_encoder import VideoEncoder
+from teleview.onboard.camera.base import CameraError, CapturedFrame
 from teleview.onboard.camera.factory import make_camera
 from teleview.onboard.camera.frames import EncodedFrame
 from teleview.onboard.camera.sim import SimSources
-from teleview.onboard.camera.stream import CameraStream
+from teleview.onboard.camera.stream import CODED_BACKLOG, CameraStream
 from teleview.sim.world import World
 
 
@@ -129,6 +130,25 @@ def test_newest_frame_wins_and_drops_are_counted(tmp_path: Path) -> None:
     assert stream.drops == 38
     assert [f.seq for f in out] == [1, 2] and out[1].drops == 38
     assert stream.state == "finished"
+
+
+def test_access_units_a_device_coded_all_wait_in_order_and_a_backlog_resyncs_at_a_keyframe() -> None:
+    cfg = ReplayCamera(path="unused.mcap", encoding="jpeg")
+    stream = CameraStream("ptz", lambda: make_camera("ptz", cfg), cfg, lambda _frame: None)  # not started
+    encoder = VideoEncoder("h264", 64, 48, fps=30.0, bitrate_bps=200_000)
+    pictures = [np.full((48, 64, 3), 40 * i, np.uint8) for i in range(3)]
+    coded = [unit.data for i, p in enumerate(pictures) for unit in encoder.encode(p, i)]
+    units = [CapturedFrame(i, 64, 48, coded=data, codec="h264") for i, data in enumerate(coded)]
+    assert [annexb.is_keyframe(data, "h264") for data in coded] == [True, False, False]
+    assert [stream._hand_over(u) for u in units[:3]] == [0, 0, 0]  # every one kept, none dropped
+    for i in range(3, CODED_BACKLOG):
+        assert stream._hand_over(CapturedFrame(i, 64, 48, coded=units[1].coded, codec="h264")) == 0
+    # The backlog is full: it goes (it cannot be decoded without what this would push out), and inter
+    # pictures are refused until the next keyframe.
+    assert stream._hand_over(units[1]) == CODED_BACKLOG + 1
+    assert stream._hand_over(units[2]) == 1
+    assert stream._hand_over(units[0]) == 0
+    assert [u.capture_ns for u in stream._captures.take_due()] == [0]
 
 
 def test_delay_line_holds_frames_back(world: World, rig: RigConfig) -> None:

@@ -33,7 +33,7 @@ from teleview.cell.vision import JumpGate, StereoVision
 from teleview.common import keys, messages
 from teleview.common.clock import answer_clock_query
 from teleview.common.command_auth import CommandRefused, CommandVerifier, RefusalLog
-from teleview.common.delay_line import DelayLine
+from teleview.common.handoff import Delay, InOrder, Latest, emit_when_due
 from teleview.common.messages import M
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, HOUSEKEEPING, publisher
@@ -83,8 +83,7 @@ class ServoService(ServiceBase):
         self.cell = keys.check_id(cell)
         self.vision = vision
         self._gate = JumpGate(robot.limits.speed, robot.limits.angular_speed)
-        self._pair: tuple[bytes, int] | None = None  # the newest stereo JPEG and its capture time
-        self._pair_ready = threading.Condition()
+        self._pair: Latest[tuple[bytes, int]] = Latest()  # the newest stereo JPEG, its capture time
         self.poses = self.pairs_received = self.pairs_measured = 0
         self.vision_age_ms: float | None = None
         self.vision_error: str | None = None
@@ -194,20 +193,13 @@ class ServoService(ServiceBase):
         except messages.MessageError:  # no header, or not one
             self.rejected += 1
             return
-        with self._pair_ready:
-            self._pair = (sample.payload.to_bytes(), header.capture_ns)  # the newest only: vision keeps up
-            self.pairs_received += 1
-            self._pair_ready.notify()
+        self.pairs_received += 1
+        self._pair.put((sample.payload.to_bytes(), header.capture_ns))  # the newest only: vision keeps up
 
     def _vision_loop(self) -> None:
         assert self.vision is not None
-        while not self._stop.is_set():
-            with self._pair_ready:
-                if self._pair is None:
-                    self._pair_ready.wait(0.5)  # until a pair comes (or stop)
-                    continue
-                jpeg, capture_ns = self._pair
-                self._pair = None
+        while not self._stop.is_set() and (pair := self._pair.take()) is not None:
+            jpeg, capture_ns = pair
             image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
             try:
                 if image is None:
@@ -349,8 +341,7 @@ class ServoService(ServiceBase):
 
     def close(self) -> None:
         self.request_stop()
-        with self._pair_ready:
-            self._pair_ready.notify_all()
+        self._pair.close()
         self.close_base(join_s=2.0)  # the loops end before the arm is let go
         self.robot.close()
 
@@ -373,12 +364,16 @@ class SimVision(ServiceBase):
             "sim-vision", cell, connect=connect, listen=listen, zenoh_config=zenoh_config, label="sim vision"
         )
         self.cell, self.delay_s = cell, delay_s
-        self._line: DelayLine[messages.ServoPose] | None = None
+        self._line: InOrder[messages.ServoPose] = InOrder(delay=Delay(delay_s))
 
     def start(self) -> None:
         s = self.open()
         pub = publisher(s, keys.servo_pose(self.cell), COMMANDS)
-        self._line = DelayLine(self.delay_s, lambda pose: pub.put(messages.encode(pose)), name="sim-vision")
+
+        def emit(pose: messages.ServoPose) -> None:
+            pub.put(messages.encode(pose))
+
+        self.spawn(lambda: emit_when_due(self._line, emit), "sim-vision")
         self.declare(s.declare_subscriber(keys.servo_state(self.cell), self._on_state))
         self.announce_up(f"dead time {self.delay_s:.2f} s")
 
@@ -387,10 +382,8 @@ class SimVision(ServiceBase):
             state = messages.decode(sample.payload.to_bytes(), messages.ServoState)
         except messages.MessageError:
             return
-        if self._line is not None:
-            self._line.put(messages.ServoPose(capture_ns=state.stamp_ns, pose=state.tcp), state.stamp_ns)
+        self._line.put(messages.ServoPose(capture_ns=state.stamp_ns, pose=state.tcp), state.stamp_ns)
 
     def close(self) -> None:
-        if self._line is not None:
-            self._line.close()
+        self._line.close()
         self.close_base()

@@ -2,8 +2,9 @@
 thread, an encoder thread, an optional delay line, then the publisher.
 
 Capture and encoding run on their own threads so a slow encoder never delays a capture stamp. Between
-them a slot keeps only the newest capture (an overwritten one counts as a drop); the delay line, which
-holds what was encoded back by a fixed time, is bounded too. A source that cannot be opened or fails is
+them an :class:`~teleview.common.handoff.InOrder` keeps only the newest capture (a pushed-out one counts as
+a drop; a subclass may let more wait, as access units a device coded itself must); the delay line, which
+holds what was encoded back by a fixed time, is one too, bounded. A source that cannot be opened or fails is
 opened again with exponential backoff (from the first failure; once it delivers again, the next
 failure starts afresh); other streams are not affected.
 """
@@ -15,7 +16,7 @@ import threading
 from collections.abc import Callable
 from typing import Generic, Protocol, TypeVar
 
-from teleview.common.delay_line import DelayLine
+from teleview.common.handoff import Delay, InOrder, emit_when_due
 from teleview.common.priority import run_as_bulk
 
 F = TypeVar("F")  # what the source captures
@@ -35,37 +36,6 @@ class Source(Protocol[F_co]):
     def disconnect(self) -> None: ...
 
 
-class Slot(Protocol[F]):
-    def put(self, item: F) -> bool: ...  # True: it overwrote (or refused) one never taken
-    def take(self, timeout: float) -> F | None: ...
-    def wake(self) -> None: ...
-
-
-class NewestSlot(Generic[F]):
-    """The newest capture only; :meth:`put` reports whether it overwrote one never taken."""
-
-    def __init__(self) -> None:
-        self._item: F | None = None
-        self._cond = threading.Condition()
-
-    def put(self, item: F) -> bool:
-        with self._cond:
-            dropped, self._item = self._item is not None, item
-            self._cond.notify()
-        return dropped
-
-    def take(self, timeout: float) -> F | None:
-        with self._cond:
-            if self._item is None:
-                self._cond.wait(timeout)
-            item, self._item = self._item, None
-        return item
-
-    def wake(self) -> None:
-        with self._cond:
-            self._cond.notify_all()
-
-
 class CaptureStream(Generic[F, E]):
     """Runs one source until :meth:`stop`: ``open_source()`` makes it (again after a failure), ``encode``
     turns a capture into what ``publish`` takes (None: nothing to publish), ``errors`` are the source's
@@ -81,7 +51,6 @@ class CaptureStream(Generic[F, E]):
         *,
         captured_ns: Callable[[E], int],
         errors: tuple[type[Exception], ...],
-        slot: Slot[F] | None = None,
         delay_s: float = 0.0,
         delay_limit: int | None = None,
         nice: int = 0,
@@ -92,13 +61,13 @@ class CaptureStream(Generic[F, E]):
         self.name, self.nice, self.delay_s = name, nice, delay_s
         self._open, self._encode_one, self._publish = open_source, encode, publish
         self._captured_ns, self._errors = captured_ns, errors
-        self._slot: Slot[F] = slot if slot is not None else NewestSlot()
+        self._captures: InOrder[F] = InOrder(limit=1)  # to the encoder thread: the newest only
         self._delay_limit, self._backoff_s = delay_limit, backoff_s
         self._log, self._label = log or logging.getLogger("teleview.stream"), label
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._threads: list[threading.Thread] = []
-        self._delay_line: DelayLine[E] | None = None
+        self._delay_line: InOrder[E] | None = None
         self.source: Source[F] | None = None  # the open source, while there is one
         self.state = "starting"
         self.captured = self.published = self.drops = self.errors = self.reconnects = 0
@@ -107,16 +76,11 @@ class CaptureStream(Generic[F, E]):
         self.ended = threading.Event()
 
     def start(self) -> None:
+        roles = [(self._capture_loop, "capture"), (self._encode_loop, "encode")]
         if self.delay_s > 0:
-            self._delay_line = DelayLine(
-                self.delay_s,
-                self._emit,
-                name=f"{self.name}-delay",
-                limit=self._delay_limit,
-                on_drop=lambda _item: self.count_drop(),
-                on_start=self._as_bulk,
-            )
-        for target, role in ((self._capture_loop, "capture"), (self._encode_loop, "encode")):
+            self._delay_line = InOrder(self._delay_limit, delay=Delay(self.delay_s))
+            roles.append((self._delay_loop, "delay"))
+        for target, role in roles:
             thread = threading.Thread(target=target, name=f"{self.name}-{role}", daemon=True)
             thread.start()
             self._threads.append(thread)
@@ -132,13 +96,15 @@ class CaptureStream(Generic[F, E]):
         source = self.source
         if source is not None:
             source.stop()
-        self._slot.wake()
+        self._captures.close()
 
     def join(self, timeout: float = 5.0) -> None:
-        for thread in self._threads:
+        for thread in self._threads[:2]:
             thread.join(timeout)
         if self._delay_line is not None:
             self._delay_line.close()  # what it still holds is dropped, as a stopped source's last items
+        for thread in self._threads[2:]:
+            thread.join(timeout)
 
     @property
     def stopping(self) -> threading.Event:
@@ -153,8 +119,10 @@ class CaptureStream(Generic[F, E]):
         with self._lock:
             self.drops += 1
 
-    def _as_bulk(self) -> None:
+    def _delay_loop(self) -> None:
+        assert self._delay_line is not None
         run_as_bulk(self.nice)
+        emit_when_due(self._delay_line, self._emit)
 
     def _capture_loop(self) -> None:
         run_as_bulk(self.nice)  # video yields the CPU to commands and attitude
@@ -204,7 +172,7 @@ class CaptureStream(Generic[F, E]):
                         return
                     self._wait_s = 0.0  # it delivers: a later failure starts the backoff afresh
                     self.captured += 1
-                    if self._slot.put(item):
+                    for _ in range(self._hand_over(item)):
                         self.count_drop()
             except self._errors as exc:
                 self._failed(f"failed ({exc})")
@@ -212,19 +180,22 @@ class CaptureStream(Generic[F, E]):
                 source.disconnect()
                 self.source = None
 
+    def _hand_over(self, item: F) -> int:
+        """Give a capture to the encoder thread; how many captures that dropped (the newest wins)."""
+        return len(self._captures.put(item))
+
     def _encode_loop(self) -> None:
         run_as_bulk(self.nice)
-        while not self._stop.is_set():
-            item = self._slot.take(0.2)
-            if item is None:
-                continue
-            encoded = self._encode_one(item)
-            if encoded is None:
-                continue
-            if self._delay_line is not None:
-                self._delay_line.put(encoded, self._captured_ns(encoded))
-            else:
-                self._emit(encoded)
+        while not self._stop.is_set() and (items := self._captures.take()):
+            for item in items:
+                encoded = self._encode_one(item)
+                if encoded is None:
+                    continue
+                if self._delay_line is not None:
+                    for _ in self._delay_line.put(encoded, self._captured_ns(encoded)):
+                        self.count_drop()
+                else:
+                    self._emit(encoded)
 
     def _emit(self, item: E) -> None:
         self._publish(item)

@@ -22,7 +22,7 @@ from teleview.common.images import Image, as_image
 from teleview.common.priority import BULK_NICE
 from teleview.common.video_encoder import EncoderError, Refinement, VideoEncoder
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
-from teleview.onboard.camera.frames import EncodedFrame, FrameSlot
+from teleview.onboard.camera.frames import EncodedFrame
 from teleview.onboard.link_adapt import Applied, LinkAdapter
 
 log = logging.getLogger("teleview.onboard.camera")
@@ -30,6 +30,8 @@ log = logging.getLogger("teleview.onboard.camera")
 
 #: The fewest seconds between two keyframes made because the ground asked (more requests are counted).
 KEYFRAME_MIN_INTERVAL_S = 0.25
+#: How many access units a device coded itself may wait for the encoder thread (2 s at 30 fps).
+CODED_BACKLOG = 60
 
 
 class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
@@ -45,7 +47,7 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
         delay_s: float = 0.0,
         nice: int = BULK_NICE,
     ) -> None:
-        fps = getattr(config, "fps", 30.0)
+        fps = config.planned_fps
         super().__init__(
             name,
             factory,
@@ -53,7 +55,6 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
             publish,
             captured_ns=lambda frame: frame.capture_ns,
             errors=(CameraError,),
-            slot=FrameSlot(),
             delay_s=delay_s,
             delay_limit=max(2, math.ceil(delay_s * fps * 1.5) + 2),  # what that delay needs
             nice=nice,
@@ -74,6 +75,22 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
         self.skipped = 0
         self._last_encoded_at = 0.0
         self._published_at: deque[float] = deque(maxlen=512)
+        self._resync = False  # access units were dropped: none passes until the device's next keyframe
+
+    def _hand_over(self, item: CapturedFrame) -> int:
+        """A picture: the newest only. An access unit a device coded itself: every one, in order (each
+        needs the ones before it), up to :data:`CODED_BACKLOG`; past that the backlog goes, counted, and
+        the stream waits for the device's next keyframe, as the ground's decoder would."""
+        if item.coded is None or item.codec is None:
+            return super()._hand_over(item)
+        dropped = 0
+        if len(self._captures) >= CODED_BACKLOG:  # only this thread puts: it cannot fill up meanwhile
+            dropped, self._resync = self._captures.clear(), True
+        if self._resync and not annexb.is_keyframe(item.coded, item.codec):
+            return dropped + 1
+        self._resync = False
+        self._captures.put(item, limit=CODED_BACKLOG)
+        return dropped
 
     def _encode_next(self, frame: CapturedFrame) -> EncodedFrame | None:
         """The frame coded as the link allows now; None if it is above the rate the link carries."""
