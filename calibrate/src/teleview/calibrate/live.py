@@ -13,20 +13,18 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
+from teleview.common.handoff import Delay
 from teleview.common.rig import RigConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, FRAMES, publisher
 from teleview.ground.composite import Frame
 from teleview.ground.decode import Decoding
-from teleview.ground.frame_queue import FrameQueue
+from teleview.ground.frame_queue import frame_queue
 from teleview.ground.history import AttitudeHistory, HistoryError
-from teleview.ground.ingest import Arrivals, Ingest
+from teleview.ground.ingest import Ingest, new_arrivals
 from teleview.ground.service import command_model
 from teleview.ground.shown import CAMERAS, Shown
 from teleview.ground.stages import StageCpu
-
-#: Frames held per camera between arrival and decoding: a capture wants the newest, not every one.
-QUEUE = 4
 
 
 class LiveCameras(ServiceBase):
@@ -45,12 +43,12 @@ class LiveCameras(ServiceBase):
         self.rig, self.cameras = rig, tuple(cameras)
         self.history = AttitudeHistory(duration_s=10.0)
         self.cpu, self.rejected = StageCpu(), Counter[str]()
-        self.queues = {cam: FrameQueue(QUEUE) for cam in CAMERAS}
-        self.shown, arrivals = Shown(), Arrivals()
+        self.queues = {cam: frame_queue(Delay(0.0)) for cam in CAMERAS}  # shown as soon as they come
+        self.shown = Shown()
         self.ingest = Ingest(
             queues=self.queues,
             shown=self.shown,
-            arrivals=arrivals,
+            arrivals=new_arrivals(),  # nothing composes: nothing waits on them
             history=self.history,
             body=AttitudeHistory(duration_s=10.0),
             commands=command_model(rig, feed_forward=False),
@@ -61,14 +59,11 @@ class LiveCameras(ServiceBase):
             rig,
             queues=self.queues,
             shown=self.shown,
-            arrivals=arrivals,
             size=(rig.ptz.width, rig.ptz.height),  # decoded whole: the calibration needs every pixel
-            delay_ns=0,
             request_keyframe=self._request_keyframe,
             cpu=self.cpu,
             rejected=self.rejected,
         )
-        self._arrivals = arrivals
         self._pub_keyframe: dict[str, zenoh.Publisher] = {}
         self._pub_coverage: zenoh.Publisher | None = None
 
@@ -91,13 +86,15 @@ class LiveCameras(ServiceBase):
         )
         stop = self.stopping
         self.spawn(functools.partial(ingest.clock_loop, session, v, stop), "calibrate-clock")
-        self.spawn(functools.partial(self.decoding.loop, stop), "calibrate-decode")
+        for cam in CAMERAS:
+            self.spawn(functools.partial(self.decoding.loop, cam, stop), f"calibrate-decode-{cam}")
         for cam in self.cameras:  # a picture at once rather than at the next keyframe
             self._request_keyframe(cam, "calibration capture")
         self.announce_up(f"capturing {', '.join(self.cameras)}")
 
     def newest(self, camera: str) -> Frame | None:
-        return self.shown.current(camera)[0]
+        shown = self.shown.picture(camera)
+        return None if shown is None else shown.frame
 
     def attitude_at(self, capture_ns: int) -> np.ndarray | None:
         """The gimbal's attitude (w, x, y, z) when a frame was captured, or None if it is not known."""
@@ -117,5 +114,5 @@ class LiveCameras(ServiceBase):
 
     def close(self) -> None:
         self.request_stop()
-        self._arrivals.wake_all()
+        self.decoding.close()
         self.close_base()

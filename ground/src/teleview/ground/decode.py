@@ -1,9 +1,11 @@
-"""Pictures from what the delay lines release: every access unit decoded in order (an inter frame needs
-its predecessors), JPEGs decoded at the size the output needs, and only the newest clean picture of each
-camera kept for the display (:class:`~teleview.ground.shown.Shown`). Off the render thread."""
+"""Pictures from what each camera's queue releases once due: every access unit decoded in order (an inter
+frame needs its predecessors), JPEGs decoded at the size the output needs, and only the newest clean
+picture of each camera kept for the display (:class:`~teleview.ground.shown.Shown`). A thread per
+camera, off the render thread, each asleep until its queue has a frame due."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import threading
 import time
@@ -16,15 +18,14 @@ import numpy as np
 from teleview.common import messages
 from teleview.common.rig import RigConfig
 from teleview.ground.composite import Frame
-from teleview.ground.frame_queue import FrameQueue, Received
-from teleview.ground.ingest import Arrivals
-from teleview.ground.shown import CAMERAS, Shown
+from teleview.ground.frame_queue import FrameQueue, Received, to_decode
+from teleview.ground.shown import CAMERAS, Picture, Shown, coded_quality
 from teleview.ground.stages import FrameTimes, StageCpu
 from teleview.ground.video_decoder import StreamDecoder
 
 
 class Decoding:
-    """The decode loop: what each camera's delay line releases, decoded; the newest clean picture shown."""
+    """The decode loops: what each camera's queue releases, decoded; the newest clean picture shown."""
 
     def __init__(
         self,
@@ -32,63 +33,61 @@ class Decoding:
         *,
         queues: dict[str, FrameQueue],
         shown: Shown,
-        arrivals: Arrivals,
         size: tuple[int, int],
-        delay_ns: int,
         request_keyframe: Callable[[str, str], None],
         cpu: StageCpu,
         rejected: Counter[str],
     ) -> None:
-        self.rig, self.queues, self.shown, self.arrivals = rig, queues, shown, arrivals
-        self.size, self.delay_ns, self.cpu, self.rejected = size, delay_ns, cpu, rejected
+        self.rig, self.queues, self.shown = rig, queues, shown
+        self.size, self.cpu, self.rejected = size, cpu, rejected
         self.decoders = {cam: StreamDecoder(cam, functools.partial(request_keyframe, cam)) for cam in CAMERAS}
 
-    def loop(self, stop: threading.Event) -> None:
+    def loop(self, camera: str, stop: threading.Event) -> None:
+        """Decodes ``camera``'s frames as they fall due, until ``stop`` (and :meth:`close`)."""
         # Decoding runs at the render thread's priority: the composite is only as fresh as its frames, and
         # a decoder that yields to a display loop that is always runnable never gets the CPU (the omni
         # fill once arrived 20 s late that way). The render loop keeps its own share (RenderPacer).
-        arrivals = self.arrivals
-        while not stop.is_set():
-            with arrivals.cond:
-                arrivals.cond.wait(0.02)  # new frames wake us; the timeout releases held (delayed) frames
-                arrivals.new_frame = False
-            now = time.time_ns()
-            for camera, queue in self.queues.items():
-                items = queue.due(now, self.delay_ns)
-                if items:
-                    with self.cpu.stage("decode"):
-                        self.decode(camera, items)
+        queue = self.queues[camera]
+        while not stop.is_set() and (items := to_decode(queue.take())):
+            with self.cpu.stage("decode"):
+                self.decode(camera, items)
+
+    def close(self) -> None:
+        """Ends the loops (what is still queued is not decoded)."""
+        for queue in self.queues.values():
+            queue.close()
 
     def decode(self, camera: str, items: list[Received]) -> None:
         """Decode what is due, in order; show the newest picture that decoded cleanly."""
         taken = time.time_ns()
-        previous, previous_jpeg = self.shown.current(camera)
+        shown = self.shown.picture(camera)
         item = items[-1]
-        if previous is not None and item.capture_ns <= previous.capture_ns:
+        if shown is not None and item.capture_ns <= shown.frame.capture_ns:
             self.rejected[f"{camera}_out_of_order"] += 1
             return
+        quality = None
         if item.coded:
-            decoded = self._decode_coded(camera, items, previous, taken)
+            decoded = self._decode_coded(camera, items, shown, taken)
             if decoded is None:
                 return
             image, item = decoded
             last = next(it for it in reversed(items) if not it.header.repeat)
-            self.shown.coded(camera, last.header, len(last.data))
-        elif previous is not None and previous_jpeg == item.data:  # the same picture again: a new time only
-            self._show_again(camera, previous, item, taken)
+            quality = coded_quality(last.header, len(last.data))
+        elif shown is not None and shown.jpeg == item.data:  # the same picture again: a new time only
+            self._show_again(camera, shown, item, taken)
             return
         else:
-            jpeg = self._decode_jpeg(camera, item)
-            if jpeg is None:
+            decoded_jpeg = self._decode_jpeg(camera, item)
+            if decoded_jpeg is None:
                 return
-            image = jpeg
+            image = decoded_jpeg
         frame = Frame(image, item.capture_ns, item.header.focal_mm, item.header.seq)
         times = frame_times(item, taken, time.time_ns())
-        self.shown.show(camera, frame, item.header, times, b"" if item.coded else item.data)
-        self.arrivals.wake_all()
+        jpeg = None if item.coded else item.data
+        self.shown.show(camera, Picture(frame, item.header, times, jpeg, quality))
 
     def _decode_coded(
-        self, camera: str, items: list[Received], previous: Frame | None, taken: int
+        self, camera: str, items: list[Received], shown: Picture | None, taken: int
     ) -> tuple[np.ndarray, Received] | None:
         """Every access unit in order; the newest picture and the item it shows, or None (nothing new)."""
         decoder = self.decoders[camera]
@@ -97,8 +96,8 @@ class Decoding:
         for earlier in units[:-1]:  # each needed by the ones after it; no picture made of it
             decoder.feed(earlier.header, earlier.data)
         if not units:  # only repeats: the picture on display again, if it is the one they repeat
-            if decoder.shows(item.header.seq) and previous is not None:
-                self._show_again(camera, previous, item, taken)
+            if decoder.shows(item.header.seq) and shown is not None:
+                self._show_again(camera, shown, item, taken)
             return None
         last = units[-1]
         image = decoder.feed(last.header, last.data, size=self.decode_size(camera, last.header))
@@ -117,10 +116,11 @@ class Decoding:
             return None
         return np.asarray(decoded, np.uint8)
 
-    def _show_again(self, camera: str, previous: Frame, item: Received, taken: int) -> None:
+    def _show_again(self, camera: str, shown: Picture, item: Received, taken: int) -> None:
         """The picture on display, captured again at ``item``'s time (a still camera)."""
-        frame = Frame(previous.image, item.capture_ns, item.header.focal_mm, item.header.seq)
-        self.shown.show(camera, frame, item.header, frame_times(item, taken, taken), None)
+        frame = Frame(shown.frame.image, item.capture_ns, item.header.focal_mm, item.header.seq)
+        times = frame_times(item, taken, taken)
+        self.shown.show(camera, dataclasses.replace(shown, frame=frame, header=item.header, times=times))
 
     def decode_size(self, camera: str, header: messages.FrameHeader) -> tuple[int, int]:
         """The size to decode a frame at: half the camera's where the output needs no more."""

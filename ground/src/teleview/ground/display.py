@@ -16,11 +16,11 @@ import zenoh
 
 from teleview.common import messages
 from teleview.common.geometry import Quat, euler_from_quat
+from teleview.common.handoff import Delay, InOrder
 from teleview.common.rig import RigConfig
 from teleview.ground.composite import Composite, Compositor, Frame, FrameError
-from teleview.ground.handoff import Handoff
 from teleview.ground.history import AttitudeHistory, HistoryError
-from teleview.ground.ingest import Arrivals
+from teleview.ground.ingest import Arrivals, Arrived
 from teleview.ground.pacing import DisplayClock, RenderPacer
 from teleview.ground.shown import Shown
 from teleview.ground.stages import FrameTimes, StageCpu, StageStats
@@ -35,13 +35,14 @@ View = Literal["composite", "delayed"]
 @dataclass(frozen=True)
 class DisplaySettings:
     """``mode``: the composite's (the delayed view is always ``delayed``); ``ahead_ns``: how far past
-    the time it is made a composite predicts; ``delay_ns``: the display delay, for the stale mark."""
+    the time it is made a composite predicts; ``delay``: the display delay (the ground's one), for the
+    stale mark."""
 
     size: tuple[int, int]
     mode: str
     jpeg_quality: int
     ahead_ns: int
-    delay_ns: int
+    delay: Delay
     render_on_attitude: bool
 
 
@@ -96,35 +97,35 @@ class Display:
         self.errors: Counter[str] = Counter()
         self.published = 0
         self._seq = 0
-        self._to_encoder: Handoff[_Composed] = Handoff()
+        # One place: the display loop composes the next while the encoder thread encodes this one, and a
+        # display loop that outruns its encoder is held back by it (which the pacer then sees).
+        self._to_encoder: InOrder[_Composed] = InOrder(limit=1, block=True)
         self._pub: dict[View, zenoh.Publisher] = {}
 
     def bind(self, composite: zenoh.Publisher, delayed: zenoh.Publisher) -> None:
         self._pub = {"composite": composite, "delayed": delayed}
 
     def close(self) -> None:
-        """Ends the encode loop once it has published what it holds."""
+        """Ends the render loop's wait, and the encode loop once it has published what it holds."""
+        self.arrivals.close()
         self._to_encoder.close()
 
     # -- composing -------------------------------------------------------------------------------------
-    def _wait_for_tick(self, clock: DisplayClock, stop: threading.Event) -> tuple[int, int]:
-        """Until the display clock, an attitude sample or a command says compose; the newest sample's
-        number and arrival."""
-        arrivals = self.arrivals
-        with arrivals.cond:
-            while not stop.is_set():
-                wait_ns = clock.wait_ns(
-                    time.monotonic_ns(),
-                    self.pacer.interval_ns,
-                    attitude_ns=arrivals.attitude_mono_ns,
-                    command=arrivals.new_command,
-                )
-                if wait_ns == 0:
-                    break
-                arrivals.cond.wait(wait_ns / 1e9)
-            arrivals.new_command = False
-            seq, arrival, _ = arrivals.last_attitude
-        return seq, arrival
+    def _wait_for_tick(self, clock: DisplayClock, stop: threading.Event, seen: Arrived) -> Arrived:
+        """Until the display clock, an attitude sample or a command says compose; what had arrived then
+        (``seen``: what had arrived at the last composite)."""
+        arrived = self.arrivals.peek() or seen
+        while not stop.is_set():
+            wait_ns = clock.wait_ns(
+                time.monotonic_ns(),
+                self.pacer.interval_ns,
+                attitude_ns=arrived.attitude_mono_ns,
+                command=arrived.commands != seen.commands,
+            )
+            if wait_ns == 0:
+                break
+            arrived = self.arrivals.take(wait_ns / 1e9) or arrived
+        return arrived
 
     def render_loop(self, stop: threading.Event) -> None:
         """Composites at the display rate, slowed by the pacer when composing costs more than its share of
@@ -132,8 +133,10 @@ class Display:
         arrives, and at once on a command (:class:`DisplayClock`)."""
         clock = DisplayClock(sync=self.settings.render_on_attitude, start_ns=time.monotonic_ns())
         last_ptz: Frame | None = None
+        arrived = Arrived()
         while not stop.is_set():
-            seq, arrival = self._wait_for_tick(clock, stop)
+            arrived = self._wait_for_tick(clock, stop, arrived)
+            seq, arrival = arrived.attitude_seq, arrived.attitude_arrival_ns
             started = time.monotonic_ns()
             clock.started(started, self.pacer.interval_ns)
             ptz, omni, times = self.shown.snapshot()
@@ -184,8 +187,9 @@ class Display:
     # -- publishing ------------------------------------------------------------------------------------
     def encode_loop(self) -> None:
         """Encodes and publishes each composite the display loop hands over, while it makes the next."""
-        while (item := self._to_encoder.take()) is not None:
-            self._publish(item)
+        while items := self._to_encoder.take():
+            for item in items:
+                self._publish(item)
 
     def _stages(self, item: _Composed, published_ns: int) -> dict[str, dict[str, float]]:
         """The stage times of the very frames this composite shows."""
@@ -219,7 +223,7 @@ class Display:
             omni_fraction=m.omni_fraction,
             empty_fraction=m.empty_fraction,
             predicting=item.view == "composite" and item.mode != "delayed",
-            stale=m.content_age_s > self.settings.delay_ns / 1e9 + STALE_AFTER_S or m.extrapolation_clamped,
+            stale=m.content_age_s > self.settings.delay.seconds + STALE_AFTER_S or m.extrapolation_clamped,
             attitude_seq=item.seq,
             attitude_arrival_ns=item.arrival,
             yaw_deg=math.degrees(yaw),

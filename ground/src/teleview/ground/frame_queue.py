@@ -1,17 +1,21 @@
-"""The frames of one camera between their arrival and the decoder, held until they are old enough.
+"""The frames of one camera between their arrival and the decoder, held until they are as old as the
+display delay: an :class:`~teleview.common.handoff.InOrder` that reads the ground's one
+:class:`~teleview.common.handoff.Delay`.
 
 A JPEG stands alone, so of the frames due at once the decoder takes only the newest; an H.264/H.265
 access unit needs the ones before it, so every one due is handed over, in order. The queue is bounded
 (JPEGs: what the display delay needs; access units: more, a few seconds' worth, since losing one costs a
-keyframe); what does not fit is dropped from the old end and counted, and the decoder sees the gap.
+keyframe); what does not fit is dropped from the old end and counted, and the decoder sees the gap. A
+frame captured no later than one already waiting is refused (out of order).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from teleview.common import messages
-from teleview.common.delay_line import DelayQueue
+from teleview.common.handoff import Delay, InOrder
 
 #: How many more access units than JPEG frames a queue holds (4 s at 30 fps).
 CODED_EXTRA = 120
@@ -30,30 +34,26 @@ class Received:
         return self.header.codec != "jpeg"
 
 
-class FrameQueue:
-    """One camera's frames not yet decoded, oldest first, on the common :class:`DelayQueue` (its
-    delay is the caller's: :meth:`due` takes it). Thread-safe."""
+FrameQueue = InOrder[Received]
 
-    def __init__(self, limit: int) -> None:
-        self.limit = limit
-        self._queue: DelayQueue[Received] = DelayQueue(limit=limit)
 
-    def set_limit(self, limit: int) -> None:
-        """A new bound (the display delay changed); frames over it go as the next ones come."""
-        self.limit = self._queue.limit = limit
+def frame_queue(delay: Delay) -> FrameQueue:
+    """A camera's queue, bounded by what ``delay`` needs (read at each frame: the delay may change)."""
+    return InOrder(lambda: queue_limit(delay.seconds), delay=delay, in_order=True)
 
-    @property
-    def dropped(self) -> int:
-        return self._queue.dropped
 
-    def put(self, item: Received) -> None:
-        """Refused if older than what is already waiting (out of order)."""
-        self._queue.put(
-            item, item.capture_ns, limit=self.limit + CODED_EXTRA if item.coded else None, in_order=True
-        )
+def queue_limit(delay_s: float) -> int:
+    """How many frames of a camera may wait to be shown: a delay's worth at 60 fps, and half again."""
+    return max(4, math.ceil(delay_s * 60 * 1.5) + 4)
 
-    def due(self, now_ns: int, delay_ns: int) -> list[Received]:
-        """The frames captured at least ``delay_ns`` ago, in order: every access unit, and of the JPEGs
-        only one that is the newest of them all (older JPEGs are discarded)."""
-        taken = self._queue.take_due(now_ns - delay_ns)
-        return [item for i, item in enumerate(taken) if item.coded or i == len(taken) - 1]
+
+def put_frame(queue: FrameQueue, item: Received) -> None:
+    """``item`` waits for its due time; an access unit may wait among :data:`CODED_EXTRA` more."""
+    limit = queue.limit
+    queue.put(item, item.capture_ns, limit=limit + CODED_EXTRA if item.coded and limit else None)
+
+
+def to_decode(items: list[Received]) -> list[Received]:
+    """Of frames due at once, every access unit, and of the JPEGs only one that is the newest of them
+    all (older JPEGs are discarded)."""
+    return [item for i, item in enumerate(items) if item.coded or i == len(items) - 1]

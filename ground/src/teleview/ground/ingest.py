@@ -1,5 +1,5 @@
 """What reaches the ground from the vehicle, checked and put on the ground's clock: frames (whole again,
-validated, in each camera's delay line), gimbal and body attitude (de-duplicated, into the histories),
+validated, in each camera's queue), gimbal and body attitude (de-duplicated, into the histories),
 the gimbal commands heard on their way (the feed-forward), and the clock offset (the ``clock``
 queryable, asked quickly until the estimate has its fill)."""
 
@@ -10,7 +10,7 @@ import threading
 import time
 import zlib
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -18,7 +18,8 @@ import zenoh
 
 from teleview.common import annexb, chunks, keys, messages
 from teleview.common.clock import ClockOffsetEstimator, RemoteClock
-from teleview.ground.frame_queue import FrameQueue, Received
+from teleview.common.handoff import Latest
+from teleview.ground.frame_queue import FrameQueue, Received, put_frame
 from teleview.ground.history import AttitudeHistory, Commanded
 from teleview.ground.link_report import ReceptionStats
 from teleview.ground.stages import StageCpu
@@ -35,36 +36,41 @@ FUTURE_TOLERANCE_NS = 2_000_000_000
 RECENT_ATTITUDE = 512
 
 
-@dataclass
-class Arrivals:
-    """What the display waits on: a new frame, a command, the newest attitude sample. ``cond`` guards it."""
+@dataclass(frozen=True)
+class Arrived:
+    """What the display wakes for, as one value (in a :class:`~teleview.common.handoff.Latest`): the
+    newest attitude sample (its number, arrival and capture on the ground clock, and when it arrived on
+    the monotonic clock), and how many commands have come."""
 
-    cond: threading.Condition = field(default_factory=threading.Condition)
-    new_frame: bool = False
-    new_command: bool = False
-    last_attitude: tuple[int, int, int] = (0, 0, 0)  # seq, arrival ns (ground), capture ns (ground)
-    attitude_mono_ns: int = 0  # when the newest attitude sample arrived (monotonic)
+    attitude_seq: int = 0
+    attitude_arrival_ns: int = 0
+    attitude_capture_ns: int = 0
+    attitude_mono_ns: int = 0
+    commands: int = 0
 
-    def frame(self) -> None:
-        with self.cond:
-            self.new_frame = True
-            self.cond.notify_all()
+    def with_attitude(self, seq: int, arrival_ns: int, capture_ns: int) -> Arrived | None:
+        """This with a newer sample in (None: ``capture_ns`` is older than the one held)."""
+        if capture_ns < self.attitude_capture_ns:
+            return None
+        return replace(
+            self,
+            attitude_seq=seq,
+            attitude_arrival_ns=arrival_ns,
+            attitude_capture_ns=capture_ns,
+            attitude_mono_ns=time.monotonic_ns(),
+        )
 
-    def command(self) -> None:
-        with self.cond:
-            self.new_command = True
-            self.cond.notify_all()
+    def with_command(self) -> Arrived:
+        return replace(self, commands=self.commands + 1)
 
-    def attitude(self, seq: int, arrival_ns: int, capture_ns: int) -> None:
-        with self.cond:
-            if capture_ns >= self.last_attitude[2]:
-                self.last_attitude = (seq, arrival_ns, capture_ns)
-                self.attitude_mono_ns = time.monotonic_ns()
-                self.cond.notify_all()
 
-    def wake_all(self) -> None:
-        with self.cond:
-            self.cond.notify_all()
+Arrivals = Latest[Arrived]
+
+
+def new_arrivals() -> Arrivals:
+    wakes: Arrivals = Latest()
+    wakes.put(Arrived())
+    return wakes
 
 
 @dataclass(frozen=True)
@@ -179,10 +185,9 @@ class Ingest:
         self.received[camera] += 1
         self.reception[camera].add(time.time_ns(), capture, len(payload), header.seq)
         publish = self.clock.to_local(header.publish_ns)
-        self.queues[camera].put(Received(header, capture, payload, publish, arrival))
+        put_frame(self.queues[camera], Received(header, capture, payload, publish, arrival))
         if self.rerun is not None:
             self.rerun.frame(camera, payload, capture)
-        self.arrivals.frame()
 
     # -- attitude and commands -------------------------------------------------------------------------
     def _attitude(self, sample: zenoh.Sample, kind: str) -> messages.AttitudeSample | None:
@@ -214,7 +219,7 @@ class Ingest:
                 hold_ns=model.hold_ns,
             )
         )
-        self.arrivals.command()  # shown at once
+        self.arrivals.update(lambda arrived: None if arrived is None else arrived.with_command())  # at once
 
     def on_attitude(self, sample: zenoh.Sample) -> None:
         with self.cpu.stage("ingest"):
@@ -250,7 +255,8 @@ class Ingest:
         self.received["attitude"] += 1
         if self.rerun is not None:
             self.rerun.attitude(capture, np.asarray(msg.q))
-        self.arrivals.attitude(msg.seq, arrival, capture)
+        seq = msg.seq
+        self.arrivals.update(lambda old: None if old is None else old.with_attitude(seq, arrival, capture))
 
     def on_body(self, sample: zenoh.Sample) -> None:
         msg = self._attitude(sample, "body")

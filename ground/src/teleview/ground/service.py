@@ -9,10 +9,8 @@ old (the seed's experimental condition); attitude is never held.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import logging
-import math
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -23,6 +21,7 @@ import zenoh
 
 from teleview.common import keys, messages
 from teleview.common.devices import SimGimbal
+from teleview.common.handoff import Delay
 from teleview.common.rig import RigConfig
 from teleview.common.sections import GroundConfig
 from teleview.common.service import ServiceBase
@@ -34,9 +33,9 @@ from teleview.common.session import (
 )
 from teleview.ground.decode import Decoding
 from teleview.ground.display import Display, DisplaySettings
-from teleview.ground.frame_queue import FrameQueue
+from teleview.ground.frame_queue import frame_queue
 from teleview.ground.history import AttitudeHistory
-from teleview.ground.ingest import Arrivals, CommandModel, Ingest
+from teleview.ground.ingest import Arrivals, CommandModel, Ingest, new_arrivals
 from teleview.ground.pacing import CpuPressure, RenderPacer
 from teleview.ground.shown import CAMERAS, Shown
 from teleview.ground.stages import StageCpu
@@ -74,7 +73,7 @@ class GroundService(ServiceBase):
         check_settings(ahead_s=ahead_s, delay_s=delay_s, rate_hz=rate_hz)
         super().__init__("ground", rig.vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.rig, self.vehicle, self.rerun, self.rate_hz = rig, rig.vehicle, rerun, rate_hz
-        self.delay_ns = int(delay_s * 1e9)
+        self.delay = Delay(delay_s)  # the display delay: the queues and the stale mark read it
         self.ahead_ns = int(ahead_s * 1e9)
         self.pacer = RenderPacer(rate_hz, pressure=CpuPressure())
         self.cpu = StageCpu()  # CPU time per stage: ingest, decode, compose, encode, publish
@@ -82,8 +81,8 @@ class GroundService(ServiceBase):
         self.history = AttitudeHistory(duration_s=HISTORY_S)
         self.body = AttitudeHistory(duration_s=HISTORY_S)
         self.rejected: Counter[str] = Counter()
-        self.queues = {cam: FrameQueue(queue_limit(delay_s)) for cam in CAMERAS}
-        shown, arrivals = Shown(), Arrivals()
+        self.queues = {cam: frame_queue(self.delay) for cam in CAMERAS}
+        shown, arrivals = Shown(), new_arrivals()
         self.ingest = Ingest(
             queues=self.queues,
             shown=shown,
@@ -96,18 +95,15 @@ class GroundService(ServiceBase):
             rerun=rerun,
         )
         self._pub_keyframe: dict[str, zenoh.Publisher] = {}
-        settings = DisplaySettings(size, mode, jpeg_quality, self.ahead_ns, self.delay_ns, on_attitude)
+        settings = DisplaySettings(size, mode, jpeg_quality, self.ahead_ns, self.delay, on_attitude)
         self._make_decoding_and_display(settings, shown, arrivals)
-        self._arrivals = arrivals
 
     def _make_decoding_and_display(self, settings: DisplaySettings, shown: Shown, arrivals: Arrivals) -> None:
         self.decoding = Decoding(
             self.rig,
             queues=self.queues,
             shown=shown,
-            arrivals=arrivals,
             size=settings.size,
-            delay_ns=self.delay_ns,
             request_keyframe=self._request_keyframe,
             cpu=self.cpu,
             rejected=self.rejected,
@@ -169,15 +165,16 @@ class GroundService(ServiceBase):
         )
         stop = self.stopping
         self.spawn(functools.partial(ingest.clock_loop, session, v, stop), "ground-clock")
-        self.spawn(functools.partial(self.decoding.loop, stop), "ground-decode")
+        for camera in CAMERAS:
+            self.spawn(functools.partial(self.decoding.loop, camera, stop), f"ground-decode-{camera}")
         self.spawn(functools.partial(self.display.render_loop, stop), "ground-render")
         self.spawn(self.display.encode_loop, "ground-encode")
         self.spawn(functools.partial(self.health_loop, FEEDBACK_PERIOD_S, self._report), "ground-health")
-        self.announce_up(f"delay {self.delay_ns / 1e9:.2f} s")
+        self.announce_up(f"delay {self.delay.seconds:.2f} s")
 
     def close(self) -> None:
         self.request_stop()
-        self._arrivals.wake_all()
+        self.decoding.close()
         self.display.close()
         self.close_base()
         if self.rerun is not None:  # after the threads that log to it have stopped
@@ -186,11 +183,7 @@ class GroundService(ServiceBase):
     def set_delay(self, delay_s: float) -> None:
         """The display delay from now on: frames are held until they are ``delay_s`` old."""
         check_settings(ahead_s=self.ahead_ns / 1e9, delay_s=delay_s, rate_hz=self.rate_hz)
-        self.delay_ns = round(delay_s * 1e9)
-        self.decoding.delay_ns = self.delay_ns
-        self.display.settings = dataclasses.replace(self.display.settings, delay_ns=self.delay_ns)
-        for queue in self.queues.values():
-            queue.set_limit(queue_limit(delay_s))
+        self.delay.set(delay_s)  # the queues hold frames for it, and bound themselves by it, from now on
         log.info("ground %s: display delay now %.2f s", self.vehicle, delay_s)
 
     def _on_delay(self, sample: zenoh.Sample) -> None:
@@ -218,7 +211,7 @@ class GroundService(ServiceBase):
             "render_share": round(pacer.effective_share, 3),
             "cpu_pressure": round(pacer.pressure.value, 3) if pacer.pressure else -1.0,
             "target_hz": self.rate_hz,
-            "delay_s": self.delay_ns / 1e9,
+            "delay_s": self.delay.seconds,
         }
 
     def _counters(self) -> dict[str, float | int | str]:
@@ -234,7 +227,7 @@ class GroundService(ServiceBase):
             **{f"received_{k}": v for k, v in dict(ingest.received).items()},
             **{f"rejected_{k}": v for k, v in dict(self.rejected).items()},
             **{f"error_{k}": v for k, v in dict(errors).items()},
-            **{f"dropped_{k}": q.dropped for k, q in self.queues.items()},
+            **{f"dropped_{k}": q.dropped + q.refused for k, q in self.queues.items()},
             **{f"incomplete_{k}": a.incomplete for k, a in ingest.assemblers.items()},
             **{
                 f"decoder_{cam}_{k}": v
@@ -297,11 +290,6 @@ def command_model(rig: RigConfig, feed_forward: bool) -> CommandModel:
 
 #: The attitude history's span: the longest display delay (10 s) and the look back past it.
 HISTORY_S = 15.0
-
-
-def queue_limit(delay_s: float) -> int:
-    """How many frames of a camera may wait to be shown: a delay's worth at 60 fps, and half again."""
-    return max(4, math.ceil(delay_s * 60 * 1.5) + 4)
 
 
 def check_settings(*, ahead_s: float, delay_s: float, rate_hz: float) -> None:

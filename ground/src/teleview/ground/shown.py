@@ -1,65 +1,60 @@
-"""The picture of each camera the display composes from: what decoding hands the display, newest wins
-per camera (:class:`Shown`), with each stream's coded quality."""
+"""The picture of each camera the display composes from: what decoding shows, newest wins per camera
+(a :class:`~teleview.common.handoff.Latest` each), with each stream's coded quality."""
 
 from __future__ import annotations
 
-import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from teleview.common import messages
+from teleview.common.handoff import Latest
 from teleview.ground.composite import Frame
 from teleview.ground.stages import FrameTimes
 
 CAMERAS = ("ptz", "omni")
 
 
-@dataclass
-class Shown:
-    """The picture of each camera the display composes from, with its header and stage times. Thread-safe."""
+@dataclass(frozen=True)
+class Picture:
+    """A picture on display: its frame, header and stage times; ``jpeg``: the JPEG it was decoded from
+    (to know the same picture again); ``quality``: its stream's coded quality (:func:`coded_quality`)."""
 
-    frames: dict[str, Frame | None] = field(default_factory=lambda: dict.fromkeys(CAMERAS))
-    headers: dict[str, messages.FrameHeader | None] = field(default_factory=lambda: dict.fromkeys(CAMERAS))
-    times: dict[str, FrameTimes | None] = field(default_factory=lambda: dict.fromkeys(CAMERAS))
-    jpegs: dict[str, bytes] = field(default_factory=dict)
-    #: Each stream's last coded picture as its encoder saw it (:func:`coded_quality`).
-    quality: dict[str, dict[str, float]] = field(default_factory=dict)
-    lock: threading.Lock = field(default_factory=threading.Lock)
+    frame: Frame
+    header: messages.FrameHeader
+    times: FrameTimes
+    jpeg: bytes | None = None
+    quality: dict[str, float] | None = None
+
+
+class Shown:
+    """The picture of each camera on display. Decoding shows; the display, the health and the ingest's
+    out-of-order check look."""
+
+    def __init__(self) -> None:
+        self._pictures: dict[str, Latest[Picture]] = {camera: Latest() for camera in CAMERAS}
+
+    def show(self, camera: str, picture: Picture) -> None:
+        self._pictures[camera].put(picture)
+
+    def picture(self, camera: str) -> Picture | None:
+        return self._pictures[camera].peek()
 
     def older_than_shown(self, camera: str, capture_ns: int) -> bool:
-        with self.lock:
-            shown = self.frames[camera]
-        return shown is not None and capture_ns <= shown.capture_ns
-
-    def current(self, camera: str) -> tuple[Frame | None, bytes | None]:
-        with self.lock:
-            return self.frames[camera], self.jpegs.get(camera)
-
-    def coded(self, camera: str, header: messages.FrameHeader, size: int) -> None:
-        """A picture of ``camera`` was decoded from an access unit of ``size`` bytes."""
-        with self.lock:
-            self.quality[camera] = coded_quality(header, size)
-
-    def qualities(self) -> dict[str, dict[str, float]]:
-        with self.lock:
-            return {camera: dict(q) for camera, q in self.quality.items()}
-
-    def snapshot(self) -> tuple[Frame | None, Frame | None, dict[str, FrameTimes | None]]:
-        """The PTZ and omni pictures and their times, as one consistent set."""
-        with self.lock:
-            return self.frames["ptz"], self.frames["omni"], dict(self.times)
+        shown = self.picture(camera)
+        return shown is not None and capture_ns <= shown.frame.capture_ns
 
     def header(self, camera: str) -> messages.FrameHeader | None:
-        with self.lock:
-            return self.headers[camera]
+        shown = self.picture(camera)
+        return None if shown is None else shown.header
 
-    def show(
-        self, camera: str, frame: Frame, header: messages.FrameHeader, times: FrameTimes, data: bytes | None
-    ) -> None:
-        """``data``: the JPEG shown (to know the same picture again), or None to keep the one recorded."""
-        with self.lock:
-            self.frames[camera], self.headers[camera], self.times[camera] = frame, header, times
-            if data is not None:
-                self.jpegs[camera] = data
+    def snapshot(self) -> tuple[Frame | None, Frame | None, dict[str, FrameTimes | None]]:
+        """The PTZ and omni pictures and their times."""
+        ptz, omni = self.picture("ptz"), self.picture("omni")
+        times = {"ptz": None if ptz is None else ptz.times, "omni": None if omni is None else omni.times}
+        return None if ptz is None else ptz.frame, None if omni is None else omni.frame, times
+
+    def qualities(self) -> dict[str, dict[str, float]]:
+        pictures = {camera: self.picture(camera) for camera in CAMERAS}
+        return {camera: dict(p.quality) for camera, p in pictures.items() if p is not None and p.quality}
 
 
 def coded_quality(header: messages.FrameHeader, size: int) -> dict[str, float]:
