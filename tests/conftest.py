@@ -6,9 +6,9 @@ from collections.abc import Iterator
 
 import pytest
 
-from teleview.common import testing
 from teleview.common.rig import RigConfig
-from teleview.common.testing import Process
+from teleview.harness import processes
+from teleview.harness.processes import Process
 from teleview.sim.world import World, default_world
 
 
@@ -29,4 +29,4 @@ def _no_process_outlives_the_run() -> Iterator[None]:
 
 
 #: One Toxiproxy for the whole run; each test makes its own proxies.
-toxiproxy = pytest.fixture(scope="session")(testing.toxiproxy_server)
+toxiproxy = pytest.fixture(scope="session")(processes.toxiproxy_server)

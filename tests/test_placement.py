@@ -2,9 +2,12 @@
 (``ground``) imports neither the drone's code nor the servo cell, the calibration or the study, and the
 operator's page imports nothing of the ground (it relays what the ground publishes). The servo cell is a
 system of its own. Calibration and the study build on the display station's compositor, history and
-ingest, and calibration on the cell's stereo model: the interfaces ARCHITECTURE.md names. The
+ingest, and calibration on the cell's stereo model: the interfaces ARCHITECTURE.md names. The study's mode
+on the page is an observer the operator defines (``teleview.operator.observer``): the study imports the
+operator, never the other way. The
 deployment tools (``deploy``) build on ``common`` only. Nothing imports the demo, which starts
-everything."""
+everything. The harness (real processes, probes, the browser) is for the tests and the benchmarks only:
+no service imports it."""
 
 from __future__ import annotations
 
@@ -14,7 +17,19 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-OURS = ("common", "sim", "onboard", "ground", "cell", "calibrate", "study", "deploy", "operator", "demo")
+OURS = (
+    "common",
+    "sim",
+    "onboard",
+    "ground",
+    "cell",
+    "calibrate",
+    "study",
+    "deploy",
+    "operator",
+    "demo",
+    "harness",
+)
 #: portion -> the portions it may import (besides itself)
 ALLOWED = {
     "common": (),
@@ -23,10 +38,17 @@ ALLOWED = {
     "ground": ("common", "sim"),
     "cell": ("common", "sim"),
     "calibrate": ("common", "sim", "ground", "cell"),
-    "study": ("common", "sim", "ground"),
+    "study": ("common", "sim", "ground", "operator"),
     "deploy": ("common",),
-    "operator": ("common", "study"),
+    "operator": ("common",),
     "demo": ("common", "sim", "onboard", "ground", "cell", "calibrate", "study", "operator"),
+    "harness": ("common",),
+}
+HARNESS = "teleview.harness"
+#: Shipped modules besides the benchmarks (``bench_*.py``) that may use the harness, and why.
+HARNESS_USERS = {
+    "study/src/teleview/study/live.py": "study simulate --live starts the services as a benchmark does",
+    "deploy/src/teleview/deploy/namespaces.py": "the tests' second host, in a network namespace",
 }
 FORBIDDEN = {
     portion: tuple(f"teleview.{other}" for other in OURS if other != portion and other not in allowed)
@@ -59,8 +81,27 @@ def test_a_portion_imports_only_what_it_may(portion: str) -> None:
         for path in files
         for line, module in imported_modules(path)
         if any(module == f or module.startswith(f + ".") for f in FORBIDDEN[portion])
+        and not (module.startswith(HARNESS) and may_use_harness(path))
     ]
     assert not wrong, "\n".join(wrong)
+
+
+def may_use_harness(path: Path) -> bool:
+    return path.name.startswith("bench_") or str(path.relative_to(ROOT)) in HARNESS_USERS
+
+
+def test_only_the_tests_and_the_benchmarks_use_the_harness() -> None:
+    users = sorted(
+        str(path.relative_to(ROOT))
+        for portion in OURS
+        if portion != "harness"
+        for path in (ROOT / portion / "src").rglob("*.py")
+        if any(module.startswith(HARNESS) for _, module in imported_modules(path))
+    )
+    assert users, "nothing uses the harness: the check would pass whatever it saw"
+    wrong = [user for user in users if not may_use_harness(ROOT / user)]
+    assert not wrong, f"services that import the test harness: {wrong}"
+    assert set(HARNESS_USERS) <= set(users), "a listed user no longer needs the harness: take it off"
 
 
 def test_the_check_sees_an_import_where_there_is_one(tmp_path: Path) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from teleview.common.testing import run_teleview
+from teleview.harness.processes import run_teleview
 
 
 def test_the_live_views_are_scored_by_region_beside_their_twin(tmp_path: Path) -> None:

@@ -8,8 +8,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from teleview.common.testing import run_teleview
 from teleview.demo.bench_motion import STAGES
+from teleview.harness.processes import run_teleview
 
 PRESSES = 3
 

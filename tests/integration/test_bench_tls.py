@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from teleview.common.testing import run_teleview
+from teleview.harness.processes import run_teleview
 
 
 def test_the_tls_bench_measures_attitude_and_frames_on_both_links(tmp_path: Path) -> None:

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from teleview.common.rig import load_rig
-from teleview.common.testing import run_teleview
+from teleview.harness.processes import run_teleview
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,8 @@ from teleview.calibrate.ptz import calibrate_zoom
 from teleview.cell.stereo import Calibration
 from teleview.common import keys, messages
 from teleview.common.board import Board
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
-from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
+from teleview.harness.browser import CHROMIUM, CHROMIUM_ARGS
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port, run_teleview
 
 RIG = """\
 onboard:

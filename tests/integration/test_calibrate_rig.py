@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from teleview.common.rig import load_rig
-from teleview.common.testing import run_teleview
+from teleview.harness.processes import run_teleview
 
 #: The cameras as they really are: the omni turned and moved from the drawing's, its back lens tilted.
 TRUTH = """\

@@ -20,7 +20,7 @@ from teleview.calibrate.synthetic import Pinhole
 from teleview.cell.sim_cell import texture
 from teleview.cell.stereo import Calibration
 from teleview.common.cameras import pixel_grid
-from teleview.common.testing import run_teleview
+from teleview.harness.processes import run_teleview
 
 BASELINE_M = 0.03
 

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from teleview.common.testing import run_teleview
+from teleview.harness.processes import run_teleview
 
 
 def run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:

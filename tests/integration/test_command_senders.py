@@ -13,7 +13,7 @@ from teleview.common import keys, messages
 from teleview.common.certs import make_certs
 from teleview.common.clock import RemoteClock
 from teleview.common.command_auth import CommandSigner
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port
 
 V = "uav1"
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from teleview.common import keys
-from teleview.common.testing import Process
 from teleview.deploy.namespaces import Hosts, RemoteProbe, available, etc_mount_point, hosts
+from teleview.harness.processes import Process
 
 pytestmark = pytest.mark.skipif(available() is not None, reason=f"{available()}")
 

@@ -24,7 +24,7 @@ import aiohttp
 import pytest
 
 from teleview.common import keys, messages
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, free_ports, run_teleview
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port, free_ports, run_teleview
 
 V = "uav1"
 #: Bad input is refused before anything runs; the slowest part is Python's start-up on a loaded machine.

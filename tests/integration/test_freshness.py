@@ -12,7 +12,7 @@ from collections.abc import Iterator
 import pytest
 
 from teleview.common import keys, messages
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, free_ports
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port, free_ports
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"

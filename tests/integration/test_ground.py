@@ -19,7 +19,7 @@ import zenoh
 
 from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, ToxiproxyServer
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, onboard_and_ground
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port, onboard_and_ground
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"

@@ -18,8 +18,8 @@ import pytest
 from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, ToxiproxyServer
 from teleview.common.rig import RigConfig
-from teleview.common.testing import Probe, onboard_and_ground
 from teleview.ground.video_decoder import StreamDecoder
+from teleview.harness.processes import Probe, onboard_and_ground
 from teleview.sim.render import render_ptz_fast
 from teleview.sim.world import default_world
 

@@ -21,7 +21,9 @@ from playwright.sync_api import Page, sync_playwright
 from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, Link, ToxiproxyServer
 from teleview.common.rig import RigConfig
-from teleview.common.testing import (
+from teleview.ground.video_decoder import StreamDecoder
+from teleview.harness.browser import CHROMIUM, CHROMIUM_ARGS
+from teleview.harness.processes import (
     LOOPBACK,
     Probe,
     Process,
@@ -29,8 +31,6 @@ from teleview.common.testing import (
     onboard_and_ground,
     proxied_link,
 )
-from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
-from teleview.ground.video_decoder import StreamDecoder
 from teleview.sim.render import render_ptz_fast
 from teleview.sim.world import default_world
 

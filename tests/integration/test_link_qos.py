@@ -9,7 +9,7 @@ import time
 
 from teleview.common.netem import PROFILES, ToxiproxyServer
 from teleview.common.session import FRAMES, open_session, publisher
-from teleview.common.testing import LOOPBACK, Probe, free_port, proxied_link
+from teleview.harness.processes import LOOPBACK, Probe, free_port, proxied_link
 
 KEY = "teleview/uav1/cam/ptz/jpeg"
 FRAMES_SENT = 40

@@ -22,7 +22,7 @@ import pytest
 from teleview.common import keys, messages
 from teleview.common.geometry import euler_from_quat
 from teleview.common.netem import Link, ToxiproxyServer, profile
-from teleview.common.testing import Probe, onboard_and_ground
+from teleview.harness.processes import Probe, onboard_and_ground
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"

@@ -11,7 +11,7 @@ from collections.abc import Iterator
 import pytest
 
 from teleview.common.netem import PROFILES, NetemError, ToxiproxyServer, profile
-from teleview.common.testing import LOOPBACK, Process, free_port, proxied_link
+from teleview.harness.processes import LOOPBACK, Process, free_port, proxied_link
 
 
 @pytest.fixture

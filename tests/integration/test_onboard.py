@@ -15,7 +15,7 @@ import pytest
 
 from teleview.common import annexb, keys, messages
 from teleview.common.geometry import euler_from_quat
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port
 from teleview.onboard.gimbal.mavlink_link import MavlinkLink, load_signing_key
 
 V = "uav1"

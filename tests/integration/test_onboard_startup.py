@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from teleview.common import keys, messages
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port
 
 V = "uav1"
 #: Seconds from the process's start; on our 2-core machine a warm start shows its first omni frame within

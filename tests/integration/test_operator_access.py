@@ -20,7 +20,7 @@ import zenoh
 
 from teleview.common import keys, messages
 from teleview.common.session import open_session
-from teleview.common.testing import LOOPBACK, free_port, run_teleview
+from teleview.harness.processes import LOOPBACK, free_port, run_teleview
 from teleview.operator.page_limits import MAX_CONNECTIONS, MAX_INPUTS_PER_S
 from teleview.operator.server import OperatorServer
 

@@ -22,13 +22,13 @@ from playwright.sync_api import Page, sync_playwright
 
 from teleview.common import keys, messages
 from teleview.common.geometry import euler_from_quat
-from teleview.common.testing import (
+from teleview.harness.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
+from teleview.harness.processes import (
     LOOPBACK,
     Probe,
     Process,
     free_port,
 )
-from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"

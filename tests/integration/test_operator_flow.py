@@ -11,7 +11,7 @@ import aiohttp
 
 from teleview.common import keys, messages
 from teleview.common.session import FRAMES, open_session, publisher
-from teleview.common.testing import LOOPBACK, free_port
+from teleview.harness.processes import LOOPBACK, free_port
 from teleview.operator.server import OperatorServer
 from teleview.operator.viewer import MAX_IN_FLIGHT
 

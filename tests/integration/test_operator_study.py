@@ -22,8 +22,8 @@ from playwright.sync_api import Browser, Page, Playwright, sync_playwright
 from teleview.common import keys, messages
 from teleview.common.session import FRAMES, publisher
 from teleview.common.study_tasks import attitude_towards
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
-from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
+from teleview.harness.browser import CHROMIUM, CHROMIUM_ARGS
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port
 from teleview.study.protocol import load_protocol
 from teleview.study.results import read_results
 from teleview.study.scoring import score_tracking

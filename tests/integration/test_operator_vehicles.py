@@ -20,8 +20,8 @@ from playwright.sync_api import Page, sync_playwright
 
 from teleview.common import keys, messages
 from teleview.common.session import FRAMES, publisher
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
-from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
+from teleview.harness.browser import CHROMIUM, CHROMIUM_ARGS
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port, run_teleview
 
 COLOURS = {"uav1": (0, 0, 255), "uav2": (255, 0, 0)}  # BGR: red for uav1, blue for uav2
 

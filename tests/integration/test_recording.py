@@ -10,9 +10,9 @@ import numpy as np
 from mcap.reader import make_reader
 
 from teleview.common import messages, recording
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
 from teleview.ground.record import recorded_bytes
 from teleview.ground.video_decoder import StreamDecoder
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port
 
 V = "uav1"
 RECORD_S = 5  # s of the live system recorded

@@ -14,8 +14,8 @@ import zenoh
 
 from teleview.common import keys, messages
 from teleview.common.recording import Recorded, read_messages
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
 from teleview.ground.record import recorded_bytes
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port, run_teleview
 
 V = "uav1"
 KEY = keys.health(V, "test")

@@ -17,8 +17,8 @@ from teleview.common import keys
 from teleview.common.certs import make_certs
 from teleview.common.config import ConfigError
 from teleview.common.session import base_config, open_session
-from teleview.common.testing import LOOPBACK, Process, free_port
 from teleview.deploy.router_acl import Fleet, router_config
+from teleview.harness.processes import LOOPBACK, Process, free_port
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from teleview.common import keys, messages
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port, run_teleview
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port, run_teleview
 
 CELL = "cell1"
 STATE = keys.servo_state(CELL)

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from playwright.sync_api import sync_playwright
 
-from teleview.common.testing import Process, run_teleview
-from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS
+from teleview.harness.browser import CHROMIUM, CHROMIUM_ARGS
+from teleview.harness.processes import Process, run_teleview
 from teleview.study.results import read_results
 
 

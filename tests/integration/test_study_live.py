@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from teleview.common.testing import Process, run_teleview
+from teleview.harness.processes import Process, run_teleview
 from teleview.study.results import read_results
 
 #: The issue's bound on the live runs' disagreement with the in-process ones.

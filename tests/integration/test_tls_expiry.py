@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from teleview.common.certs import add_hosts, make_certs
-from teleview.common.testing import LOOPBACK, Process, free_port, run_teleview
+from teleview.harness.processes import LOOPBACK, Process, free_port, run_teleview
 
 #: How long the operator's certificate is valid after it is made: time to start and reach the router.
 VALID_S = 15

@@ -20,9 +20,9 @@ import pytest
 from teleview.common import keys, messages
 from teleview.common.certs import make_certs
 from teleview.common.geometry import euler_from_quat
-from teleview.common.testing import Process
 from teleview.deploy.deployment import install_zenoh_files
 from teleview.deploy.namespaces import Hosts, RemoteProbe, available, hosts
+from teleview.harness.processes import Process
 
 pytestmark = pytest.mark.skipif(available() is not None, reason=f"{available()}")
 
@@ -256,7 +256,7 @@ def test_the_operator_page_steers_the_gimbal_through_the_router(
     drone's gimbal: page -> operator -> router -> (radio) -> onboard -> sim-gimbal, and back as attitude."""
     from playwright.sync_api import sync_playwright  # noqa: PLC0415 - browser tests only
 
-    from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS  # noqa: PLC0415
+    from teleview.harness.browser import CHROMIUM, CHROMIUM_ARGS  # noqa: PLC0415
 
     d, o = deployment, deployment.observer
     wrapper = tmp_path / "chromium-on-ground"  # Playwright talks to it over a pipe, whatever its network

@@ -17,7 +17,7 @@ from teleview.cell.sim_cell import SimCell
 from teleview.cell.stereo import Intrinsics
 from teleview.cell.vision import Measurement, StereoVision, Taught, teach
 from teleview.common import keys, messages
-from teleview.common.testing import LOOPBACK, Probe, free_port
+from teleview.harness.processes import LOOPBACK, Probe, free_port
 
 GOAL = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])
 START = np.array([0.4, 0.1, 0.4, 0.0, 0.0, np.radians(15)])

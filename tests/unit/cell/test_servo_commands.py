@@ -10,7 +10,7 @@ import numpy as np
 import yaml
 
 from teleview.cell.vision import Taught
-from teleview.common.testing import run_teleview
+from teleview.harness.processes import run_teleview
 
 GOAL = "0.3,0.1,0.4,0,0,0"
 

@@ -22,7 +22,7 @@ from teleview.common import keys, messages
 from teleview.common.certs import make_certs
 from teleview.common.clock import RemoteClock
 from teleview.common.command_auth import CommandSigner, CommandVerifier
-from teleview.common.testing import LOOPBACK, Probe, free_port
+from teleview.harness.processes import LOOPBACK, Probe, free_port
 
 CELL = "cell1"
 GOAL = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])

@@ -20,7 +20,7 @@ from teleview.cell.stereo_source import StereoSource
 from teleview.common import keys, messages
 from teleview.common.cell_devices import StereoCameraConfig, V4l2StereoConfig, stereo_camera_flag
 from teleview.common.config import ConfigError, convert
-from teleview.common.testing import LOOPBACK, Probe, free_port
+from teleview.harness.processes import LOOPBACK, Probe, free_port
 
 
 def test_side_by_side_round_trips_and_refuses_odd_shapes() -> None:

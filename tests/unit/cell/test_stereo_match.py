@@ -20,7 +20,7 @@ from teleview.cell.stereo_match import (
     fill_holes,
 )
 from teleview.common.cli import main
-from teleview.common.testing import run_teleview
+from teleview.harness.processes import run_teleview
 
 BACKGROUND_PX, FOREGROUND_PX = 8, 24
 FG_START, FG_END = 100, 170  # the foreground's columns in the left image

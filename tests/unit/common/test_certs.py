@@ -17,7 +17,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 from teleview.common.certs import Authority, add_hosts, make_certs
 from teleview.common.config import UsageError
 from teleview.common.session import session_config
-from teleview.common.testing import LOOPBACK, free_port, run_teleview
+from teleview.harness.processes import LOOPBACK, free_port, run_teleview
 
 
 def load(path: Path) -> x509.Certificate:

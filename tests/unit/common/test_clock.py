@@ -7,7 +7,7 @@ import pytest
 
 from teleview.common.clock import ClockOffsetEstimator, RemoteClock, answer_clock_query
 from teleview.common.session import open_session
-from teleview.common.testing import LOOPBACK, free_port
+from teleview.harness.processes import LOOPBACK, free_port
 
 
 def exchange(

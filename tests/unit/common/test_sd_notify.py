@@ -13,7 +13,7 @@ import pytest
 
 from teleview.common import sd_notify
 from teleview.common.service import ServiceBase
-from teleview.common.testing import LOOPBACK, Process, free_port
+from teleview.harness.processes import LOOPBACK, Process, free_port
 
 
 @pytest.fixture

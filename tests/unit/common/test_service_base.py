@@ -10,7 +10,7 @@ import pytest
 
 from teleview.common import keys
 from teleview.common.service import ServiceBase
-from teleview.common.testing import LOOPBACK, Probe, free_port
+from teleview.harness.processes import LOOPBACK, Probe, free_port
 
 
 class Ticker(ServiceBase):

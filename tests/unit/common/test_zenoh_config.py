@@ -12,7 +12,7 @@ import pytest
 from teleview.common import keys, messages
 from teleview.common.config import ConfigError
 from teleview.common.session import session_config
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port
 
 
 def write(tmp_path: Path, text: str) -> str:

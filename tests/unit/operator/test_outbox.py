@@ -12,7 +12,7 @@ from teleview.common.certs import make_certs
 from teleview.common.clock import RemoteClock
 from teleview.common.command_auth import CommandSigner
 from teleview.common.session import COMMANDS, open_session, publisher
-from teleview.common.testing import LOOPBACK, free_port
+from teleview.harness.processes import LOOPBACK, free_port
 from teleview.operator.outbox import Outbox
 
 V = "uav1"

@@ -59,7 +59,7 @@ class CaptureStream(Generic[F, E]):
         label: str = "camera",
     ) -> None:
         self.name, self.nice, self.delay_s = name, nice, delay_s
-        self._open, self._encode_one, self._publish = open_source, encode, publish
+        self._open, self._encode_one, self.publish = open_source, encode, publish
         self._captured_ns, self._errors = captured_ns, errors
         self._captures: InOrder[F] = InOrder(limit=1)  # to the encoder thread: the newest only
         self._delay_limit, self._backoff_s = delay_limit, backoff_s
@@ -198,6 +198,6 @@ class CaptureStream(Generic[F, E]):
                     self._emit(encoded)
 
     def _emit(self, item: E) -> None:
-        self._publish(item)
+        self.publish(item)
         self.published += 1
         self.first_frame.set()

@@ -1,5 +1,5 @@
 """Injected network latency and faults through Toxiproxy, for latency-injection tests and the users who run
-them (``teleview netem``, and the fixtures in :mod:`teleview.common.testing`).
+them (``teleview netem``, and the fixtures in :mod:`teleview.harness.processes`).
 
 Toxiproxy is a TCP proxy with an HTTP API: each :class:`Link` is one proxy between a Zenoh ``connect``
 endpoint and the ``listen`` endpoint it reaches, and a :class:`Profile` becomes toxics on both directions

@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from teleview.common import keys, messages
-from teleview.common.testing import Probe, Process, descendants
 from teleview.demo.bench_rig import headless_page, pct, start_demo
+from teleview.harness.processes import Probe, Process, descendants
 
 TICKS = os.sysconf("SC_CLK_TCK")
 

@@ -19,7 +19,7 @@ from typing import Literal
 
 from teleview.common import chunks, keys, messages
 from teleview.common.netem import PROFILES, ToxiproxyServer
-from teleview.common.testing import LinkedServices, Probe, onboard_and_ground
+from teleview.harness.processes import LinkedServices, Probe, onboard_and_ground
 
 V = "uav1"
 Mode = Literal["rate", "angle"]

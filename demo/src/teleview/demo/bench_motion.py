@@ -22,8 +22,8 @@ from typing import TYPE_CHECKING, Literal
 
 from teleview.common import keys, messages
 from teleview.common.geometry import euler_from_quat
-from teleview.common.testing import LOOPBACK, Probe, free_port
 from teleview.demo.bench_rig import DemoProcess, headless_page, pct, start_demo
+from teleview.harness.processes import LOOPBACK, Probe, free_port
 
 if TYPE_CHECKING:
     from playwright.sync_api import Page

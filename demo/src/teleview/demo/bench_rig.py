@@ -11,13 +11,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from teleview.common.testing import (
+from teleview.harness.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
+from teleview.harness.processes import (
     LOOPBACK,
     Process,
     free_port,
     free_ports,
 )
-from teleview.demo.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
 
 if TYPE_CHECKING:
     from playwright.sync_api import Page

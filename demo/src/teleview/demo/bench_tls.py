@@ -17,8 +17,8 @@ from pathlib import Path
 
 from teleview.common import keys, messages
 from teleview.common.certs import make_certs
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
 from teleview.demo.bench_rig import pct
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port
 
 V = "uav1"
 

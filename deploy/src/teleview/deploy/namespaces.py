@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from teleview.common.testing import Process
+from teleview.harness.processes import Process
 
 if TYPE_CHECKING:
     from teleview.common.command_auth import CommandSigner

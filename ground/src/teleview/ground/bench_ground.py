@@ -19,8 +19,8 @@ from tqdm import tqdm
 from teleview.common import keys, messages
 from teleview.common.rig import RigConfig
 from teleview.common.session import COMMANDS, publisher
-from teleview.common.testing import LOOPBACK, Probe, Process, free_port
 from teleview.ground.service import GroundService
+from teleview.harness.processes import LOOPBACK, Probe, Process, free_port
 
 
 @dataclass(frozen=True)

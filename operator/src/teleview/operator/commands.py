@@ -19,15 +19,12 @@ from teleview.common.cli import (
 if TYPE_CHECKING:
     import ssl
 
-    from teleview.operator.study_desk import StudyDesk
-
 
 def register(groups: Groups) -> None:
     _register_operator(groups)
-    _register_session(groups)
 
 
-def _page_arguments(parser: argparse.ArgumentParser) -> None:
+def page_arguments(parser: argparse.ArgumentParser) -> None:
     """What serving the page takes: the rig, the network, where to serve it."""
     from teleview.common.sections import OperatorConfig
 
@@ -77,39 +74,12 @@ def _pairs(flag: str, names: tuple[str, ...], *, need_all: bool = False) -> Call
     return parse
 
 
-def _register_session(groups: Groups) -> None:
-    from teleview.study.commands import GROUP_HELP
-
-    s = groups.command(
-        "study",
-        "run",
-        "one participant's session on the operator page: the rater calibration (examples with their "
-        "baseline ratings, then checks within one unit), then the protocol's runs in the participant's "
-        "order, each one's delay set on the ground and not shown; resumable from --results",
-        run_session,
-        group_help=GROUP_HELP,
-    )
-    _page_arguments(s)
-    s.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
-    s.add_argument("--participant", required=True, help="who is taking part (a name or a code)")
-    s.add_argument(
-        "--order",
-        type=int,
-        metavar="K",
-        help="the participant's row of the protocol's balanced order (give participants 0, 1, 2, ... in "
-        "turn; default: a row from the name)",
-    )
-    s.add_argument(
-        "--results", required=True, metavar="RESULTS.jsonl", help="every run with its path (kept whole)"
-    )
-
-
 def _register_operator(groups: Groups) -> None:
 
     o = groups.command(
         None, "operator", "the operator's web page: composite, HUD, keyboard and gamepad", run_operator
     )
-    _page_arguments(o)
+    page_arguments(o)
     o.add_argument(
         "--vehicles",
         type=lambda text: [v.strip() for v in text.split(",") if v.strip()],
@@ -123,7 +93,7 @@ def _register_operator(groups: Groups) -> None:
     )
     study.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
     study.add_argument("--participant", default="participant", help="who is taking part (a name or a code)")
-    o.set_defaults(session=False, order=None)
+    o.set_defaults(session=False, order=None, results=None)
 
 
 def host_port(text: str) -> tuple[str, int]:
@@ -133,31 +103,6 @@ def host_port(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
-def _study_desk(args: argparse.Namespace) -> StudyDesk | None:
-    results = args.results if args.session else args.study
-    if results is None:
-        return None
-    from pathlib import Path
-
-    from teleview.common.config import ConfigError
-    from teleview.operator.study_desk import StudyDesk
-    from teleview.study.protocol import load_protocol
-    from teleview.study.results import ResultsError
-
-    try:
-        protocol = load_protocol(args.protocol)
-        return StudyDesk(protocol, Path(results), args.participant, session=args.session, order=args.order)
-    except (ConfigError, ResultsError) as exc:
-        raise UsageError(str(exc)) from None
-
-
-def run_session(args: argparse.Namespace) -> int:
-    if args.order is not None and args.order < 0:
-        raise UsageError(f"--order must be 0 or more, got {args.order}")
-    args.session, args.vehicles = True, None
-    return run_operator(args)
-
-
 def run_operator(args: argparse.Namespace) -> int:
     import asyncio
 
@@ -165,12 +110,13 @@ def run_operator(args: argparse.Namespace) -> int:
     from teleview.common.logs import setup_logging
     from teleview.common.rig import rig_for_command
     from teleview.common.session import EndpointError
+    from teleview.operator.observer import find_observer
     from teleview.operator.page_access import TokenError, load_tokens
     from teleview.operator.server import OperatorServer, ServeError
 
     setup_logging(verbose=args.verbose)
     rig = rig_for_command(args, "operator")
-    desk = _study_desk(args)
+    observer = find_observer(args)  # the study's mode, if its flags ask for it
     host, port = host_port(rig.operator.http)
     try:
         tokens = load_tokens({str(role): path for role, path in rig.operator.tokens.items()})
@@ -188,7 +134,7 @@ def run_operator(args: argparse.Namespace) -> int:
             port=port,
             zoom_range_mm=(rig.ptz.focal_min_mm, rig.ptz.focal_max_mm),
             full_stick_deg_s=rig.operator.full_stick_deg_s,
-            study=desk,
+            study=observer,
             tokens=tokens,
             tls=tls,
             hostnames=rig.operator.hostnames,
@@ -196,8 +142,7 @@ def run_operator(args: argparse.Namespace) -> int:
         await server.start()
         lifeline.notify_ready()
         try:
-            while not stop.is_set():
-                await asyncio.sleep(0.2)  # wakes to notice the stop signal; the page is served meanwhile
+            await asyncio.to_thread(stop.wait)  # the page is served meanwhile
         finally:
             await server.close()
 

@@ -14,9 +14,9 @@ from aiohttp import WSCloseCode, WSMsgType
 
 from teleview.operator import page_limits as limits
 from teleview.operator.control import Control
+from teleview.operator.observer import PageObserver
 from teleview.operator.relay import ViewRelay
 from teleview.operator.stick import shape_input
-from teleview.operator.study_desk import StudyDesk
 from teleview.operator.viewer import Viewer
 
 log = logging.getLogger("teleview.operator")
@@ -54,7 +54,7 @@ class PageMessages:
         self.vehicles, self.control, self.relay = list(vehicles), control, relay
         self.full_stick_deg_s = full_stick_deg_s
         self._command, self._delay, self.coverage = command, delay, coverage
-        self.study: StudyDesk | None = None
+        self.study: PageObserver | None = None
         #: What the pages sent that was refused, by reason.
         self.refused: Counter[str] = Counter()
         self._handlers: dict[str, Callable[[Viewer, dict[str, object]], Awaitable[None]]] = {

@@ -13,7 +13,7 @@ from collections.abc import Coroutine, Mapping
 import zenoh
 
 from teleview.common import keys, messages
-from teleview.operator.study_desk import StudyDesk
+from teleview.operator.observer import PageObserver
 from teleview.operator.viewer import Viewer
 
 
@@ -24,7 +24,7 @@ class ViewRelay:
         """``viewers`` and ``controllers``: the server's, read as they change."""
         self.vehicle = vehicle
         self.viewers, self.controllers = viewers, controllers
-        self.study: StudyDesk | None = None
+        self.study: PageObserver | None = None  # sees each frame's metadata on its way
         self._loop: asyncio.AbstractEventLoop | None = None
         self._session: zenoh.Session | None = None
         self._incoming: dict[tuple[str, str], tuple[bytes, bytes]] = {}  # from Zenoh's threads, for the loop

@@ -29,11 +29,11 @@ from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, EndpointError, check_endpoint, publisher
 from teleview.operator import page_limits as limits
 from teleview.operator.control import Control
+from teleview.operator.observer import PageObserver
 from teleview.operator.outbox import Outbox
 from teleview.operator.page_access import ROLE, ROLES, PageAccess, load_tokens
 from teleview.operator.page_messages import PageMessages
 from teleview.operator.relay import ViewRelay
-from teleview.operator.study_desk import StudyDesk
 from teleview.operator.viewer import Viewer
 
 log = logging.getLogger("teleview.operator")
@@ -58,7 +58,7 @@ class OperatorServer(ServiceBase):
         port: int = 8080,
         zoom_range_mm: tuple[float, float] = (5.0, 50.0),
         full_stick_deg_s: float = 60.0,
-        study: StudyDesk | None = None,
+        study: PageObserver | None = None,
         tokens: Mapping[str, str] | None = None,
         tls: ssl.SSLContext | None = None,
         hostnames: Sequence[str] = (),

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from aiohttp import web
 
 from teleview.operator.page_limits import InputRate
-from teleview.operator.study_desk import PageRun
 
 #: Frames sent to one page and not yet painted there: a page that paints slower than frames come gets the
 #: newest frame when it is ready for one, instead of a queue in the socket and the browser.
@@ -25,7 +25,7 @@ class Viewer:
     predicting: bool = True
     sending: bool = False
     pending: dict[str, tuple[bytes, bytes]] = field(default_factory=dict)
-    run: PageRun | None = None  # study mode: the run on this page
+    run: Any = None  # the run an observer (the study) keeps for this page; only it reads it
     in_flight: dict[int, float] = field(default_factory=dict)  # composite seq -> when it was sent
     painted: int = 0
     inputs: InputRate = field(default_factory=InputRate)

@@ -55,6 +55,44 @@ def register(groups: Groups) -> None:
     t.add_argument("--dpi", type=float, default=150.0, help="print resolution (the targets at full size)")
     t.add_argument("--out", required=True, metavar="DIR", help="where the PNGs go (made)")
 
+    _register_session(groups)
+
+
+def _register_session(groups: Groups) -> None:
+    from teleview.operator.commands import page_arguments
+
+    s = groups.command(
+        GROUP,
+        "run",
+        "one participant's session on the operator page: the rater calibration (examples with their "
+        "baseline ratings, then checks within one unit), then the protocol's runs in the participant's "
+        "order, each one's delay set on the ground and not shown; resumable from --results",
+        run_session,
+    )
+    page_arguments(s)
+    s.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
+    s.add_argument("--participant", required=True, help="who is taking part (a name or a code)")
+    s.add_argument(
+        "--order",
+        type=int,
+        metavar="K",
+        help="the participant's row of the protocol's balanced order (give participants 0, 1, 2, ... in "
+        "turn; default: a row from the name)",
+    )
+    s.add_argument(
+        "--results", required=True, metavar="RESULTS.jsonl", help="every run with its path (kept whole)"
+    )
+    s.set_defaults(session=True, study=None, vehicles=None)
+
+
+def run_session(args: argparse.Namespace) -> int:
+    """The operator page, with the study's desk as its observer in session mode."""
+    from teleview.operator.commands import run_operator
+
+    if args.order is not None and args.order < 0:
+        raise UsageError(f"--order must be 0 or more, got {args.order}")
+    return run_operator(args)
+
 
 def run_simulate(args: argparse.Namespace) -> int:
     from teleview.study.run_protocol import simulate_protocol

@@ -30,11 +30,12 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
+from teleview.common.handoff import Latest
 from teleview.common.lifeline import Lifeline
 from teleview.common.rig import RigConfig
 from teleview.common.session import COMMANDS, open_session, publisher
 from teleview.common.study_tasks import AcquisitionTask, TrackingTask, cursor_on_plane
-from teleview.common.testing import LOOPBACK, free_ports
+from teleview.harness.processes import LOOPBACK, free_ports
 from teleview.study.operators import Operator, OperatorModel
 from teleview.study.scoring import RunResult
 from teleview.study.simulate import (
@@ -57,6 +58,8 @@ AT_START_DEG = 0.2
 AT_DELAY_S = 0.25
 #: No picture for this long: the services have failed.
 PICTURE_TIMEOUT_S = 10.0
+#: How often a wait for a picture looks whether a service died (a process's end cannot wake the wait).
+DEATH_CHECK_S = 0.5
 
 
 class LiveError(RuntimeError):
@@ -153,9 +156,8 @@ class StudyLink:
     def __init__(self, services: Services, vehicle: str) -> None:
         self.services, self.vehicle = services, vehicle
         self.session = open_session(connect=[services.onboard_ep, services.ground_ep])
-        self._cond = threading.Condition()
-        self._picture: tuple[messages.CompositeHeader, bytes] | None = None
-        self.attitude: messages.AttitudeSample | None = None
+        self._picture: Latest[tuple[messages.CompositeHeader, bytes]] = Latest()  # of the watched view
+        self._attitude: Latest[messages.AttitudeSample] = Latest()
         self._view = "composite"
         self._subs = [
             self.session.declare_subscriber(keys.gimbal_attitude(vehicle), self._on_attitude),
@@ -171,17 +173,15 @@ class StudyLink:
 
     def watch(self, view: str) -> None:
         """Take pictures of ``view`` (``composite`` or ``delayed``) from now on."""
-        with self._cond:
-            self._view, self._picture = view, None
+        self._view = view
+        self._picture.clear()
 
     def _on_attitude(self, sample: zenoh.Sample) -> None:
         try:
             attitude = messages.decode(sample.payload.to_bytes(), messages.AttitudeSample)
         except messages.MessageError:
             return
-        with self._cond:
-            self.attitude = attitude
-            self._cond.notify_all()
+        self._attitude.put(attitude)
 
     def _on_picture(self, sample: zenoh.Sample) -> None:
         if sample.attachment is None:
@@ -190,24 +190,21 @@ class StudyLink:
             header = messages.decode(sample.attachment.to_bytes(), messages.CompositeHeader)
         except messages.MessageError:
             return
-        with self._cond:
-            if header.view == self._view:
-                self._picture = (header, sample.payload.to_bytes())
-                self._cond.notify_all()
+        if header.view == self._view:
+            self._picture.put((header, sample.payload.to_bytes()))
 
     def next_picture(self) -> tuple[messages.CompositeHeader, np.ndarray, messages.AttitudeSample]:
         """The next picture of the watched view (the newest: one that came while the operator looked at
         the last is skipped), decoded, with the gimbal's attitude when it came."""
         deadline = time.monotonic() + PICTURE_TIMEOUT_S
-        with self._cond:
-            while self._picture is None or self.attitude is None:
-                dead = self.services.dead()  # a service that died is named at once
-                if dead is not None:
-                    raise LiveError(f"the live {dead}")
-                if time.monotonic() > deadline:
-                    raise LiveError(f"no picture of view/{self._view} for {PICTURE_TIMEOUT_S:g} s")
-                self._cond.wait(0.5)
-            (header, jpeg), attitude, self._picture = self._picture, self.attitude, None
+        while (picture := self._picture.take(DEATH_CHECK_S)) is None or self._attitude.peek() is None:
+            dead = self.services.dead()  # a service that died is named within DEATH_CHECK_S
+            if dead is not None:
+                raise LiveError(f"the live {dead}")
+            if time.monotonic() > deadline:
+                raise LiveError(f"no picture of view/{self._view} for {PICTURE_TIMEOUT_S:g} s")
+        (header, jpeg), attitude = picture, self._attitude.peek()
+        assert attitude is not None
         image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
         if image is None:
             raise LiveError(f"picture {header.seq} of view/{header.view} does not decode")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from teleview.common.testing import parent_pid
+from teleview.harness.processes import parent_pid
 
 
 def normal_priority_for_children(name: str) -> int:

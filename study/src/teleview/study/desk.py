@@ -1,4 +1,5 @@
-"""The operator page's study mode (``teleview operator --study RESULTS``): a participant (or an experimenter
+"""The study's mode on the operator page (``teleview operator --study RESULTS``), an observer of the page
+(:class:`teleview.operator.observer.PageObserver`): a participant (or an experimenter
 on a second page) picks the task and its start, the delay the ground is set to, prediction on or off
 (``P``); after a countdown each displayed composite's pose gives the red dot's place on the task plane
 (the display's centre ray), scored live; when the task is done (or stopped) the page asks the
@@ -6,16 +7,19 @@ Cooper-Harper questions and the answer is recorded with the run in the results f
 
 from __future__ import annotations
 
+import argparse
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from teleview.common.config import ConfigError, UsageError
 from teleview.common.geometry import quat_from_euler
 from teleview.common.study_tasks import attitude_towards, cursor_on_plane
-from teleview.study.protocol import Protocol
-from teleview.study.results import read_results, write_results
+from teleview.operator.observer import PageObserver
+from teleview.study.protocol import Protocol, load_protocol
+from teleview.study.results import ResultsError, read_results, write_results
 from teleview.study.scoring import RunResult, score_acquisition, score_tracking
 from teleview.study.session import SessionCase, calibration_outcome, next_case
 
@@ -43,7 +47,7 @@ class PageRun:
 
 
 class StudyDesk:
-    """The study's side of the operator server: the protocol's tasks, the results file, the participant."""
+    """The study's side of the operator page: the protocol's tasks, the results file, the participant."""
 
     def __init__(
         self,
@@ -203,3 +207,16 @@ class StudyDesk:
                 "points": len(run.path),
             }
         return out
+
+
+def page_observer(args: argparse.Namespace) -> PageObserver | None:
+    """The desk ``teleview operator --study RESULTS`` (or ``teleview study run``) asks for, or None
+    (the entry point ``teleview.page_observers``); a bad protocol or results file is a usage error."""
+    results = args.results if args.session else args.study
+    if results is None:
+        return None
+    try:
+        protocol = load_protocol(args.protocol)
+        return StudyDesk(protocol, Path(results), args.participant, session=args.session, order=args.order)
+    except (ConfigError, ResultsError) as exc:
+        raise UsageError(str(exc)) from None
