@@ -29,7 +29,7 @@ def run(
     t_m: float | None = None,
 ) -> tuple[ServoLoop, SimRobot, np.ndarray]:
     """The loop on the simulated arm, its poses ``dead_time`` late (plus up to ``jitter``, uniformly)."""
-    config = LoopSettings(controller=controller, t_m=t_m)
+    config = LoopSettings(controller=controller, dead_time="auto" if t_m is None else t_m)
     dt = 1.0 / config.control_hz
     robot = SimRobot(START, limits=Limits(speed=0.05, angular_speed=0.3, acceleration=0.25), dt=dt)
     loop = ServoLoop(robot, DESIRED, config)
@@ -114,7 +114,7 @@ def test_a_capture_time_the_clock_cannot_have_is_taken_as_t_d_old(caplog: pytest
 
 
 def test_the_vision_watchdog_stops_within_one_period() -> None:
-    config = LoopSettings(vision_timeout_s=0.1)
+    config = LoopSettings(vision_timeout=0.1)
     robot = SimRobot(START, dt=1 / config.control_hz)
     loop = ServoLoop(robot, DESIRED, config)
     loop.start(START, 0.0)

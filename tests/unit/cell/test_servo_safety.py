@@ -27,7 +27,7 @@ from teleview.harness.processes import LOOPBACK, Probe, free_port
 CELL = "cell1"
 GOAL = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])
 START = np.array([0.4, 0.1, 0.4, 0.0, 0.0, 0.2])
-CONFIG = LoopSettings(controller="p", vision_timeout_s=0.3)
+CONFIG = LoopSettings(controller="p", vision_timeout=0.3)
 POSE = (0.4, 0.1, 0.4, 0.0, 0.0, 0.2)
 
 
@@ -147,8 +147,8 @@ def test_a_replayed_pose_stops_the_arm_at_once_and_frozen_poses_within_the_watch
         until("the watchdog", lambda: service.loop.stopped is not None)
         frozen_stop_s = time.monotonic() - frozen
         print(f"a replayed pose stopped the arm in {replay_stop_s * 1000:.0f} ms; frozen poses in "
-              f"{frozen_stop_s:.3f} s (the watchdog {CONFIG.vision_timeout_s:g} s)")  # fmt: skip
-        assert frozen_stop_s < CONFIG.vision_timeout_s + 0.1 + 0.05
+              f"{frozen_stop_s:.3f} s (the watchdog {CONFIG.vision_timeout:g} s)")  # fmt: skip
+        assert frozen_stop_s < CONFIG.vision_timeout + 0.1 + 0.05
         assert (service.loop.stopped or "").startswith("vision watchdog")
     finally:
         poses.close()

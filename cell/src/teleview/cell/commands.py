@@ -239,8 +239,8 @@ def _loop_config(servo: ServoConfig) -> LoopSettings:
         controller=servo.controller,
         lam=servo.lam,
         t_d=servo.t_d,
-        t_m=None if servo.dead_time == "auto" else servo.dead_time,
-        vision_timeout_s=servo.vision_timeout,
+        dead_time=servo.dead_time,
+        vision_timeout=servo.vision_timeout,
         workspace_min=servo.workspace_min,
         workspace_max=servo.workspace_max,
     )

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -30,12 +31,17 @@ class LoopSettings:
     controller: str = "smith"  # or "p"
     lam: float = 2.0  # slow enough that a 100 mm step stays under the 0.05 m/s TCP limit
     t_d: float = 2.5  # the vision dead time the tuning assumes
-    t_m: float | None = None  # the predictor model's dead time; None: each pose's measured age
+    dead_time: float | Literal["auto"] = "auto"  # the predictor model's t_m; auto: each pose's measured age
     k_c2: float | None = None  # default 1/(2 t_d)
     k_p: float = 0.18
-    vision_timeout_s: float = 0.5
+    vision_timeout: float = 0.5  # s without a pose before the arm stops
     workspace_min: tuple[float, float, float] = (-0.8, -0.8, 0.0)
     workspace_max: tuple[float, float, float] = (0.8, 0.8, 0.9)
+
+    @property
+    def model_t_m(self) -> float | None:
+        """The predictor's fixed model dead time t_m (s), or None: each pose's measured age."""
+        return None if self.dead_time == "auto" else self.dead_time
 
 
 @dataclass
@@ -50,7 +56,7 @@ class ServoLoop:
         if c.controller == "smith":
             gains = tune(c.lam, c.t_d, k_c2=c.k_c2)
             self.axes: list[CascadeSmith | PController] = [
-                CascadeSmith(gains, dt=dt, t_m=c.t_m, horizon_s=MAX_POSE_AGE_S) for _ in range(6)
+                CascadeSmith(gains, dt=dt, t_m=c.model_t_m, horizon_s=MAX_POSE_AGE_S) for _ in range(6)
             ]
         elif c.controller == "p":
             self.axes = [PController(c.k_p) for _ in range(6)]
@@ -116,7 +122,7 @@ class ServoLoop:
         if self.measured is None or self.measured_at is None or self.last_pose_at is None:
             self.stop("no pose from vision yet", now)
             return None
-        if now - self.last_pose_at > self.config.vision_timeout_s:
+        if now - self.last_pose_at > self.config.vision_timeout:
             self.stop(f"vision watchdog: no valid pose for {now - self.last_pose_at:.2f} s", now)
             return None
         tcp = self.robot.tcp_pose()

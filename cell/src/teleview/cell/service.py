@@ -335,7 +335,7 @@ class ServoService(ServiceBase):
                     "-"
                     if self.config.controller != "smith"
                     else f"{_ms(state.model_dead_time_ms)} ms, "
-                    + ("measured" if self.config.t_m is None else "fixed"),
+                    + ("measured" if self.config.dead_time == "auto" else "fixed"),
                     f"; vision: {state.vision_error}" if state.vision_error else "",
                 )
 

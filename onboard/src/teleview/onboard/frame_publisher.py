@@ -87,7 +87,7 @@ class FramePublisher:
         # its interval, so that attitude and commands pass between them rather than queue behind a whole
         # frame (teleview.common.chunks).
         pieces = chunks.split(header, frame.data)
-        camera_fps = getattr(getattr(self.config, frame.camera), "fps", 30.0)
+        camera_fps = getattr(self.config, frame.camera).planned_fps
         spacing = PACING_SHARE / min(link.applied(frame.camera).max_fps, camera_fps) / len(pieces)
         for i, (piece_header, piece) in enumerate(pieces):
             if i and self._stop.wait(min(spacing, MAX_PIECE_SPACING_S)):  # the pacing rate; ends on stop
