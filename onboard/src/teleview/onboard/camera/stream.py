@@ -194,7 +194,7 @@ class CameraStream(CaptureStream[CapturedFrame, EncodedFrame]):
         height, width = image.shape[:2]
         encoder = self._encoder
         if encoder is None or (encoder.width, encoder.height, encoder.codec) != (width, height, codec):
-            fps = getattr(self.config, "fps", 30.0)
+            fps = self.config.planned_fps
             try:
                 encoder = self._encoder = VideoEncoder(
                     codec,
