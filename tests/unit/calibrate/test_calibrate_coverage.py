@@ -20,7 +20,7 @@ from teleview.calibrate.synthetic import Renderer, _rotation_towards
 from teleview.common.board import Board
 from teleview.common.geometry import R_BODY_OPTICAL, quat_from_euler, quat_to_matrix
 from teleview.common.rig import load_rig
-from teleview.ground.composite import Frame
+from teleview.ground.compositor import Frame
 
 BOARD = Board.parse("charuco:9x6,0.04,0.03")
 RIG = load_rig(None)

@@ -13,7 +13,7 @@ from teleview.common.cli import build_parser
 from teleview.common.config import ConfigError, UsageError, convert
 from teleview.common.rig import RigConfig, load_rig, rig_for_command
 from teleview.common.sections import DISPLAY_MODES, GroundConfig
-from teleview.ground.composite import MODES
+from teleview.ground.compositor import MODES
 from teleview.ground.service import check_settings
 
 PARSER = build_parser()

@@ -13,7 +13,7 @@ from teleview.common.geometry import quat_from_euler
 from teleview.common.rig import RigConfig
 from teleview.demo.bench_fidelity import Recording, Segment, pan_rate
 from teleview.demo.fidelity_score import Scored, Truth, _reached, masked_psnr, segment_of, summarize
-from teleview.ground.composite import Compositor, Frame
+from teleview.ground.compositor import Compositor, Frame
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.regions import OMNI, PTZ, SEAM
 from teleview.sim.render import render_omni_fast, render_ptz_fast

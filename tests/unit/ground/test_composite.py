@@ -11,7 +11,7 @@ import pytest
 from teleview.common.cameras import ZoomOutOfRange
 from teleview.common.geometry import InvalidQuaternion, as_quat, quat_from_euler
 from teleview.common.rig import OmniConfig, RigConfig
-from teleview.ground.composite import MODES, Compositor, Frame, FrameError
+from teleview.ground.compositor import MODES, Compositor, Frame, FrameError
 from teleview.ground.history import NS, AttitudeHistory, HistoryEmpty, TimeTooOld
 from teleview.ground.predict import InspectionPlane
 from teleview.sim.render import render_omni, render_ptz
@@ -141,7 +141,7 @@ def test_gain_is_measured_once_per_pair_of_frames(world: World, rig: RigConfig, 
         mode="predictive", ptz=ptz, omni=dark, gimbal=turning(0, 30), display_ns=NS, size=SIZE
     )
     assert first.meta.gain == pytest.approx((1.25, 1.25, 1.25), abs=0.04)
-    comp._predictive.gain = np.ones(3)  # were the pair measured again, the gain would move back up
+    comp._predictive.exposure.gain = np.ones(3)  # were the pair measured again, the gain would move back up
     again = comp.compose(
         mode="predictive", ptz=ptz, omni=dark, gimbal=turning(0, 25), display_ns=NS, size=SIZE
     )

@@ -12,9 +12,9 @@ import pytest
 
 from teleview.common.geometry import quat_from_euler
 from teleview.common.rig import RigConfig
-from teleview.ground.composite import Compositor, Frame
+from teleview.ground.compositor import Compositor, Frame
+from teleview.ground.compositor.cells import merge_runs as _merge_runs
 from teleview.ground.history import NS, AttitudeHistory
-from teleview.ground.predictive_parts import merge_runs as _merge_runs
 from teleview.sim.render import render_omni, render_ptz
 from teleview.sim.world import World
 

@@ -17,7 +17,7 @@ from teleview.common.handoff import Delay
 from teleview.common.rig import RigConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, FRAMES, publisher
-from teleview.ground.composite import Frame
+from teleview.ground.compositor import Frame
 from teleview.ground.decode import Decoding
 from teleview.ground.frame_queue import frame_queue
 from teleview.ground.history import AttitudeHistory, HistoryError

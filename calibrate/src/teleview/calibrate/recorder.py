@@ -20,7 +20,7 @@ from teleview.common.board import Board
 from teleview.common.cameras import F64, DualFisheye, KannalaBrandt
 from teleview.common.geometry import euler_from_quat
 from teleview.common.rig import RigConfig
-from teleview.ground.composite import Frame
+from teleview.ground.compositor import Frame
 
 #: A view is steady when its corners moved less than this since the frame before (no motion blur).
 STEADY_PX = 1.0

@@ -28,7 +28,7 @@ from teleview.common import messages
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
 from teleview.demo.bench_fidelity import Recording, Segment
-from teleview.ground.composite import Compositor, Frame
+from teleview.ground.compositor import Compositor, Frame
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.regions import NAMES
 from teleview.ground.video_decoder import StreamDecoder

@@ -22,7 +22,7 @@ from tqdm import tqdm
 from teleview.common.geometry import quat_from_euler
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
-from teleview.ground.composite import Compositor, Frame
+from teleview.ground.compositor import Compositor, Frame
 from teleview.ground.history import NS, AttitudeHistory
 from teleview.sim.render import render_omni, render_ptz
 from teleview.sim.world import default_world

@@ -17,7 +17,7 @@ import numpy as np
 
 from teleview.common import messages
 from teleview.common.rig import RigConfig
-from teleview.ground.composite import Frame
+from teleview.ground.compositor import Frame
 from teleview.ground.frame_queue import FrameQueue, Received, to_decode
 from teleview.ground.shown import CAMERAS, Picture, Shown, coded_quality
 from teleview.ground.stages import FrameTimes, StageCpu

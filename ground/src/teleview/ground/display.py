@@ -18,7 +18,7 @@ from teleview.common import messages
 from teleview.common.geometry import Quat, euler_from_quat
 from teleview.common.handoff import Delay, InOrder
 from teleview.common.rig import RigConfig
-from teleview.ground.composite import Composite, Compositor, Frame, FrameError
+from teleview.ground.compositor import Composite, Compositor, Frame, FrameError
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.ingest import Arrivals, Arrived
 from teleview.ground.pacing import DisplayClock, RenderPacer

@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
-from teleview.ground.composite import MODES, Compositor, Frame
+from teleview.ground.compositor import MODES, Compositor, Frame
 from teleview.ground.history import NS, AttitudeHistory
 from teleview.ground.predict import InspectionPlane
 from teleview.sim.gimbal_dynamics import GimbalDynamics, GimbalDynamicsConfig, measure

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from teleview.common.grid import upsample
-from teleview.ground.predictive_parts import Coarse
+from teleview.ground.compositor.view import Coarse
 
 EMPTY, PTZ, SEAM, OMNI = 0, 1, 2, 3
 NAMES = {PTZ: "ptz", OMNI: "omni", SEAM: "seam"}

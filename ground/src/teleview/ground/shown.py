@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from teleview.common import messages
 from teleview.common.handoff import Latest
-from teleview.ground.composite import Frame
+from teleview.ground.compositor import Frame
 from teleview.ground.stages import FrameTimes
 
 CAMERAS = ("ptz", "omni")

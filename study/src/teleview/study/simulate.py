@@ -14,7 +14,7 @@ import numpy as np
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
 from teleview.common.study_tasks import AcquisitionTask, TrackingTask, attitude_towards, cursor_on_plane
-from teleview.ground.composite import Compositor, Frame
+from teleview.ground.compositor import Compositor, Frame
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.predict import InspectionPlane
 from teleview.sim.gimbal_dynamics import GimbalDynamics, GimbalDynamicsConfig, measure

@@ -1,121 +1,17 @@
-"""The predictive compositor's parts: the view it predicts for, the coarse grid and its cells, the runs of
-output pixels the omni fills (merged across strips), the scratch buffers, and the omni maps per grid."""
+"""The coarse grid's cells the omni fills: which need it, which the PTZ also reaches (the seam band), and
+the runs of output pixels they make, strip by strip, merged where the blend keeps every pixel."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from teleview.common.cameras import DualFisheye, KannalaBrandt
-from teleview.common.geometry import Mat3, Quat
-from teleview.common.images import Image
-from teleview.ground.predict import (
-    Box,
-    InspectionPlane,
-    display_rays,
-    project_omni,
-    ptz_homography,
-    rays_in_omni,
-)
-
-F64 = NDArray[np.float64]
-F32 = NDArray[np.float32]
-#: The most output pixels (a power of two) one omni sample may stand for, across and down.
-MAX_OMNI_STRIDE = 4
-#: Runs narrower or shorter than this (output pixels) take the omni at every pixel.
-TALL_RUN_PX = 64
-OmniModel = DualFisheye | KannalaBrandt
-Fractions = tuple[float, float, float]
-
-
-@dataclass
-class CompositeView:
-    """One composite's cameras: the PTZ frame, intrinsics, attitudes at capture and display, omni pose."""
-
-    ptz: Image
-    size: tuple[int, int]
-    k_cap: F64
-    k_out: F64
-    r_display: Mat3
-    r_capture: Mat3
-    q_display: Quat
-    q_capture: Quat
-    extrapolated_s: float
-    clamped: bool
-    r_wo: Mat3 = field(default_factory=lambda: np.eye(3))
-    centre_o: F64 = field(default_factory=lambda: np.zeros(3))
-
-    @property
-    def homography(self) -> F64:
-        """Captured PTZ pixels to their place at display time."""
-        return ptz_homography(self.k_out, self.r_display, self.r_capture, self.k_cap)
-
-
-@dataclass(frozen=True)
-class Coarse:
-    """The prediction on the coarse output grid: PTZ weight, omni pixel, validity and lens."""
-
-    grid: F64
-    weight: F64
-    omni_uv: F64
-    omni_ok: NDArray[np.bool_]
-    lens: NDArray[np.int8]
-
-
-@dataclass(frozen=True)
-class MapBuffers:
-    """The omni maps at one sampling stride, float and fixed point, for every block of the output."""
-
-    stride: int
-    map_x: NDArray[np.float32]
-    map_y: NDArray[np.float32]
-    fixed_xy: NDArray[np.int16]
-    fixed_a: NDArray[np.uint16]
-
-    @staticmethod
-    def new(width: int, height: int, stride: int) -> MapBuffers:
-        rows, cols = -(-height // stride), -(-width // stride)
-        return MapBuffers(
-            stride=stride,
-            map_x=np.empty((rows, cols), np.float32),
-            map_y=np.empty((rows, cols), np.float32),
-            fixed_xy=np.empty((rows, cols, 2), np.int16),
-            fixed_a=np.empty((rows, cols), np.uint16),
-        )
-
-
-@dataclass(frozen=True)
-class Buffers:
-    """Per output size, reused by every composite: the omni maps per stride, the omni samples and their
-    upsampling, the omni where the PTZ warp also writes, and the seam band's weights. Only the parts a
-    composite needs are written."""
-
-    maps: dict[int, MapBuffers]
-    omni: Image
-    low: Image
-    up: Image
-    w1: NDArray[np.uint8]
-    w: Image
-    iw: Image
-
-    @staticmethod
-    def new(width: int, height: int) -> Buffers:
-        def rgb() -> Image:
-            return np.empty((height, width, 3), np.uint8)
-
-        return Buffers(
-            maps={s: MapBuffers.new(width, height, s) for s in (1, 2, 4)},
-            omni=rgb(),
-            low=rgb(),
-            up=np.empty((height + MAX_OMNI_STRIDE, width + MAX_OMNI_STRIDE, 3), np.uint8),
-            w1=np.empty((height, width), np.uint8),
-            w=rgb(),
-            iw=rgb(),
-        )
+from teleview.ground.compositor.view import Coarse
+from teleview.ground.predict import Box
 
 
 @dataclass(frozen=True)
@@ -235,50 +131,3 @@ def _cell_starts(cells: int, size: int) -> list[int]:
     """First output pixel of each of ``cells`` grid cells spanning ``size`` pixels, then ``size``."""
     step = (size - 1) / cells
     return [0] + [math.ceil(i * step - 1e-9) for i in range(1, cells)] + [size]
-
-
-@dataclass(frozen=True)
-class Seam:
-    """Map entries (rows, columns) where the two fisheye lenses meet, with their exact omni coordinates."""
-
-    rows: NDArray[np.intp]
-    cols: NDArray[np.intp]
-    uv: F64
-
-
-@dataclass(frozen=True)
-class Fill:
-    """What one composite fills from the omni: its frame, the grid, the grid's maps, the gain matrix."""
-
-    omni: Image
-    coarse: Coarse
-    maps: Maps
-    gain: F32 | None
-    #: Where the omni sees each grid point, as 0/1 for upsampling; None where it sees them all.
-    seen: F32 | None
-
-
-@dataclass
-class Maps:
-    """How one grid's omni maps are sampled (map entry (j, i) stands for the ``stride`` x ``stride`` block
-    of output pixels from ``stride * (i, j)``; runs too short for that take stride 1), the exact entries
-    along the lenses' seam per stride (made on first use), and how many composites used the grid so far."""
-
-    stride: int
-    seam_at: Callable[[int], Seam | None]
-    seams: dict[int, Seam | None] = field(default_factory=dict)
-    uses: int = 0
-
-    def seam(self, stride: int) -> Seam | None:
-        if stride not in self.seams:
-            self.seams[stride] = self.seam_at(stride)
-        return self.seams[stride]
-
-
-def omni_map(
-    model: OmniModel, pixels: F64, view: CompositeView, plane: InspectionPlane
-) -> tuple[F64, NDArray[np.bool_], NDArray[np.int8]]:
-    """Omni pixel, validity and lens for output ``pixels`` of the predicted view."""
-    rays_w = display_rays(view.k_out, view.r_display, pixels)
-    rays_o = rays_in_omni(rays_w, centre_p=np.zeros(3), centre_o=view.centre_o, r_wo=view.r_wo, plane=plane)
-    return project_omni(model, rays_o)

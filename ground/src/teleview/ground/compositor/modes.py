@@ -28,10 +28,12 @@ from teleview.common.grid import grid_points
 from teleview.common.images import Image, as_image
 from teleview.common.rig import RigConfig
 from teleview.common.sections import DISPLAY_MODES
+from teleview.ground.compositor.omni_fill import MAX_OMNI_STRIDE
+from teleview.ground.compositor.predictive import PredictiveCompositor
+from teleview.ground.compositor.view import CompositeView
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.paper import PaperBaseline, plane_homography
 from teleview.ground.predict import InspectionPlane, apply_homography, border_distance
-from teleview.ground.predictive import MAX_OMNI_STRIDE, CompositeView, PredictiveCompositor
 from teleview.ground.regions import region_labels
 
 F64 = NDArray[np.float64]
@@ -223,7 +225,7 @@ class Compositor:
         display_ns: int,
         fractions: tuple[float, float, float],
     ) -> CompositeMeta:
-        gain = self._predictive.gain
+        gain = self._predictive.exposure.gain
         return CompositeMeta(
             mode=mode,
             display_ns=int(display_ns),
