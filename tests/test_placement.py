@@ -108,3 +108,18 @@ def test_the_check_sees_an_import_where_there_is_one(tmp_path: Path) -> None:
     module = tmp_path / "m.py"
     module.write_text("def f():\n    from teleview.onboard.camera import sim\n")
     assert imported_modules(module) == [(2, "teleview.onboard.camera")]
+
+
+#: The most of the shipped source lines one portion may hold: past it, the portion hides a system.
+LARGEST_SHARE = 0.35
+
+
+def test_no_portion_holds_more_than_its_share_of_the_source() -> None:
+    lines = {
+        portion: sum(len(p.read_text().splitlines()) for p in (ROOT / portion / "src").rglob("*.py"))
+        for portion in OURS
+    }
+    total = sum(lines.values())
+    shares = {portion: round(n / total, 3) for portion, n in lines.items()}
+    assert all(n > 0 for n in lines.values()), lines
+    assert max(shares.values()) <= LARGEST_SHARE, sorted(shares.items(), key=lambda kv: -kv[1])
