@@ -37,7 +37,7 @@ def register(groups: Groups) -> None:
     e = groups.command(
         "eval",
         "servo",
-        "the seed's §6.3 simulations: cascaded Smith predictor against the P controller (t_d = 2.5 s)",
+        "seed 001's §6.3 simulations: cascaded Smith predictor against the P controller (t_d = 2.5 s)",
         run_eval_servo,
         group_help="offline evaluations on the simulated rig",
     )

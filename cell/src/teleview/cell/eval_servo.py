@@ -1,4 +1,4 @@
-"""``teleview eval servo``: the seed's §6.3 simulations of the cascaded Smith predictor against the P
+"""``teleview eval servo``: seed 001's §6.3 simulations of the cascaded Smith predictor against the P
 controller, printed as a table, plotted as PNG, and optionally written as JSON."""
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ limits (in the robot driver), a workspace box, a vision watchdog, and a stop com
 with its reason.
 
 Axes are the UR pose vector [x, y, z, rx, ry, rz]; the plant of each is an integrator (velocity command
-to position) seen through the vision dead time, so each axis is the seed's G = e^(-t_d s)/s. The
+to position) seen through the vision dead time, so each axis is seed 001's G = e^(-t_d s)/s. The
 predictor's model dead time is by default the measured age of the pose being applied (its capture time,
 on the loop's clock), since the real dead time is whatever encoding, transfer and perception took on
 top of the camera's delay; a fixed t_m is the alternative.
@@ -72,7 +72,7 @@ class ServoLoop:
         self.stops: list[tuple[float, str]] = []
 
     def start(self, pose: F64, now: float) -> None:
-        """Begin at rest at ``pose``. Each axis works in deviations from it, as the seed's step responses
+        """Begin at rest at ``pose``. Each axis works in deviations from it, as seed 001's step responses
         do from zero: the predictor's inner loop pulls its model output towards the PI output, so an
         absolute start value would read as a step of its own."""
         for axis in self.axes:

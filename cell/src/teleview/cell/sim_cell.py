@@ -1,5 +1,5 @@
 """The simulated servo cell's stereo pair: two rectified pinhole cameras (6 mm lens, 3.75 µm pixels, as
-the seed's Fig. 3.9) eye-in-hand on the simulated arm, looking at a coloured target in a lit scene; and
+seed 001's Fig. 3.9) eye-in-hand on the simulated arm, looking at a coloured target in a lit scene; and
 a plain textured plane for testing the stereo code alone."""
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ class SimCell:
     taught); ``noise`` is the sensor's noise, grey levels (sigma).
 
     With the default goal TCP pose (0.3, 0.1, 0.4, 0, 0, 0) the cameras look straight up at the target
-    from 400 mm, the seed's working distance."""
+    from 400 mm, seed 001's working distance."""
 
     size: tuple[int, int] = (1280, 960)  # a 1/3" sensor of 3.75 µm pixels
     focal_px: float = FOCAL_PX

@@ -1,4 +1,4 @@
-"""The seed's §6.3 simulations of one axis: an integrating plant seen through the vision dead time,
+"""Seed 001's §6.3 simulations of one axis: an integrating plant seen through the vision dead time,
 under the cascaded Smith predictor or the P controller, with a step set-point and a load disturbance."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ SETTLING_BAND = 0.02
 class Response:
     t: F64
     r: F64
-    y: F64  # the output as measured, t_d late (the seed's y)
+    y: F64  # the output as measured, t_d late (seed 001's y)
 
 
 def simulate(

@@ -32,7 +32,7 @@ if TYPE_CHECKING:
 
 SEED_RANGES = ("0:128", "64:192")
 SEED_BLOCK = 15
-MAX_DISPARITY = 128  # sgbm, bm: the search's default, the seed's first range
+MAX_DISPARITY = 128  # sgbm, bm: the search's default, seed 001's first range
 
 
 def register(groups: Groups) -> None:
@@ -252,7 +252,7 @@ def run_bench_stereo(args: argparse.Namespace) -> int:
 
 
 def _method(args: argparse.Namespace) -> str:
-    """The method asked for; given only --ranges, the seed's (the flag is the seed's alone)."""
+    """The method asked for; given only --ranges, seed 001's (the flag is seed 001's alone)."""
     method: str = args.method or ("seed" if args.ranges else "sgbm")
     if method == "seed" and args.max_disparity is not None:
         raise UsageError("--max-disparity is for --method sgbm or bm; seed searches --ranges")

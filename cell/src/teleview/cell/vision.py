@@ -29,7 +29,7 @@ from teleview.common.config import load_yaml
 
 F64 = NDArray[np.float64]
 # Block matching's two disparity ranges (3.13), from the pair's geometry: the first covers the working
-# distance, 250-750 mm (64-191 px with the seed's 30 mm baseline and 1600 px: 400 mm = 120 px in its
+# distance, 250-750 mm (64-191 px with seed 001's 30 mm baseline and 1600 px: 400 mm = 120 px in its
 # middle), the second the nearer half of it and beyond (128-255 px: 190-375 mm) for what the first
 # missed. A range boundary inside the working distance would let the first range's wrong matches stand.
 WORKING_M = (0.25, 0.75)

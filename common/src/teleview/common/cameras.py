@@ -315,6 +315,6 @@ class DualFisheye:
 
 
 def insta360_air_lens() -> KannalaBrandt:
-    """One lens of the seed's Insta360 Air: 1.0 mm focal length, 2.19 µm pixels, 1504x1504, ~190° field."""
+    """One lens of seed 000's Insta360 Air: 1.0 mm focal length, 2.19 µm pixels, 1504x1504, ~190° field."""
     f = 1.0e-3 / 2.19e-6
     return KannalaBrandt(fx=f, fy=f, cx=751.5, cy=751.5, k=(-0.015, 0.002, 0.0, 0.0), max_theta_deg=95.0)

@@ -48,7 +48,7 @@ class CameraBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_fi
 
 
 class SimCamera(CameraBase, frozen=True, tag="sim"):
-    """Renders the simulated rig at a set rate; ``delay_s`` holds each frame back (the seed's Δcomp)."""
+    """Renders the simulated rig at a set rate; ``delay_s`` holds each frame back (seed 000's Δcomp)."""
 
     fps: Rate = 30.0
     delay_s: Annotated[float, msgspec.Meta(ge=0, le=5)] = 0.0

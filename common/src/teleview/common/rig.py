@@ -126,7 +126,7 @@ class OmniConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
 class RigConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """A vehicle's camera rig, and each service's section (:mod:`teleview.common.sections`). The
-    defaults are the seed's rig."""
+    defaults are seed 000's rig."""
 
     vehicle: str = "uav1"
     ptz: PtzConfig = PtzConfig()

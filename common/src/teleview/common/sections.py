@@ -17,7 +17,7 @@ Positive = Annotated[float, msgspec.Meta(gt=0)]
 Side = Annotated[int, msgspec.Meta(ge=16, le=8192)]
 #: A pose as the flags and the file spell it: x, y, z in metres, then a rotation vector in degrees.
 Pose = tuple[float, float, float, float, float, float]
-#: What the ground composes: the prediction, the paper's own steps, the PTZ warp alone, or the late picture.
+#: What the ground composes: the prediction, seed 000's own steps, the PTZ warp alone, or the late picture.
 DisplayMode = Literal["predictive", "paper", "warp-only", "delayed"]
 DISPLAY_MODES: tuple[str, ...] = get_args(DisplayMode)
 
@@ -25,7 +25,7 @@ DISPLAY_MODES: tuple[str, ...] = get_args(DisplayMode)
 class GroundConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """The live predictive display (``teleview ground``)."""
 
-    #: Display delay: frames are held until they are this old (the paper's condition), s.
+    #: Display delay: frames are held until they are this old (seed 000's condition), s.
     delay: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
     rate: Annotated[float, msgspec.Meta(ge=1, le=240)] = 60.0
     size: tuple[Side, Side] = (1280, 720)
@@ -64,7 +64,7 @@ class OperatorConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
 
 class ServoConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """The servo loop as a service (``teleview servo``): the cell, its arm, where the poses come from, the
-    controller and its tuning (the cascaded Smith predictor of the visual-servoing thesis)."""
+    controller and its tuning (the cascaded Smith predictor of seed 001)."""
 
     cell: str = "cell1"
     robot: RobotConfig = SimRobotConfig()

@@ -4,8 +4,8 @@ right with its desired (blue) and adequate (red) bands, and the bullseye to acqu
 adequate squares; the picture of each (the simulated scene's plane, or a print for a real one); where the
 red dot (the display's centre ray) meets the plane; and each run's score.
 
-The paper gives no geometry: the sizes here are ours (``Protocol`` holds them), chosen so that each task
-stays within ±25° of the rig's axis, where the paper's stitching held."""
+Seed 000 gives no geometry: the sizes here are ours (``Protocol`` holds them), chosen so that each task
+stays within ±25° of the rig's axis, where seed 000's stitching held."""
 
 from __future__ import annotations
 

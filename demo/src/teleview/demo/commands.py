@@ -30,7 +30,7 @@ def _register_demo(groups: Groups) -> None:
     d = groups.command(None, "demo", "the whole system on simulated hardware, on this machine", run_demo)
     add_config_argument(d)
     d.add_argument(
-        "--delay", type=float, default=0.0, metavar="S", help="display delay (the seed's condition)"
+        "--delay", type=float, default=0.0, metavar="S", help="display delay (seed 000's condition)"
     )
     d.add_argument("--http", default="127.0.0.1:8080", metavar="HOST:PORT", help="where to serve the page")
     d.add_argument(

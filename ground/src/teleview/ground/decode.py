@@ -45,8 +45,8 @@ class Decoding:
     def loop(self, camera: str, stop: threading.Event) -> None:
         """Decodes ``camera``'s frames as they fall due, until ``stop`` (and :meth:`close`)."""
         # Decoding runs at the render thread's priority: the composite is only as fresh as its frames, and
-        # a decoder that yields to a display loop that is always runnable never gets the CPU (the omni
-        # fill once arrived 20 s late that way). The render loop keeps its own share (RenderPacer).
+        # a decoder that yields to a display loop that is always runnable never gets the CPU. The render
+        # loop keeps its own share (RenderPacer).
         queue = self.queues[camera]
         while not stop.is_set() and (items := to_decode(queue.take())):
             with self.cpu.stage("decode"):

@@ -1,7 +1,7 @@
-"""The seed's algorithm, steps 5-8 taken literally, as a baseline to compare against.
+"""Seed 000's algorithm, steps 5-8 taken literally, as a baseline to compare against.
 
 The omni image (front lens) is undistorted once per omni frame with OpenCV's fisheye functions into a
-cropped pinhole view (``balance=0``, as the seed's Fig. 4); the homographies of eq. 5-7 warp it and the
+cropped pinhole view (``balance=0``, as seed 000's Fig. 4); the homographies of eq. 5-7 warp it and the
 delayed PTZ frame; ``cv2.subtract`` removes what the warped PTZ already covers and ``cv2.add`` joins them.
 """
 

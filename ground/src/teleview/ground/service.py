@@ -4,7 +4,7 @@ The parts, along the data flow: :mod:`~teleview.ground.ingest` (subscriptions, v
 de-duplication, clock mapping, the delay lines), :mod:`~teleview.ground.decode` (pictures off the render
 thread), :mod:`~teleview.ground.display` (the render clock, the compositor, publishing ``view/composite``
 and ``view/delayed``), and the health and link reports here. ``delay_s`` holds frames until they are that
-old (the seed's experimental condition); attitude is never held.
+old (seed 000's experimental condition); attitude is never held.
 """
 
 from __future__ import annotations

@@ -91,7 +91,7 @@ def _register_operator(groups: Groups) -> None:
     study.add_argument(
         "--study", metavar="RESULTS.jsonl", help="record the page's study runs here (kept whole)"
     )
-    study.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
+    study.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: seed 000's)")
     study.add_argument("--participant", default="participant", help="who is taking part (a name or a code)")
     o.set_defaults(session=False, order=None, results=None)
 

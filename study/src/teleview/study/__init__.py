@@ -1,1 +1,1 @@
-"""The paper's usability study: its tasks, simulated operators, and the report."""
+"""Seed 000's usability study: its tasks, simulated operators, and the report."""

@@ -1,5 +1,5 @@
-"""``teleview study``: the paper's usability study — simulated operators through the whole protocol
-(``simulate``), the paper's figures and tables from results (``report``), and the task targets to print or
+"""``teleview study``: seed 000's usability study — simulated operators through the whole protocol
+(``simulate``), seed 000's figures and tables from results (``report``), and the task targets to print or
 to put in the simulated scene (``targets``)."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def register(groups: Groups) -> None:
         run_simulate,
         group_help=GROUP_HELP,
     )
-    s.add_argument("--protocol", metavar="FILE", help="the protocol YAML (default: the seed's)")
+    s.add_argument("--protocol", metavar="FILE", help="the protocol YAML (default: seed 000's)")
     s.add_argument(
         "--results", required=True, metavar="FILE.jsonl", help="every run with its path, one per line"
     )
@@ -43,7 +43,7 @@ def register(groups: Groups) -> None:
     r = groups.command(
         GROUP,
         "report",
-        "the paper's figures (ratings, times, paths) and Table 3 (normalised error) from study results, "
+        "seed 000's figures (ratings, times, paths) and Table 3 (normalised error) from study results, "
         "as PNG and a Markdown and HTML report",
         run_report,
     )
@@ -51,7 +51,7 @@ def register(groups: Groups) -> None:
     r.add_argument("--out", required=True, metavar="DIR", help="where the report goes (made)")
     r.add_argument("--protocol", metavar="FILE", help="the protocol the runs followed (its tasks' geometry)")
     t = groups.command(GROUP, "targets", "the two tasks' targets as PNG, to print or to show", run_targets)
-    t.add_argument("--protocol", metavar="FILE", help="the protocol YAML (default: the seed's)")
+    t.add_argument("--protocol", metavar="FILE", help="the protocol YAML (default: seed 000's)")
     t.add_argument("--dpi", type=float, default=150.0, help="print resolution (the targets at full size)")
     t.add_argument("--out", required=True, metavar="DIR", help="where the PNGs go (made)")
 
@@ -70,7 +70,7 @@ def _register_session(groups: Groups) -> None:
         run_session,
     )
     page_arguments(s)
-    s.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: the seed's)")
+    s.add_argument("--protocol", metavar="FILE", help="the study's protocol (default: seed 000's)")
     s.add_argument("--participant", required=True, help="who is taking part (a name or a code)")
     s.add_argument(
         "--order",

@@ -9,7 +9,7 @@ which go through the same command path as a person's.
   the first motion on the display.
 - ``move-and-wait``: Ferrell (1965), "Remote manipulation with transmission delay", IEEE Trans. HFE-6(1):
   an open-loop move, then waiting until the picture stands still before the next.
-- ``high-gain`` / ``low-gain``: crossover trackers with the paper's two kinds of operator (seed 000 §IV,
+- ``high-gain`` / ``low-gain``: crossover trackers with seed 000's two kinds of operator (seed 000 §IV,
   after its ref. 16): the high-gain one faster and sharper, the low-gain one smoother and slower.
 """
 

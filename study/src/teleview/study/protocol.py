@@ -1,5 +1,5 @@
 """The study's protocol file: the conditions, the two tasks' geometry, the simulated rig's clock and the
-simulated operators (the default is the seed's protocol, ``protocol.yaml`` beside this module); and the
+simulated operators (the default is seed 000's protocol, ``protocol.yaml`` beside this module); and the
 runs it makes for one participant, in a balanced random order."""
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ DEFAULT = "protocol.yaml"
 
 
 def load_protocol(path: str | Path | None) -> Protocol:
-    """The protocol in ``path``, or the seed's (``protocol.yaml`` beside this module)."""
+    """The protocol in ``path``, or seed 000's (``protocol.yaml`` beside this module)."""
     if path is None:
         with resources.as_file(resources.files("teleview.study").joinpath(DEFAULT)) as default:
             return load_yaml(default, Protocol)

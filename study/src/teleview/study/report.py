@@ -1,4 +1,4 @@
-"""``teleview study report``: the paper's figures and tables from study results — the ratings per case with
+"""``teleview study report``: seed 000's figures and tables from study results — the ratings per case with
 their mode (Fig. 12), the completion times (Fig. 13), the tracking paths over the line (Fig. 14), the
 normalised error (Table 3) — as PNG files and one Markdown and one HTML report that show them."""
 

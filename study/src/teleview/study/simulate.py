@@ -32,7 +32,7 @@ class SimSettings:
 
     distance_m: float = 3.0
     attitude_hz: float = 100.0
-    camera_hz: float = 16.0  # the paper's PTZ rate
+    camera_hz: float = 16.0  # seed 000's PTZ rate
     display_hz: float = 20.0
     camera_size: tuple[int, int] = (480, 270)
     display_size: tuple[int, int] = (320, 180)

@@ -1,4 +1,4 @@
-"""The study's tables from its runs: Table 3 of the paper (each operator's tracking error divided by its
+"""The study's tables from its runs: Table 3 of seed 000 (each operator's tracking error divided by its
 own at the shortest delay with prediction), and the mean time and modal rating per case."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from typing import Any
 
 
 def _cases(runs: Sequence[dict[str, Any]]) -> list[tuple[float, bool]]:
-    """The cases in the paper's column order: each delay with prediction, then each without."""
+    """The cases in seed 000's column order: each delay with prediction, then each without."""
     delays = sorted({float(r["delay_s"]) for r in runs})
     return [(d, True) for d in delays] + [(d, False) for d in delays]
 

@@ -1,4 +1,4 @@
-"""The stereo camera interface: a pair of images with one capture time, as the seed's side-by-side frames.
+"""The stereo camera interface: a pair of images with one capture time, as seed 001's side-by-side frames.
 
 A driver delivers pairs one by one from :meth:`StereoCamera.read`, each stamped with its capture time on
 this host's clock (ns). The pair travels as one side-by-side JPEG (left half, right half), so both halves

@@ -1,5 +1,5 @@
 """The simulated arm: TCP kinematics under velocity commands with speed and acceleration limits, a
-command dead time, and an injectable disturbance velocity (the seed's load disturbance)."""
+command dead time, and an injectable disturbance velocity (seed 001's load disturbance)."""
 
 from __future__ import annotations
 

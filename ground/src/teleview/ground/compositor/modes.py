@@ -2,7 +2,7 @@
 
 Modes:
   ``predictive`` PTZ homography + direct fisheye remap on a coarse grid, feathered seam, gain match.
-  ``paper``      the seed's steps 5-8 literally (:mod:`teleview.ground.paper`).
+  ``paper``      seed 000's steps 5-8 literally (:mod:`teleview.ground.paper`).
   ``warp-only``  the PTZ frame warped to the display attitude, black elsewhere (single-camera "timewarp").
   ``delayed``    the PTZ frame as it arrived, scaled to the output.
 """
