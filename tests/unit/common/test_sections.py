@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from teleview.common.cell_devices import SimRobotConfig, UrRobotConfig, V4l2StereoConfig
@@ -14,7 +15,7 @@ from teleview.common.config import ConfigError, UsageError, convert
 from teleview.common.rig import RigConfig, load_rig, rig_for_command
 from teleview.common.sections import DISPLAY_MODES, GroundConfig
 from teleview.ground.compositor import MODES
-from teleview.ground.service import check_settings
+from teleview.ground.service import GroundService
 
 PARSER = build_parser()
 
@@ -177,17 +178,16 @@ def test_the_example_file_spells_out_the_defaults_of_every_section() -> None:
 
 
 def test_the_ground_sections_bounds_are_the_services_own() -> None:
-    """The file and the flags take exactly what the ground service takes (the section was once looser:
-    a look-ahead of 1 s passed the file and failed the service)."""
+    """The file, the flags and the ground service take exactly the same: the service checks the section
+    it is given by the section's own constraints, and has no checks of its own."""
     assert MODES == DISPLAY_MODES
+    rig = RigConfig()
     for field, bad, good in (("look_ahead", 0.21, 0.2), ("rate", 0.5, 1.0), ("delay", 10.5, 10.0)):
-        with pytest.raises(ConfigError):
+        with pytest.raises(ConfigError, match=field):
             convert({field: bad}, GroundConfig, source="ground")
-        section = convert({field: good}, GroundConfig, source="ground")
-        check_settings(ahead_s=section.look_ahead, delay_s=section.delay, rate_hz=section.rate)
-        with pytest.raises(ValueError):
-            check_settings(
-                ahead_s=bad if field == "look_ahead" else 0.0,
-                delay_s=bad if field == "delay" else 0.0,
-                rate_hz=bad if field == "rate" else 60.0,
+        with pytest.raises(ConfigError, match=f"ground: {field}"):
+            GroundService(
+                msgspec.structs.replace(rig, ground=msgspec.structs.replace(rig.ground, **{field: bad}))
             )
+        section = convert({field: good}, GroundConfig, source="ground")
+        assert getattr(GroundService(msgspec.structs.replace(rig, ground=section)).settings, field) == good

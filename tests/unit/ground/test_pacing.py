@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
+from teleview.common.config import ConfigError
 from teleview.common.messages import STAGES
 from teleview.common.rig import RigConfig
 from teleview.ground.pacing import (
@@ -105,9 +107,14 @@ def test_no_psi_no_change(tmp_path: Path) -> None:
 
 
 def test_the_ground_refuses_a_look_ahead_beyond_a_fifth_of_a_second() -> None:
-    with pytest.raises(ValueError, match=r"look-ahead must be within 0\.\.0\.2 s, got 0\.5"):
-        GroundService(RigConfig(), ahead_s=0.5)
-    assert GroundService(RigConfig(), ahead_s=0.0).ahead_ns == 0
+    """A section built in code is checked by the section's own constraints, as a file would be."""
+    rig = RigConfig()
+    with pytest.raises(ConfigError, match=r"ground: look_ahead: Expected `float` <= 0\.2"):
+        GroundService(
+            msgspec.structs.replace(rig, ground=msgspec.structs.replace(rig.ground, look_ahead=0.5))
+        )
+    still = msgspec.structs.replace(rig, ground=msgspec.structs.replace(rig.ground, look_ahead=0.0))
+    assert GroundService(still).ahead_ns == 0
 
 
 def simulate_clock(

@@ -83,6 +83,17 @@ def overlay(section: S, flags: Any, *, name: str) -> S:
         raise ConfigError(f"{name}: {key}: {problem}") from exc
 
 
+def replaced(section: S, *, name: str, **changes: Any) -> S:
+    """``section`` with ``changes``, checked by the section's own constraints, as a file would be (a
+    section built in code is not checked by msgspec); :class:`ConfigError` names the field."""
+    data = msgspec.to_builtins(section) | msgspec.to_builtins(changes)
+    try:
+        return msgspec.convert(data, type(section))
+    except msgspec.ValidationError as exc:
+        key, problem = _key_of(exc)
+        raise ConfigError(f"{name}: {key}: {problem}") from exc
+
+
 def _spelled(value: object) -> str:
     if isinstance(value, tuple | list):
         return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value)

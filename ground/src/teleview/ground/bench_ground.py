@@ -13,10 +13,12 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+import msgspec
 import numpy as np
 from tqdm import tqdm
 
 from teleview.common import keys, messages
+from teleview.common.config import replaced
 from teleview.common.rig import RigConfig
 from teleview.common.session import COMMANDS, publisher
 from teleview.ground.service import GroundService
@@ -66,12 +68,11 @@ def run_bench(
         ["onboard", "--listen", f"tcp/{LOOPBACK}:{port}", "--ptz-fps", "30", "--omni-fps", "15"]
     )
     ground_port = free_port()
+    rig = RigConfig()
     ground = GroundService(
-        RigConfig(),
+        msgspec.structs.replace(rig, ground=replaced(rig.ground, name="ground", size=size, rate=60.0)),
         connect=[f"tcp/{LOOPBACK}:{port}"],
         listen=[f"tcp/{LOOPBACK}:{ground_port}"],
-        size=size,
-        rate_hz=60.0,
     )
     viewer: Probe | None = None
     try:

@@ -117,19 +117,7 @@ def run_ground(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UsageError(f"--rerun: {exc}") from None
     try:
-        ground = rig.ground
-        service = GroundService(
-            rig,
-            rerun=rerun,
-            delay_s=ground.delay,
-            rate_hz=ground.rate,
-            size=ground.size,
-            on_attitude=ground.attitude_trigger,
-            mode=ground.mode,
-            ahead_s=ground.look_ahead,
-            feed_forward=ground.feed_forward,
-            **network(args),
-        )
+        service = GroundService(rig, rerun=rerun, **network(args))
         service.start()
     except (EndpointError, ValueError) as exc:
         raise UsageError(str(exc)) from None

@@ -20,10 +20,10 @@ import msgspec
 import zenoh
 
 from teleview.common import keys, messages
+from teleview.common.config import replaced
 from teleview.common.devices import SimGimbal
 from teleview.common.handoff import Delay
 from teleview.common.rig import RigConfig
-from teleview.common.sections import GroundConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import (
     ATTITUDE,
@@ -46,13 +46,12 @@ if TYPE_CHECKING:
 log = logging.getLogger("teleview.ground")
 #: How often the onboard service hears how its video arrives.
 FEEDBACK_PERIOD_S = 0.5
-#: How far past the time it is made a composite predicts the gimbal: the time from composing to the
-#: operator's page painting it (encode, publish, the page's decode and paint: ~30 ms on loopback,
-#: ``teleview bench motion-to-photon``), so the view shows where the camera points when it is seen.
-AHEAD_S = GroundConfig().look_ahead
 
 
 class GroundService(ServiceBase):
+    """``teleview ground`` for ``rig``'s vehicle, as its ``ground`` section says (checked by the section's
+    own constraints: :class:`~teleview.common.config.ConfigError` names a bad field)."""
+
     def __init__(
         self,
         rig: RigConfig,
@@ -60,22 +59,16 @@ class GroundService(ServiceBase):
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
         zenoh_config: str | None = None,
-        delay_s: float = 0.0,
-        rate_hz: float = 60.0,
-        size: tuple[int, int] = (1280, 720),
-        on_attitude: bool = True,
         jpeg_quality: int = 80,
-        mode: str = "predictive",
         rerun: RerunLogger | None = None,
-        ahead_s: float = AHEAD_S,
-        feed_forward: bool = True,
     ) -> None:
-        check_settings(ahead_s=ahead_s, delay_s=delay_s, rate_hz=rate_hz)
+        self.settings = replaced(rig.ground, name="ground")
+        settings = self.settings
         super().__init__("ground", rig.vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
-        self.rig, self.vehicle, self.rerun, self.rate_hz = rig, rig.vehicle, rerun, rate_hz
-        self.delay = Delay(delay_s)  # the display delay: the queues and the stale mark read it
-        self.ahead_ns = int(ahead_s * 1e9)
-        self.pacer = RenderPacer(rate_hz, pressure=CpuPressure())
+        self.rig, self.vehicle, self.rerun = rig, rig.vehicle, rerun
+        self.delay = Delay(settings.delay)  # the display delay: the queues and the stale mark read it
+        self.ahead_ns = int(settings.look_ahead * 1e9)
+        self.pacer = RenderPacer(settings.rate, pressure=CpuPressure())
         self.cpu = StageCpu()  # CPU time per stage: ingest, decode, compose, encode, publish
         # Long enough for any delay the display may be set to while it runs (at most 10 s).
         self.history = AttitudeHistory(duration_s=HISTORY_S)
@@ -89,14 +82,16 @@ class GroundService(ServiceBase):
             arrivals=arrivals,
             history=self.history,
             body=self.body,
-            commands=command_model(rig, feed_forward),
+            commands=command_model(rig, settings.feed_forward),
             cpu=self.cpu,
             rejected=self.rejected,
             rerun=rerun,
         )
         self._pub_keyframe: dict[str, zenoh.Publisher] = {}
-        settings = DisplaySettings(size, mode, jpeg_quality, self.ahead_ns, self.delay, on_attitude)
-        self._make_decoding_and_display(settings, shown, arrivals)
+        display = DisplaySettings(
+            settings.size, settings.mode, jpeg_quality, self.ahead_ns, self.delay, settings.attitude_trigger
+        )
+        self._make_decoding_and_display(display, shown, arrivals)
 
     def _make_decoding_and_display(self, settings: DisplaySettings, shown: Shown, arrivals: Arrivals) -> None:
         self.decoding = Decoding(
@@ -182,8 +177,8 @@ class GroundService(ServiceBase):
 
     def set_delay(self, delay_s: float) -> None:
         """The display delay from now on: frames are held until they are ``delay_s`` old."""
-        check_settings(ahead_s=self.ahead_ns / 1e9, delay_s=delay_s, rate_hz=self.rate_hz)
-        self.delay.set(delay_s)  # the queues hold frames for it, and bound themselves by it, from now on
+        self.settings = replaced(self.settings, name="ground", delay=delay_s)
+        self.delay.set(self.settings.delay)  # the queues hold frames for it, and are bounded by it
         log.info("ground %s: display delay now %.2f s", self.vehicle, delay_s)
 
     def _on_delay(self, sample: zenoh.Sample) -> None:
@@ -210,7 +205,7 @@ class GroundService(ServiceBase):
             "render_ms": round(pacer.cost_ms, 2),
             "render_share": round(pacer.effective_share, 3),
             "cpu_pressure": round(pacer.pressure.value, 3) if pacer.pressure else -1.0,
-            "target_hz": self.rate_hz,
+            "target_hz": self.settings.rate,
             "delay_s": self.delay.seconds,
         }
 
@@ -290,12 +285,3 @@ def command_model(rig: RigConfig, feed_forward: bool) -> CommandModel:
 
 #: The attitude history's span: the longest display delay (10 s) and the look back past it.
 HISTORY_S = 15.0
-
-
-def check_settings(*, ahead_s: float, delay_s: float, rate_hz: float) -> None:
-    if not 0 <= ahead_s <= 0.2:
-        raise ValueError(f"look-ahead must be within 0..0.2 s, got {ahead_s}")
-    if not 0 <= delay_s <= 10:
-        raise ValueError(f"display delay must be within 0..10 s, got {delay_s}")
-    if not 1 <= rate_hz <= 240:
-        raise ValueError(f"display rate must be within 1..240 Hz, got {rate_hz}")
