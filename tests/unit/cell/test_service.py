@@ -10,13 +10,13 @@ import cv2
 import numpy as np
 
 from teleview.cell.camera.base import Image, side_by_side
-from teleview.cell.loop import LoopSettings
 from teleview.cell.robot.sim import SimRobot
 from teleview.cell.service import ServoService
 from teleview.cell.sim_cell import SimCell
 from teleview.cell.stereo import Intrinsics
 from teleview.cell.vision import Measurement, StereoVision, Taught, teach
 from teleview.common import keys, messages
+from teleview.common.sections import ServoConfig
 from teleview.harness.processes import LOOPBACK, Probe, free_port
 
 GOAL = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])
@@ -42,7 +42,7 @@ def test_a_pair_becomes_a_pose_and_a_failing_measurement_is_survived() -> None:
     vision = FailingOnce(Taught(rec, points, GOAL, cell.size), cam, mount=cell.mount, desired_tcp=GOAL)
     endpoint = f"tcp/{LOOPBACK}:{free_port()}"
     service = ServoService(
-        "cell1", SimRobot(START), GOAL, LoopSettings(), listen=[endpoint], vision=vision, start_running=True
+        ServoConfig(cell="cell1", start_running=True), SimRobot(START), GOAL, listen=[endpoint], vision=vision
     )
     service.start()
     probe = Probe([endpoint])

@@ -15,19 +15,19 @@ import msgspec
 import numpy as np
 import pytest
 
-from teleview.cell.loop import LoopSettings
 from teleview.cell.robot.sim import SimRobot
 from teleview.cell.service import ServoService
 from teleview.common import keys, messages
 from teleview.common.certs import make_certs
 from teleview.common.clock import RemoteClock
 from teleview.common.command_auth import CommandSigner, CommandVerifier
+from teleview.common.sections import ServoConfig
 from teleview.harness.processes import LOOPBACK, Probe, free_port
 
 CELL = "cell1"
 GOAL = np.array([0.3, 0.1, 0.4, 0.0, 0.0, 0.0])
 START = np.array([0.4, 0.1, 0.4, 0.0, 0.0, 0.2])
-CONFIG = LoopSettings(controller="p", vision_timeout=0.3)
+CONFIG = ServoConfig(cell=CELL, controller="p", vision_timeout=0.3)
 POSE = (0.4, 0.1, 0.4, 0.0, 0.0, 0.2)
 
 
@@ -51,7 +51,8 @@ def cell(tmp_path: Path) -> Iterator[Cell]:
 
 def servo(c: Cell, **kwargs: object) -> ServoService:
     verifier = CommandVerifier(c.ca, frozenset({"operator1"}))
-    service = ServoService(CELL, c.robot, GOAL, CONFIG, connect=[c.endpoint], verifier=verifier, **kwargs)  # type: ignore[arg-type]
+    settings = msgspec.structs.replace(CONFIG, **kwargs)
+    service = ServoService(settings, c.robot, GOAL, connect=[c.endpoint], verifier=verifier)
     service.start()
     return service
 
@@ -157,7 +158,7 @@ def test_a_replayed_pose_stops_the_arm_at_once_and_frozen_poses_within_the_watch
 
 def test_a_pose_older_than_the_most_it_takes_stops_the_arm(cell: Cell) -> None:
     poses = Poses(cell)
-    service = servo(cell, start_running=True, max_pose_age_s=0.5)
+    service = servo(cell, start_running=True, max_pose_age=0.5)
     try:
         until("engaged", lambda: service.engaged)
         poses.close()

@@ -20,6 +20,7 @@ from teleview.cell.stereo_source import StereoSource
 from teleview.common import keys, messages
 from teleview.common.cell_devices import StereoCameraConfig, V4l2StereoConfig, stereo_camera_flag
 from teleview.common.config import ConfigError, convert
+from teleview.common.sections import StereoSourceConfig
 from teleview.harness.processes import LOOPBACK, Probe, free_port
 
 
@@ -140,7 +141,7 @@ def test_the_stereo_source_reports_its_pairs_in_its_health() -> None:
     """The source on the service skeleton: its health counts what it captured and published."""
     camera = SimStereoCamera(SimCell(size=(160, 120), focal_px=200.0))
     endpoint = f"tcp/{LOOPBACK}:{free_port()}"
-    source = StereoSource("cell3", camera, listen=[endpoint])
+    source = StereoSource(StereoSourceConfig(cell="cell3"), camera, listen=[endpoint])
     source.start()
     probe = Probe([endpoint])
     health = keys.health("cell3", "stereo-source")
@@ -163,7 +164,7 @@ def test_a_camera_that_stops_delivering_is_reopened_with_backoff(tmp_path: Path)
     write_video(tmp_path / "sbs.avi", [side_by_side(left, right) for left, right in frames_of(cell, 3)])
     camera = V4l2StereoCamera(str(tmp_path / "sbs.avi"), width=160, height=120, capture=read_files)
     endpoint = f"tcp/{LOOPBACK}:{free_port()}"
-    source = StereoSource("cell4", camera, listen=[endpoint], retry_s=(0.05, 0.2))
+    source = StereoSource(StereoSourceConfig(cell="cell4"), camera, listen=[endpoint], retry_s=(0.05, 0.2))
     source.start()
     probe = Probe([endpoint])
     health = keys.health("cell4", "stereo-source")

@@ -29,7 +29,7 @@ from teleview.common.command_auth import verifier_for
 from teleview.common.sections import ServoConfig
 
 if TYPE_CHECKING:
-    from teleview.cell.loop import LoopSettings
+    pass
 
 
 def register(groups: Groups) -> None:
@@ -158,7 +158,8 @@ def _register_servo(groups: Groups) -> None:
     )
     s.add_argument(
         "--start-running",
-        action="store_true",
+        action="store_const",
+        const=True,  # None when not given: the config's servo.start_running stands
         help="start on vision's first pose, no start command needed: a simulated cell only "
         "(servo.start_running)",
     )
@@ -197,24 +198,10 @@ def _add_controller_arguments(s: argparse.ArgumentParser) -> None:
 DEFAULT_GOAL = (0.3, 0.1, 0.4, 0.0, 0.0, 0.0)
 
 
-def _loop_config(servo: ServoConfig) -> LoopSettings:
-    """The loop's settings from the servo section of the config."""
-    from teleview.cell.loop import LoopSettings
-
-    return LoopSettings(
-        controller=servo.controller,
-        lam=servo.lam,
-        t_d=servo.t_d,
-        dead_time=servo.dead_time,
-        vision_timeout=servo.vision_timeout,
-        workspace_min=servo.workspace_min,
-        workspace_max=servo.workspace_max,
-    )
-
-
 def run_servo(args: argparse.Namespace) -> int:
     import msgspec
 
+    from teleview.cell.loop import LoopSettings
     from teleview.cell.pose import ur_pose
     from teleview.cell.robot.factory import make_robot
     from teleview.cell.service import ServoService
@@ -229,7 +216,7 @@ def run_servo(args: argparse.Namespace) -> int:
     servo = rig_for_command(args, "servo").servo
     if args.start is not None and isinstance(servo.robot, SimRobotConfig):
         servo = msgspec.structs.replace(servo, robot=SimRobotConfig(start=args.start))
-    config = _loop_config(servo)
+    config = LoopSettings.of(servo)
     vision = None
     goal = ur_pose(servo.goal if servo.goal is not None else DEFAULT_GOAL)
     if servo.vision == "stereo":
@@ -251,17 +238,7 @@ def run_servo(args: argparse.Namespace) -> int:
         servo.command_senders, servo.command_ca, args.zenoh_config, field="servo", refuse_without_senders=True
     )
     stop = wait_for_signal()
-    service = ServoService(
-        servo.cell,
-        robot,
-        goal,
-        config,
-        vision=vision,
-        verifier=verifier,
-        start_running=servo.start_running or args.start_running,
-        max_pose_age_s=servo.max_pose_age,
-        **network(args),
-    )
+    service = ServoService(servo, robot, goal, vision=vision, verifier=verifier, **network(args))
     service.start()
     try:
         block_until(stop)

@@ -20,6 +20,7 @@ import numpy as np
 
 from teleview.cell.control import CascadeSmith, PController, tune
 from teleview.cell.robot.base import F64, ProtectiveStop, Robot
+from teleview.common.sections import ServoConfig
 
 log = logging.getLogger("teleview.servo")
 MAX_POSE_AGE_S = 10.0  # older than this, a pose's capture time is a clock that is off
@@ -37,6 +38,19 @@ class LoopSettings:
     vision_timeout: float = 0.5  # s without a pose before the arm stops
     workspace_min: tuple[float, float, float] = (-0.8, -0.8, 0.0)
     workspace_max: tuple[float, float, float] = (0.8, 0.8, 0.9)
+
+    @staticmethod
+    def of(servo: ServoConfig) -> LoopSettings:
+        """The loop's settings from the servo section (the rest at their defaults)."""
+        return LoopSettings(
+            controller=servo.controller,
+            lam=servo.lam,
+            t_d=servo.t_d,
+            dead_time=servo.dead_time,
+            vision_timeout=servo.vision_timeout,
+            workspace_min=servo.workspace_min,
+            workspace_max=servo.workspace_max,
+        )
 
     @property
     def model_t_m(self) -> float | None:

@@ -8,8 +8,8 @@ controller per axis at the control rate on its own thread, drives the arm, publi
 (command, vision watchdog, workspace, protective stop) is logged with its reason and published in the state.
 
 It starts stopped: nothing moves until a start command (signed, where senders are configured), however
-many poses come, and a restarted service waits for a new one (``start_running``: a simulated cell that
-starts on vision's first pose, as the demo's). A pose older than ``max_pose_age_s``, or stamped at or
+many poses come, and a restarted service waits for a new one (``servo.start_running``: a simulated cell that
+starts on vision's first pose, as the demo's). A pose older than ``servo.max_pose_age``, or stamped at or
 before the last, stops the arm; a goal outside the workspace box is refused.
 """
 
@@ -33,8 +33,10 @@ from teleview.cell.vision import JumpGate, StereoVision
 from teleview.common import keys, messages
 from teleview.common.clock import answer_clock_query
 from teleview.common.command_auth import CommandRefused, CommandVerifier, RefusalLog
+from teleview.common.config import replaced
 from teleview.common.handoff import Delay, InOrder, Latest, emit_when_due
 from teleview.common.messages import M
+from teleview.common.sections import ServoConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, HOUSEKEEPING, publisher
 
@@ -59,21 +61,21 @@ def _ms(value: float | None) -> str:
 class ServoService(ServiceBase):
     def __init__(
         self,
-        cell: str,
+        settings: ServoConfig,
         robot: Robot,
         goal: F64,
-        config: LoopSettings,
         *,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
         zenoh_config: str | None = None,
         vision: StereoVision | None = None,
         verifier: CommandVerifier | None = None,
-        start_running: bool = False,
-        max_pose_age_s: float | None = None,
     ) -> None:
         """``verifier``: who may start and stop it (:mod:`teleview.common.command_auth`); None: anyone.
-        ``max_pose_age_s``: default twice the dead time the tuning assumes."""
+        ``settings``: the servo section, checked by its own constraints (a bad field is named)."""
+        settings = self.settings = replaced(settings, name="servo")
+        config = LoopSettings.of(settings)
+        cell = settings.cell
         super().__init__("servo", cell, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.verifier = verifier
         if verifier is not None:  # a start signed for an earlier run of this service is another boot's
@@ -93,8 +95,8 @@ class ServoService(ServiceBase):
         self._lock = threading.Lock()
         self.rejected = 0
         self.engaged = False  # until vision's first pose after a start
-        self.armed = start_running  # a start command came (or the cell is simulated and starts so)
-        self.max_pose_age_s = max_pose_age_s if max_pose_age_s is not None else 2 * config.t_d
+        self.armed = settings.start_running  # a start command came (or the cell is simulated and starts so)
+        self.max_pose_age_s = settings.max_pose_age if settings.max_pose_age is not None else 2 * config.t_d
         self._last_capture_ns = 0
         self.pose_faults: Counter[str] = Counter()
 

@@ -204,13 +204,7 @@ def run_stereo_source(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     camera = make_stereo_camera(camera_config, sim_cell=cell)
     stop = wait_for_signal()
-    source = StereoSource(
-        source_config.cell,
-        camera,
-        delay_s=source_config.vision_delay,
-        quality=source_config.quality,
-        **network(args),
-    )
+    source = StereoSource(source_config, camera, **network(args))
     try:
         source.start()
     except StereoCameraError as exc:

@@ -22,6 +22,8 @@ from teleview.cell.camera.base import StereoCamera, StereoCameraError, StereoPai
 from teleview.cell.camera.sim import SimStereoCamera
 from teleview.common import keys, messages
 from teleview.common.capture_stream import CaptureStream
+from teleview.common.config import replaced
+from teleview.common.sections import StereoSourceConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import FRAMES, publisher
 
@@ -37,18 +39,18 @@ RETRY_S = (0.5, 10.0)
 class StereoSource(ServiceBase):
     def __init__(
         self,
-        cell: str,
+        settings: StereoSourceConfig,
         camera: StereoCamera,
         *,
-        delay_s: float = 0.0,
-        quality: int = 90,
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
         zenoh_config: str | None = None,
         retry_s: tuple[float, float] = RETRY_S,
     ) -> None:
-        if not 1 <= quality <= 100:
-            raise ValueError(f"JPEG quality must be 1-100, got {quality}")
+        """``settings``: the stereo source's section (its cell, vision delay and JPEG quality), checked by its
+        own constraints; ``camera``: the driver its ``camera`` made."""
+        settings = replaced(settings, name="stereo_source")
+        cell, delay_s, quality = settings.cell, settings.vision_delay, settings.quality
         super().__init__(
             "stereo-source",
             cell,
