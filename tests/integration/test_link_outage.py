@@ -163,6 +163,10 @@ def fresh_composite_since(viewer: Probe, wall_ns: int) -> bool:
     return any(not header(a).stale and header(a).ptz_capture_ns > wall_ns for _, _, a in got)
 
 
+#: Units after the link's return to decode, and how many of the pictures they give to score.
+AFTER_UNITS, SCORED_PICTURES = 30, 6
+
+
 def pictures_through_the_radio(
     probe: Probe, down: float, up: float
 ) -> tuple[list[tuple[float, float]], StreamDecoder]:
@@ -176,14 +180,16 @@ def pictures_through_the_radio(
         if whole is not None:
             units.append((t, *whole))
     stale = next(h for t, h, _ in reversed(units) if t < down and h.sim_q is not None)
+    # The units after the return: those before the keyframe the ground asked for are not shown (how many
+    # there are depends on how soon the keyframe comes), so look far enough for several pictures.
     after = {i for i, (t, h, _) in enumerate(units) if t >= up and not h.repeat}
-    after = set(sorted(after)[:6])
+    after = set(sorted(after)[:AFTER_UNITS])
     decoder = StreamDecoder("ptz", lambda _reason: None)
     world, model = default_world(), RigConfig().ptz.model()
     stale_truth = render_ptz_fast(world, model, np.array(stale.sim_q), stale.focal_mm or 5.0)
-    scores = []
+    scores: list[tuple[float, float]] = []
     for i, (_, h, data) in enumerate(units):
-        if h.repeat:
+        if h.repeat or len(scores) >= SCORED_PICTURES:
             continue
         picture = decoder.feed(h, data, size=(h.width, h.height) if i in after else None)
         if picture is not None and h.sim_q is not None:

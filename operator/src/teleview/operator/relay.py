@@ -18,6 +18,12 @@ from teleview.operator.viewer import Viewer
 
 
 class ViewRelay:
+    """Newest wins on the way from Zenoh to each page, twice, and neither is a ``Latest``: the consumer is
+    the event loop, which must never block on a condition. Zenoh's threads leave the newest view of each
+    source in ``_incoming`` (a dict under a lock) and wake the loop once with ``call_soon_threadsafe``;
+    on the loop, each page's ``Viewer.pending`` keeps the newest of each view until its socket is free
+    (one thread: no lock)."""
+
     def __init__(
         self, vehicle: str, viewers: Mapping[str, Viewer], controllers: Mapping[str, str | None]
     ) -> None:
