@@ -73,7 +73,7 @@ def test_every_cited_class_method_and_function_is_defined() -> None:
 HOP = re.compile(r"^\d+\. \*\*[^*]+\*\* `([\w/.-]+\.py):(\w+)\.(\w+)`(.*)$", re.M)
 THROUGH = re.compile(r"hands off through `(\w+)`")
 ZENOH = re.compile(r"puts .* on `teleview/")
-TAKES = {"take", "take_due", "peek", "snapshot", "picture"}
+TAKES = {"take", "take_due", "take_first", "peek", "snapshot", "picture"}
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from teleview.common.handoff import Delay, InOrder, Latest, emit_when_due
+from teleview.common.handoff import Delay, InOrder, Latest, emit_when_due, take_first
 
 MS = 1_000_000
 
@@ -146,3 +146,28 @@ def test_emit_when_due_hands_each_over_in_order_until_closed() -> None:
     q.close()
     thread.join(5.0)
     assert out == [2, 3, 4] and q.dropped == 2 and not thread.is_alive()
+
+
+def test_one_consumer_takes_from_queues_sharing_a_condition_in_their_order() -> None:
+    shared = threading.Condition()
+    now = [1000 * MS]
+    first: InOrder[str] = InOrder(cond=shared, clock=lambda: now[0])
+    second: InOrder[str] = InOrder(cond=shared, delay=Delay(0.1), clock=lambda: now[0])
+    second.put("omni", 1000 * MS)
+    first.put("ptz", 1000 * MS)
+    assert take_first([first, second]) == (0, ["ptz"])  # the first queue's before the second's
+    now[0] = 1100 * MS
+    assert take_first([first, second]) == (1, ["omni"])
+    got: list[tuple[int, list[str]]] = []
+    taker = threading.Thread(target=lambda: got.append(take_first([first, second])))
+    taker.start()
+    taker.join(0.2)
+    assert taker.is_alive()  # nothing due in either: it waits
+    second.put("late", 0)  # long due: wakes it at once
+    taker.join(5.0)
+    assert got == [(1, ["late"])]
+    first.close()
+    second.close()
+    assert take_first([first, second]) == (-1, [])
+    with pytest.raises(ValueError, match="shared condition"):
+        take_first([first, InOrder()])

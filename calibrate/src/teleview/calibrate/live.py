@@ -13,7 +13,7 @@ import numpy as np
 import zenoh
 
 from teleview.common import keys, messages
-from teleview.common.handoff import Delay
+from teleview.common.handoff import Delay, shared_condition
 from teleview.common.rig import RigConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import COMMANDS, FRAMES, publisher
@@ -43,7 +43,8 @@ class LiveCameras(ServiceBase):
         self.rig, self.cameras = rig, tuple(cameras)
         self.history = AttitudeHistory(duration_s=10.0)
         self.cpu, self.rejected = StageCpu(), Counter[str]()
-        self.queues = {cam: frame_queue(Delay(0.0)) for cam in CAMERAS}  # shown as soon as they come
+        arrived = shared_condition()  # shared: one decode thread takes from both
+        self.queues = {cam: frame_queue(Delay(0.0), arrived) for cam in CAMERAS}  # shown as they come
         self.shown = Shown()
         self.ingest = Ingest(
             queues=self.queues,
@@ -86,8 +87,7 @@ class LiveCameras(ServiceBase):
         )
         stop = self.stopping
         self.spawn(functools.partial(ingest.clock_loop, session, v, stop), "calibrate-clock")
-        for cam in CAMERAS:
-            self.spawn(functools.partial(self.decoding.loop, cam, stop), f"calibrate-decode-{cam}")
+        self.spawn(functools.partial(self.decoding.loop, stop), "calibrate-decode")
         for cam in self.cameras:  # a picture at once rather than at the next keyframe
             self._request_keyframe(cam, "calibration capture")
         self.announce_up(f"capturing {', '.join(self.cameras)}")

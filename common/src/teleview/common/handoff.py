@@ -16,7 +16,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Generic, TypeVar
 
 T = TypeVar("T")
@@ -128,12 +128,15 @@ class InOrder(Generic[T]):
         block: bool = False,
         in_order: bool = False,
         clock: Callable[[], int] = time.time_ns,
+        cond: threading.Condition | None = None,
     ) -> None:
+        """``cond``: a condition shared with other queues, for one consumer that takes from them all
+        (:func:`take_first`)."""
         if isinstance(limit, int) and limit < 1:
             raise ValueError(f"a queue holds at least one item, got a limit of {limit}")
         self._limit, self.delay, self._block, self._in_order = limit, delay or Delay(), block, in_order
         self._clock = clock
-        self._cond = threading.Condition()
+        self._cond = cond or threading.Condition()
         self._items: deque[tuple[int, T]] = deque()  # (stamp ns, item)
         self._closed = False
         self.dropped = self.refused = 0
@@ -226,6 +229,30 @@ class InOrder(Generic[T]):
     def __len__(self) -> int:
         with self._cond:
             return len(self._items)
+
+
+def shared_condition() -> threading.Condition:
+    """The condition for queues that one consumer takes from together (``InOrder(cond=...)``)."""
+    return threading.Condition()
+
+
+def take_first(queues: Sequence[InOrder[T]]) -> tuple[int, list[T]]:
+    """For one consumer of several queues that share a condition: the due items of the first queue, in
+    the order given, that has any, once one has (its index, and them); (-1, []) once all are closed.
+    Waits as :meth:`InOrder.take` does, for the earliest due time among them."""
+    cond = queues[0]._cond
+    if any(q._cond is not cond for q in queues):
+        raise ValueError("take_first needs queues made with one shared condition")
+    with cond:
+        while True:
+            now = queues[0]._clock()
+            for i, queue in enumerate(queues):
+                if due := queue._take_due(now):
+                    return i, due
+            if all(q._closed for q in queues):
+                return -1, []
+            dues = [q._items[0][0] + q.delay.ns - now for q in queues if q._items]
+            cond.wait(min(dues) / 1e9 if dues else None)
 
 
 def emit_when_due(queue: InOrder[T], emit: Callable[[T], None]) -> None:

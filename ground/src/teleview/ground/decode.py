@@ -1,7 +1,7 @@
 """Pictures from what each camera's queue releases once due: every access unit decoded in order (an inter
 frame needs its predecessors), JPEGs decoded at the size the output needs, and only the newest clean
-picture of each camera kept for the display (:class:`~teleview.ground.shown.Shown`). A thread per
-camera, off the render thread, each asleep until its queue has a frame due."""
+picture of each camera kept for the display (:class:`~teleview.ground.shown.Shown`). One thread, off the
+render thread, asleep until one of the cameras' queues has a frame due."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from teleview.common import messages
+from teleview.common.handoff import take_first
 from teleview.common.rig import RigConfig
 from teleview.ground.compositor import Frame
 from teleview.ground.frame_queue import FrameQueue, Received, to_decode
@@ -42,15 +43,21 @@ class Decoding:
         self.size, self.cpu, self.rejected = size, cpu, rejected
         self.decoders = {cam: StreamDecoder(cam, functools.partial(request_keyframe, cam)) for cam in CAMERAS}
 
-    def loop(self, camera: str, stop: threading.Event) -> None:
-        """Decodes ``camera``'s frames as they fall due, until ``stop`` (and :meth:`close`)."""
+    def loop(self, stop: threading.Event) -> None:
+        """Decodes each camera's frames as they fall due, the PTZ's first, until ``stop`` (and
+        :meth:`close`). One thread for both: decoding them at once would take both cores from the render
+        thread and the page on a two-core station."""
         # Decoding runs at the render thread's priority: the composite is only as fresh as its frames, and
         # a decoder that yields to a display loop that is always runnable never gets the CPU. The render
         # loop keeps its own share (RenderPacer).
-        queue = self.queues[camera]
-        while not stop.is_set() and (items := to_decode(queue.take())):
+        cameras = list(self.queues)
+        queues = [self.queues[camera] for camera in cameras]
+        while not stop.is_set():
+            i, items = take_first(queues)
+            if i < 0:
+                return
             with self.cpu.stage("decode"):
-                self.decode(camera, items)
+                self.decode(cameras[i], to_decode(items))
 
     def close(self) -> None:
         """Ends the loops (what is still queued is not decoded)."""

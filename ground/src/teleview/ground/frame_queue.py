@@ -12,6 +12,7 @@ frame captured no later than one already waiting is refused (out of order).
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 from teleview.common import messages
@@ -37,9 +38,10 @@ class Received:
 FrameQueue = InOrder[Received]
 
 
-def frame_queue(delay: Delay) -> FrameQueue:
-    """A camera's queue, bounded by what ``delay`` needs (read at each frame: the delay may change)."""
-    return InOrder(lambda: queue_limit(delay.seconds), delay=delay, in_order=True)
+def frame_queue(delay: Delay, cond: threading.Condition | None = None) -> FrameQueue:
+    """A camera's queue, bounded by what ``delay`` needs (read at each frame: the delay may change);
+    ``cond``: shared with the other cameras' queues, which one decode thread takes from."""
+    return InOrder(lambda: queue_limit(delay.seconds), delay=delay, in_order=True, cond=cond)
 
 
 def queue_limit(delay_s: float) -> int:

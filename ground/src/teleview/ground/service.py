@@ -22,7 +22,7 @@ import zenoh
 from teleview.common import keys, messages
 from teleview.common.config import replaced
 from teleview.common.devices import SimGimbal
-from teleview.common.handoff import Delay
+from teleview.common.handoff import Delay, shared_condition
 from teleview.common.rig import RigConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import (
@@ -74,7 +74,8 @@ class GroundService(ServiceBase):
         self.history = AttitudeHistory(duration_s=HISTORY_S)
         self.body = AttitudeHistory(duration_s=HISTORY_S)
         self.rejected: Counter[str] = Counter()
-        self.queues = {cam: frame_queue(self.delay) for cam in CAMERAS}
+        arrived = shared_condition()  # the cameras' queues share it: one decode thread takes from both
+        self.queues = {cam: frame_queue(self.delay, arrived) for cam in CAMERAS}
         shown, arrivals = Shown(), new_arrivals()
         self.ingest = Ingest(
             queues=self.queues,
@@ -160,8 +161,7 @@ class GroundService(ServiceBase):
         )
         stop = self.stopping
         self.spawn(functools.partial(ingest.clock_loop, session, v, stop), "ground-clock")
-        for camera in CAMERAS:
-            self.spawn(functools.partial(self.decoding.loop, camera, stop), f"ground-decode-{camera}")
+        self.spawn(functools.partial(self.decoding.loop, stop), "ground-decode")
         self.spawn(functools.partial(self.display.render_loop, stop), "ground-render")
         self.spawn(self.display.encode_loop, "ground-encode")
         self.spawn(functools.partial(self.health_loop, FEEDBACK_PERIOD_S, self._report), "ground-health")
