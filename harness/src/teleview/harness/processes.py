@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import random
 import re
 import signal
 import socket
@@ -26,11 +27,34 @@ if TYPE_CHECKING:
 LOOPBACK = "127.0.0.1"
 
 
+#: Where free ports are looked for: below the kernel's ephemeral range, which outgoing connections take
+#: their source ports from. A port from that range can be taken by a dial to it before the service that
+#: is to listen there is up (a TCP connection to itself, on loopback), and the service then cannot bind.
+PORTS = range(20000, 32768)
+
+
+def ephemeral_ports() -> range:
+    """The kernel's range of source ports for outgoing connections."""
+    try:
+        low, high = (int(v) for v in Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split())
+    except (OSError, ValueError):
+        return range(32768, 61000)
+    return range(low, high + 1)
+
+
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
-    """A port on 127.0.0.1 that was free a moment ago (TCP by default, ``socket.SOCK_DGRAM`` for UDP)."""
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind((LOOPBACK, 0))
-        return int(s.getsockname()[1])
+    """A port on 127.0.0.1 outside the ephemeral range that was free a moment ago (TCP by default,
+    ``socket.SOCK_DGRAM`` for UDP)."""
+    ephemeral = ephemeral_ports()
+    candidates = [p for p in PORTS if p not in ephemeral]
+    for port in random.sample(candidates, k=min(200, len(candidates))):
+        with socket.socket(socket.AF_INET, kind) as s:
+            try:
+                s.bind((LOOPBACK, port))
+            except OSError:
+                continue
+            return port
+    raise OSError(f"no free port on {LOOPBACK} among {len(candidates)} outside the ephemeral range")
 
 
 def free_ports(count: int) -> int:
