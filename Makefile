@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test test-slow lint typecheck pytest demo clean browser toxiproxy gstreamer
+.PHONY: install test test-slow lint typecheck pytest demo clean browser toxiproxy gstreamer node
 
 install: $(STAMP)
 
@@ -15,12 +15,24 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
-lint: install
+# The operator page's JavaScript is served as it is (no build step); ESLint and TypeScript's checker
+# (tsc --checkJs, jsconfig.json) read it, from the versions package-lock.json pins.
+NODE_STAMP := node_modules/.installed
+node: $(NODE_STAMP)
+
+$(NODE_STAMP): package.json package-lock.json
+	@command -v npm >/dev/null || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq nodejs npm; }
+	npm ci --no-audit --no-fund --loglevel=error
+	@touch $@
+
+lint: install node
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	npx --no-install eslint operator/src/teleview/operator/static
 
-typecheck: install
+typecheck: install node
 	$(BIN)/mypy
+	npx --no-install tsc -p jsconfig.json
 
 # The operator page is tested in Debian's Chromium (Playwright drives it; no browser download).
 browser:
@@ -64,4 +76,4 @@ demo: install
 	$(BIN)/teleview demo --servo
 
 clean:
-	rm -rf $(VENV) .tools .mypy_cache .pytest_cache .ruff_cache
+	rm -rf $(VENV) .tools node_modules .mypy_cache .pytest_cache .ruff_cache

@@ -136,6 +136,23 @@ def test_no_token_or_a_wrong_one_gets_401_and_the_token_becomes_a_strict_http_on
     asyncio.run(scenario())
 
 
+def test_the_pages_scripts_need_the_cookie_and_nothing_else_in_the_package_is_served() -> None:
+    async def scenario() -> None:
+        async with served() as s, aiohttp.ClientSession(cookie_jar=aiohttp.CookieJar(unsafe=True)) as client:
+            async with client.get(s.url("/static/page.js", role=None)) as r:
+                assert r.status == 401, r.status
+            async with client.get(s.url(), allow_redirects=False) as r:  # the cookie, as the page gets it
+                assert r.status == 303
+            async with client.get(s.url("/static/page.js", role=None)) as r:
+                assert r.status == 200 and r.content_type == "text/javascript", (r.status, r.content_type)
+                assert "new WebSocket" in await r.text()
+            for name in ("server.py", "index.html", "..%2Fserver.py", "%2E%2E%2Fpage_access.py"):
+                async with client.get(s.url(f"/static/{name}", role=None)) as r:
+                    assert r.status == 404, (name, r.status)
+
+    asyncio.run(scenario())
+
+
 def test_a_forged_host_gets_403_even_with_the_token() -> None:
     """DNS rebinding: a name of the attacker's that resolves to 127.0.0.1 reaches the page as its Host."""
 

@@ -387,7 +387,8 @@ def test_a_viewers_page_cannot_steer_zoom_or_take_control(page: Page, delayed_de
             {"type": "study-start", "task": "tracking"},
         ]
         for msg in tampered:  # the page's own socket, as a page with its script changed would use it
-            viewer.evaluate(f"for (let i = 0; i < 10; i++) ws.send({json.dumps(json.dumps(msg))})")
+            send = f"window.televiewSocket.send({json.dumps(json.dumps(msg))})"
+            viewer.evaluate(f"for (let i = 0; i < 10; i++) {send}")
         viewer.wait_for_function("(window.televiewStats.lastError || '').includes('viewer')", timeout=10_000)
         refused = delayed_demo.health(OPERATOR_HEALTH, time.monotonic()).commands
         viewer.keyboard.up("ArrowRight")

@@ -41,6 +41,16 @@ INPUT_PERIOD_S = 0.05
 HEALTH_PERIOD_S = 1.0
 
 
+#: The page's JavaScript modules, each served from ``static/`` at ``/static/{name}``.
+SCRIPTS = ("page.js",)
+#: A new version of the page takes effect at the next load.
+NO_STORE = {"Cache-Control": "no-store"}
+
+
+def _static(name: str) -> str:
+    return resources.files("teleview.operator").joinpath("static", name).read_text(encoding="utf-8")
+
+
 class ServeError(RuntimeError):
     """The page cannot be served where asked (the port in use, not an address of this host)."""
 
@@ -153,8 +163,14 @@ class OperatorServer(ServiceBase):
 
     # -- web side -------------------------------------------------------------------------------------
     async def index(self, _request: web.Request) -> web.Response:
-        page = resources.files("teleview.operator").joinpath("static/index.html").read_text(encoding="utf-8")
-        return web.Response(text=page, content_type="text/html")
+        return web.Response(text=_static("index.html"), content_type="text/html")
+
+    async def script(self, request: web.Request) -> web.Response:
+        """One of the page's modules (:data:`SCRIPTS`), served as it is in the package: no build step."""
+        name = request.match_info["name"]
+        if name not in SCRIPTS:
+            raise web.HTTPNotFound(text=f"teleview operator: no script {name!r}\n")
+        return web.Response(text=_static(name), content_type="text/javascript", headers=NO_STORE)
 
     async def websocket(self, request: web.Request) -> web.WebSocketResponse:
         if len(self.viewers) >= limits.MAX_CONNECTIONS:
@@ -187,6 +203,7 @@ class OperatorServer(ServiceBase):
         served (whatever was started is closed again)."""
         app = web.Application(middlewares=[self.access.middleware])
         app.router.add_get("/", self.index)
+        app.router.add_get("/static/{name}", self.script)
         app.router.add_get("/ws", self.websocket)
         self.runner = web.AppRunner(app)
         await self.runner.setup()
