@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -75,7 +75,7 @@ def standard_cases(
 
 
 @dataclass(frozen=True)
-class _PredictionRun:
+class PredictionRun:
     """Simulated gimbal over one case: the history the ground would hold, and the true attitudes."""
 
     history: AttitudeHistory
@@ -87,7 +87,7 @@ class _PredictionRun:
 
 def _simulate(
     case: PredictionCase, dynamics: GimbalDynamicsConfig, rng: np.random.Generator
-) -> _PredictionRun:
+) -> PredictionRun:
     direction = math.radians(TURN_DIRECTION_DEG)
     sign = -1.0 if case.yaw_offset_deg < 0 else 1.0
     yaw_rate = sign * case.rate_deg_s * math.cos(direction)
@@ -108,7 +108,7 @@ def _simulate(
         q_display = state.q
         q_meas, rate_meas = measure(state, rng, dynamics.imu_noise_deg)
         history.add(round(i * dt * NS), q_meas, rate_meas)
-    return _PredictionRun(
+    return PredictionRun(
         history=history,
         q_capture=q_capture,
         q_display=q_display,
@@ -140,24 +140,18 @@ def evaluate(
 ) -> list[Score]:
     """Score ``modes`` over ``cases``; the body hovers level, so the omni image is rendered once. The
     cameras are ``truth`` (default: ``rig``); the compositor knows them as ``rig`` (a calibration of them)."""
-    dyn = dynamics or GimbalDynamicsConfig()
-    real = truth or rig
-    ptz_model = real.ptz.model()
-    omni_image = render_omni(world, real.omni.camera(), real.omni.r_bo(), real.omni.t_bo())
     compositor = Compositor(rig, plane=plane)
-    rng = np.random.default_rng(seed)
-    case_list = list(cases)
     results: list[Score] = []
-    for case in tqdm(case_list, desc="eval prediction", unit="case", disable=not progress, file=sys.stderr):
-        run = _simulate(case, dyn, rng)
-        # The true view at T uses the true attitude; the history holds the noisy IMU samples.
-        true_view = render_ptz(world, ptz_model, run.q_display, case.focal_display_mm, size=size)
-        ptz = Frame(
-            render_ptz(world, ptz_model, run.q_capture, case.focal_capture_mm),
-            run.capture_ns,
-            case.focal_capture_mm,
-        )
-        omni = Frame(omni_image, run.capture_ns)
+    for case, run, true_view, ptz, omni in case_frames(
+        rig=rig,
+        world=world,
+        cases=cases,
+        truth=truth,
+        size=size,
+        dynamics=dynamics,
+        seed=seed,
+        progress=progress,
+    ):
         for mode in modes:
             compositor.reset()
             out = compositor.compose(
@@ -173,6 +167,37 @@ def evaluate(
             valid = 1.0 if mode == "delayed" else 1.0 - out.meta.empty_fraction
             results.append(Score(mode, case.delay_s, case.rate_deg_s, case.case, psnr, ssim, valid))
     return results
+
+
+def case_frames(
+    *,
+    rig: RigConfig,
+    world: World,
+    cases: Iterable[PredictionCase],
+    truth: RigConfig | None = None,
+    size: tuple[int, int] = (960, 540),
+    dynamics: GimbalDynamicsConfig | None = None,
+    seed: int = 1,
+    progress: bool = True,
+) -> Iterator[tuple[PredictionCase, PredictionRun, Image, Frame, Frame]]:
+    """Each case's simulated run, the true view at display time, and the PTZ and omni frames captured;
+    the body hovers level, so the omni image is rendered once."""
+    dyn = dynamics or GimbalDynamicsConfig()
+    real = truth or rig
+    ptz_model = real.ptz.model()
+    omni_image = render_omni(world, real.omni.camera(), real.omni.r_bo(), real.omni.t_bo())
+    rng = np.random.default_rng(seed)
+    case_list = list(cases)
+    for case in tqdm(case_list, desc="eval prediction", unit="case", disable=not progress, file=sys.stderr):
+        run = _simulate(case, dyn, rng)
+        # The true view at T uses the true attitude; the history holds the noisy IMU samples.
+        true_view = render_ptz(world, ptz_model, run.q_display, case.focal_display_mm, size=size)
+        ptz = Frame(
+            render_ptz(world, ptz_model, run.q_capture, case.focal_capture_mm),
+            run.capture_ns,
+            case.focal_capture_mm,
+        )
+        yield case, run, true_view, ptz, Frame(omni_image, run.capture_ns)
 
 
 def format_table(scores: Sequence[Score], modes: Sequence[str] = MODES) -> str:

@@ -42,7 +42,7 @@ HEALTH_PERIOD_S = 1.0
 
 
 #: The page's JavaScript modules, each served from ``static/`` at ``/static/{name}``.
-SCRIPTS = ("page.js",)
+SCRIPTS = ("page.js", "compose.js", "geometry.js")
 #: A new version of the page takes effect at the next load.
 NO_STORE = {"Cache-Control": "no-store"}
 

@@ -125,6 +125,7 @@ class Compositor:
         self.omni_model = rig.omni.camera()
         self.plane = plane or InspectionPlane()
         self.grid_step = grid_step
+        self.feather_px = feather_px
         self._predictive = PredictiveCompositor(
             plane=self.plane,
             grid_step=grid_step,
@@ -142,6 +143,11 @@ class Compositor:
         """Forget the gain estimate (a new scene or camera)."""
         self._predictive.reset()
 
+    @property
+    def gain(self) -> F64:
+        """The omni's exposure gain to the PTZ's (B, G, R), as the last composite measured it."""
+        return np.asarray(self._predictive.exposure.gain, np.float64)
+
     def regions(self, size: tuple[int, int]) -> NDArray[np.uint8]:
         """Where each pixel of the last ``predictive`` composite (of ``size``) came from
         (:func:`teleview.ground.regions.region_labels`)."""
@@ -150,7 +156,7 @@ class Compositor:
             raise ValueError("no predictive composite made yet")
         return region_labels(coarse, size)
 
-    def _omni_at(self, width: int) -> DualFisheye | KannalaBrandt:
+    def omni_at(self, width: int) -> DualFisheye | KannalaBrandt:
         """The omni model for a frame decoded at ``width`` pixels (frames may arrive downscaled)."""
         if width not in self._scaled:
             full = self.omni_model.width
@@ -175,19 +181,47 @@ class Compositor:
         ``ahead_ns`` predicts the gimbal's attitude that much later than ``display_ns``: for the time the
         view will reach the operator's eye (encode, network, the page's paint), not the time it is made.
         """
-        if ahead_ns < 0:
-            raise ValueError(f"ahead_ns must be >= 0, got {ahead_ns}")
         if mode not in MODES:
             raise ValueError(f"unknown compositor mode {mode!r}; choose one of {', '.join(MODES)}")
+        job = self.view(
+            ptz=ptz,
+            omni=omni,
+            gimbal=gimbal,
+            display_ns=display_ns,
+            size=size,
+            zoom_mm=zoom_mm,
+            body=body,
+            ahead_ns=ahead_ns,
+        )
+        omni_img = None if omni is None else omni.image
+        image, fractions = self._render_mode(mode, job, job.ptz, omni, omni_img)
+        meta = self._meta(mode, job, ptz=ptz, omni=omni, display_ns=display_ns, fractions=fractions)
+        return Composite(image, meta)
+
+    def view(
+        self,
+        *,
+        ptz: Frame,
+        omni: Frame | None,
+        gimbal: AttitudeHistory,
+        display_ns: int,
+        size: tuple[int, int],
+        zoom_mm: float | None = None,
+        body: AttitudeHistory | None = None,
+        ahead_ns: int = 0,
+    ) -> CompositeView:
+        """What the view at ``display_ns`` (and ``ahead_ns``) is made of, each input checked: the
+        attitudes, intrinsics and the omni's pose (:meth:`compose` renders it; the page takes it)."""
+        if ahead_ns < 0:
+            raise ValueError(f"ahead_ns must be >= 0, got {ahead_ns}")
         size = _check_size(size)
         ptz_img = _check_image("ptz", ptz.image, self.ptz_model.width, self.ptz_model.height)
         if ptz.focal_mm is None:
             raise FrameError("ptz frame: missing focal length at capture (focal_mm)")
         focal_capture = self.ptz_model.check_focal(ptz.focal_mm)
         focal_display = self.ptz_model.check_focal(focal_capture if zoom_mm is None else zoom_mm)
-        omni_img = None
         if omni is not None:
-            omni_img = _check_image("omni", omni.image, self.omni_model.width, self.omni_model.height)
+            _check_image("omni", omni.image, self.omni_model.width, self.omni_model.height)
         job = self._view(
             ptz_img,
             capture_ns=ptz.capture_ns,
@@ -199,9 +233,7 @@ class Compositor:
         job.k_cap = self.ptz_model.intrinsics(focal_capture, (ptz_img.shape[1], ptz_img.shape[0]))
         job.k_out = self.ptz_model.intrinsics(focal_display, size)
         job.size = size
-        image, fractions = self._render_mode(mode, job, ptz_img, omni, omni_img)
-        meta = self._meta(mode, job, ptz=ptz, omni=omni, display_ns=display_ns, fractions=fractions)
-        return Composite(image, meta)
+        return job
 
     def _render_mode(
         self, mode: str, job: CompositeView, ptz_img: Image, omni: Frame | None, omni_img: Image | None
@@ -212,7 +244,7 @@ class Compositor:
             return self._warp_only(job)
         if mode == "paper":
             return self._paper_mode(job, omni)
-        model = None if omni_img is None else self._omni_at(omni_img.shape[1])
+        model = None if omni_img is None else self.omni_at(omni_img.shape[1])
         return self._predictive.render(job, omni_img, model)
 
     def _meta(
@@ -290,7 +322,7 @@ class Compositor:
     def _paper_mode(self, job: CompositeView, omni: Frame | None) -> tuple[Image, tuple[float, float, float]]:
         if omni is None:
             return self._warp_only(job)
-        model = self._omni_at(omni.image.shape[1])
+        model = self.omni_at(omni.image.shape[1])
         lens = model.front if isinstance(model, DualFisheye) else model
         baseline = self._paper.setdefault(omni.image.shape[1], PaperBaseline(lens))
         centre_p = np.zeros(3)
