@@ -44,6 +44,7 @@ window.render = (view) => {
     text += String.fromCharCode(...pixels.subarray(i, i + 0x8000));
   return btoa(text);
 };
+window.drawOnly = (view) => compositor.draw(view);
 window.ready = true;
 </script>"""
 

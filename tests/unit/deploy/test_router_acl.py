@@ -27,7 +27,8 @@ V, C = "uav1", "cell1"
 #: Per key function: the keys it makes (one per use) and the hosts that put on each.
 PUTS: dict[str, list[tuple[str, set[str]]]] = {
     "camera": [(keys.camera(V, cam, codec), {"drone1"}) for cam in ("ptz", "omni") for codec in keys.CODECS],
-    "keyframe_request": [(keys.keyframe_request(V, cam), {"ground"}) for cam in ("ptz", "omni")],
+    "keyframe_request": [(keys.keyframe_request(V, cam), {"ground", "operator1"}) for cam in ("ptz", "omni")],
+    "page": [(keys.page(V, name), {"ground"}) for name in keys.PAGE],
     "view": [(keys.view(V, name), {"ground"}) for name in ("composite", "delayed")],
     "display_delay": [(keys.display_delay(V), {"ground", "study1"})],
     "calibration": [(keys.calibration(V), {"ground"}), (keys.calibration(C), {"ground"})],

@@ -46,6 +46,18 @@ def view(vehicle: str, name: str = "composite") -> str:
     return _key(vehicle, "view", name)
 
 
+#: What the ground sends a page that composes the view itself (design §8), besides the cameras' video.
+PAGE = ("pose", "picture", "cameras")
+
+
+def page(vehicle: str, name: str) -> str:
+    """``teleview/{v}/page/{pose|picture|cameras}``: the attitude to show, each picture's capture
+    rotation once due, the omni's model (:class:`~teleview.common.messages.PagePose` and the rest)."""
+    if name not in PAGE:
+        raise ValueError(f"unknown page key {name!r} (one of {', '.join(PAGE)})")
+    return _key(vehicle, "page", name)
+
+
 def display_delay(vehicle: str) -> str:
     """``teleview/{v}/display/delay``: the ground's display delay, set while it runs (a study's runs)."""
     return _key(vehicle, "display", "delay")

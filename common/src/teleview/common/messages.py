@@ -11,7 +11,7 @@ from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
-SCHEMA: tuple[int, int] = (1, 5)
+SCHEMA: tuple[int, int] = (1, 6)
 MAX_MESSAGE_BYTES = 64 * 1024
 #: A number that is one: NaN and the infinities fail the bounds, so a message carrying one is refused as
 #: malformed (and counted) before any service acts on it.
@@ -144,6 +144,74 @@ class CompositeHeader(Message, kw_only=True):
     # Each stream's coded quality, for the pictures shown: the encoder's ``qp`` and ``psnr_db`` (of
     # the picture against its input) and ``bpp`` (bits per pixel of its access unit).
     quality: dict[str, dict[str, float]] = {}
+
+
+Mat3Rows = tuple[Finite, Finite, Finite, Finite, Finite, Finite, Finite, Finite, Finite]
+
+
+class PagePose(Message, kw_only=True):
+    """``page/pose``, at the attitude rate: the gimbal's attitude the ground predicts for ``t_ns`` (ground
+    clock; its history, clock mapping and feed-forward), its angular rate there (rad/s, world), and the rate
+    command its feed-forward follows (yaw, pitch deg/s; None: none). A page composing the view itself goes
+    at most one refresh past ``t_ns``, adding its own stick as the same feed-forward would."""
+
+    t_ns: int
+    q: tuple[Finite, Finite, Finite, Finite]
+    rate: tuple[Finite, Finite, Finite]
+    command: tuple[Finite, Finite] | None = None
+    command_ns: int = 0  # when the ground heard that command (ground clock)
+    extrapolated_s: float = 0.0  # how far past the newest sample ``q`` lies
+    clamped: bool = False  # the newest sample is older than the history extrapolates
+    gain: tuple[Finite, Finite, Finite] = (1.0, 1.0, 1.0)  # the omni's exposure to the PTZ's (B, G, R)
+    delay_s: float = 0.0  # the display delay
+
+
+class PagePicture(Message, kw_only=True):
+    """``page/picture``: camera ``camera``'s pictures up to coded frame ``frame_seq`` are due (the display
+    delay has passed), the newest captured at ``capture_ns`` (ground clock) with the camera's optical frame
+    in the world ``rotation`` (row by row); the PTZ's intrinsics ``k`` at its coded size and zoom, the
+    omni's centre from the PTZ's (m, world)."""
+
+    camera: Literal["ptz", "omni"]
+    frame_seq: int
+    capture_ns: int
+    rotation: Mat3Rows
+    width: int
+    height: int
+    k: Mat3Rows | None = None
+    focal_mm: float | None = None
+    centre: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
+
+
+class PageLens(msgspec.Struct, kw_only=True):
+    """One fisheye lens (:class:`~teleview.common.cameras.KannalaBrandt`)."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    k: tuple[float, float, float, float]
+    width: int
+    height: int
+    max_theta_deg: float
+
+
+class PageCameras(Message, kw_only=True):
+    """``page/cameras``, every second: what a page needs to compose besides the pictures and attitudes:
+    the omni's lenses (and the back lens's frame in the omni's), the inspection plane (None: at infinity),
+    the seam's feather width, and the feed-forward (the gimbal's lag and rate limit, a command's hold)."""
+
+    front: PageLens
+    back: PageLens | None = None
+    r_back: Mat3Rows | None = None
+    plane_normal: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    plane_distance_m: float | None = None
+    feather_px: float = 24.0
+    feed_forward: bool = True
+    lag_s: float = 0.1
+    rate_limit_deg_s: float = 90.0
+    hold_ns: int = 500_000_000
+    mode: str = "predictive"
 
 
 #: The stages a camera frame goes through from capture to a published composite, in order; their sum is the

@@ -60,6 +60,10 @@ class OperatorConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     tls: PageTls | None = None
     #: Names the page is reached by (besides IP addresses and ``localhost``): other ``Host``s get 403.
     hostnames: tuple[str, ...] = ()
+    #: Who composes the view: ``auto``, the page where it can (WebGL2 and WebCodecs, a codec it decodes)
+    #: unless its URL asks ``?compose=server``; ``on``, the page where it can, whatever the URL says;
+    #: ``off``, the ground, always (its JPEG composites).
+    page_compose: Literal["auto", "on", "off"] = "auto"
 
 
 class ServoConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):

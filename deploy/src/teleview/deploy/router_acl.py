@@ -20,7 +20,10 @@ from teleview.common.keys import check_id, prefix
 
 #: The camera keys a vehicle publishes on, by codec.
 _CAMERAS = ("cam/*/jpeg", "cam/*/h264", "cam/*/hevc")
-_VIEWS = ("view/composite", "view/delayed")
+#: What the ground makes for the pages: its composites, and what a page that composes itself needs.
+_VIEWS = ("view/composite", "view/delayed", "page/pose", "page/picture", "page/cameras")
+#: The video a page composing the view itself is sent as it comes (the operator relays, never decodes).
+_VIDEO = ("cam/*/h264", "cam/*/hevc")
 _COVERAGE = "calibrate/coverage"
 
 
@@ -146,11 +149,13 @@ def _station_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]
 
 
 def _operator_rules(vs: Sequence[str]) -> list[dict[str, Any]]:
-    """An operator page's server steers the gimbals, sets the display delay (a study's runs) and watches
-    the views (and a calibration's coverage); it asks each vehicle's clock, whose time and boot its signed
+    """An operator page's server steers the gimbals, sets the display delay (a study's runs), watches the
+    views (and a calibration's coverage), relays the video to the pages that compose and asks for their
+    keyframes; it asks each vehicle's clock, whose time and boot its signed
     commands carry. A viewer only watches."""
-    views = [f"{k}/{view}" for k in vs for view in (*_VIEWS, _COVERAGE)]
-    own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "health/operator")]
+    views = [f"{k}/{view}" for k in vs for view in (*_VIEWS, *_VIDEO, _COVERAGE)]
+    # A page that composes asks for a keyframe after a gap, through its server (rate-limited there).
+    own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "health/operator", "cam/*/keyframe")]
     clocks = [f"{k}/clock" for k in vs]
     return [
         _rule("operator-publishes", ["put", "liveliness_token"], "ingress", own),

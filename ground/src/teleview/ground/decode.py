@@ -42,6 +42,8 @@ class Decoding:
         self.rig, self.queues, self.shown = rig, queues, shown
         self.size, self.cpu, self.rejected = size, cpu, rejected
         self.decoders = {cam: StreamDecoder(cam, functools.partial(request_keyframe, cam)) for cam in CAMERAS}
+        #: Told what each camera's queue releases, before it is decoded (the pages: :mod:`.page_feed`).
+        self.on_due: Callable[[str, list[Received]], None] = lambda _camera, _items: None
 
     def loop(self, stop: threading.Event) -> None:
         """Decodes each camera's frames as they fall due, the PTZ's first, until ``stop`` (and
@@ -56,6 +58,7 @@ class Decoding:
             i, items = take_first(queues)
             if i < 0:
                 return
+            self.on_due(cameras[i], items)
             with self.cpu.stage("decode"):
                 self.decode(cameras[i], to_decode(items))
 

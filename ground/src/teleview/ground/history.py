@@ -167,6 +167,12 @@ class AttitudeHistory:
         with self._lock:
             self._commanded = commanded
 
+    @property
+    def commanded(self) -> Commanded | None:
+        """The rate set-point the extrapolation follows (None: none)."""
+        with self._lock:
+            return self._commanded
+
     def lookup(self, t_ns: int) -> Lookup:
         """Attitude at ``t_ns``: slerp inside the buffer, extrapolation by angular rate past its end (towards
         the commanded rate while a command holds)."""

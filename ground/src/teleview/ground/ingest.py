@@ -10,6 +10,7 @@ import threading
 import time
 import zlib
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -110,6 +111,8 @@ class Ingest:
         self.reception = {"ptz": ReceptionStats(), "omni": ReceptionStats()}
         self.attitude_reception = ReceptionStats()
         self.assemblers = {"ptz": chunks.Assembler(), "omni": chunks.Assembler()}
+        #: Called after each attitude sample and command is in (the pages' pose: :mod:`..page_feed`).
+        self.after_attitude: Callable[[], None] = _nothing
         self._recent_attitude: set[tuple[int, int]] = set()
         self._recent_order: deque[tuple[int, int]] = deque()
 
@@ -220,6 +223,7 @@ class Ingest:
             )
         )
         self.arrivals.update(lambda arrived: None if arrived is None else arrived.with_command())  # at once
+        self.after_attitude()
 
     def on_attitude(self, sample: zenoh.Sample) -> None:
         with self.cpu.stage("ingest"):
@@ -257,6 +261,7 @@ class Ingest:
             self.rerun.attitude(capture, np.asarray(msg.q))
         seq = msg.seq
         self.arrivals.update(lambda old: None if old is None else old.with_attitude(seq, arrival, capture))
+        self.after_attitude()
 
     def on_body(self, sample: zenoh.Sample) -> None:
         msg = self._attitude(sample, "body")
@@ -273,6 +278,10 @@ class Ingest:
         """Asks the vehicle's clock (:class:`~teleview.common.clock.RemoteClock`): quickly at first,
         until the estimate has its fill of exchanges (the first seconds' stamps need it), then steadily."""
         RemoteClock(keys.clock(vehicle), self.clock).loop(session, stop, self.rejected)
+
+
+def _nothing() -> None:
+    return None
 
 
 def from_the_future(capture_ns: int) -> bool:

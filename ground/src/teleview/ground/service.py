@@ -29,6 +29,7 @@ from teleview.common.session import (
     ATTITUDE,
     COMMANDS,
     FRAMES,
+    HOUSEKEEPING,
     publisher,
 )
 from teleview.ground.decode import Decoding
@@ -37,6 +38,7 @@ from teleview.ground.frame_queue import frame_queue
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.ingest import Arrivals, CommandModel, Ingest, new_arrivals
 from teleview.ground.pacing import CpuPressure, RenderPacer
+from teleview.ground.page_feed import PageFeed
 from teleview.ground.shown import CAMERAS, Shown
 from teleview.ground.stages import StageCpu
 
@@ -93,6 +95,16 @@ class GroundService(ServiceBase):
             settings.size, settings.mode, jpeg_quality, self.ahead_ns, self.delay, settings.attitude_trigger
         )
         self._make_decoding_and_display(display, shown, arrivals)
+        self.page_feed = PageFeed(
+            self.display.compositor,
+            history=self.history,
+            body=self.body,
+            delay=self.delay,
+            commands=self.ingest.commands,
+            mode=settings.mode,
+        )
+        self.ingest.after_attitude = self.page_feed.pose
+        self.decoding.on_due = self.page_feed.due
 
     def _make_decoding_and_display(self, settings: DisplaySettings, shown: Shown, arrivals: Arrivals) -> None:
         self.decoding = Decoding(
@@ -142,6 +154,8 @@ class GroundService(ServiceBase):
             publisher(session, keys.view(v, "delayed"), FRAMES),
         )
         self._pub_feedback = publisher(session, keys.link_feedback(v), ATTITUDE)
+        qos = {"pose": ATTITUDE, "picture": ATTITUDE, "cameras": HOUSEKEEPING}
+        self.page_feed.bind({name: publisher(session, keys.page(v, name), qos[name]) for name in keys.PAGE})
         self._pub_keyframe = {
             cam: publisher(session, keys.keyframe_request(v, cam), COMMANDS) for cam in CAMERAS
         }
@@ -269,6 +283,7 @@ class GroundService(ServiceBase):
             self._pub_feedback.put(messages.encode(messages.LinkFeedback(stamp_ns=now, cameras=cameras)))
         if tick % 2 == 0:
             self.publish_health(messages.encode(self.health()))
+            self.page_feed.cameras()
 
 
 def command_model(rig: RigConfig, feed_forward: bool) -> CommandModel:

@@ -43,9 +43,11 @@ def normal_priority_for_children(name: str) -> int:
 
 
 CHROMIUM = "/usr/bin/chromium"
+#: Without WebGL (``--disable-3d-apis``): the page is on the server path, the ground's composites.
 CHROMIUM_ARGS = [
     "--no-sandbox",
     "--disable-gpu",
+    "--disable-3d-apis",
     "--disable-background-networking",
     "--disable-component-update",
     "--disable-sync",
@@ -53,7 +55,7 @@ CHROMIUM_ARGS = [
 ]
 #: The same Chromium with WebGL2 rasterised in software (SwiftShader): the page composes the view itself.
 WEBGL_ARGS = [
-    *(arg for arg in CHROMIUM_ARGS if arg != "--disable-gpu"),
+    *(arg for arg in CHROMIUM_ARGS if arg not in ("--disable-gpu", "--disable-3d-apis")),
     "--use-angle=swiftshader",
     "--enable-unsafe-swiftshader",
     "--ignore-gpu-blocklist",

@@ -138,6 +138,7 @@ def run_operator(args: argparse.Namespace) -> int:
             tokens=tokens,
             tls=tls,
             hostnames=rig.operator.hostnames,
+            page_compose=rig.operator.page_compose,
         )
         await server.start()
         lifeline.notify_ready()

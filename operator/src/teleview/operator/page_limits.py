@@ -14,7 +14,7 @@ MAX_MESSAGE_BYTES = 4096
 MAX_INPUTS_PER_S = 50
 MAX_CONNECTIONS = 16
 #: What a viewer's page may send; the rest (inputs, control, a study's runs) is the pilot's.
-VIEWER_MESSAGES = frozenset({"painted", "mode", "vehicle"})
+VIEWER_MESSAGES = frozenset({"painted", "mode", "vehicle", "path", "keyframe"})
 
 
 class Malformed(ValueError):

@@ -17,6 +17,7 @@ from teleview.operator.control import Control
 from teleview.operator.observer import PageObserver
 from teleview.operator.relay import ViewRelay
 from teleview.operator.stick import shape_input
+from teleview.operator.video_relay import CAMERAS, VideoRelay
 from teleview.operator.viewer import Viewer
 
 log = logging.getLogger("teleview.operator")
@@ -48,12 +49,14 @@ class PageMessages:
         command: Command,
         delay: Callable[[str, float], None],
         coverage: dict[str, str],
+        video: VideoRelay,
     ) -> None:
         """``command``: sends a gimbal command; ``delay``: sets a vehicle's display delay (a study run);
         ``coverage``: each vehicle's newest calibration state, for a page that picks it."""
         self.vehicles, self.control, self.relay = list(vehicles), control, relay
         self.full_stick_deg_s = full_stick_deg_s
         self._command, self._delay, self.coverage = command, delay, coverage
+        self.video = video
         self.study: PageObserver | None = None
         #: What the pages sent that was refused, by reason.
         self.refused: Counter[str] = Counter()
@@ -63,6 +66,8 @@ class PageMessages:
             "vehicle": self._vehicle,
             "input": self._input,
             "release": self._release_asked,
+            "path": self._path,
+            "keyframe": self._keyframe,
         }
 
     async def on_frame(self, viewer: Viewer, msg: object) -> None:
@@ -105,6 +110,26 @@ class PageMessages:
             viewer.predicting = limits.flag(msg, "predicting", True)
             self.relay.follow()
 
+    async def _path(self, viewer: Viewer, msg: dict[str, object]) -> None:
+        """The page composes the view itself (``page``: it is sent the video) or shows the ground's."""
+        path = limits.text(msg, "path")
+        if path not in ("page", "server"):
+            raise limits.Malformed(f"path must be 'page' or 'server', not {path!r}")
+        viewer.composing = path == "page"
+        if viewer.composing:
+            self.video.join(viewer)
+        else:
+            self.video.leave(viewer)
+        self.relay.follow()
+
+    async def _keyframe(self, viewer: Viewer, msg: dict[str, object]) -> None:
+        """A composing page lost its place in a camera's stream (a gap, a decode error)."""
+        camera = limits.text(msg, "camera")
+        if camera not in CAMERAS:
+            raise limits.Malformed(f"no camera {camera!r}")
+        if viewer.composing:
+            self.video.keyframe(viewer.vehicle, camera)
+
     async def _vehicle(self, viewer: Viewer, msg: dict[str, object]) -> None:
         await self.pick(viewer, limits.text(msg, "vehicle"))
 
@@ -127,6 +152,9 @@ class PageMessages:
             return
         if self.control.take(v, viewer.name) is None:
             log.info("operator: %s took control of %s", viewer.name, v)
+            if viewer.composing:  # no frame header tells a composing page that it holds control
+                answer = {"type": "control", "controller": viewer.name, "held": True}
+                await viewer.ws.send_str(json.dumps(answer))
         zoom_mm = None if step is None else self.control.zoom(v, step)
         self._command(v, yaw, pitch, zoom_mm, viewer.name)
 
@@ -162,6 +190,8 @@ class PageMessages:
             viewer.vehicle = vehicle
             viewer.pending.clear()
             viewer.in_flight.clear()
+            if viewer.composing:
+                self.video.join(viewer)  # the new vehicle's stream, from its next keyframe
             self.relay.follow()
             log.info("operator: %s watches %s", viewer.name, vehicle)
         answer = {"type": "vehicle", "vehicle": vehicle, "controller": self.control.holders[vehicle]}

@@ -60,7 +60,11 @@ class ViewRelay:
             incoming, self._incoming = self._incoming, {}
         for (vehicle, view), item in incoming.items():
             for viewer in self.viewers.values():
-                if viewer.vehicle == vehicle and (view == "composite") == viewer.predicting:
+                if (
+                    viewer.vehicle == vehicle
+                    and not viewer.composing
+                    and (view == "composite") == viewer.predicting
+                ):
                     viewer.pending[view] = item  # newest wins: a slow browser skips frames, never queues them
                     self.kick(viewer)
 
@@ -123,13 +127,15 @@ class ViewRelay:
         return meta
 
     def follow(self) -> None:
-        """Subscribe to what the pages show: the own vehicle's composite always, another vehicle's while a
-        page watches it, a delayed view only while a page shows it (the ground makes it only for a
-        subscriber, and nobody watching it is work the cameras need the CPU for)."""
+        """Subscribe to the views the pages on the server path show, and no others: the ground composes
+        only for a subscriber, and a view nobody watches is work the cameras need the CPU for (a page
+        that composes itself is sent the video instead: :mod:`.video_relay`)."""
         if self._session is None:
             return
-        wanted = {(self.vehicle, "composite")} | {
-            (v.vehicle, "composite" if v.predicting else "delayed") for v in self.viewers.values()
+        wanted = {
+            (v.vehicle, "composite" if v.predicting else "delayed")
+            for v in self.viewers.values()
+            if not v.composing
         }
         for source in set(self._subs) - wanted:
             self._subs.pop(source).undeclare()

@@ -21,6 +21,7 @@ from collections import Counter
 from collections.abc import Mapping, Sequence
 from importlib import resources
 
+import zenoh
 from aiohttp import web
 
 from teleview.common import keys, messages
@@ -34,6 +35,7 @@ from teleview.operator.outbox import Outbox
 from teleview.operator.page_access import ROLE, ROLES, PageAccess, load_tokens
 from teleview.operator.page_messages import PageMessages
 from teleview.operator.relay import ViewRelay
+from teleview.operator.video_relay import CAMERAS, VideoRelay
 from teleview.operator.viewer import Viewer
 
 log = logging.getLogger("teleview.operator")
@@ -42,7 +44,7 @@ HEALTH_PERIOD_S = 1.0
 
 
 #: The page's JavaScript modules, each served from ``static/`` at ``/static/{name}``.
-SCRIPTS = ("page.js", "compose.js", "geometry.js")
+SCRIPTS = ("page.js", "pagepath.js", "compose.js", "geometry.js", "video.js", "predict.js")
 #: A new version of the page takes effect at the next load.
 NO_STORE = {"Cache-Control": "no-store"}
 
@@ -72,10 +74,11 @@ class OperatorServer(ServiceBase):
         tokens: Mapping[str, str] | None = None,
         tls: ssl.SSLContext | None = None,
         hostnames: Sequence[str] = (),
+        page_compose: str = "auto",
     ) -> None:
         """``tokens``: each role's (:data:`~teleview.operator.page_access.ROLES`; None: made now);
         ``tls``: serve HTTPS with it; ``hostnames``: the names the page may be reached by, besides IP
-        addresses and ``localhost``."""
+        addresses and ``localhost``; ``page_compose``: who composes (the rig's ``operator.page_compose``)."""
         super().__init__("operator", vehicle, connect=connect, listen=listen, zenoh_config=zenoh_config)
         self.vehicle = vehicle
         #: What a page may pick: the service's own vehicle first (a new page's), then the others.
@@ -96,6 +99,9 @@ class OperatorServer(ServiceBase):
         self.control = Control(self.vehicles, zoom_range_mm)
         self.relay = ViewRelay(vehicle, self.viewers, self.control.holders)
         self.relay.study = study
+        self.page_compose = page_compose
+        self.video = VideoRelay(self.viewers, self._publish_keyframe)
+        self._pub_keyframe: dict[tuple[str, str], zenoh.Publisher] = {}
         self._names = itertools.count(1)
         #: Each vehicle's newest calibration coverage (``teleview calibrate capture``), as the page gets it.
         self.coverage: dict[str, str] = {}
@@ -108,6 +114,7 @@ class OperatorServer(ServiceBase):
             command=self.send_command,
             delay=self._set_delay,
             coverage=self.coverage,
+            video=self.video,
         )
         self.messages.study = study
         self.runner: web.AppRunner | None = None
@@ -157,6 +164,11 @@ class OperatorServer(ServiceBase):
         )
         self.outbox.gimbal(vehicle, cmd)
 
+    def _publish_keyframe(self, vehicle: str, camera: str) -> None:
+        """A composing page's ask for a keyframe (rate-limited by the :class:`VideoRelay`)."""
+        request = messages.KeyframeRequest(sent_ns=time.time_ns(), reason="page")
+        self._pub_keyframe[(vehicle, camera)].put(messages.encode(request))
+
     def _set_delay(self, vehicle: str, delay_s: float) -> None:
         assert self.outbox is not None, "start() first"
         self.outbox.display_delay(vehicle, delay_s)
@@ -181,8 +193,17 @@ class OperatorServer(ServiceBase):
         role = request[ROLE]
         viewer = Viewer(f"{role}-{next(self._names)}", ws, self.vehicle, role=role)
         self.viewers[viewer.name] = viewer
+        self.relay.follow()  # the server path's views until the page says it composes
         log.info("operator: %s connected (%d watching)", viewer.name, len(self.viewers))
-        hello = {"type": "hello", "name": viewer.name, "role": role, "controller": self.controller}
+        hello = {
+            "type": "hello",
+            "name": viewer.name,
+            "role": role,
+            "controller": self.controller,
+            # A study records its runs from the ground's views: its pages show them.
+            "compose": "off" if self.study is not None else self.page_compose,
+            "fullStickDegS": self.messages.full_stick_deg_s,
+        }
         await ws.send_str(json.dumps(hello | {"vehicle": viewer.vehicle, "vehicles": self.vehicles}))
         if self.study is not None:
             await ws.send_str(json.dumps(self.study.hello()))
@@ -193,6 +214,7 @@ class OperatorServer(ServiceBase):
                 await self.messages.on_frame(viewer, msg)
         finally:
             del self.viewers[viewer.name]
+            self.video.leave(viewer)
             self.relay.follow()
             self.messages.release(viewer)
             log.info("operator: %s left (%d watching)", viewer.name, len(self.viewers))
@@ -232,7 +254,13 @@ class OperatorServer(ServiceBase):
                 for v in self.vehicles
             )
         )
+        self._pub_keyframe = {
+            (v, camera): publisher(session, keys.keyframe_request(v, camera), COMMANDS)
+            for v in self.vehicles
+            for camera in CAMERAS
+        }
         self.relay.attach(asyncio.get_running_loop(), session)
+        self.video.attach(asyncio.get_running_loop(), session)
         self.start_health(HEALTH_PERIOD_S, self._counters)
         for role in ROLES:  # the only place the tokens are ever written: the URLs to open
             log.info("operator %s: %s %s", self.vehicle, role, self.access.url(self.host, role))
@@ -248,12 +276,15 @@ class OperatorServer(ServiceBase):
             "controller": controllers[self.vehicle] or "",
             "vehicles": ",".join(self.vehicles),
             **{f"refused_{reason}": n for reason, n in sorted(refused.items())},
+            **{f"video_{what}": n for what, n in sorted(dict(self.video.counts).items())},
+            "composing": sum(v.composing for v in list(self.viewers.values())),
         }
 
     async def close(self) -> None:
         """Stop what :meth:`start` started, however far it got: Zenoh's views first, so no frame arrives
         for a loop that is ending, then the viewers (each pilot's stop sent), the web server, Zenoh."""
         self.relay.close()
+        self.video.close()
         for viewer in list(self.viewers.values()):
             await viewer.ws.close()
         if self.runner is not None:

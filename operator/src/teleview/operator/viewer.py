@@ -23,6 +23,7 @@ class Viewer:
     vehicle: str
     role: str = "viewer"  # or "pilot", who may steer (teleview.operator.page_access): none by default
     predicting: bool = True
+    composing: bool = False  # the page composes the view itself (from the video: video_relay)
     sending: bool = False
     pending: dict[str, tuple[bytes, bytes]] = field(default_factory=dict)
     run: Any = None  # the run an observer (the study) keeps for this page; only it reads it

@@ -301,11 +301,14 @@ class Compositor:
             clamped=now.clamped,
         )
         if omni is not None:
-            q_wb = IDENTITY_QUAT if body is None else body.at(omni.capture_ns)
-            r_wb = quat_to_matrix(q_wb)
-            job.r_wo = r_wb @ self._r_bo
-            job.centre_o = r_wb @ self._t_bo
+            job.r_wo, job.centre_o = self.omni_pose(body, omni.capture_ns)
         return job
+
+    def omni_pose(self, body: AttitudeHistory | None, capture_ns: int) -> tuple[F64, F64]:
+        """The omni camera's frame in the world and its centre from the PTZ's (m), for a picture captured at
+        ``capture_ns`` (the body level without a body history)."""
+        r_wb = quat_to_matrix(IDENTITY_QUAT if body is None else body.at(capture_ns))
+        return r_wb @ self._r_bo, r_wb @ self._t_bo
 
     def _warp_only(self, job: CompositeView) -> tuple[Image, tuple[float, float, float]]:
         g = job.homography

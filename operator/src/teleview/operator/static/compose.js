@@ -5,7 +5,7 @@
 // delayed view is the PTZ picture as it is. The geometry of each view comes from the ground (the
 // attitudes, intrinsics and gains); this module does the per-pixel work only.
 
-import { inverse, multiply, ptzHomography, transpose, visibleEdges } from "./geometry.js";
+import { apply, inverse, multiply, ptzHomography, transpose, visibleEdges } from "./geometry.js";
 
 /** @typedef {import("./geometry.js").Mat3} Mat3 */
 /** @typedef {import("./geometry.js").Vec3} Vec3 */
@@ -29,27 +29,60 @@ import { inverse, multiply, ptzHomography, transpose, visibleEdges } from "./geo
 /** The page has no WebGL2 (or it was lost): it falls back to the ground's composite. */
 export class CompositorUnavailable extends Error {}
 
+// Triangles in the output's pixel-edge coordinates (0..width, 0..height, y down).
 const VERTEX = `#version 300 es
-const vec2 corners[3] = vec2[3](vec2(-1.0, -1.0), vec2(3.0, -1.0), vec2(-1.0, 3.0));
-void main() { gl_Position = vec4(corners[gl_VertexID], 0.0, 1.0); }`;
+in vec2 corner;
+uniform vec2 outSize;
+void main() { gl_Position = vec4(corner.x / outSize.x * 2.0 - 1.0, 1.0 - corner.y / outSize.y * 2.0, 0.0, 1.0); }`;
+/** Output pixels per side of a cell for which the omni is drawn or not. */
+const CELL_PX = 32;
 
 // Pixel (x, y) of the output, y down, centres at integers: gl_FragCoord has y up and centres at .5.
 const PIXEL = `
 uniform vec2 outSize;
 vec2 outputPixel() { return vec2(gl_FragCoord.x - 0.5, outSize.y - gl_FragCoord.y - 0.5); }`;
 
-// A bilinear sample at pixel (u, v) of an image whose outside is black (cv2's BORDER_CONSTANT).
-const SAMPLE = `
-vec3 sampleBlackBorder(sampler2D image, vec2 size, vec2 uv) {
-  vec2 inside = clamp(uv + 1.0, 0.0, 1.0) * clamp(size - uv, 0.0, 1.0);
-  return texture(image, (uv + 0.5) / size).rgb * inside.x * inside.y;
+/**
+ * How a picture is held: RGBA (an image), or a decoded video frame's planes as they come, I420 (Y, U and
+ * V) or NV12 (Y, and U and V interleaved), converted to RGB where they are sampled: BT.601, limited
+ * range, as the ground's decoder converts them (libswscale's default).
+ * @typedef {"rgba" | "i420" | "nv12"} PictureKind
+ */
+const YUV = `
+vec3 fromYuv(float y, float u, float v) {
+  float l = 1.164383 * (y * 255.0 - 16.0);
+  u = u * 255.0 - 128.0; v = v * 255.0 - 128.0;
+  return clamp(vec3(l + 1.596027 * v, l - 0.391762 * u - 0.812968 * v, l + 2.017232 * u) / 255.0, 0.0, 1.0);
 }`;
 
-const PREDICTIVE = `#version 300 es
-precision highp float;
+/**
+ * GLSL for sampling ``name``'s picture of ``kind``: its samplers and ``vec3 {name}Colour(vec2 t)``.
+ * @param {string} name
+ * @param {PictureKind} kind
+ */
+function sampler(name, kind) {
+  if (kind === "rgba") return `uniform sampler2D ${name}0;
+vec3 ${name}Colour(vec2 t) { return texture(${name}0, t).rgb; }`;
+  if (kind === "i420") return `uniform sampler2D ${name}0, ${name}1, ${name}2;
+vec3 ${name}Colour(vec2 t) { return fromYuv(texture(${name}0, t).r, texture(${name}1, t).r, texture(${name}2, t).r); }`;
+  return `uniform sampler2D ${name}0, ${name}1;
+vec3 ${name}Colour(vec2 t) { vec2 c = texture(${name}1, t).rg; return fromYuv(texture(${name}0, t).r, c.x, c.y); }`;
+}
+
+// A bilinear sample at pixel (u, v) of the PTZ picture, whose outside is black (cv2's BORDER_CONSTANT).
+const SAMPLE = `
+vec3 ptzBlackBorder(vec2 size, vec2 uv) {
+  vec2 inside = clamp(uv + 1.0, 0.0, 1.0) * clamp(size - uv, 0.0, 1.0);
+  return ptzColour((uv + 0.5) / size) * inside.x * inside.y;
+}`;
+
+/** @param {PictureKind} ptz @param {PictureKind} omni */
+const PREDICTIVE_SHARED = (ptz, omni) => `
 ${PIXEL}
+${YUV}
+${sampler("ptz", ptz)}
+${sampler("omni", omni)}
 ${SAMPLE}
-uniform sampler2D ptzImage, omniImage;
 uniform vec2 ptzSize, omniSize;
 uniform mat3 outToPtz, outToWorld, worldToOmni, backFromOmni;
 uniform vec4 edgesShown;         // left, right, top, bottom: 1 where the edge shows in the output
@@ -81,44 +114,61 @@ vec3 omniPixel(vec3 rayWorld) {  // the omni's pixel of a world ray from the PTZ
     if (denom != 0.0 && s > 0.0) ray = rayWorld * s - centreO;
   }
   vec3 o = worldToOmni * ray;
-  if (twoLenses && o.z < 0.0) {
-    vec3 b = lens(backFromOmni * o, backK, backD, backField);
-    return vec3(b.x + frontField.x, b.y, b.z);
-  }
-  return lens(o, frontK, frontD, frontField);
+  bool back = twoLenses && o.z < 0.0;  // one lens evaluated, with the other's parameters where it sees
+  vec3 uv = lens(back ? backFromOmni * o : o, back ? backK : frontK, back ? backD : frontD,
+                 back ? backField : frontField);
+  return back ? vec3(uv.x + frontField.x, uv.y, uv.z) : uv;
 }
 
-void main() {
-  vec2 p = outputPixel();
+// The PTZ's part: its picture moved to the display attitude, and its weight against the omni.
+vec3 ptzPart(vec2 p, out float weight) {
   vec3 h = outToPtz * vec3(p, 1.0);
   vec2 src = h.xy / h.z;
   vec4 edges = vec4(src.x + 0.5, ptzSize.x - 0.5 - src.x, src.y + 0.5, ptzSize.y - 0.5 - src.y);
   bool ptzIn = h.z > 1e-12 && min(min(edges.x, edges.y), min(edges.z, edges.w)) > 0.0;
-  vec3 warped = h.z > 1e-12 ? sampleBlackBorder(ptzImage, ptzSize, src) : vec3(0.0);
-  vec3 omni = vec3(0.0);
-  bool omniOk = false;
-  if (omniOn) {
-    vec3 o = omniPixel(outToWorld * vec3(p, 1.0));
-    omniOk = o.z > 0.5;
-    if (omniOk) omni = min(texture(omniImage, (o.xy + 0.5) / omniSize).rgb * gain, 1.0);
-  }
-  if (!omniOk) { colour = vec4(warped, 1.0); return; }  // the PTZ right up to its edge, black beyond
-  float weight = 0.0;
+  weight = 0.0;  // where the omni sees too: feathered along the edges that show
   if (ptzIn) {
     vec4 far = mix(vec4(1e9), edges, edgesShown);
     float nearest = min(min(far.x, far.y), min(far.z, far.w));
     weight = any(greaterThan(edgesShown, vec4(0.5))) ? clamp(nearest * featherScale, 0.0, 1.0) : 1.0;
   }
+  return h.z > 1e-12 ? ptzBlackBorder(ptzSize, src) : vec3(0.0);
+}`;
+
+// SwiftShader runs every instruction of a shader for every pixel, branches or not: the PTZ alone is its
+// own program, drawn where the PTZ covers a cell at full weight; the omni's is drawn only on the rest.
+/** @param {PictureKind} ptz @param {PictureKind} omni */
+const WARP = (ptz, omni) => `#version 300 es
+precision highp float;
+${PREDICTIVE_SHARED(ptz, omni)}
+void main() {
+  float weight;
+  colour = vec4(ptzPart(outputPixel(), weight), 1.0);
+}`;
+
+/** @param {PictureKind} ptz @param {PictureKind} omni */
+const PREDICTIVE = (ptz, omni) => `#version 300 es
+precision highp float;
+${PREDICTIVE_SHARED(ptz, omni)}
+void main() {
+  vec2 p = outputPixel();
+  float weight;
+  vec3 warped = ptzPart(p, weight);
+  vec3 o = omniPixel(outToWorld * vec3(p, 1.0));
+  if (o.z < 0.5) { colour = vec4(warped, 1.0); return; }  // the PTZ right up to its edge, black beyond
+  vec3 omni = min(omniColour((o.xy + 0.5) / omniSize) * gain, 1.0);
   colour = vec4(mix(omni, warped, weight), 1.0);
 }`;
 
 // The PTZ picture as it is, scaled to the output (the delayed view), or any one picture (the ceiling).
-const PLAIN = `#version 300 es
+/** @param {PictureKind} kind */
+const PLAIN = (kind) => `#version 300 es
 precision highp float;
 ${PIXEL}
-uniform sampler2D image;
+${YUV}
+${sampler("image", kind)}
 out vec4 colour;
-void main() { colour = vec4(texture(image, (outputPixel() + 0.5) / outSize).rgb, 1.0); }`;
+void main() { colour = vec4(imageColour((outputPixel() + 0.5) / outSize), 1.0); }`;
 
 /**
  * @param {WebGL2RenderingContext} gl
@@ -140,6 +190,46 @@ function program(gl, fragment) {
   return made;
 }
 
+/**
+ * The canvas in cells of CELL_PX: those where the PTZ has full weight at every pixel (its four corner
+ * pixels do: the set of such pixels is convex, the PTZ's frame inset by the feather and moved by a
+ * homography), and the rest, where the omni is drawn. Each is a list of boxes (x0, y0, x1, y1), rows of
+ * neighbouring cells merged.
+ * @param {Mat3} toPtz output pixels to captured ones
+ * @param {[number, number]} ptzSize
+ * @param {boolean[]} shown the PTZ edges that show (left, right, top, bottom)
+ * @param {number} featherScale
+ * @param {[number, number]} size
+ * @returns {[number[], number[]]}
+ */
+export function ptzCells(toPtz, ptzSize, shown, featherScale, size) {
+  const [w, h] = size, [pw, ph] = ptzSize;
+  const anyShown = shown.some(Boolean);
+  const full = (/** @type {number} */ x, /** @type {number} */ y) => {
+    const [u, v, z] = apply(toPtz, [x, y, 1]);
+    if (!(z > 1e-12)) return false;
+    const sx = u / z, sy = v / z, edges = [sx + 0.5, pw - 0.5 - sx, sy + 0.5, ph - 0.5 - sy];
+    if (Math.min(...edges) <= 0) return false;
+    return !anyShown || Math.min(...edges.map((e, i) => (shown[i] ? e : 1e9))) * featherScale >= 1;
+  };
+  /** @type {number[]} */
+  const ptz = [], omni = [];
+  for (let y0 = 0; y0 < h; y0 += CELL_PX) {
+    const y1 = Math.min(h, y0 + CELL_PX);
+    let runStart = 0, runFull = null;
+    for (let x0 = 0; x0 <= w; x0 += CELL_PX) {
+      const x1 = Math.min(w, x0 + CELL_PX);
+      const isFull = x0 < w ? full(x0, y0) && full(x1 - 1, y0) && full(x0, y1 - 1) && full(x1 - 1, y1 - 1) : null;
+      if (isFull !== runFull) {
+        if (runFull !== null && x0 > runStart) (runFull ? ptz : omni).push(runStart, y0, x0, y1);
+        runStart = x0;
+        runFull = isFull;
+      }
+    }
+  }
+  return [ptz, omni];
+}
+
 /** A matrix for uniformMatrix3fv (column by column). @param {Mat3} m */
 function columns(m) { return new Float32Array(transpose(m)); }
 
@@ -153,13 +243,16 @@ export class PageCompositor {
   /** @param {HTMLCanvasElement} canvas */
   constructor(canvas) {
     const gl = canvas.getContext("webgl2", { alpha: false, antialias: false, depth: false, stencil: false,
-      premultipliedAlpha: false, preserveDrawingBuffer: false, desynchronized: true });
+      premultipliedAlpha: false, preserveDrawingBuffer: false });
     if (!gl) throw new CompositorUnavailable("this browser has no WebGL2");
     this.gl = gl;
     this.canvas = canvas;
-    this.predictive = program(gl, PREDICTIVE);
-    this.plain = program(gl, PLAIN);
-    /** @type {Record<string, {texture: WebGLTexture, width: number, height: number} | undefined>} */
+    /** @type {Map<string, WebGLProgram>} each shader for the kinds of pictures it samples */
+    this.programs = new Map();
+    this.corners = gl.createBuffer();
+    /** How much of the last view the omni was drawn on (its cells' share of the canvas). */
+    this.omniShare = 0;
+    /** @type {Record<string, {kind: PictureKind, textures: WebGLTexture[], width: number, height: number} | undefined>} */
     this.pictures = {};
     /** @type {Map<WebGLProgram, Map<string, WebGLUniformLocation | null>>} */
     this.locations = new Map();
@@ -167,30 +260,87 @@ export class PageCompositor {
   }
 
   /**
-   * A camera's newest picture, uploaded (a VideoFrame, an ImageBitmap: the caller closes it).
-   * @param {"ptz" | "omni" | "test"} camera
+   * ``camera``'s picture of ``kind`` and size, its textures made (again) if it had none of these.
+   * @param {string} camera @param {PictureKind} kind @param {number} width @param {number} height
+   */
+  picture(camera, kind, width, height) {
+    const gl = this.gl;
+    let picture = this.pictures[camera];
+    const planes = kind === "rgba" ? 1 : kind === "i420" ? 3 : 2;
+    if (!picture || picture.kind !== kind) {
+      for (const texture of picture ? picture.textures : []) gl.deleteTexture(texture);
+      const textures = Array.from({ length: planes }, () => {
+        const texture = /** @type {WebGLTexture} */ (gl.createTexture());
+        gl.bindTexture(gl.TEXTURE_2D, texture);
+        for (const [name, value] of [[gl.TEXTURE_MIN_FILTER, gl.LINEAR], [gl.TEXTURE_MAG_FILTER, gl.LINEAR],
+          [gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE], [gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE]])
+          gl.texParameteri(gl.TEXTURE_2D, name, value);
+        return texture;
+      });
+      picture = this.pictures[camera] = { kind, textures, width, height };
+    }
+    picture.width = width;
+    picture.height = height;
+    return picture;
+  }
+
+  /**
+   * A camera's newest picture as an image (an ImageBitmap, a VideoFrame: the caller closes it).
+   * @param {string} camera
    * @param {TexImageSource} source
    * @param {number} width
    * @param {number} height
    */
   upload(camera, source, width, height) {
-    const gl = this.gl;
-    let picture = this.pictures[camera];
-    if (!picture) {
-      const texture = /** @type {WebGLTexture} */ (gl.createTexture());
-      gl.bindTexture(gl.TEXTURE_2D, texture);
-      for (const [name, value] of [[gl.TEXTURE_MIN_FILTER, gl.LINEAR], [gl.TEXTURE_MAG_FILTER, gl.LINEAR],
-        [gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE], [gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE]])
-        gl.texParameteri(gl.TEXTURE_2D, name, value);
-      picture = this.pictures[camera] = { texture, width: 0, height: 0 };
-    }
-    gl.bindTexture(gl.TEXTURE_2D, picture.texture);
+    const gl = this.gl, picture = this.picture(camera, "rgba", width, height);
+    gl.bindTexture(gl.TEXTURE_2D, picture.textures[0]);
     gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_COLORSPACE_CONVERSION_WEBGL, gl.NONE);
+    gl.pixelStorei(gl.UNPACK_ROW_LENGTH, 0);
     gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA8, gl.RGBA, gl.UNSIGNED_BYTE, source);
-    picture.width = width;
-    picture.height = height;
+  }
+
+  /**
+   * A camera's newest picture as a decoded frame's planes (VideoFrame.copyTo's bytes and layout): each
+   * plane its own texture, converted to RGB where the shaders sample it.
+   * @param {string} camera
+   * @param {"i420" | "nv12"} kind
+   * @param {Uint8Array} bytes
+   * @param {PlaneLayout[]} layout
+   * @param {number} width
+   * @param {number} height
+   */
+  uploadPlanes(camera, kind, bytes, layout, width, height) {
+    const gl = this.gl, picture = this.picture(camera, kind, width, height);
+    const cw = Math.ceil(width / 2), ch = Math.ceil(height / 2);
+    const planes = kind === "i420" ? [[width, height, 1], [cw, ch, 1], [cw, ch, 1]] : [[width, height, 1], [cw, ch, 2]];
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+    planes.forEach(([w, h, channels], i) => {
+      gl.bindTexture(gl.TEXTURE_2D, picture.textures[i]);
+      gl.pixelStorei(gl.UNPACK_ROW_LENGTH, layout[i].stride / channels);
+      const [internal, format] = channels === 1 ? [gl.R8, gl.RED] : [gl.RG8, gl.RG];
+      gl.texImage2D(gl.TEXTURE_2D, 0, internal, w, h, 0, format, gl.UNSIGNED_BYTE, bytes, layout[i].offset);
+    });
+    gl.pixelStorei(gl.UNPACK_ROW_LENGTH, 0);
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 4);
+  }
+
+  /**
+   * The program ``kind`` for the pictures it would sample now (made on first use).
+   * @param {"predictive" | "warp" | "plain"} kind
+   * @param {string} camera for ``plain``: the picture it shows
+   */
+  program(kind, camera = "ptz") {
+    const of = (/** @type {string} */ c) => this.pictures[c]?.kind ?? "rgba";
+    const key = kind === "plain" ? `plain ${of(camera)}` : `${kind} ${of("ptz")} ${of("omni")}`;
+    let made = this.programs.get(key);
+    if (!made) {
+      const source = kind === "plain" ? PLAIN(of(camera)) : (kind === "warp" ? WARP : PREDICTIVE)(of("ptz"), of("omni"));
+      made = program(this.gl, source);
+      this.programs.set(key, made);
+    }
+    return made;
   }
 
   /** Whether ``camera`` has a picture to draw. @param {string} camera */
@@ -216,36 +366,62 @@ export class PageCompositor {
   bindPicture(prog, camera, sampler, unit) {
     const gl = this.gl, picture = this.pictures[camera];
     if (!picture) throw new RangeError(`no ${camera} picture to draw`);
-    gl.activeTexture(gl.TEXTURE0 + unit);
-    gl.bindTexture(gl.TEXTURE_2D, picture.texture);
-    gl.uniform1i(this.where(prog, sampler), unit);
+    picture.textures.forEach((texture, i) => {
+      gl.activeTexture(gl.TEXTURE0 + unit + i);
+      gl.bindTexture(gl.TEXTURE_2D, texture);
+      gl.uniform1i(this.where(prog, `${sampler}${i}`), unit + i);
+    });
     return picture;
   }
 
   /** Draw ``view`` over the whole canvas. @param {View} view */
   draw(view) {
-    const gl = this.gl, size = [this.canvas.width, this.canvas.height];
+    const gl = this.gl, size = /** @type {[number, number]} */ ([this.canvas.width, this.canvas.height]);
     gl.viewport(0, 0, size[0], size[1]);
     if (view.mode === "delayed") {
       this.drawPlain("ptz");
       return;
     }
-    const prog = this.predictive;
-    gl.useProgram(prog);
-    const at = (/** @type {string} */ name) => this.where(prog, name);
-    gl.uniform2f(at("outSize"), size[0], size[1]);
-    const ptz = this.bindPicture(prog, "ptz", "ptzImage", 0);
-    gl.uniform2f(at("ptzSize"), ptz.width, ptz.height);
+    const ptz = this.pictures.ptz;
+    if (!ptz) throw new RangeError("no ptz picture to draw");
     const g = ptzHomography(view.kOut, view.rDisplay, view.rCapture, view.kCap);
-    gl.uniformMatrix3fv(at("outToPtz"), false, columns(inverse(g)));
-    const shown = visibleEdges(g, [ptz.width, ptz.height], [size[0], size[1]]);
-    gl.uniform4fv(at("edgesShown"), shown.map((s) => (s ? 1 : 0)));
-    gl.uniform1f(at("featherScale"), view.kOut[0] / view.kCap[0] / view.featherPx);
-    const omni = view.omni;
-    const on = omni !== null && this.has("omni");
-    gl.uniform1i(at("omniOn"), on ? 1 : 0);
-    if (on && omni) this.omniUniforms(prog, view, omni);
-    gl.drawArrays(gl.TRIANGLES, 0, 3);
+    const toPtz = inverse(g);
+    const shown = visibleEdges(g, [ptz.width, ptz.height], size);
+    const featherScale = view.kOut[0] / view.kCap[0] / view.featherPx;
+    const omni = view.omni !== null && this.has("omni") ? view.omni : null;
+    const [full, rest] = omni ? ptzCells(toPtz, [ptz.width, ptz.height], shown, featherScale, size)
+      : [[0, 0, size[0], size[1]], []];
+    this.omniShare = rest.length / 4 * CELL_PX * CELL_PX / (size[0] * size[1]);
+    for (const [kind, cells] of /** @type {["warp" | "predictive", number[]][]} */ ([["warp", full], ["predictive", rest]])) {
+      if (!cells.length) continue;
+      const prog = this.program(kind);
+      gl.useProgram(prog);
+      const at = (/** @type {string} */ name) => this.where(prog, name);
+      gl.uniform2f(at("outSize"), size[0], size[1]);
+      this.bindPicture(prog, "ptz", "ptz", 0);
+      gl.uniform2f(at("ptzSize"), ptz.width, ptz.height);
+      gl.uniformMatrix3fv(at("outToPtz"), false, columns(toPtz));
+      gl.uniform4fv(at("edgesShown"), shown.map((s) => (s ? 1 : 0)));
+      gl.uniform1f(at("featherScale"), featherScale);
+      if (kind === "predictive" && omni) this.omniUniforms(prog, view, omni);
+      this.drawCells(prog, cells);
+    }
+  }
+
+  /** Boxes (x0, y0, x1, y1 in pixel edges, one after another) as two triangles each.
+   * @param {WebGLProgram} prog @param {number[]} boxes */
+  drawCells(prog, boxes) {
+    const gl = this.gl, corners = new Float32Array((boxes.length / 4) * 12);
+    for (let i = 0, j = 0; i < boxes.length; i += 4, j += 12) {
+      const [x0, y0, x1, y1] = boxes.slice(i, i + 4);
+      corners.set([x0, y0, x1, y0, x0, y1, x0, y1, x1, y0, x1, y1], j);
+    }
+    gl.bindBuffer(gl.ARRAY_BUFFER, this.corners);
+    gl.bufferData(gl.ARRAY_BUFFER, corners, gl.STREAM_DRAW);
+    const where = gl.getAttribLocation(prog, "corner");
+    gl.enableVertexAttribArray(where);
+    gl.vertexAttribPointer(where, 2, gl.FLOAT, false, 0, 0);
+    gl.drawArrays(gl.TRIANGLES, 0, corners.length / 2);
   }
 
   /**
@@ -255,7 +431,7 @@ export class PageCompositor {
    */
   omniUniforms(prog, view, omni) {
     const gl = this.gl, at = (/** @type {string} */ name) => this.where(prog, name);
-    const picture = this.bindPicture(prog, "omni", "omniImage", 1);
+    const picture = this.bindPicture(prog, "omni", "omni", 3);
     gl.uniform2f(at("omniSize"), picture.width, picture.height);
     gl.uniformMatrix3fv(at("outToWorld"), false, columns(multiply(view.rDisplay, inverse(view.kOut))));
     gl.uniformMatrix3fv(at("worldToOmni"), false, columns(transpose(omni.rWo)));
@@ -284,12 +460,12 @@ export class PageCompositor {
 
   /** ``camera``'s picture alone, scaled to the canvas. @param {string} camera */
   drawPlain(camera) {
-    const gl = this.gl, prog = this.plain;
+    const gl = this.gl, prog = this.program("plain", camera);
     gl.viewport(0, 0, this.canvas.width, this.canvas.height);
     gl.useProgram(prog);
     gl.uniform2f(this.where(prog, "outSize"), this.canvas.width, this.canvas.height);
     this.bindPicture(prog, camera, "image", 0);
-    gl.drawArrays(gl.TRIANGLES, 0, 3);
+    this.drawCells(prog, [0, 0, this.canvas.width, this.canvas.height]);
   }
 
   /** The canvas's pixels, top row first, RGBA (read in the same task as the draw). */

@@ -1,4 +1,8 @@
-// The operator page: the view, the HUD, the pilot's input, the study's controls.
+// The operator page: the view, the HUD, the pilot's input, the study's controls. The view is composed
+// here (pagepath.js: WebGL2 from the vehicle's H.264) where the browser can, else it is the ground's
+// JPEG composite (the server path).
+
+import { PagePath, cannotCompose, shapeInput } from "./pagepath.js";
 
 /**
  * The element ``id`` of the page, which must be a ``type``.
@@ -17,6 +21,8 @@ function byId(id, type) {
 const stats = { vehicle: null, vehicles: [], calibration: null, framesPainted: 0, lastContentAgeMs: null, predicting: true, controlHeld: false,
                          yawDeg: null, stale: false, fps: 0, lastView: null, role: null, lastError: null,
                          socketUrl: null, socketClosed: null,
+                         // Who composes what is on screen: "page" or "server", and why the page does not.
+                         path: null, pathReason: null, video: null,
                          // Per painted frame (the last 600): the content's age on screen, and the time from
                          // the composite's publication to the operator's send and from there to the paint
                          // (this machine's clock against the ground's: meaningful when they agree), and
@@ -24,19 +30,23 @@ const stats = { vehicle: null, vehicles: [], calibration: null, framesPainted: 0
                          paints: [] };
 /** @type {any} */ (window).televiewStats = stats;
 const canvas = byId("view", HTMLCanvasElement);
+const glCanvas = byId("gl", HTMLCanvasElement);
 const ctx = /** @type {CanvasRenderingContext2D} */ (canvas.getContext("2d"));
 const hud = byId("hud", HTMLElement);
 const control = byId("control", HTMLElement);
 const pick = byId("pick", HTMLElement);
 const picker = byId("vehicle", HTMLSelectElement);
 const calibration = byId("calibration", HTMLElement);
-let meta = null, controller = null, zoom = null, lastSeq = -1;
+let meta = null, controller = null, zoom = null, lastSeq = -1, fullStickDegS = 60, stickSinceNs = 0;
+/** @type {PagePath | null} */
+let pagePath = null;
+let stickWas = "0,0";
 const paintTimes = [];
 const keys = new Set();
 
 // The socket's scheme follows the page's: wss:// behind HTTPS (a reverse proxy, or the page's own TLS).
 const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
-ws.binaryType = "blob";
+ws.binaryType = "arraybuffer";
 stats.socketUrl = ws.url;
 /** @type {any} */ (window).televiewSocket = ws;  // what a test sends as the page would (a viewer's put)
 ws.onclose = (event) => {  // refused (a limit, a restart of the server): said, not a frozen picture
@@ -51,24 +61,35 @@ ws.onmessage = async (event) => {
       stats.role = msg.role;  // "viewer": this page watches only (its token does not steer)
       picker.replaceChildren(...msg.vehicles.map((v) => new Option(v, v, v === msg.vehicle, v === msg.vehicle)));
       pick.hidden = msg.vehicles.length < 2;  // one vehicle: nothing to pick
+      fullStickDegS = msg.fullStickDegS ?? fullStickDegS;
+      choosePath(msg.compose);
     }
     else if (msg.type === "vehicle") {  // the server switched this page to another vehicle
       stats.vehicle = msg.vehicle; controller = msg.controller; stats.controlHeld = false; lastSeq = -1;
+      if (pagePath) pagePath.restart();
       picker.value = msg.vehicle;
       stats.calibration = null; calibration.hidden = true;  // the vehicle left's capture is not this one's
     }
     else if (msg.type === "frame") { meta = msg; controller = msg.controller; if (msg.study) studyState(msg.study); }
-    else if (msg.type === "control") { controller = msg.controller; stats.controlHeld = false; }
+    else if (msg.type === "control") { controller = msg.controller; stats.controlHeld = Boolean(msg.held); }
     else if (msg.type === "calibration" && msg.vehicle === stats.vehicle) { showCalibration(msg); }
     else if (msg.type === "study") { showStudy(msg); }
     else if (msg.type === "study-state") { studyState(msg); }
     else if (msg.type === "study-saved") { studySaved(msg); }
+    else if (msg.type === "pose" || msg.type === "picture" || msg.type === "cameras") {
+      if (pagePath && msg.vehicle === stats.vehicle) pagePath.text(msg);
+    }
     else if (msg.type === "error") { stats.lastError = msg.error; console.warn(`teleview operator: ${msg.error}`); }
+    return;
+  }
+  const data = /** @type {ArrayBuffer} */ (event.data);
+  if (new Uint8Array(data, 0, 1)[0] !== 0xff) {  // not a JPEG: an access unit, for the page path
+    if (pagePath) pagePath.message(data);
     return;
   }
   const frameMeta = meta;
   meta = null;
-  const bitmap = await createImageBitmap(event.data);  // painted as soon as it is decoded: no buffering
+  const bitmap = await createImageBitmap(new Blob([data]));  // painted as soon as it is decoded: no buffering
   // Decoded after a newer one (two may be in flight): skip it. A far older number is a restarted ground.
   if (frameMeta && frameMeta.seq < lastSeq && lastSeq - frameMeta.seq < 100) {
     bitmap.close();
@@ -111,15 +132,77 @@ ws.onmessage = async (event) => {
     if (frameMeta.contentAgeMs === undefined)  // a study session: nothing on screen tells the delay or the view
       hud.textContent = `${frameMeta.vehicle}   study session   ${stats.fps} fps`;
     else hud.innerHTML = `${frameMeta.vehicle}   ${frameMeta.predicting ? "PREDICTION ON" : "prediction off (delayed)"}\n` +
-      `content age ${frameMeta.contentAgeMs.toFixed(0)} ms   link ${rtt} ms   ${stats.fps} fps\n` +
+      `content age ${frameMeta.contentAgeMs.toFixed(0)} ms   link ${rtt} ms   ${stats.fps} fps` +
+      (stats.pathReason ? `   composed on the ground (${stats.pathReason})\n` : "\n") +
       `yaw ${frameMeta.yawDeg.toFixed(1)}°  pitch ${frameMeta.pitchDeg.toFixed(1)}°  omni ${(frameMeta.omniFraction * 100).toFixed(0)}%\n` +
       streamQuality(frameMeta.quality) +
       (frameMeta.stale ? `\n<span class="stale">STALE</span>` : "");
   }
+  showControl();
+};
+
+// Who composes: the page where it can (operator.page_compose "auto" or "on", and WebGL2 and WebCodecs
+// here), unless "auto" and the URL asks ?compose=server; else the ground (the server path).
+/** @param {string | undefined} compose */
+function choosePath(compose) {
+  const asked = new URLSearchParams(location.search).get("compose");
+  let reason = compose === "off" ? "the operator composes on the ground (page_compose: off)" :
+    compose !== "on" && asked === "server" ? "the URL asks for the ground's view (?compose=server)" : cannotCompose();
+  if (!reason) {
+    try {
+      pagePath = new PagePath(glCanvas, { send: (msg) => ws.send(JSON.stringify(msg)), fallback: toServerPath,
+        stick: ownStick, painted: pagePainted });
+      pagePath.predicting = stats.predicting;
+      /** @type {any} */ (window).televiewPagePath = pagePath;
+    } catch (error) {
+      reason = `the page cannot compose: ${error instanceof Error ? error.message : error}`;
+    }
+  }
+  if (reason) { toServerPath(reason); return; }
+  stats.path = "page"; stats.pathReason = null;
+  glCanvas.hidden = false; canvas.hidden = true;
+  ws.send(JSON.stringify({ type: "path", path: "page" }));
+}
+/** The server path from now on, and why. @param {string} reason */
+function toServerPath(reason) {
+  if (stats.path === "page") console.warn(`teleview: the ground composes from now on: ${reason}`);
+  pagePath = null;
+  stats.path = "server"; stats.pathReason = reason;
+  glCanvas.hidden = true; canvas.hidden = false;
+  if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: "path", path: "server" }));
+}
+// The pilot's own stick, as the rate command it becomes (deg/s) and when it last changed: the page turns
+// the view with it at the next refresh, before the ground has heard of it. A viewer's page steers nothing.
+function ownStick() {
+  if (stats.role !== "pilot") return null;
+  const { yaw, pitch } = stickNow();
+  return { yaw: shapeInput(yaw) * fullStickDegS, pitch: shapeInput(pitch) * fullStickDegS, sinceNs: stickSinceNs };
+}
+/** What the page path drew. @param {any} drawn */
+function pagePainted(drawn) {
+  stats.framesPainted += 1;
+  stats.fps = drawn.fps;
+  stats.paints.push(drawn);
+  if (stats.paints.length > 600) stats.paints.shift();
+  stats.lastContentAgeMs = drawn.ageMs;
+  stats.lastView = drawn.view;
+  stats.lastVehicle = stats.vehicle;
+  stats.yawDeg = drawn.yawDeg;
+  stats.stale = drawn.stale;
+  if (stats.framesPainted % 15 === 0 && pagePath) {  // the HUD a few times a second
+    stats.video = pagePath.stats();
+    hud.innerHTML = `${stats.vehicle}   ${drawn.view === "composite" ? "PREDICTION ON" : "prediction off (delayed)"}` +
+      `   composed here (WebGL2)\ncontent age ${drawn.ageMs.toFixed(0)} ms   ${drawn.fps} fps   ` +
+      `${(pagePath.refreshMs).toFixed(1)} ms refresh\nyaw ${drawn.yawDeg.toFixed(1)}°   following ${drawn.follows}` +
+      (drawn.stale ? `\n<span class="stale">STALE</span>` : "");
+    showControl();
+  }
+}
+function showControl() {
   control.textContent = stats.controlHeld ? "you have control" : stats.role === "viewer" ?
     (controller ? `watching only; ${controller} has control` : "watching only") :
     (controller ? `${controller} has control` : "press an arrow key to take control");
-};
+}
 
 // Each stream's coded quality as its encoder reported it (QP, its PSNR of the picture, bits per pixel):
 // a starved stream shows here before it shows as blur.
@@ -231,10 +314,16 @@ function readInput() {
   }
   return { yaw, pitch };
 }
+// The stick now, and when it last moved (this clock, ns: the page's feed-forward starts there).
+function stickNow() {
+  const input = readInput(), now = `${input.yaw},${input.pitch}`;
+  if (now !== stickWas) { stickWas = now; stickSinceNs = (performance.timeOrigin + performance.now()) * 1e6; }
+  return input;
+}
 let wasMoving = false;
 function sendInput() {
   if (ws.readyState !== WebSocket.OPEN || stats.role === "viewer") return;  // the server refuses it anyway
-  const { yaw, pitch } = readInput();
+  const { yaw, pitch } = stickNow();
   const moving = yaw !== 0 || pitch !== 0 || zoom !== null;
   if (moving || wasMoving) ws.send(JSON.stringify({ type: "input", yaw, pitch, zoom }));
   zoom = null;
@@ -248,6 +337,7 @@ setInterval(sendInput, 50);  // 20 Hz while a stick or key is held (the onboard 
 document.addEventListener("keydown", (e) => {
   if ((e.key === "p" || e.key === "P") && !stats.studySession) {
     stats.predicting = !stats.predicting;
+    if (pagePath) pagePath.predicting = stats.predicting;
     ws.send(JSON.stringify({ type: "mode", predicting: stats.predicting }));
     return;
   }
