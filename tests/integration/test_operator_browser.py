@@ -8,7 +8,6 @@ import itertools
 import json
 import math
 import re
-import socket
 import statistics
 import threading
 import time
@@ -23,12 +22,8 @@ from playwright.sync_api import Page, sync_playwright
 from teleview.common import keys, messages
 from teleview.common.geometry import euler_from_quat
 from teleview.harness.browser import CHROMIUM, CHROMIUM_ARGS, normal_priority_for_children
-from teleview.harness.processes import (
-    LOOPBACK,
-    Probe,
-    Process,
-    free_port,
-)
+from teleview.harness.demo_rig import DemoRig
+from teleview.harness.processes import LOOPBACK, Probe
 
 V = "uav1"
 COMPOSITE = f"teleview/{V}/view/composite"
@@ -37,71 +32,6 @@ ATTITUDE = keys.gimbal_attitude(V)
 ONBOARD_HEALTH = keys.health(V, "onboard")
 OPERATOR_HEALTH = keys.health(V, "operator")
 PRESSES = 6
-
-
-class DemoRig:
-    def __init__(self, delay_s: float) -> None:
-        self.http = free_port()
-        self.operator_endpoint = f"tcp/{LOOPBACK}:{free_port()}"
-        self.zenoh = free_port()
-        while True:  # three consecutive free ports: onboard, ground, (spare)
-            if all(_free(self.zenoh + i) for i in range(3)):
-                break
-            self.zenoh = free_port()
-        self.demo = Process(
-            [
-                "demo",
-                "--delay",
-                str(delay_s),
-                "--http",
-                f"{LOOPBACK}:{self.http}",
-                "--zenoh-port",
-                str(self.zenoh),
-                "--gimbal-port",
-                str(free_port(socket.SOCK_DGRAM)),
-                "--operator-listen",  # its health, to the test's probe
-                self.operator_endpoint,
-                # The browser, the test and the four services share two cores: a smaller composite
-                # leaves them room.
-                "--size",
-                "640x360",
-                "--ptz-fps",
-                "15",
-            ]
-        )
-        self.demo.wait_for(r"operator \S+: up", 60)
-        self.demo.wait_for(r"onboard uav1: up", 60)
-        self.probe = Probe(
-            [f"tcp/{LOOPBACK}:{self.zenoh}", f"tcp/{LOOPBACK}:{self.zenoh + 1}", self.operator_endpoint]
-        )
-        for key in (COMPOSITE, DELAYED, ATTITUDE, ONBOARD_HEALTH, OPERATOR_HEALTH):
-            self.probe.watch(key)
-
-    def health(self, key: str, since: float) -> messages.Health:
-        """The first health message on ``key`` published after ``since`` (monotonic s)."""
-        self.probe.wait_until(lambda: bool(self.probe.since(key, since)), 10, f"{key} after {since}")
-        return messages.decode(self.probe.since(key, since)[0][1], messages.Health)
-
-    def yaw(self) -> float:
-        """The gimbal's yaw in its newest attitude sample, degrees."""
-        return math.degrees(
-            euler_from_quat(messages.decode(self.probe.samples[ATTITUDE][-1][1], messages.AttitudeSample).q)[
-                0
-            ]
-        )
-
-    def close(self) -> int:
-        self.probe.close()
-        return self.demo.stop(30)
-
-
-def _free(port: int) -> bool:
-    with socket.socket() as s:
-        try:
-            s.bind((LOOPBACK, port))
-        except OSError:
-            return False
-    return True
 
 
 @pytest.fixture(scope="module")
@@ -283,6 +213,8 @@ def test_page_paints_and_a_key_steers_with_prediction(page: Page, delayed_demo: 
     assert len(seqs) >= 5 and all(b > a for a, b in itertools.pairwise(seqs)), seqs[-20:]
     stats = page.evaluate("window.televiewStats")
     assert stats["predicting"] is True and stats["lastContentAgeMs"] >= 1000  # the display delay holds frames
+    # Chromium without WebGL (--disable-3d-apis): the page is on the server path, and says why.
+    assert stats["path"] == "server" and "WebGL2" in stats["pathReason"], stats["pathReason"]
     # One long press, held until the delayed view has shown it too.
     first = Press(page, delayed_demo, "ArrowRight", 1.6)
     assert page.evaluate("window.televiewStats.controlHeld") is True

@@ -45,6 +45,7 @@ window.render = (view) => {
   return btoa(text);
 };
 window.drawOnly = (view) => compositor.draw(view);
+window.compositorForTest = compositor;
 window.ready = true;
 </script>"""
 

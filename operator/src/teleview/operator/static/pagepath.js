@@ -3,7 +3,7 @@
 // the moment it draws (predict.js). The server path (the ground's JPEG composites) is the fallback.
 
 import { CompositorUnavailable, PageCompositor } from "./compose.js";
-import { scaleIntrinsics } from "./geometry.js";
+import { opticalRotation, quatToMatrix, scaleIntrinsics } from "./geometry.js";
 import { displayRotation, shapeInput } from "./predict.js";
 import { CameraStream, readUnit } from "./video.js";
 
@@ -74,6 +74,8 @@ export class PagePath {
     /** @type {Record<string, Uint8Array>} */
     this.planes = { ptz: new Uint8Array(0), omni: new Uint8Array(0) };
     this.copyErrors = 0;
+    /** While true, the pictures on screen stay (newer ones wait): a test compares a picture it holds. */
+    this.holding = false;
     requestAnimationFrame((t) => this.frame(t));
   }
 
@@ -114,7 +116,7 @@ export class PagePath {
    * one copy at a time per camera. @param {string} camera */
   copyPlanes(camera) {
     const decoded = this.decoded[camera];
-    if (!decoded || this.copying[camera]) return;
+    if (!decoded || this.copying[camera] || this.holding) return;
     this.decoded[camera] = null;
     const { frame, info } = decoded;
     const size = frame.allocationSize();
@@ -140,7 +142,7 @@ export class PagePath {
   upload() {
     for (const camera of CAMERAS) {
       const decoded = this.decoded[camera];
-      if (!decoded || this.copying[camera]) continue;  // a frame whose planes are on their way: not here
+      if (!decoded || this.copying[camera] || this.holding) continue;  // planes on their way: not here
       this.decoded[camera] = null;
       const started = performance.now();
       try {
@@ -151,6 +153,12 @@ export class PagePath {
       this.uploadMs[camera] = performance.now() - started;
       this.shown[camera] = decoded.info;
     }
+  }
+
+  /** Keep the pictures on screen (``true``), or take the newest again. @param {boolean} on */
+  hold(on) {
+    this.holding = on;
+    if (!on) for (const camera of CAMERAS) this.copyPlanes(camera);
   }
 
   /** Another vehicle: its streams start at their next keyframe. */
@@ -183,18 +191,38 @@ export class PagePath {
     const interval = t - this.lastDrawMs;
     if (this.lastDrawMs && interval > 0 && interval < 100) this.refreshMs = 0.9 * this.refreshMs + 0.1 * interval;
     this.lastDrawMs = t;
+    this.draw(t);
+  }
+
+  /** The view now (at gimbal attitude ``q`` if given); whether there was one to draw.
+   * @param {number} t @param {import("./geometry.js").Quat | null} q */
+  draw(t, q = null) {
     this.upload();
     const ptz = this.shown.ptz, pose = this.pose, cameras = this.cameras;
-    if (!ptz || !ptz.k || !pose || !cameras) return;
+    if (!ptz || !ptz.k || !pose || !cameras) return false;
     this.fit(ptz);
     const nowNs = (performance.timeOrigin + performance.now()) * 1e6;
     const stick = this.to.stick();
-    const at = displayRotation(pose, cameras, stick, nowNs, this.refreshMs * 1e6);
+    const at = q ? { rotation: opticalRotation(q), body: quatToMatrix(q), aheadNs: 0, follows: "given" }
+      : displayRotation(pose, cameras, stick, nowNs, this.refreshMs * 1e6);
     const omni = this.shown.omni && cameras ? this.omniView(this.shown.omni, pose) : null;
     const kOut = scaleIntrinsics(ptz.k, this.canvas.width / ptz.width, this.canvas.height / ptz.height);
     this.compositor.draw({ mode: this.predicting ? "predictive" : "delayed", kOut, kCap: ptz.k,
       rDisplay: at.rotation, rCapture: ptz.rotation, featherPx: cameras.feather_px, omni });
     this.record(t, nowNs, ptz, pose, at);
+    return true;
+  }
+
+  /** The view drawn now (at gimbal attitude ``q`` if given) and read back, for a test: the PTZ picture
+   * it shows and the canvas, RGBA rows top first, in base64 (null: nothing to draw yet).
+   * @param {import("./geometry.js").Quat | null} q */
+  snapshot(q = null) {
+    if (!this.draw(performance.now(), q) || !this.shown.ptz) return null;
+    const pixels = this.compositor.read();
+    let text = "";
+    for (let i = 0; i < pixels.length; i += 0x8000) text += String.fromCharCode(...pixels.subarray(i, i + 0x8000));
+    return { seq: this.shown.ptz.frame_seq, omniSeq: this.shown.omni?.frame_seq ?? null,
+      width: this.canvas.width, height: this.canvas.height, rgba: btoa(text) };
   }
 
   /** @param {Picture} omni @param {Pose} pose */
