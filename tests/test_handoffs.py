@@ -25,6 +25,11 @@ DEQUES = {
     "common/src/teleview/common/clock.py": {"_window": "the clock offset estimator's exchanges (locked)"},
     "common/src/teleview/common/netem.py": {"log": "Toxiproxy's last lines, for an error message"},
     "ground/src/teleview/ground/ingest.py": {"_recent_order": "attitude samples seen, to drop repeats"},
+    "ground/src/teleview/ground/stages.py": {"_items": "a window of each stream's stage times (locked)"},
+    "operator/src/teleview/operator/video_relay.py": {
+        "units": "each camera's access units on their way to one page, the event loop's",
+        "texts": "the page/* messages on their way to one page, the event loop's",
+    },
     "ground/src/teleview/ground/link_report.py": {
         "_arrivals": "a second of arrivals, for the report (locked)"
     },
@@ -54,11 +59,13 @@ def called(node: ast.Call) -> str | None:
 
 
 def deque_holders(tree: ast.AST) -> set[str]:
-    """The names assigned a ``deque(...)``: ``self.x = deque()``, ``x: deque[...] = deque()``."""
+    """The names assigned a ``deque(...)``: ``self.x = deque()``, ``x: deque[...] = deque()``, and fields
+    whose type holds one (``x: dict[str, deque[bytes]] = field(...)``)."""
     held = set()
     for node in ast.walk(tree):
-        if isinstance(node, ast.Assign | ast.AnnAssign) and isinstance(node.value, ast.Call):
-            if called(node.value) != "deque":
+        typed = isinstance(node, ast.AnnAssign) and "deque" in ast.unparse(node.annotation)
+        if typed or (isinstance(node, ast.Assign | ast.AnnAssign) and isinstance(node.value, ast.Call)):
+            if not typed and called(node.value) != "deque":  # type: ignore[arg-type]
                 continue
             targets = node.targets if isinstance(node, ast.Assign) else [node.target]
             for t in targets:

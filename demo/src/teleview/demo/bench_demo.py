@@ -13,12 +13,13 @@ import os
 import statistics
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from teleview.common import keys, messages
+from teleview.demo.bench_paths import PathRun, format_runs, measure_paths
 from teleview.demo.bench_rig import headless_page, pct, start_demo
 from teleview.harness.processes import Probe, Process, descendants
 
@@ -44,6 +45,8 @@ class DemoFigures:
     relay_p50_ms: float | None
     page_p50_ms: float | None
     cpu_percent: dict[str, float] = field(default_factory=dict)
+    #: Each path to the eye measured after these, side by side (:mod:`teleview.demo.bench_paths`).
+    runs: list[PathRun] = field(default_factory=list)
 
 
 def _cpu_ticks(pid: int) -> int:
@@ -97,6 +100,7 @@ def run_bench(
     size: str = "960x540",
     rate_hz: float = 30.0,
     browser: bool = True,
+    paths: Sequence[str] = (),
     vehicle: str = "uav1",
     progress: Callable[[str], None] = lambda _line: None,
 ) -> DemoFigures:
@@ -113,7 +117,12 @@ def run_bench(
             probe.wait_until(lambda: _has_omni(probe, run.key), 120, "a composite with omni fill") - started
         )
         progress(f"first composite after {run.first_s:.1f} s, with omni fill after {run.first_omni_s:.1f} s")
-        return _measure_with_page(run, demo.page_url()) if browser else _measure(run, None)
+        figures = _measure_with_page(run, demo.page_url()) if browser else _measure(run, None)
+        probe.close()  # no more composites wanted: the page path's run must not make the ground compose
+        figures.runs = measure_paths(
+            live, paths, size=size, duration_s=duration_s, cpu_by_role=_cpu_by_role, progress=progress
+        )
+        return figures
     finally:
         probe.close()
         code = demo.stop(30)
@@ -187,8 +196,12 @@ def _measure(run: _DemoRun, page: Any) -> DemoFigures:
 def format_figures(figures: DemoFigures) -> str:
     lines = []
     for name, value in asdict(figures).items():
+        if name == "runs":
+            continue
         if isinstance(value, dict):
             lines.append(f"{name:<22} " + "  ".join(f"{k} {v}" for k, v in value.items()))
         else:
             lines.append(f"{name:<22} {value}")
+    if figures.runs:
+        lines += ["", "side by side, in one Chromium (WebGL2 on SwiftShader):", format_runs(figures.runs)]
     return "\n".join(lines)

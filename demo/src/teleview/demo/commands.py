@@ -84,6 +84,13 @@ def _register_bench_demo(groups: Groups) -> None:
     b.add_argument("--size", type=size_text, default="960x540", metavar="WxH", help="composite size")
     b.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="the demo's display rate")
     b.add_argument("--no-browser", action="store_true", help="no headless Chromium (no paint figures)")
+    b.add_argument(
+        "--path",
+        choices=("page", "server", "both"),
+        default="both",
+        help="then measure the page composing the view itself (page), the ground's composites (server), or "
+        "both, one after the other in the same browser (default: both)",
+    )
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
 
 
@@ -197,6 +204,8 @@ def run_bench_demo(args: argparse.Namespace) -> int:
 
     from teleview.demo.bench_demo import format_figures, run_bench
 
+    PATHS_OF = {"page": ("page",), "server": ("server",), "both": ("server", "page")}
+
     within("--duration", args.duration, 5, 3600, "s")
     check_demo_arguments(args)
     figures = run_bench(
@@ -205,6 +214,7 @@ def run_bench_demo(args: argparse.Namespace) -> int:
         size=args.size,
         rate_hz=args.rate,
         browser=not args.no_browser,
+        paths=() if args.no_browser else PATHS_OF[args.path],
         progress=lambda line: print(f"bench demo: {line}", file=sys.stderr, flush=True),
     )
     print(format_figures(figures))

@@ -250,9 +250,12 @@ class Probe:
         )
 
     def close(self) -> None:
-        for sub in self._subs:
+        """Undeclare and close (again: nothing)."""
+        subs, self._subs = self._subs, []
+        for sub in subs:
             sub.undeclare()  # type: ignore[attr-defined]
-        self.session.close()
+        if not self.session.is_closed():
+            self.session.close()
 
     def wait_until(self, predicate: Callable[[], bool], timeout: float, what: str) -> float:
         """Wait for ``predicate`` (checked at each arrival); the monotonic time it became true."""

@@ -44,7 +44,7 @@ HEALTH_PERIOD_S = 1.0
 
 
 #: The page's JavaScript modules, each served from ``static/`` at ``/static/{name}``.
-SCRIPTS = ("page.js", "pagepath.js", "compose.js", "geometry.js", "video.js", "predict.js")
+SCRIPTS = ("page.js", "pagepath.js", "compose.js", "shaders.js", "geometry.js", "video.js", "predict.js")
 #: A new version of the page takes effect at the next load.
 NO_STORE = {"Cache-Control": "no-store"}
 

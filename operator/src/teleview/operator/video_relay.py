@@ -53,6 +53,16 @@ class PageStream:
     dropped: Counter[str] = field(default_factory=Counter)
 
 
+def _short(value: object) -> object:
+    """Numbers to 7 significant digits (a float32's, all the page's GPU keeps): the pose is sent at the
+    attitude rate, and its bytes count against the video's."""
+    if isinstance(value, float):
+        return float(f"{value:.7g}")
+    if isinstance(value, list):
+        return [_short(v) for v in value]
+    return value
+
+
 def unit_message(vehicle: str, header: messages.FrameHeader, data: bytes) -> bytes:
     """One access unit for a page: 4 bytes of big-endian header length, the header as JSON, the unit."""
     head = {
@@ -123,7 +133,7 @@ class VideoRelay:
         except messages.MessageError:
             self.counts["malformed"] += 1
             return
-        fields = msgspec.to_builtins(msg)
+        fields = {k: _short(v) for k, v in msgspec.to_builtins(msg).items() if k not in ("schema", "seq")}
         text = json.dumps({**fields, "type": name, "vehicle": vehicle}, separators=(",", ":"))
         self._loop.call_soon_threadsafe(self._page_text, vehicle, name, text)
 

@@ -23,6 +23,8 @@ const stats = { vehicle: null, vehicles: [], calibration: null, framesPainted: 0
                          socketUrl: null, socketClosed: null,
                          // Who composes what is on screen: "page" or "server", and why the page does not.
                          path: null, pathReason: null, video: null,
+                         // What the socket brought, text and binary (bytes), for the benchmarks.
+                         bytesReceived: 0,
                          // Per painted frame (the last 600): the content's age on screen, and the time from
                          // the composite's publication to the operator's send and from there to the paint
                          // (this machine's clock against the ground's: meaningful when they agree), and
@@ -54,6 +56,7 @@ ws.onclose = (event) => {  // refused (a limit, a restart of the server): said, 
   hud.textContent = `disconnected from the operator (${event.code}${event.reason ? ": " + event.reason : ""}); reload the page`;
 };
 ws.onmessage = async (event) => {
+  stats.bytesReceived += typeof event.data === "string" ? event.data.length : event.data.byteLength;
   if (typeof event.data === "string") {
     const msg = JSON.parse(event.data);
     if (msg.type === "hello") {

@@ -76,6 +76,8 @@ export class PagePath {
     this.copyErrors = 0;
     /** While true, the pictures on screen stay (newer ones wait): a test compares a picture it holds. */
     this.holding = false;
+    /** While true, nothing is drawn (the ceiling is being measured beside it). */
+    this.paused = false;
     requestAnimationFrame((t) => this.frame(t));
   }
 
@@ -155,6 +157,41 @@ export class PagePath {
     }
   }
 
+  /**
+   * This browser's ceiling at the canvas's size, with the page path paused: frames per second a one-texture
+   * pass-through shader draws, a picture of ``width`` x ``height`` uploaded before each (the benchmark's).
+   * @param {number} width @param {number} height @param {number} durationMs
+   * @returns {Promise<number>}
+   */
+  async ceiling(width, height, durationMs) {
+    const canvas = document.createElement("canvas");
+    canvas.width = this.canvas.width;
+    canvas.height = this.canvas.height;
+    canvas.style.cssText = "position: fixed; left: 0; top: 0; width: 100vw; height: 100vh";
+    document.body.append(canvas);
+    const plain = new PageCompositor(canvas);
+    const image = new ImageData(width, height);
+    for (let i = 0; i < image.data.length; i++) image.data[i] = (i * 2654435761) >>> 24;
+    this.paused = true;
+    try {
+      let frames = 0;
+      const started = performance.now();
+      await new Promise((done) => {
+        const step = () => {
+          plain.upload("ptz", image, width, height);
+          plain.drawPlain("ptz");
+          frames += 1;
+          if (performance.now() - started < durationMs) requestAnimationFrame(step); else done(null);
+        };
+        requestAnimationFrame(step);
+      });
+      return frames / ((performance.now() - started) / 1000);
+    } finally {
+      this.paused = false;
+      canvas.remove();
+    }
+  }
+
   /** Keep the pictures on screen (``true``), or take the newest again. @param {boolean} on */
   hold(on) {
     this.holding = on;
@@ -187,6 +224,7 @@ export class PagePath {
   frame(t) {
     if (!this.running) return;
     requestAnimationFrame((next) => this.frame(next));
+    if (this.paused) return;
     this.ticks += 1;
     const interval = t - this.lastDrawMs;
     if (this.lastDrawMs && interval > 0 && interval < 100) this.refreshMs = 0.9 * this.refreshMs + 0.1 * interval;
