@@ -241,7 +241,7 @@ export class PagePath {
     this.fit(ptz);
     const nowNs = (performance.timeOrigin + performance.now()) * 1e6;
     const stick = this.to.stick();
-    const at = q ? { rotation: opticalRotation(q), body: quatToMatrix(q), aheadNs: 0, follows: "given" }
+    const at = q ? { rotation: opticalRotation(q), body: quatToMatrix(q), aheadNs: 0, follows: "given", command: null }
       : displayRotation(pose, cameras, stick, nowNs, this.refreshMs * 1e6);
     const omni = this.shown.omni && cameras ? this.omniView(this.shown.omni, pose) : null;
     const kOut = scaleIntrinsics(ptz.k, this.canvas.width / ptz.width, this.canvas.height / ptz.height);
@@ -288,7 +288,7 @@ export class PagePath {
     const ageMs = (nowNs - ptz.capture_ns) / 1e6;
     this.to.painted({ seq: ptz.frame_seq, view: this.predicting ? "composite" : "delayed", paintNs: nowNs,
       ageMs, yawDeg: this.predicting ? yaw : Math.atan2(ptz.rotation[5], ptz.rotation[2]) * 180 / Math.PI,
-      follows: at.follows, stale: ageMs / 1000 > pose.delay_s + STALE_AFTER_S || pose.clamped,
+      follows: at.follows, command: at.command, stale: ageMs / 1000 > pose.delay_s + STALE_AFTER_S || pose.clamped,
       fps: this.drawTimes.length });
   }
 

@@ -93,5 +93,6 @@ export function displayRotation(pose, response, stick, nowNs, refreshNs) {
     ? commandedRotation(command, response.lag_s, pose.q, pose.rate, pose.t_ns, end)
     : /** @type {Vec3} */ (pose.rate.map((r) => (r * dt) / NS));
   const body = multiply(rotationFromVector(turn), quatToMatrix(pose.q));
-  return { rotation: multiply(body, R_BODY_OPTICAL), body, aheadNs: dt, follows };
+  const rates = command && response.feed_forward ? [command.yaw, command.pitch] : null;
+  return { rotation: multiply(body, R_BODY_OPTICAL), body, aheadNs: dt, follows, command: rates };
 }
