@@ -54,10 +54,11 @@ class PageStream:
 
 
 def _short(value: object) -> object:
-    """Numbers to 7 significant digits (a float32's, all the page's GPU keeps): the pose is sent at the
-    attitude rate, and its bytes count against the video's."""
+    """Numbers to a millionth (of a radian, a second, a pixel: below what a float32, all the page's GPU
+    keeps, would hold of them anyway): the pose is sent at the attitude rate, and its bytes count against
+    the video's. Times in integer nanoseconds stay whole."""
     if isinstance(value, float):
-        return float(f"{value:.7g}")
+        return round(value, 6)
     if isinstance(value, list):
         return [_short(v) for v in value]
     return value
@@ -133,7 +134,11 @@ class VideoRelay:
         except messages.MessageError:
             self.counts["malformed"] += 1
             return
-        fields = {k: _short(v) for k, v in msgspec.to_builtins(msg).items() if k not in ("schema", "seq")}
+        fields = {
+            k: _short(v)
+            for k, v in msgspec.to_builtins(msg).items()
+            if k not in ("schema", "seq") and v is not None and v is not False
+        }
         text = json.dumps({**fields, "type": name, "vehicle": vehicle}, separators=(",", ":"))
         self._loop.call_soon_threadsafe(self._page_text, vehicle, name, text)
 
