@@ -136,9 +136,12 @@ def test_bad_input_is_counted_and_the_display_keeps_running() -> None:
             "rejected_omni_malformed": 9,  # no start code; the wrong key; an unknown codec
             "rejected_display_delay": 3,
         }
-        probe.wait_until(
-            lambda: all(int(health().get(k, 0)) >= n for k, n in wanted.items()), SLOW, f"{wanted}"
-        )
+        try:
+            probe.wait_until(lambda: all(int(health().get(k, 0)) >= n for k, n in wanted.items()), SLOW, "")
+        except AssertionError:
+            got = health()
+            short = {k: (got.get(k, 0), n) for k, n in wanted.items() if int(got.get(k, 0)) < n}
+            raise AssertionError(f"counted (got, wanted) after {SLOW} s: {short}") from None
         n = probe.count(COMPOSITE)
         probe.wait_count(COMPOSITE, n + 60, SLOW)  # still composing from the valid stream
         fresh_after = time.time_ns()

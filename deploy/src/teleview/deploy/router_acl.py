@@ -21,7 +21,8 @@ from teleview.common.keys import check_id, prefix
 #: The camera keys a vehicle publishes on, by codec.
 _CAMERAS = ("cam/*/jpeg", "cam/*/h264", "cam/*/hevc")
 #: What the ground makes for the pages: its composites, and what a page that composes itself needs.
-_VIEWS = ("view/composite", "view/delayed", "page/pose", "page/picture", "page/cameras")
+_VIEWS = ("view/composite", "view/delayed")
+_PAGE = ("page/pose", "page/picture", "page/cameras")
 #: The video a page composing the view itself is sent as it comes (the operator relays, never decodes).
 _VIDEO = ("cam/*/h264", "cam/*/hevc")
 _COVERAGE = "calibrate/coverage"
@@ -129,7 +130,7 @@ def _station_rules(vs: Sequence[str], cs: Sequence[str]) -> list[dict[str, Any]]
             ["put", "liveliness_token"],
             "ingress",
             [
-                *(f"{k}/{key}" for k in vs for key in (*_VIEWS, *puts)),
+                *(f"{k}/{key}" for k in vs for key in (*_VIEWS, *_PAGE, *puts)),
                 *(f"{k}/{key}" for k in cs for key in calibrating),
             ],
         ),
@@ -153,7 +154,10 @@ def _operator_rules(vs: Sequence[str]) -> list[dict[str, Any]]:
     views (and a calibration's coverage), relays the video to the pages that compose and asks for their
     keyframes; it asks each vehicle's clock, whose time and boot its signed
     commands carry. A viewer only watches."""
-    views = [f"{k}/{view}" for k in vs for view in (*_VIEWS, *_VIDEO, _COVERAGE)]
+    views = [f"{k}/{view}" for k in vs for view in (*_VIEWS, _COVERAGE)]
+    # A page that composes is sent the vehicle's video through its server: an operator's, not a viewer's
+    # (a viewer host sees the ground's views and no more).
+    video = [f"{k}/{key}" for k in vs for key in (*_PAGE, *_VIDEO)]
     # A page that composes asks for a keyframe after a gap, through its server (rate-limited there).
     own = [f"{k}/{key}" for k in vs for key in ("gimbal/cmd", "health/operator", "cam/*/keyframe")]
     clocks = [f"{k}/clock" for k in vs]
@@ -161,8 +165,8 @@ def _operator_rules(vs: Sequence[str]) -> list[dict[str, Any]]:
         _rule("operator-publishes", ["put", "liveliness_token"], "ingress", own),
         _rule("operator-clock", ["query"], "ingress", clocks),
         _rule("operator-clock-replies", ["reply"], "egress", clocks),
-        _rule("operator-reads", ["declare_subscriber"], "ingress", views),
-        _rule("operator-receives", ["put", "declare_subscriber"], "egress", [*views, *own]),
+        _rule("operator-reads", ["declare_subscriber"], "ingress", [*views, *video]),
+        _rule("operator-receives", ["put", "declare_subscriber"], "egress", [*views, *video, *own]),
         # A viewer subscribes to the views and is sent them; it puts nothing (a forged view included).
         _rule("viewer-reads", ["declare_subscriber"], "ingress", views),
         _rule("viewer-receives", ["put"], "egress", views),
