@@ -82,7 +82,7 @@ def test_its_composite_agrees_with_the_grounds_for_a_still_gimbal(page: Page, de
         watcher.wait_count(composite, 10, 30)
         page.wait_for_timeout(3000)  # the composites of the pictures on their way to the page meanwhile
         scores = []
-        for _ in range(3):  # the page's picture held, drawn at the attitude the ground's of it was made for
+        for _ in range(5):  # the page's picture held, drawn at the attitude the ground's of it was made for
             page.evaluate("window.televiewPagePath.hold(true)")
             try:
                 shown = page.evaluate("window.televiewPagePath.shown.ptz.frame_seq")
@@ -91,7 +91,8 @@ def test_its_composite_agrees_with_the_grounds_for_a_still_gimbal(page: Page, de
                 shot = page.evaluate("(q) => window.televiewPagePath.snapshot(q)", q)
             finally:
                 page.evaluate("window.televiewPagePath.hold(false)")
-            assert shot["seq"] == shown
+            if shot is None or shot["seq"] != shown:
+                continue  # the hold came a picture late: another try
             rgba = np.frombuffer(base64.b64decode(shot["rgba"]), np.uint8)
             mine = np.ascontiguousarray(rgba.reshape(shot["height"], shot["width"], 4)[..., 2::-1])
             ground = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
@@ -99,7 +100,7 @@ def test_its_composite_agrees_with_the_grounds_for_a_still_gimbal(page: Page, de
             scores.append(float(cv2.PSNR(mine, ground)))
             page.wait_for_timeout(300)
         print("page against ground, live, PSNR dB:", [round(s, 2) for s in scores])
-        assert scores and min(scores) >= 30.0, scores
+        assert len(scores) >= 3 and min(scores) >= 30.0, scores
     finally:
         watcher.close()
 

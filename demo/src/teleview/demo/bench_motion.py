@@ -12,6 +12,7 @@ the press when its yaw is 0.3° off the view's yaw before it (IMU noise of a sti
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 import threading
@@ -80,6 +81,10 @@ class RunFigures:
     press_ms: list[float]
     press_stages_ms: list[dict[str, float]]
     misses: list[str]
+    #: Who composed what the page showed: the ground (``server``) or the page itself (``page``).
+    path: str = "server"
+    #: The page's median interval between frames over the same presses.
+    frame_interval_ms: float | None = None
 
     def as_json(self) -> dict[str, object]:
         """The figures for ``--json``; a figure with no presses behind it is null (not NaN)."""
@@ -88,6 +93,8 @@ class RunFigures:
             return None if math.isnan(v) else v
 
         return {
+            "path": self.path,
+            "frame_interval_ms": None if self.frame_interval_ms is None else clean(self.frame_interval_ms),
             "delay_s": self.delay_s,
             "view": self.view,
             "presses": self.presses,
@@ -300,6 +307,7 @@ def run_bench(
     hold_s: float = 0.3,
     size: str = "960x540",
     rate_hz: float = 30.0,
+    paths: Sequence[str] = ("server",),
     vehicle: str = "uav1",
     progress: Callable[[str], None] = lambda _line: None,
 ) -> list[RunFigures]:
@@ -315,6 +323,22 @@ def run_bench(
             progress(f"delay {delay_s:g} s: starting the demo")
             for up in (r"onboard \S+: up", r"ground \S+: up", r"operator \S+: up"):
                 live.demo.wait_for(up, 180)
+            if "page" in paths:  # the page first: nothing has made the ground compose yet
+                from teleview.demo.bench_motion_page import page_runs  # noqa: PLC0415 - it imports this
+
+                width, height = (int(v) for v in size.split("x"))
+                runs += page_runs(
+                    live,
+                    operator_endpoint,
+                    delay_s=delay_s,
+                    presses=presses,
+                    hold_s=hold_s,
+                    size=(width, height),
+                    vehicle=vehicle,
+                    progress=progress,
+                )
+            if "server" not in paths:
+                continue
             with headless_page(live.demo.page_url()) as page:
                 session = _Session(live, operator_endpoint, page, vehicle)
                 try:
@@ -353,11 +377,19 @@ def _run(
     warm = session.press("ArrowRight", view, hold_s)
     progress(f"{label}: warm-up press {_describe(warm)}")
     done: list[PressTimes] = []
+    started = time.time_ns()
     for i in range(presses):
         key = "ArrowLeft" if i % 2 == 0 else "ArrowRight"
         done.append(session.press(key, view, hold_s))
         progress(f"{label}: press {i + 1}/{presses} {key} {_describe(done[-1])}")
-    return summarize(delay_s, view, done)
+    figures = summarize(delay_s, view, done)
+    times = sorted(
+        p["paintNs"] / 1e6
+        for p in session.page.evaluate("window.televiewStats.paints")
+        if p["paintNs"] >= started and p["view"] == view
+    )
+    figures.frame_interval_ms = pct([b - a for a, b in itertools.pairwise(times)], 50)
+    return figures
 
 
 def _describe(p: PressTimes) -> str:
@@ -369,9 +401,15 @@ def _describe(p: PressTimes) -> str:
 def format_runs(runs: Sequence[RunFigures]) -> str:
     lines = []
     for r in runs:
+        per_frame = ""
+        if r.frame_interval_ms and not math.isnan(r.frame_interval_ms):
+            per_frame = (
+                f"  frame interval {r.frame_interval_ms} ms (p50 {r.p50_ms / r.frame_interval_ms:.2f}x, "
+                f"p95 {r.p95_ms / r.frame_interval_ms:.2f}x)"
+            )
         lines.append(
-            f"delay {r.delay_s:g} s {r.view:<9} presses {r.presses} (missed {r.missed})  key to painted: "
-            f"p50 {r.p50_ms} ms  p95 {r.p95_ms} ms  max {r.max_ms} ms"
+            f"{r.path:<6} delay {r.delay_s:g} s {r.view:<9} presses {r.presses} (missed {r.missed})  key to "
+            f"painted: p50 {r.p50_ms} ms  p95 {r.p95_ms} ms  max {r.max_ms} ms" + per_frame
         )
         lines.append("    stages p50: " + "  ".join(f"{s} {v}" for s, v in r.stages.items()))
         lines.append("    stages p95: " + "  ".join(f"{s} {v}" for s, v in r.stages_p95.items()))

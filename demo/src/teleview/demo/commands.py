@@ -194,7 +194,17 @@ def _register_bench_motion_to_photon(groups: Groups) -> None:
     m.add_argument("--hold", type=float, default=0.3, metavar="S", help="how long each key is held")
     m.add_argument("--size", type=size_text, default="960x540", metavar="WxH", help="composite size")
     m.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="the demo's display rate")
+    m.add_argument(
+        "--path",
+        choices=("page", "server", "both"),
+        default="both",
+        help="presses on a page that composes the view itself (page), on the ground's composites (server), "
+        "or both, in the same demo run (default: both)",
+    )
     m.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
+
+
+PATHS_OF = {"page": ("page",), "server": ("server",), "both": ("page", "server")}
 
 
 def run_bench_demo(args: argparse.Namespace) -> int:
@@ -214,7 +224,7 @@ def run_bench_demo(args: argparse.Namespace) -> int:
         size=args.size,
         rate_hz=args.rate,
         browser=not args.no_browser,
-        paths=() if args.no_browser else PATHS_OF[args.path],
+        paths=() if args.no_browser else PATHS_OF[args.path][::-1],  # the ground's first
         progress=lambda line: print(f"bench demo: {line}", file=sys.stderr, flush=True),
     )
     print(format_figures(figures))
@@ -242,6 +252,7 @@ def run_bench_motion(args: argparse.Namespace) -> int:
         hold_s=args.hold,
         size=args.size,
         rate_hz=args.rate,
+        paths=PATHS_OF[args.path],
         progress=lambda line: print(f"bench motion-to-photon: {line}", file=sys.stderr, flush=True),
     )
     load_after = os.getloadavg()

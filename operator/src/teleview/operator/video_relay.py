@@ -53,6 +53,14 @@ class PageStream:
     dropped: Counter[str] = field(default_factory=Counter)
 
 
+def _absent(kind: str, value: object) -> bool:
+    """What the page takes as absent, left out: None and False, and in the pose (sent at the attitude
+    rate) a zero number too (no command's time, no display delay)."""
+    if value is None or value is False:
+        return True
+    return kind == "pose" and isinstance(value, int | float) and not isinstance(value, bool) and value == 0
+
+
 def _short(value: object) -> object:
     """Numbers to a millionth (of a radian, a second, a pixel: below what a float32, all the page's GPU
     keeps, would hold of them anyway): the pose is sent at the attitude rate, and its bytes count against
@@ -137,7 +145,7 @@ class VideoRelay:
         fields = {
             k: _short(v)
             for k, v in msgspec.to_builtins(msg).items()
-            if k not in ("schema", "seq") and v is not None and v is not False
+            if k not in ("schema", "seq") and not _absent(name, v)
         }
         text = json.dumps({**fields, "type": name, "vehicle": vehicle}, separators=(",", ":"))
         self._loop.call_soon_threadsafe(self._page_text, vehicle, name, text)

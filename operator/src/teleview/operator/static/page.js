@@ -92,6 +92,10 @@ ws.onmessage = async (event) => {
   }
   const frameMeta = meta;
   meta = null;
+  if (pagePath) {  // a composite still on its way from before the page composed: not shown
+    if (frameMeta) ws.send(JSON.stringify({ type: "painted", seq: frameMeta.seq }));
+    return;
+  }
   const bitmap = await createImageBitmap(new Blob([data]));  // painted as soon as it is decoded: no buffering
   // Decoded after a newer one (two may be in flight): skip it. A far older number is a restarted ground.
   if (frameMeta && frameMeta.seq < lastSeq && lastSeq - frameMeta.seq < 100) {

@@ -288,7 +288,7 @@ export class PagePath {
     const ageMs = (nowNs - ptz.capture_ns) / 1e6;
     this.to.painted({ seq: ptz.frame_seq, view: this.predicting ? "composite" : "delayed", paintNs: nowNs,
       ageMs, yawDeg: this.predicting ? yaw : Math.atan2(ptz.rotation[5], ptz.rotation[2]) * 180 / Math.PI,
-      follows: at.follows, command: at.command, stale: ageMs / 1000 > pose.delay_s + STALE_AFTER_S || pose.clamped,
+      follows: at.follows, command: at.command, stale: ageMs / 1000 > (pose.delay_s ?? 0) + STALE_AFTER_S || Boolean(pose.clamped),
       fps: this.drawTimes.length });
   }
 

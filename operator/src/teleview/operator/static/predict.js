@@ -10,8 +10,9 @@ import { R_BODY_OPTICAL, multiply, quatToMatrix, rotationFromVector } from "./ge
 /** @typedef {import("./geometry.js").Vec3} Vec3 */
 /**
  * What page/pose says (teleview.common.messages.PagePose).
- * @typedef {{t_ns: number, q: Quat, rate: Vec3, command: [number, number] | null, command_ns: number,
- *            gain: Vec3, delay_s: number, clamped: boolean}} Pose
+ * A field that is zero, null or false may be left out.
+ * @typedef {{t_ns: number, q: Quat, rate: Vec3, command?: [number, number] | null, command_ns?: number,
+ *            gain: Vec3, delay_s?: number, clamped?: boolean}} Pose
  */
 /** A rate set-point: deg/s, earth frame, and when it was given (ns, this clock). @typedef {{yaw: number,
  *  pitch: number, sinceNs: number}} Command */
@@ -82,10 +83,10 @@ export function displayRotation(pose, response, stick, nowNs, refreshNs) {
   const limit = response.rate_limit_deg_s;
   const clamp = (/** @type {number} */ v) => Math.max(-limit, Math.min(limit, v));
   /** @type {Command | null} */
-  let command = pose.command ? { yaw: pose.command[0], pitch: pose.command[1], sinceNs: pose.command_ns } : null;
+  let command = pose.command ? { yaw: pose.command[0], pitch: pose.command[1], sinceNs: pose.command_ns ?? 0 } : null;
   let follows = command ? "ground" : "none";
   const own = stick ? { yaw: clamp(stick.yaw), pitch: clamp(stick.pitch), sinceNs: stick.sinceNs } : null;
-  if (response.feed_forward && own && !sameCommand(pose.command, own)) {
+  if (response.feed_forward && own && !sameCommand(pose.command ?? null, own)) {
     command = own;
     follows = "stick";
   }
