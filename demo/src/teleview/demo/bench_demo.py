@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from teleview.common import keys, messages
-from teleview.demo.bench_paths import PathRun, format_runs, measure_paths
+from teleview.demo.bench_paths import PathRun, ViewerCost, format_runs, measure_paths, viewer_cost
 from teleview.demo.bench_rig import headless_page, pct, start_demo
 from teleview.harness.processes import Probe, Process, descendants
 
@@ -47,6 +47,8 @@ class DemoFigures:
     cpu_percent: dict[str, float] = field(default_factory=dict)
     #: Each path to the eye measured after these, side by side (:mod:`teleview.demo.bench_paths`).
     runs: list[PathRun] = field(default_factory=list)
+    #: The ground's CPU with no page and with some composing pages (``--viewers``).
+    viewers: ViewerCost | None = None
 
 
 def _cpu_ticks(pid: int) -> int:
@@ -101,6 +103,7 @@ def run_bench(
     rate_hz: float = 30.0,
     browser: bool = True,
     paths: Sequence[str] = (),
+    viewers: int = 0,
     vehicle: str = "uav1",
     progress: Callable[[str], None] = lambda _line: None,
 ) -> DemoFigures:
@@ -122,6 +125,15 @@ def run_bench(
         figures.runs = measure_paths(
             live, paths, size=size, duration_s=duration_s, cpu_by_role=_cpu_by_role, progress=progress
         )
+        if viewers:
+            figures.viewers = viewer_cost(
+                live,
+                pages=viewers,
+                size=size,
+                duration_s=duration_s,
+                cpu_by_role=_cpu_by_role,
+                progress=progress,
+            )
         return figures
     finally:
         probe.close()
@@ -196,7 +208,7 @@ def _measure(run: _DemoRun, page: Any) -> DemoFigures:
 def format_figures(figures: DemoFigures) -> str:
     lines = []
     for name, value in asdict(figures).items():
-        if name == "runs":
+        if name in ("runs", "viewers"):
             continue
         if isinstance(value, dict):
             lines.append(f"{name:<22} " + "  ".join(f"{k} {v}" for k, v in value.items()))
@@ -204,4 +216,9 @@ def format_figures(figures: DemoFigures) -> str:
             lines.append(f"{name:<22} {value}")
     if figures.runs:
         lines += ["", "side by side, in one Chromium (WebGL2 on SwiftShader):", format_runs(figures.runs)]
+    if (v := figures.viewers) is not None:
+        lines.append(
+            f"viewers: ground CPU {v.ground_cpu_none} % with no page, {v.ground_cpu_pages} % with {v.pages} "
+            f"composing pages; operator {v.operator_cpu_none} % and {v.operator_cpu_pages} %"
+        )
     return "\n".join(lines)

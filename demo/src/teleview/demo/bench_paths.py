@@ -56,6 +56,18 @@ def cpu_ticks(pid: int) -> int:
     return int(fields[11]) + int(fields[12])
 
 
+@dataclass
+class ViewerCost:
+    """The ground's CPU (%) with no page, and with ``pages`` pages composing the view themselves."""
+
+    pages: int
+    duration_s: float
+    ground_cpu_none: float
+    ground_cpu_pages: float
+    operator_cpu_none: float
+    operator_cpu_pages: float
+
+
 @dataclass(frozen=True)
 class _Bench:
     """What every path's run shares: the demo, the ground's health, the size, how long, how to tell."""
@@ -159,6 +171,58 @@ def _measure(page: Page, path: str, bench: _Bench) -> PathRun:
         },
         ceiling_per_s=ceiling,
         fallback=stats["reason"] if path == "page" and stats["path"] != "page" else None,
+    )
+
+
+def viewer_cost(
+    live: DemoProcess,
+    *,
+    pages: int,
+    size: str,
+    duration_s: float,
+    cpu_by_role: Callable[[list[int]], dict[str, int]],
+    progress: Callable[[str], None] = lambda _line: None,
+) -> ViewerCost:
+    """The ground's and the operator's CPU over ``duration_s`` with no page open, then with ``pages``
+    composing pages in one browser: what the viewers cost them."""
+    from playwright.sync_api import sync_playwright  # noqa: PLC0415 - only the browser runs need it
+
+    width, height = (int(v) for v in size.split("x"))
+    pids = [live.demo.proc.pid, *descendants(live.demo.proc.pid)]
+
+    def cpu() -> dict[str, float]:
+        before, t0 = cpu_by_role(pids), time.monotonic()
+        threading.Event().wait(duration_s)  # never set: the measurement's clock
+        after, elapsed = cpu_by_role(pids), time.monotonic() - t0
+        return {role: 100 * (after.get(role, 0) - n) / TICKS / elapsed for role, n in before.items()}
+
+    progress("viewers: the ground with no page")
+    none = cpu()
+    url = live.demo.page_url("viewer")
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=WEBGL_ARGS)
+        try:
+            tabs = [browser.new_page(viewport={"width": width, "height": height}) for _ in range(pages)]
+            for tab in tabs:
+                tab.goto(url)
+            for tab in tabs:
+                tab.wait_for_function("window.televiewStats.framesPainted > 3", timeout=180_000)
+                if tab.evaluate("window.televiewStats.path") != "page":
+                    raise RuntimeError(
+                        f"a viewer's page does not compose: {tab.evaluate('televiewStats.pathReason')}"
+                    )
+            normal_priority_for_children("chromium")
+            progress(f"viewers: the ground with {pages} composing pages")
+            many = cpu()
+        finally:
+            browser.close()
+    return ViewerCost(
+        pages=pages,
+        duration_s=duration_s,
+        ground_cpu_none=round(none.get("ground", 0.0), 1),
+        ground_cpu_pages=round(many.get("ground", 0.0), 1),
+        operator_cpu_none=round(none.get("operator", 0.0), 1),
+        operator_cpu_pages=round(many.get("operator", 0.0), 1),
     )
 
 

@@ -91,6 +91,13 @@ def _register_bench_demo(groups: Groups) -> None:
         help="then measure the page composing the view itself (page), the ground's composites (server), or "
         "both, one after the other in the same browser (default: both)",
     )
+    b.add_argument(
+        "--viewers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="then the ground's CPU with no page, and with N pages composing the view themselves",
+    )
     b.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE")
 
 
@@ -217,6 +224,7 @@ def run_bench_demo(args: argparse.Namespace) -> int:
     PATHS_OF = {"page": ("page",), "server": ("server",), "both": ("server", "page")}
 
     within("--duration", args.duration, 5, 3600, "s")
+    within("--viewers", args.viewers, 0, 8)
     check_demo_arguments(args)
     figures = run_bench(
         duration_s=args.duration,
@@ -225,6 +233,7 @@ def run_bench_demo(args: argparse.Namespace) -> int:
         rate_hz=args.rate,
         browser=not args.no_browser,
         paths=() if args.no_browser else PATHS_OF[args.path][::-1],  # the ground's first
+        viewers=0 if args.no_browser else args.viewers,
         progress=lambda line: print(f"bench demo: {line}", file=sys.stderr, flush=True),
     )
     print(format_figures(figures))

@@ -17,7 +17,6 @@ from teleview.common.geometry import optical_rotation, rate_between
 from teleview.common.handoff import Delay
 from teleview.ground.compositor import Compositor
 from teleview.ground.compositor.view import F64
-from teleview.ground.display import watched
 from teleview.ground.frame_queue import Received
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.ingest import CommandModel
@@ -48,7 +47,9 @@ def _lens(lens: KannalaBrandt) -> messages.PageLens:
 
 class PageFeed:
     """Publishes on ``page/pose``, ``page/picture`` and ``page/cameras`` once :meth:`bind` gives it their
-    publishers, and only while some page listens."""
+    publishers, whether a page listens or not: it is the vehicle's, not a viewer's, about 1 % of a core at
+    130 attitude samples a second, and a recording keeps what the pages were told. However many pages
+    compose, the ground does the same."""
 
     def __init__(
         self,
@@ -75,8 +76,8 @@ class PageFeed:
         self.sent[name] += 1
 
     def listening(self) -> bool:
-        pub = self._pub.get("pose")
-        return pub is not None and watched(pub)
+        """Bound (the service started)."""
+        return bool(self._pub)
 
     def pose(self) -> None:
         """The attitude to show now, from the history (called after each sample and each command)."""

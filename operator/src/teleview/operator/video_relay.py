@@ -55,8 +55,10 @@ class PageStream:
 
 def _absent(kind: str, value: object) -> bool:
     """What the page takes as absent, left out: None and False, and in the pose (sent at the attitude
-    rate) a zero number too (no command's time, no display delay)."""
+    rate) a zero number too (no command's time, no display delay) and gains of one."""
     if value is None or value is False:
+        return True
+    if kind == "pose" and value == [1.0, 1.0, 1.0]:  # the gains, where they are one
         return True
     return kind == "pose" and isinstance(value, int | float) and not isinstance(value, bool) and value == 0
 
@@ -72,17 +74,10 @@ def _short(value: object) -> object:
     return value
 
 
-def unit_message(vehicle: str, header: messages.FrameHeader, data: bytes) -> bytes:
-    """One access unit for a page: 4 bytes of big-endian header length, the header as JSON, the unit."""
-    head = {
-        "vehicle": vehicle,
-        "camera": header.camera,
-        "codec": header.codec,
-        "seq": header.seq,
-        "keyframe": header.keyframe,
-        "width": header.width,
-        "height": header.height,
-    }
+def unit_message(header: messages.FrameHeader, data: bytes) -> bytes:
+    """One access unit for a page: 4 bytes of big-endian header length, the header as JSON (the camera,
+    the codec, its number, whether it is a keyframe), the unit."""
+    head = {"camera": header.camera, "codec": header.codec, "seq": header.seq, "keyframe": header.keyframe}
     text = json.dumps(head, separators=(",", ":")).encode()
     return struct.pack(">I", len(text)) + text + data
 
@@ -132,7 +127,7 @@ class VideoRelay:
                 return
         if whole is None or whole[0].repeat:  # pieces to come; a repeat is only a time (page/picture)
             return
-        self._loop.call_soon_threadsafe(self._unit, vehicle, whole[0], unit_message(vehicle, *whole))
+        self._loop.call_soon_threadsafe(self._unit, vehicle, whole[0], unit_message(*whole))
 
     def _on_page(self, vehicle: str, name: str, sample: zenoh.Sample) -> None:
         if self._loop is None:
@@ -147,7 +142,9 @@ class VideoRelay:
             for k, v in msgspec.to_builtins(msg).items()
             if k not in ("schema", "seq") and not _absent(name, v)
         }
-        text = json.dumps({**fields, "type": name, "vehicle": vehicle}, separators=(",", ":"))
+        if name != "pose":  # the pose, at the attitude rate, goes only to pages watching its vehicle anyway
+            fields["vehicle"] = vehicle
+        text = json.dumps({**fields, "type": name}, separators=(",", ":"))
         self._loop.call_soon_threadsafe(self._page_text, vehicle, name, text)
 
     # -- on the event loop ---------------------------------------------------------------------------------

@@ -80,7 +80,8 @@ ws.onmessage = async (event) => {
     else if (msg.type === "study-state") { studyState(msg); }
     else if (msg.type === "study-saved") { studySaved(msg); }
     else if (msg.type === "pose" || msg.type === "picture" || msg.type === "cameras") {
-      if (pagePath && msg.vehicle === stats.vehicle) pagePath.text(msg);
+      // The pose says no vehicle: the server sends each page its own vehicle's only.
+      if (pagePath && (msg.type === "pose" || msg.vehicle === stats.vehicle)) pagePath.text(msg);
     }
     else if (msg.type === "error") { stats.lastError = msg.error; console.warn(`teleview operator: ${msg.error}`); }
     return;

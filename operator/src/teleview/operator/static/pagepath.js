@@ -274,7 +274,7 @@ export class PagePath {
     return { model: { front: scaled(lens(c.front)), back: scaled(lens(c.back)), rBack: c.r_back },
       rWo: omni.rotation, centreO: vec3(omni.centre),
       plane: c.plane_distance_m === null ? null : { normal: vec3(c.plane_normal), distanceM: c.plane_distance_m },
-      gainBgr: vec3(pose.gain) };
+      gainBgr: vec3(pose.gain ?? [1, 1, 1]) };
   }
 
   /** What the page drew, for the HUD and the tests. @param {number} t @param {number} nowNs

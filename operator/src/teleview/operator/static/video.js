@@ -5,8 +5,7 @@
 // keep up drops the rest of the GOP. No picture is shown that lacks a unit before it.
 
 /** A unit's header, as the server relays it (teleview.operator.video_relay.unit_message). */
-/** @typedef {{vehicle: string, camera: string, codec: string, seq: number, keyframe: boolean,
- *             width: number, height: number}} UnitHeader */
+/** @typedef {{camera: string, codec: string, seq: number, keyframe: boolean}} UnitHeader */
 
 /** Decoded units waiting in the decoder beyond which the page is too slow: the GOP's rest is dropped. */
 const MAX_DECODE_QUEUE = 6;
