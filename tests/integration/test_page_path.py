@@ -54,23 +54,20 @@ def _stats(page: Page) -> dict:
     return dict(page.evaluate("({...window.televiewStats, video: window.televiewPagePath.stats()})"))
 
 
-def _ground(demo: DemoRig) -> tuple[int, int]:
-    """The ground's composites published and frames let go undecoded (nobody wanting its pictures)."""
-    counts = demo.health(GROUND_HEALTH, time.monotonic()).commands
-    return int(counts["published"]), int(counts["undecoded_unwanted"])
+def _published(demo: DemoRig) -> int:
+    """The ground's composites published so far."""
+    return int(demo.health(GROUND_HEALTH, time.monotonic()).commands["published"])
 
 
 def test_the_page_composes_from_the_video_and_the_ground_composes_nothing(page: Page, demo: DemoRig) -> None:
     stats = _stats(page)
     assert stats["path"] == "page" and stats["pathReason"] is None, stats["pathReason"]
     assert stats["video"]["streams"]["ptz"]["codec"].startswith("avc1.")
-    (published, undecoded), painted = _ground(demo), stats["framesPainted"]
+    published, painted = _published(demo), stats["framesPainted"]
     page.wait_for_timeout(3000)
     after = _stats(page)
     assert after["framesPainted"] - painted >= 10, after["framesPainted"]
-    published_after, undecoded_after = _ground(demo)
-    assert published_after - published <= 2, "the ground composed while only a composing page watched"
-    assert undecoded_after - undecoded >= 10, "the ground decoded pictures nobody needed"
+    assert _published(demo) - published <= 2, "the ground composed while only a composing page watched"
     assert after["video"]["malformed"] == 0
 
 

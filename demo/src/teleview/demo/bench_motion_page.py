@@ -23,7 +23,7 @@ import numpy as np
 
 from teleview.common import keys, messages
 from teleview.common.geometry import euler_from_quat
-from teleview.demo.bench_motion import (
+from teleview.demo.bench_motion_figures import (
     MOVED_DEG,
     SHOWN_WITHIN_S,
     STILL_DEG,

@@ -248,7 +248,8 @@ def run_bench_motion(args: argparse.Namespace) -> int:
     import json
     import os
 
-    from teleview.demo.bench_motion import format_runs, run_bench
+    from teleview.demo.bench_motion import run_bench
+    from teleview.demo.bench_motion_figures import format_runs
 
     delays = args.delay if args.delay is not None else [0.0, 1.0]
     within("--presses", args.presses, 1, 1000)

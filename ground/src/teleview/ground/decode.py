@@ -44,10 +44,6 @@ class Decoding:
         self.decoders = {cam: StreamDecoder(cam, functools.partial(request_keyframe, cam)) for cam in CAMERAS}
         #: Told what each camera's queue releases, before it is decoded (the pages: :mod:`.page_feed`).
         self.on_due: Callable[[str, list[Received]], None] = lambda _camera, _items: None
-        #: Whether anyone needs the pictures (False: the frames are let go undecoded, and decoding starts
-        #: again at a keyframe, asked for, once someone does: pages that compose decode for themselves).
-        self.wanted: Callable[[], bool] = lambda: True
-        self.idle = 0
 
     def loop(self, stop: threading.Event) -> None:
         """Decodes each camera's frames as they fall due, the PTZ's first, until ``stop`` (and
@@ -72,12 +68,7 @@ class Decoding:
             queue.close()
 
     def decode(self, camera: str, items: list[Received]) -> None:
-        """Decode what is due, in order; show the newest picture that decoded cleanly (nothing, while
-        nobody wants the pictures)."""
-        if not self.wanted():
-            self.idle += len(items)
-            self.decoders[camera].pause()
-            return
+        """Decode what is due, in order; show the newest picture that decoded cleanly."""
         taken = time.time_ns()
         shown = self.shown.picture(camera)
         item = items[-1]

@@ -105,11 +105,6 @@ class Display:
     def bind(self, composite: zenoh.Publisher, delayed: zenoh.Publisher) -> None:
         self._pub = {"composite": composite, "delayed": delayed}
 
-    def wanted(self) -> bool:
-        """Whether a composite or the delayed view is wanted now (a subscriber, or a rerun log): the
-        pictures are needed only then."""
-        return self.rerun is not None or any(watched(pub) for pub in self._pub.values())
-
     def close(self) -> None:
         """Ends the render loop's wait, and the encode loop once it has published what it holds."""
         self.arrivals.close()

@@ -105,7 +105,6 @@ class GroundService(ServiceBase):
         )
         self.ingest.after_attitude = self.page_feed.pose
         self.decoding.on_due = self.page_feed.due
-        self.decoding.wanted = self.display.wanted
 
     def _make_decoding_and_display(self, settings: DisplaySettings, shown: Shown, arrivals: Arrivals) -> None:
         self.decoding = Decoding(
@@ -239,7 +238,6 @@ class GroundService(ServiceBase):
             **{f"error_{k}": v for k, v in dict(errors).items()},
             **{f"dropped_{k}": q.dropped + q.refused for k, q in self.queues.items()},
             **{f"incomplete_{k}": a.incomplete for k, a in ingest.assemblers.items()},
-            "undecoded_unwanted": self.decoding.idle,
             **{
                 f"decoder_{cam}_{k}": v
                 for cam, d in self.decoding.decoders.items()

@@ -120,13 +120,6 @@ class StreamDecoder:
             self.counts["keyframe_requests"] += 1
             self._request(reason)
 
-    def pause(self) -> None:
-        """No units will come for a while: the next decodes from a keyframe (asked for then)."""
-        if self.state != "waiting-keyframe":
-            log.info("camera %s: not decoding while nobody needs the pictures", self.camera)
-        self.state = "waiting-keyframe"
-        self._last_seq = None
-
     def shows(self, seq: int) -> bool:
         """Whether the picture of unit ``seq`` is the last one decoded (a repeat of it may be shown)."""
         return self.state == "decoding" and self._last_seq == seq and self._shown_seq == seq
