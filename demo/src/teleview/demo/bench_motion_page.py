@@ -33,8 +33,8 @@ from teleview.demo.bench_motion_figures import (
     View,
     summarize,
 )
+from teleview.demo.bench_paths import webgl_page
 from teleview.demo.bench_rig import DemoProcess, pct
-from teleview.harness.browser import CHROMIUM, WEBGL_ARGS, normal_priority_for_children
 from teleview.harness.processes import Probe
 
 if TYPE_CHECKING:
@@ -44,23 +44,13 @@ DIRECTION = {"ArrowLeft": -1.0, "ArrowRight": 1.0}
 
 
 @contextmanager
-def webgl_page(url: str, size: tuple[int, int]) -> Iterator[Page]:
-    """The operator's page composing the view itself, once it has drawn a few frames."""
-    from playwright.sync_api import sync_playwright  # noqa: PLC0415 - only the browser runs need it
-
-    with sync_playwright() as pw:
-        browser = pw.chromium.launch(executable_path=CHROMIUM, args=WEBGL_ARGS)
-        try:
-            page = browser.new_page(viewport={"width": size[0], "height": size[1]})
-            page.goto(url)
-            page.wait_for_function("window.televiewStats.framesPainted > 5", timeout=120_000)
-            normal_priority_for_children("chromium")
-            if page.evaluate("window.televiewStats.path") != "page":
-                reason = page.evaluate("window.televiewStats.pathReason")
-                raise RuntimeError(f"the page does not compose here: {reason}")
-            yield page
-        finally:
-            browser.close()
+def composing_page(url: str, size: tuple[int, int]) -> Iterator[Page]:
+    """The operator's page composing the view itself (a RuntimeError saying why if it does not)."""
+    with webgl_page(url, size) as page:
+        if page.evaluate("window.televiewStats.path") != "page":
+            reason = page.evaluate("window.televiewStats.pathReason")
+            raise RuntimeError(f"the page does not compose here: {reason}")
+        yield page
 
 
 class PagePresses:
@@ -173,7 +163,7 @@ def page_runs(
 ) -> list[RunFigures]:
     """The composite's presses, and with a delay the delayed view's, on a composing page."""
     runs = []
-    with webgl_page(live.demo.page_url(), size) as page:
+    with composing_page(live.demo.page_url(), size) as page:
         session = PagePresses(live, operator_endpoint, page, vehicle)
         try:
             for view in ["composite", "delayed"] if delay_s > 0 else ["composite"]:

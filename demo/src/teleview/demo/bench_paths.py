@@ -82,7 +82,8 @@ class _Bench:
 
 
 @contextmanager
-def _page(url: str, size: tuple[int, int]) -> Iterator[Page]:
+def webgl_page(url: str, size: tuple[int, int]) -> Iterator[Page]:
+    """The operator's page in Chromium with WebGL2 (SwiftShader), once it has painted a few frames."""
     from playwright.sync_api import sync_playwright  # noqa: PLC0415 - only the browser runs need it
 
     with sync_playwright() as pw:
@@ -118,7 +119,7 @@ def measure_paths(
         runs = []
         for path in paths:
             progress(f"path {path}: opening the page")
-            with _page(url if path == "page" else url + "&compose=server", (width, height)) as page:
+            with webgl_page(url if path == "page" else url + "&compose=server", (width, height)) as page:
                 runs.append(_measure(page, path, bench))
         return runs
     finally:
