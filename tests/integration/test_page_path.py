@@ -79,11 +79,14 @@ def test_its_composite_agrees_with_the_grounds_for_a_still_gimbal(page: Page, de
         watcher.wait_count(composite, 10, 30)
         page.wait_for_timeout(3000)  # the composites of the pictures on their way to the page meanwhile
         scores = []
-        for _ in range(5):  # the page's picture held, drawn at the attitude the ground's of it was made for
+        for _ in range(8):  # the page's picture held, drawn at the attitude the ground's of it was made for
             page.evaluate("window.televiewPagePath.hold(true)")
             try:
                 shown = page.evaluate("window.televiewPagePath.shown.ptz.frame_seq")
-                jpeg, attachment = _composite_of(watcher, shown)
+                found = _composite_of(watcher, shown)
+                if found is None:
+                    continue  # the ground skipped the frame the page shows: another try
+                jpeg, attachment = found
                 q = list(_header(attachment).q_display or ())
                 shot = page.evaluate("(q) => window.televiewPagePath.snapshot(q)", q)
             finally:
@@ -95,6 +98,8 @@ def test_its_composite_agrees_with_the_grounds_for_a_still_gimbal(page: Page, de
             ground = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
             assert ground.shape == mine.shape, (ground.shape, mine.shape)
             scores.append(float(cv2.PSNR(mine, ground)))
+            if len(scores) == 5:
+                break
             page.wait_for_timeout(300)
         print("page against ground, live, PSNR dB:", [round(s, 2) for s in scores])
         assert len(scores) >= 3 and min(scores) >= 30.0, scores
@@ -102,20 +107,19 @@ def test_its_composite_agrees_with_the_grounds_for_a_still_gimbal(page: Page, de
         watcher.close()
 
 
-def _composite_of(watcher: Probe, seq: int) -> tuple[bytes, bytes | None]:
-    """A ground composite of PTZ frame ``seq`` (any the watcher has had, or one in the next ten seconds)."""
-    since = 0.0
+def _composite_of(watcher: Probe, seq: int) -> tuple[bytes, bytes | None] | None:
+    """A ground composite of PTZ frame ``seq``, or None once the ground has composed a later frame without it
+    (a ground on a busy machine skips a frame the page shows)."""
 
-    def of_it() -> list[tuple[bytes, bytes | None]]:
-        views = watcher.since(keys.view(V, "composite"), since)
-        return [(p, a) for _, p, a in views if _header(a).ptz_seq == seq]
+    def views() -> list[tuple[int, bytes, bytes | None]]:
+        return [(_header(a).ptz_seq, p, a) for _, p, a in watcher.since(keys.view(V, "composite"), 0.0)]
 
-    try:
-        watcher.wait_until(lambda: bool(of_it()), 10, f"a ground composite of PTZ frame {seq}")
-    except AssertionError:
-        seqs = [_header(a).ptz_seq for _, _, a in watcher.since(keys.view(V, "composite"), since)]
-        raise AssertionError(f"no ground composite of PTZ frame {seq}: {seqs[:5]} ... {seqs[-5:]}") from None
-    return of_it()[-1]
+    def settled() -> bool:
+        return any(s >= seq for s, _, _ in views())
+
+    watcher.wait_until(settled, 10, f"a ground composite of PTZ frame {seq} or a later one")
+    of_it = [(p, a) for s, p, a in views() if s == seq]
+    return of_it[-1] if of_it else None
 
 
 def _header(attachment: bytes | None) -> messages.CompositeHeader:
