@@ -54,20 +54,27 @@ def _stats(page: Page) -> dict:
     return dict(page.evaluate("({...window.televiewStats, video: window.televiewPagePath.stats()})"))
 
 
-def _published(demo: DemoRig) -> int:
-    """The ground's composites published so far."""
-    return int(demo.health(GROUND_HEALTH, time.monotonic()).commands["published"])
+def _ground(demo: DemoRig, counter: str) -> int:
+    """The ground's composites ``published`` so far, or its ``gains_measured`` without one."""
+    return int(demo.health(GROUND_HEALTH, time.monotonic()).commands[counter])
 
 
 def test_the_page_composes_from_the_video_and_the_ground_composes_nothing(page: Page, demo: DemoRig) -> None:
     stats = _stats(page)
     assert stats["path"] == "page" and stats["pathReason"] is None, stats["pathReason"]
     assert stats["video"]["streams"]["ptz"]["codec"].startswith("avc1.")
-    published, painted = _published(demo), stats["framesPainted"]
+    published, gains, painted = (
+        _ground(demo, "published"),
+        _ground(demo, "gains_measured"),
+        stats["framesPainted"],
+    )
     page.wait_for_timeout(3000)
     after = _stats(page)
     assert after["framesPainted"] - painted >= 10, after["framesPainted"]
-    assert _published(demo) - published <= 2, "the ground composed while only a composing page watched"
+    assert _ground(demo, "published") - published <= 2, (
+        "the ground composed while only a composing page watched"
+    )
+    assert _ground(demo, "gains_measured") - gains >= 3, "the pages were not told the omni's exposure gain"
     assert after["video"]["malformed"] == 0
 
 

@@ -153,6 +153,25 @@ def test_gain_is_measured_once_per_pair_of_frames(world: World, rig: RigConfig, 
     assert moved.meta.gain[0] > 1.02  # measured again: 0.7 x 1.0 + 0.3 x 1.11
 
 
+def test_the_gain_is_measured_without_a_composite_as_a_composite_measures_it(
+    world: World, rig: RigConfig, omni_frame: Frame
+) -> None:
+    """When only the pages compose, the ground measures the gain on each new pair all the same."""
+    dark = Frame(cv2.convertScaleAbs(omni_frame.image, alpha=0.8), 0)
+    ptz = ptz_frame(world, rig, 0)
+    comp = Compositor(rig)
+    assert comp.measure_gain(ptz=ptz, omni=dark, gimbal=turning(0, 30))
+    measured = tuple(comp.gain)
+    assert measured == pytest.approx((1.25, 1.25, 1.25), abs=0.04)
+    composed = Compositor(rig).compose(
+        mode="predictive", ptz=ptz, omni=dark, gimbal=turning(0, 30), display_ns=NS, size=SIZE
+    )
+    assert measured == pytest.approx(composed.meta.gain, abs=0.02)
+    comp._predictive.exposure.gain = np.ones(3)  # the same pair again is not measured again
+    assert not comp.measure_gain(ptz=ptz, omni=dark, gimbal=turning(0, 30))
+    assert tuple(comp.gain) == (1.0, 1.0, 1.0)
+
+
 def test_parallax_through_the_inspection_plane(rig: RigConfig) -> None:
     """With the plane 2 m ahead and the omni 30 cm away, knowing the plane makes the fill line up."""
     plane_world = default_world(plane_distance_m=2.0)

@@ -96,6 +96,7 @@ class Display:
         self.compose_ms: deque[float] = deque(maxlen=4096)  # the compositor's own wall time per composite
         self.errors: Counter[str] = Counter()
         self.published = 0
+        self.gains_measured = 0  # pairs whose exposure gain was measured without a composite
         self._seq = 0
         # One place: the display loop composes the next while the encoder thread encodes this one, and a
         # display loop that outruns its encoder is held back by it (which the pacer then sees).
@@ -145,6 +146,8 @@ class Display:
             # Nobody watching (no subscriber, no rerun): no composite to make, and the CPU stays free.
             if watched(self._pub["composite"]) or self.rerun is not None:
                 self._render("composite", ptz, omni, seq, arrival, times=times)
+            elif omni is not None:  # the pages compose: they still need the gain, from each new pair
+                self._measure_gain(ptz, omni)
             # The delayed view changes only with a new PTZ frame, and is made only while someone watches it.
             if ptz is not last_ptz and watched(self._pub["delayed"]):
                 self._render("delayed", ptz, omni, seq, arrival, times=times)
@@ -183,6 +186,15 @@ class Display:
             self.errors[type(exc).__name__] += 1
             return
         self._to_encoder.put(_Composed(view, mode, out, ptz, omni, seq, arrival, display, times))
+
+    def _measure_gain(self, ptz: Frame, omni: Frame) -> None:
+        try:
+            with self.cpu.stage("compose"):
+                body = self.body if len(self.body) else None
+                if self.compositor.measure_gain(ptz=ptz, omni=omni, gimbal=self.history, body=body):
+                    self.gains_measured += 1
+        except (HistoryError, FrameError, ValueError, cv2.error) as exc:  # counted; the loop goes on
+            self.errors[type(exc).__name__] += 1
 
     # -- publishing ------------------------------------------------------------------------------------
     def encode_loop(self) -> None:

@@ -229,6 +229,7 @@ class GroundService(ServiceBase):
         errors = Counter(dict(ingest.errors)) + Counter(dict(self.display.errors))  # copies first
         return {
             "published": self.published,
+            "gains_measured": self.display.gains_measured,
             "clock_offset_ms": -1.0 if offset is None else round(offset / 1e6, 3),
             "clock_rtt_ms": -1.0 if rtt is None else round(rtt / 1e6, 3),
             "clock_error_ms": -1.0 if error is None else round(error / 1e6, 3),

@@ -148,6 +148,19 @@ class Compositor:
         """The omni's exposure gain to the PTZ's (B, G, R), as the last composite measured it."""
         return np.asarray(self._predictive.exposure.gain, np.float64)
 
+    def measure_gain(
+        self, *, ptz: Frame, omni: Frame, gimbal: AttitudeHistory, body: AttitudeHistory | None = None
+    ) -> bool:
+        """Measure the omni's exposure gain on a pair of pictures without composing them: over the PTZ
+        picture at its own capture attitude (all of it PTZ, at a quarter of its size), where the omni sees
+        the same scene. Once per new pair, as a composite measures it; :attr:`gain` has the estimate.
+        Whether it measured (False: this pair was measured before, or the two see too little in common)."""
+        if self._predictive.exposure.measured_on(ptz.image, omni.image):
+            return False
+        size = (max(16, ptz.image.shape[1] // 4), max(16, ptz.image.shape[0] // 4))
+        view = self.view(ptz=ptz, omni=omni, gimbal=gimbal, display_ns=ptz.capture_ns, size=size, body=body)
+        return self._predictive.measure_gain(view, omni.image, self.omni_at(omni.image.shape[1]))
+
     def regions(self, size: tuple[int, int]) -> NDArray[np.uint8]:
         """Where each pixel of the last ``predictive`` composite (of ``size``) came from
         (:func:`teleview.ground.regions.region_labels`)."""

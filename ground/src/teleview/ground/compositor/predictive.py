@@ -76,6 +76,15 @@ class PredictiveCompositor:
         """Forget the gain estimate (a new scene or camera)."""
         self.exposure.reset()
 
+    def measure_gain(self, view: CompositeView, omni: Image, model: OmniModel) -> bool:
+        """The exposure gain of a pair of pictures measured without composing them (when only the pages
+        compose, the ground still tells them the gain): over ``view``'s grid, as :meth:`render` would.
+        Whether it measured."""
+        c = self.coarse(view, model)
+        if bool((c.weight > 0.0).any()):
+            self.exposure.match(view, omni, c)
+        return self.exposure.measured_on(view.ptz, omni)
+
     def coarse(self, view: CompositeView, model: OmniModel | None) -> Coarse:
         """PTZ feather weights and the omni map on the coarse grid of output pixels."""
         width, height = view.size

@@ -63,6 +63,11 @@ class ExposureGain:
             return None
         return np.diag(self.gain).astype(np.float32)
 
+    def measured_on(self, ptz: Image, omni: Image) -> bool:
+        """Whether the gain was last measured on this very pair of pictures."""
+        last = self._frames
+        return last is not None and last[0] is ptz and last[1] is omni
+
     def match(self, view: CompositeView, omni: Image, c: Coarse) -> None:
         """Per-channel gain so the omni fill matches the PTZ exposure where both see the scene.
 
@@ -72,8 +77,7 @@ class ExposureGain:
         """
         if self.alpha <= 0:
             return
-        last = self._frames
-        if last is not None and last[0] is view.ptz and last[1] is omni:
+        if self.measured_on(view.ptz, omni):
             return
         both = c.omni_ok & (c.weight >= 1.0)
         if np.count_nonzero(both) < 16:
