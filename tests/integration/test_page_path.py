@@ -185,6 +185,53 @@ def test_a_malformed_unit_from_the_vehicle_is_counted_and_the_page_goes_on(page:
     assert _stats(page)["path"] == "page"
 
 
+#: Drops the next ``lost`` PTZ units after a keyframe on their way into the page (a unit lost between the
+#: vehicle and the page), and notes their numbers in ``window.televiewLost``.
+LOSE_UNITS = """(lost) => {
+  const path = window.televiewPagePath, take = path.message.bind(path), numbers = [];
+  let afterKeyframe = false;
+  window.televiewLost = numbers;
+  path.message = (data) => {
+    const length = new DataView(data).getUint32(0);
+    const header = JSON.parse(new TextDecoder().decode(new Uint8Array(data, 4, length)));
+    if (header.camera === "ptz") {
+      if (header.keyframe) afterKeyframe = true;
+      else if (afterKeyframe && numbers.length < lost) { numbers.push(header.seq); return; }
+    }
+    take(data);
+  };
+}"""
+
+
+def test_a_lost_unit_stops_decoding_until_the_keyframe_the_page_asks_for(page: Page) -> None:
+    """A delta decoded without its reference would be a corrupt picture: after a unit lost on its way, the
+    page decodes nothing until a keyframe, asks for one, and shows it soon after it comes."""
+    before = _stats(page)["video"]["streams"]["ptz"]
+    page.evaluate(LOSE_UNITS, 2)
+    page.wait_for_function("window.televiewLost.length === 2", timeout=20_000)
+    lost = page.evaluate("window.televiewLost")
+    page.wait_for_function(
+        f"window.televiewPagePath.stats().streams.ptz.keyframes.some((k) => k.seq > {lost[-1]})",
+        timeout=10_000,
+    )
+    keyframe = next(k for k in _stats(page)["video"]["streams"]["ptz"]["keyframes"] if k["seq"] > lost[-1])
+    page.wait_for_function(
+        f"window.televiewStats.paints.some((p) => p.seq >= {keyframe['seq']})", timeout=5_000
+    )
+    resumed = next(p for p in page.evaluate("window.televiewStats.paints") if p["seq"] >= keyframe["seq"])
+    stats = _stats(page)["video"]
+    after = stats["streams"]["ptz"]
+    resume_ms = resumed["paintNs"] / 1e6 - keyframe["atMs"]
+    print(
+        f"lost {lost}, the next keyframe {keyframe['seq']}, painted {resume_ms:.0f} ms after it came; {after}"
+    )
+    decoded = [s for s in stats["decodedSeqs"]["ptz"] if lost[-1] < s < keyframe["seq"]]
+    assert not decoded, f"pictures decoded without their reference: {decoded}"
+    assert after["gaps"] > before["gaps"] and after["dropped"] > before["dropped"], (before, after)
+    assert keyframe["seq"] - lost[-1] < 25, "no keyframe asked for: the stream's own came first"
+    assert resume_ms <= 1000.0
+
+
 def test_compose_server_in_the_url_shows_the_grounds_view(demo: DemoRig, browser: Browser) -> None:
     tab = browser.new_context(viewport=VIEWPORT).new_page()
     try:

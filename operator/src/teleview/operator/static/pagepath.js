@@ -69,6 +69,8 @@ export class PagePath {
     this.decoded = { ptz: null, omni: null };
     /** Decoded pictures replaced by a newer one before a refresh drew them. */
     this.skipped = { ptz: 0, omni: 0 };
+    /** The numbers of the newest pictures decoded, for the tests. @type {Record<string, number[]>} */
+    this.decodedSeqs = { ptz: [], omni: [] };
     /** @type {Record<string, boolean>} */
     this.copying = { ptz: false, omni: false };
     /** @type {Record<string, Uint8Array>} */
@@ -106,6 +108,9 @@ export class PagePath {
   /** A decoded picture: kept (the one it replaces closed unused) until the next refresh uploads it.
    * @param {string} camera @param {VideoFrame} frame @param {number} seq */
   picture(camera, frame, seq) {
+    const seqs = this.decodedSeqs[camera];
+    seqs.push(seq);
+    if (seqs.length > 64) seqs.shift();
     const info = this.infos[camera].get(seq);
     if (!info || !this.running) { frame.close(); return; }
     const older = this.decoded[camera];
@@ -304,9 +309,10 @@ export class PagePath {
 
   stats() {
     const counts = Object.fromEntries(Object.entries(this.streams).map(([c, s]) => [c, { ...s.counts,
-      waitingKeyframe: s.waitingKeyframe, codec: s.codec }]));
+      waitingKeyframe: s.waitingKeyframe, codec: s.codec, keyframes: s.keyframes.slice() }]));
     return { malformed: this.malformed, bytes: this.bytes, streams: counts, refreshMs: this.refreshMs,
-      ticks: this.ticks, frames: this.frames, uploadMs: this.uploadMs, skipped: this.skipped };
+      ticks: this.ticks, frames: this.frames, uploadMs: this.uploadMs, skipped: this.skipped,
+      decodedSeqs: this.decodedSeqs };
   }
 }
 

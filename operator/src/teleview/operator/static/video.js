@@ -66,6 +66,9 @@ export class CameraStream {
     this.codec = null;
     this.checking = false;
     this.counts = { units: 0, decoded: 0, dropped: 0, gaps: 0, errors: 0, bytes: 0 };
+    /** The newest keyframes taken: their number and when they came (wall clock, ms), for the tests.
+     * @type {{seq: number, atMs: number}[]} */
+    this.keyframes = [];
   }
 
   /** A unit from the relay. @param {UnitHeader} header @param {Uint8Array} data */
@@ -82,7 +85,11 @@ export class CameraStream {
       this.counts.dropped += 1;
       return;
     }
-    if (header.keyframe) this.waitingKeyframe = false;
+    if (header.keyframe) {
+      this.waitingKeyframe = false;
+      this.keyframes.push({ seq: header.seq, atMs: performance.timeOrigin + performance.now() });
+      if (this.keyframes.length > 16) this.keyframes.shift();
+    }
     this.lastSeq = header.seq;
     this.held.push({ header, data });
     if (this.held.length > MAX_HELD) this.resync("held");
