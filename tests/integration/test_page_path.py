@@ -76,6 +76,9 @@ def test_the_page_composes_from_the_video_and_the_ground_composes_nothing(page: 
     )
     assert _ground(demo, "gains_measured") - gains >= 3, "the pages were not told the omni's exposure gain"
     assert after["video"]["malformed"] == 0
+    hud = page.inner_text("#hud")  # what the server path's HUD says, from the page's own view and units
+    assert "composed here (WebGL2)" in hud and "pitch" in hud and "omni" in hud, hud
+    assert "ptz QP" in hud and "omni QP" in hud and " bpp" in hud, hud
 
 
 def test_its_composite_agrees_with_the_grounds_for_a_still_gimbal(page: Page, demo: DemoRig) -> None:

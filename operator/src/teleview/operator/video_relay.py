@@ -76,8 +76,18 @@ def _short(value: object) -> object:
 
 def unit_message(header: messages.FrameHeader, data: bytes) -> bytes:
     """One access unit for a page: 4 bytes of big-endian header length, the header as JSON (the camera,
-    the codec, its number, whether it is a keyframe), the unit."""
-    head = {"camera": header.camera, "codec": header.codec, "seq": header.seq, "keyframe": header.keyframe}
+    the codec, its number, whether it is a keyframe, and the encoder's quantizer and PSNR of it where it
+    says, for the HUD), the unit."""
+    head: dict[str, object] = {
+        "camera": header.camera,
+        "codec": header.codec,
+        "seq": header.seq,
+        "keyframe": header.keyframe,
+    }
+    if header.qp is not None:
+        head["qp"] = round(header.qp, 1)
+    if header.coded_psnr_db is not None:
+        head["psnr"] = round(header.coded_psnr_db, 1)
     text = json.dumps(head, separators=(",", ":")).encode()
     return struct.pack(">I", len(text)) + text + data
 

@@ -289,10 +289,12 @@ export class PagePath {
     this.drawTimes.push(t);
     while (this.drawTimes.length && t - this.drawTimes[0] > 1000) this.drawTimes.shift();
     const m = at.body;  // the gimbal's attitude drawn: yaw of its body x axis
-    const yaw = Math.atan2(m[3], m[0]) * 180 / Math.PI;
+    const yaw = Math.atan2(m[3], m[0]) * 180 / Math.PI, pitch = Math.asin(Math.max(-1, Math.min(1, -m[6]))) * 180 / Math.PI;
     const ageMs = (nowNs - ptz.capture_ns) / 1e6;
     this.to.painted({ seq: ptz.frame_seq, view: this.predicting ? "composite" : "delayed", paintNs: nowNs,
       ageMs, yawDeg: this.predicting ? yaw : Math.atan2(ptz.rotation[5], ptz.rotation[2]) * 180 / Math.PI,
+      pitchDeg: this.predicting ? pitch : Math.asin(Math.max(-1, Math.min(1, -ptz.rotation[8]))) * 180 / Math.PI,
+      omniFraction: this.predicting ? this.compositor.omniShare : 0,
       follows: at.follows, command: at.command, stale: ageMs / 1000 > (pose.delay_s ?? 0) + STALE_AFTER_S || Boolean(pose.clamped),
       fps: this.drawTimes.length });
   }
@@ -305,6 +307,18 @@ export class PagePath {
     for (const stream of Object.values(this.streams)) stream.close();
     for (const camera of CAMERAS) this.decoded[camera]?.frame.close();
     this.to.fallback(reason);
+  }
+
+  /** Each stream's coded quality for the HUD: QP and PSNR as its encoder said, and bits per pixel of its
+   * newest unit. @returns {Record<string, {qp?: number, psnr_db?: number, bpp: number}>} */
+  quality() {
+    /** @type {Record<string, {qp?: number, psnr_db?: number, bpp: number}>} */
+    const out = {};
+    for (const camera of CAMERAS) {
+      const q = this.streams[camera].quality, shown = this.shown[camera];
+      if (q && shown) out[camera] = { qp: q.qp, psnr_db: q.psnr_db, bpp: q.bytes * 8 / (shown.width * shown.height) };
+    }
+    return out;
   }
 
   stats() {

@@ -5,7 +5,7 @@
 // keep up drops the rest of the GOP. No picture is shown that lacks a unit before it.
 
 /** A unit's header, as the server relays it (teleview.operator.video_relay.unit_message). */
-/** @typedef {{camera: string, codec: string, seq: number, keyframe: boolean}} UnitHeader */
+/** @typedef {{camera: string, codec: string, seq: number, keyframe: boolean, qp?: number, psnr?: number}} UnitHeader */
 
 /** Decoded units waiting in the decoder beyond which the page is too slow: the GOP's rest is dropped. */
 const MAX_DECODE_QUEUE = 6;
@@ -69,12 +69,16 @@ export class CameraStream {
     /** The newest keyframes taken: their number and when they came (wall clock, ms), for the tests.
      * @type {{seq: number, atMs: number}[]} */
     this.keyframes = [];
+    /** The newest unit's coded quality, as its encoder said: QP, PSNR (dB) and its size in bytes.
+     * @type {{qp?: number, psnr_db?: number, bytes: number} | null} */
+    this.quality = null;
   }
 
   /** A unit from the relay. @param {UnitHeader} header @param {Uint8Array} data */
   unit(header, data) {
     this.counts.units += 1;
     this.counts.bytes += data.byteLength;
+    this.quality = { qp: header.qp, psnr_db: header.psnr, bytes: data.byteLength };
     if (header.codec !== "h264") {
       this.to.unsupported(`${this.camera} is ${header.codec}, which this page does not decode`);
       return;
