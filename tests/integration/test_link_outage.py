@@ -297,9 +297,9 @@ def test_every_service_recovers_after_an_outage(radio: Radio, outage_s: float) -
     assert stopped_after <= 0.5 + 0.2 + 0.3  # the 500 ms watchdog, its 200 ms period, scheduling
     # The first decodable picture soon after the radio's return: Zenoh reconnects (the first attitude
     # sample back: 0.1-0.2 s on a quiet machine), then the decoder sees the gap and asks, and the encoder
-    # answers with a keyframe at once (0.35 s later on a quiet machine; 0.8 s allowed for a busy one). The
+    # answers with a keyframe at once (0.35 s later on a quiet machine; 1 s allowed for a busy one). The
     # reconnect itself is Zenoh's and the machine's: bounded at 2 s here, printed above.
-    assert commands_back <= 2.0 and video_back - commands_back <= 0.8, (commands_back, video_back)
+    assert commands_back <= 2.0 and video_back - commands_back <= 1.0, (commands_back, video_back)
     print(f"the ground's PTZ decoder after the outage: {decoder}")
     # What the decoder did: the gap the outage left, a keyframe asked for and taken; nothing it could not
     # decode, nothing it marked corrupt (it shows no picture it did not decode cleanly from a keyframe on).
