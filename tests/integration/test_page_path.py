@@ -189,7 +189,7 @@ def test_a_malformed_unit_from_the_vehicle_is_counted_and_the_page_goes_on(page:
 
 
 #: Drops the next ``lost`` PTZ units after a keyframe on their way into the page (a unit lost between the
-#: vehicle and the page), and notes their numbers in ``window.televiewLost``.
+#: vehicle and the page), and notes their numbers in ``window.televiewLost`` and when in ``televiewLostAt``.
 LOSE_UNITS = """(lost) => {
   const path = window.televiewPagePath, take = path.message.bind(path), numbers = [];
   let afterKeyframe = false;
@@ -199,7 +199,11 @@ LOSE_UNITS = """(lost) => {
     const header = JSON.parse(new TextDecoder().decode(new Uint8Array(data, 4, length)));
     if (header.camera === "ptz") {
       if (header.keyframe) afterKeyframe = true;
-      else if (afterKeyframe && numbers.length < lost) { numbers.push(header.seq); return; }
+      else if (afterKeyframe && numbers.length < lost) {
+        numbers.push(header.seq);
+        window.televiewLostAt = performance.timeOrigin + performance.now();
+        return;
+      }
     }
     take(data);
   };
@@ -212,12 +216,12 @@ def test_a_lost_unit_stops_decoding_until_the_keyframe_the_page_asks_for(page: P
     before = _stats(page)["video"]["streams"]["ptz"]
     page.evaluate(LOSE_UNITS, 2)
     page.wait_for_function("window.televiewLost.length === 2", timeout=20_000)
-    lost = page.evaluate("window.televiewLost")
+    lost, lost_at = page.evaluate("[window.televiewLost, window.televiewLostAt]")
     page.wait_for_function(
-        f"window.televiewPagePath.stats().streams.ptz.keyframes.some((k) => k.seq > {lost[-1]})",
+        f"window.televiewPagePath.stats().streams.ptz.keyframes.some((k) => k.atMs > {lost_at})",
         timeout=10_000,
     )
-    keyframe = next(k for k in _stats(page)["video"]["streams"]["ptz"]["keyframes"] if k["seq"] > lost[-1])
+    keyframe = next(k for k in _stats(page)["video"]["streams"]["ptz"]["keyframes"] if k["atMs"] > lost_at)
     page.wait_for_function(
         f"window.televiewStats.paints.some((p) => p.seq >= {keyframe['seq']})", timeout=5_000
     )

@@ -13,10 +13,10 @@ uniform vec2 outSize;
 vec2 outputPixel() { return vec2(gl_FragCoord.x - 0.5, outSize.y - gl_FragCoord.y - 0.5); }`;
 
 /**
- * How a picture is held: RGBA (an image), or a decoded video frame's planes as they come, I420 (Y, U and
- * V) or NV12 (Y, and U and V interleaved), converted to RGB where they are sampled: BT.601, limited
- * range, as the ground's decoder converts them (libswscale's default).
- * @typedef {"rgba" | "i420" | "nv12"} PictureKind
+ * How a picture is held: RGBA (an image), or a decoded video frame's planes, NV12's way (Y, and U and V
+ * side by side), converted to RGB where they are sampled: BT.601, limited range, as the ground's decoder
+ * converts them (libswscale's default).
+ * @typedef {"rgba" | "nv12"} PictureKind
  */
 export const YUV = `
 vec3 fromYuv(float y, float u, float v) {
@@ -33,8 +33,6 @@ vec3 fromYuv(float y, float u, float v) {
 export function sampler(name, kind) {
   if (kind === "rgba") return `uniform sampler2D ${name}0;
 vec3 ${name}Colour(vec2 t) { return texture(${name}0, t).rgb; }`;
-  if (kind === "i420") return `uniform sampler2D ${name}0, ${name}1, ${name}2;
-vec3 ${name}Colour(vec2 t) { return fromYuv(texture(${name}0, t).r, texture(${name}1, t).r, texture(${name}2, t).r); }`;
   return `uniform sampler2D ${name}0, ${name}1;
 vec3 ${name}Colour(vec2 t) { vec2 c = texture(${name}1, t).rg; return fromYuv(texture(${name}0, t).r, c.x, c.y); }`;
 }
