@@ -74,7 +74,8 @@ def test_the_page_composes_from_the_video_and_the_ground_composes_nothing(page: 
     assert _ground(demo, "published") - published <= 2, (
         "the ground composed while only a composing page watched"
     )
-    assert _ground(demo, "gains_measured") - gains >= 3, "the pages were not told the omni's exposure gain"
+    # (The ground makes a picture of each stream about once a second while only pages compose.)
+    assert _ground(demo, "gains_measured") - gains >= 2, "the pages were not told the omni's exposure gain"
     assert after["video"]["malformed"] == 0
     hud = page.inner_text("#hud")  # what the server path's HUD says, from the page's own view and units
     assert "composed here (WebGL2)" in hud and "pitch" in hud and "omni" in hud, hud
@@ -247,5 +248,8 @@ def test_compose_server_in_the_url_shows_the_grounds_view(demo: DemoRig, browser
         stats = tab.evaluate("window.televiewStats")
         assert stats["path"] == "server" and "compose=server" in stats["pathReason"], stats["pathReason"]
         assert stats["paints"][-1]["view"] == "composite" and "relayMs" in stats["paints"][-1]
+        # The ground made a picture only once a second while pages alone composed; watched again, it shows
+        # the newest at once.
+        tab.wait_for_function("window.televiewStats.lastContentAgeMs < 500", timeout=10_000)
     finally:
         tab.close()

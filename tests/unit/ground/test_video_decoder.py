@@ -90,6 +90,20 @@ def test_a_gap_stops_the_pictures_until_the_next_keyframe() -> None:
     assert dec.counts["gaps"] == 1 and requests and requests[0] == "gap"
 
 
+def test_a_picture_fed_without_a_size_is_made_later_and_only_the_newest() -> None:
+    """While nothing needs the pictures the ground decodes, converting none; the newest is made on demand."""
+    units, truth = stream("h264", 10), pictures(10)
+    dec = StreamDecoder("ptz", lambda _reason: None)
+    for header, data in units:
+        assert dec.feed(header, data) is None
+    assert dec.picture(9, (W, H)) is None  # not the newest
+    newest = dec.picture(10, (W, H))
+    assert newest is not None and cv2.PSNR(newest, truth[-1]) > 30
+    assert dec.picture(10, (W // 2, H // 2)).shape == (H // 2, W // 2, 3)  # type: ignore[union-attr]
+    dec.feed(*units[3])  # a gap: waiting for a keyframe, so nothing to make
+    assert dec.picture(10, (W, H)) is None and dec.picture(4, (W, H)) is None
+
+
 def test_damaged_truncated_or_garbage_units_are_counted_and_never_shown() -> None:
     units = stream("h264", 6)
     dec = StreamDecoder("ptz", lambda _reason: None)

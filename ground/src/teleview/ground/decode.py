@@ -44,6 +44,13 @@ class Decoding:
         self.decoders = {cam: StreamDecoder(cam, functools.partial(request_keyframe, cam)) for cam in CAMERAS}
         #: Told what each camera's queue releases, before it is decoded (the pages: :mod:`.page_feed`).
         self.on_due: Callable[[str, list[Received]], None] = lambda _camera, _items: None
+        #: Whether anything here needs the pictures now (a composite watched, the rerun viewer). While
+        #: nothing does (only pages compose), every unit is still decoded, so the references stay whole,
+        #: but a picture is converted for the display only once every :data:`CONVERT_EVERY_S` (for the
+        #: exposure gain); the decoder keeps the newest, converted the moment it is wanted again.
+        self.pictures_wanted: Callable[[], bool] = lambda: True
+        self._converted_ns: dict[str, int] = dict.fromkeys(CAMERAS, 0)
+        self._quality: dict[str, dict[str, float]] = {}  # each stream's newest unit's, as coded
 
     def loop(self, stop: threading.Event) -> None:
         """Decodes each camera's frames as they fall due, the PTZ's first, until ``stop`` (and
@@ -77,12 +84,12 @@ class Decoding:
             return
         quality = None
         if item.coded:
-            decoded = self._decode_coded(camera, items, shown, taken)
+            convert = self.pictures_wanted() or taken - self._converted_ns[camera] >= CONVERT_EVERY_S * 1e9
+            decoded = self._decode_coded(camera, items, shown, taken, convert=convert)
             if decoded is None:
                 return
             image, item = decoded
-            last = next(it for it in reversed(items) if not it.header.repeat)
-            quality = coded_quality(last.header, len(last.data))
+            quality = self._quality.get(camera)
         elif shown is not None and shown.jpeg == item.data:  # the same picture again: a new time only
             self._show_again(camera, shown, item, taken)
             return
@@ -97,22 +104,32 @@ class Decoding:
         self.shown.show(camera, Picture(frame, item.header, times, jpeg, quality))
 
     def _decode_coded(
-        self, camera: str, items: list[Received], shown: Picture | None, taken: int
+        self, camera: str, items: list[Received], shown: Picture | None, taken: int, *, convert: bool
     ) -> tuple[np.ndarray, Received] | None:
-        """Every access unit in order; the newest picture and the item it shows, or None (nothing new)."""
+        """Every access unit in order; the newest picture and the item it shows, or None (nothing new, or
+        not ``convert``: decoded, not made a picture)."""
         decoder = self.decoders[camera]
         item = items[-1]
         units = [it for it in items if not it.header.repeat]
         for earlier in units[:-1]:  # each needed by the ones after it; no picture made of it
             decoder.feed(earlier.header, earlier.data)
         if not units:  # only repeats: the picture on display again, if it is the one they repeat
-            if decoder.shows(item.header.seq) and shown is not None:
+            if shown is not None and shown.frame.seq == item.header.seq and decoder.shows(item.header.seq):
                 self._show_again(camera, shown, item, taken)
-            return None
+                return None
+            at = self.decode_size(camera, item.header)
+            image = decoder.picture(item.header.seq, at) if convert else None
+            if image is None:
+                return None
+            self._converted_ns[camera] = taken
+            return image, item  # the picture they repeat, decoded while nobody needed it
         last = units[-1]
-        image = decoder.feed(last.header, last.data, size=self.decode_size(camera, last.header))
+        self._quality[camera] = coded_quality(last.header, len(last.data))
+        size = self.decode_size(camera, last.header) if convert else None
+        image = decoder.feed(last.header, last.data, size=size)
         if image is None:
-            return None  # waiting for a keyframe, or an error (counted): the last good picture stays
+            return None  # waiting for a keyframe, an error (counted), or not wanted: the last picture stays
+        self._converted_ns[camera] = taken
         if item is not last and not decoder.shows(item.header.seq):
             item = last  # a repeat of another picture: not this one
         return image, item
@@ -147,6 +164,10 @@ class Decoding:
         out_px_per_rad = self.rig.ptz.model().focal_px(focal) * self.size[0] / self.rig.ptz.width
         omni_px_per_rad = self.rig.omni.front.fx
         return 2 if out_px_per_rad * 2 <= omni_px_per_rad else 1
+
+
+#: How often a picture is made for the display while nothing needs one (the exposure gain's measurement).
+CONVERT_EVERY_S = 1.0
 
 
 def frame_times(item: Received, taken_ns: int, decoded_ns: int) -> FrameTimes:

@@ -106,6 +106,13 @@ class Display:
     def bind(self, composite: zenoh.Publisher, delayed: zenoh.Publisher) -> None:
         self._pub = {"composite": composite, "delayed": delayed}
 
+    def pictures_wanted(self) -> bool:
+        """Whether the display needs every decoded picture: a composite or the delayed view watched, or the
+        rerun viewer (else only pages compose, from the video itself)."""
+        if not self._pub or self.rerun is not None:
+            return True
+        return watched(self._pub["composite"]) or watched(self._pub["delayed"])
+
     def close(self) -> None:
         """Ends the render loop's wait, and the encode loop once it has published what it holds."""
         self.arrivals.close()

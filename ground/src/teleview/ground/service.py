@@ -127,6 +127,7 @@ class GroundService(ServiceBase):
             cpu=self.cpu,
             rerun=self.rerun,
         )
+        self.decoding.pictures_wanted = self.display.pictures_wanted
 
     # What benchmarks and tests read.
     @property

@@ -50,6 +50,7 @@ class StreamDecoder:
         self._ctx: av.VideoCodecContext | None = None
         self._last_seq: int | None = None
         self._shown_seq: int | None = None  # the unit whose picture decoded last
+        self._last: av.VideoFrame | None = None  # its picture, as decoded (converted on demand)
         self._requested_at = -REQUEST_INTERVAL_S
         self.counts: Counter[str] = Counter()
 
@@ -98,8 +99,18 @@ class StreamDecoder:
             return None
         self.counts["decoded"] += 1
         self._shown_seq = self._last_seq
-        if size is None:
+        self._last = frame
+        return None if size is None else self._convert(frame, size)
+
+    def picture(self, seq: int, size: tuple[int, int]) -> Image | None:
+        """The picture of unit ``seq`` at ``size`` (BGR), if it is the last one decoded (it was fed without
+        a size: nobody needed it then)."""
+        if not self.shows(seq) or self._last is None:
             return None
+        return self._convert(self._last, size)
+
+    @staticmethod
+    def _convert(frame: av.VideoFrame, size: tuple[int, int]) -> Image:
         width, height = size
         if (width, height) == (frame.width, frame.height):
             return np.asarray(frame.to_ndarray(format="bgr24"), np.uint8)
