@@ -1,6 +1,6 @@
 """The video relay's newest-wins by GOP, on the event loop: a page whose socket does not drain loses the
-rest of a GOP at once, gets nothing of that camera until the next keyframe, and a keyframe is asked for
-(at most every KEYFRAME_EVERY_S)."""
+rest of a GOP at once and gets nothing of that camera until the stream's next keyframe, which it does not
+ask for (a page joining does, at most every KEYFRAME_EVERY_S)."""
 
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def test_a_page_that_does_not_drain_drops_the_rest_of_the_gop_and_resumes_at_a_k
         assert not stream.units["ptz"]
         relay._unit("uav1", _unit(102, True), b"key")
         assert len(stream.units["ptz"]) == 1 and "ptz" not in stream.skipping
-        # The keyframe after the drop was asked for within the limit of the join's: refused, counted.
-        assert relay.counts["keyframe_limited"] == 1
+        # No keyframe was asked for on the page's account: it waited for the stream's next one.
+        assert asked == [("uav1", "ptz"), ("uav1", "omni")] and relay.counts["keyframe_limited"] == 0
 
     asyncio.run(scenario())

@@ -177,9 +177,8 @@ class VideoRelay:
                 stream.dropped[camera] += len(queued) + 1
                 self.counts[f"dropped_{camera}"] += len(queued) + 1
                 queued.clear()
-                stream.skipping.add(camera)
-                self.keyframe(vehicle, camera)
-                continue
+                stream.skipping.add(camera)  # until the stream's own next keyframe: a slow page asks for
+                continue  # none, or every viewer and the ground would pay for the keyframes it caused
             queued.append(message)
             self._kick(viewer, stream)
 

@@ -106,14 +106,19 @@ export class CameraStream {
     this.pump();
   }
 
-  /** Drop what is held, decode nothing until a keyframe, and ask for one. @param {string} why */
+  /**
+   * Drop what is held and decode nothing until a keyframe. After a gap, an error or a change of vehicle
+   * one is asked for; a page too slow for the stream ("slow", "held") waits for the stream's own next
+   * one, as every other viewer and the ground would pay for the keyframes it asked for.
+   * @param {string} why
+   */
   resync(why) {
     if (why === "gap") this.counts.gaps += 1;
     this.counts.dropped += this.held.length;
     this.held = [];
     this.waitingKeyframe = true;
     this.lastSeq = -1;
-    this.to.askKeyframe();
+    if (why !== "slow" && why !== "held") this.to.askKeyframe();
   }
 
   pump() {
