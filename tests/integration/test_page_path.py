@@ -138,13 +138,13 @@ def _header(attachment: bytes | None) -> messages.CompositeHeader:
 
 
 def test_a_key_turns_the_view_at_the_next_refresh(page: Page, demo: DemoRig) -> None:
-    drawn = len(page.evaluate("window.televiewStats.paints"))
+    # From the key on (by time: the page keeps its newest 600 paints, so a count would stand still).
+    since_ns = page.evaluate("Date.now() * 1e6")
+    after = f"window.televiewStats.paints.filter((p) => p.paintNs >= {since_ns})"
     page.keyboard.down("ArrowRight")
     try:
-        page.wait_for_function(
-            f"window.televiewStats.paints.slice({drawn}).some((p) => p.follows !== 'none')", timeout=10_000
-        )
-        paints = page.evaluate(f"window.televiewStats.paints.slice({drawn})")
+        page.wait_for_function(f"{after}.some((p) => p.follows !== 'none')", timeout=10_000)
+        paints = page.evaluate(after)
         moved = next(i for i, p in enumerate(paints) if p["follows"] != "none")
         assert paints[moved]["follows"] == "stick"  # the page's own, before the ground heard it
         yaw0 = demo.yaw()

@@ -11,7 +11,7 @@ from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
-SCHEMA: tuple[int, int] = (1, 6)
+SCHEMA: tuple[int, int] = (1, 7)
 MAX_MESSAGE_BYTES = 64 * 1024
 #: A number that is one: NaN and the infinities fail the bounds, so a message carrying one is refused as
 #: malformed (and counted) before any service acts on it.
@@ -162,7 +162,6 @@ class PagePose(Message, kw_only=True):
     command_ns: int = 0  # when the ground heard that command (ground clock)
     extrapolated_s: float = 0.0  # how far past the newest sample ``q`` lies
     clamped: bool = False  # the newest sample is older than the history extrapolates
-    gain: tuple[Finite, Finite, Finite] = (1.0, 1.0, 1.0)  # the omni's exposure to the PTZ's (B, G, R)
     delay_s: float = 0.0  # the display delay
 
 
@@ -170,7 +169,8 @@ class PagePicture(Message, kw_only=True):
     """``page/picture``: camera ``camera``'s pictures up to coded frame ``frame_seq`` are due (the display
     delay has passed), the newest captured at ``capture_ns`` (ground clock) with the camera's optical frame
     in the world ``rotation`` (row by row); the PTZ's intrinsics ``k`` at its coded size and zoom, the
-    omni's centre from the PTZ's (m, world)."""
+    omni's centre from the PTZ's (m, world) and the exposure gain that brings it to the PTZ's (B, G, R:
+    measured about once a second, it travels with the omni's pictures, not at the attitude rate)."""
 
     camera: Literal["ptz", "omni"]
     frame_seq: int
@@ -181,6 +181,7 @@ class PagePicture(Message, kw_only=True):
     k: Mat3Rows | None = None
     focal_mm: float | None = None
     centre: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
+    gain: tuple[Finite, Finite, Finite] = (1.0, 1.0, 1.0)
 
 
 class PageLens(msgspec.Struct, kw_only=True):

@@ -31,6 +31,11 @@ def _rows(m: F64) -> messages.Mat3Rows:
     return (r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8])
 
 
+def _gain(gain: F64) -> tuple[float, float, float]:
+    """The omni's exposure gain to three decimals (a tenth of a grey level at full scale)."""
+    return (round(float(gain[0]), 3), round(float(gain[1]), 3), round(float(gain[2]), 3))
+
+
 def _lens(lens: KannalaBrandt) -> messages.PageLens:
     k = lens.k
     return messages.PageLens(
@@ -92,7 +97,6 @@ class PageFeed:
         rate = rate_between(at.q, later.q, RATE_STEP_NS / 1e9)
         c = self.history.commanded
         held = c is not None and now - c.t_ns < c.hold_ns
-        gain = self.compositor.gain
         pose = messages.PagePose(
             t_ns=now,
             q=(float(at.q[0]), float(at.q[1]), float(at.q[2]), float(at.q[3])),
@@ -101,7 +105,6 @@ class PageFeed:
             command_ns=c.t_ns if held and c is not None else 0,
             extrapolated_s=at.extrapolated_ns / 1e9,
             clamped=at.clamped,
-            gain=(float(gain[0]), float(gain[1]), float(gain[2])),
             delay_s=self.delay.seconds,
         )
         self._put("pose", pose)
@@ -136,6 +139,7 @@ class PageFeed:
             k=None if k is None else _rows(k),
             focal_mm=focal,
             centre=(float(centre[0]), float(centre[1]), float(centre[2])),
+            gain=(1.0, 1.0, 1.0) if camera == "ptz" else _gain(self.compositor.gain),
         )
         self._put("picture", picture)
 

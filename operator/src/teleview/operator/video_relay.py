@@ -54,11 +54,9 @@ class PageStream:
 
 
 def _absent(kind: str, value: object) -> bool:
-    """What the page takes as absent, left out: None and False, and in the pose (sent at the attitude
-    rate) a zero number too (no command's time, no display delay) and gains of one."""
-    if value is None or value is False:
-        return True
-    if kind == "pose" and value == [1.0, 1.0, 1.0]:  # the gains, where they are one
+    """What the page takes as absent, left out: None and False, gains of one, and in the pose (sent at
+    the attitude rate) a zero number too (no command's time, no display delay)."""
+    if value is None or value is False or value == [1.0, 1.0, 1.0]:  # gains of one, where they are one
         return True
     return kind == "pose" and isinstance(value, int | float) and not isinstance(value, bool) and value == 0
 

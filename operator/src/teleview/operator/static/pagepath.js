@@ -10,7 +10,8 @@ import { CameraStream, readUnit } from "./video.js";
 /** @typedef {import("./predict.js").Pose} Pose */
 /** @typedef {import("./predict.js").Command} Command */
 /** @typedef {{camera: string, frame_seq: number, capture_ns: number, rotation: number[], width: number,
- *             height: number, k: number[] | null, focal_mm: number | null, centre: number[]}} Picture */
+ *             height: number, k: number[] | null, focal_mm: number | null, centre: number[],
+ *             gain?: number[]}} Picture */
 
 const CAMERAS = ["ptz", "omni"];
 const STALE_AFTER_S = 2.0;
@@ -248,7 +249,7 @@ export class PagePath {
     const stick = this.to.stick();
     const at = q ? { rotation: opticalRotation(q), body: quatToMatrix(q), aheadNs: 0, follows: "given", command: null }
       : displayRotation(pose, cameras, stick, nowNs, this.refreshMs * 1e6);
-    const omni = this.shown.omni && cameras ? this.omniView(this.shown.omni, pose) : null;
+    const omni = this.shown.omni && cameras ? this.omniView(this.shown.omni) : null;
     const kOut = scaleIntrinsics(ptz.k, this.canvas.width / ptz.width, this.canvas.height / ptz.height);
     this.compositor.draw({ mode: this.predicting ? "predictive" : "delayed", kOut, kCap: ptz.k,
       rDisplay: at.rotation, rCapture: ptz.rotation, featherPx: cameras.feather_px, omni });
@@ -268,8 +269,8 @@ export class PagePath {
       width: this.canvas.width, height: this.canvas.height, rgba: btoa(text) };
   }
 
-  /** @param {Picture} omni @param {Pose} pose */
-  omniView(omni, pose) {
+  /** @param {Picture} omni */
+  omniView(omni) {
     const c = this.cameras, lens = (/** @type {any} */ l) => l && { fx: l.fx, fy: l.fy, cx: l.cx, cy: l.cy,
       k: l.k, width: l.width, height: l.height, maxThetaDeg: l.max_theta_deg };
     const scale = omni.width / (c.front.width + (c.back ? c.back.width : 0));
@@ -279,7 +280,7 @@ export class PagePath {
     return { model: { front: scaled(lens(c.front)), back: scaled(lens(c.back)), rBack: c.r_back },
       rWo: omni.rotation, centreO: vec3(omni.centre),
       plane: c.plane_distance_m === null ? null : { normal: vec3(c.plane_normal), distanceM: c.plane_distance_m },
-      gainBgr: vec3(pose.gain ?? [1, 1, 1]) };
+      gainBgr: vec3(omni.gain ?? [1, 1, 1]) };
   }
 
   /** What the page drew, for the HUD and the tests. @param {number} t @param {number} nowNs
