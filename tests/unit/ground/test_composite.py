@@ -11,7 +11,7 @@ import pytest
 from teleview.common.cameras import ZoomOutOfRange
 from teleview.common.geometry import InvalidQuaternion, as_quat, quat_from_euler
 from teleview.common.rig import OmniConfig, RigConfig
-from teleview.ground.compositor import MODES, Compositor, Frame, FrameError
+from teleview.ground.compositor import MODES, Compositor, Frame, FrameError, Motion
 from teleview.ground.history import NS, AttitudeHistory, HistoryEmpty, TimeTooOld
 from teleview.ground.predict import InspectionPlane
 from teleview.sim.render import render_omni, render_ptz
@@ -170,6 +170,38 @@ def test_the_gain_is_measured_without_a_composite_as_a_composite_measures_it(
     comp._predictive.exposure.gain = np.ones(3)  # the same pair again is not measured again
     assert not comp.measure_gain(ptz=ptz, omni=dark, gimbal=turning(0, 30))
     assert tuple(comp.gain) == (1.0, 1.0, 1.0)
+
+
+@pytest.mark.parametrize("plane_m", [3.0, 6.0])
+def test_a_drifting_vehicle_is_predicted_through_the_plane(rig: RigConfig, plane_m: float) -> None:
+    """0.5 m of lateral drift during a 1 s delay while the gimbal pans 10°, the plane at 3 and 6 m: the
+    view moved through the plane beats the rotation alone by 6 dB and more against the true view from
+    where the vehicle is at display time (issue 31's warp and fill, offline)."""
+    world = default_world(plane_distance_m=plane_m)
+    plane = InspectionPlane(distance_m=plane_m)
+    capture = np.array([0.0, -0.5, 0.0])  # where the PTZ was, from where it is now
+    ptz = Frame(render_ptz(world, rig.ptz.model(), q(0), 5.0, size=(960, 540), centre=capture), 0, 5.0)
+    omni_at = capture + rig.omni.t_bo()
+    omni = Frame(render_omni(world, rig.omni.camera(), rig.omni.r_bo(), omni_at), 0)
+    true_view = render_ptz(world, rig.ptz.model(), q(10), 5.0, size=SIZE)
+    scores = {}
+    for name, motion in (("translation", Motion(tuple(capture), tuple(capture))), ("rotation only", None)):
+        out = Compositor(rig, plane=plane).compose(
+            mode="predictive",
+            ptz=ptz,
+            omni=omni,
+            gimbal=turning(0, 10),
+            display_ns=NS,
+            size=SIZE,
+            motion=motion,
+        )
+        scores[name] = float(cv2.PSNR(out.image, true_view))
+    print(
+        f"plane at {plane_m:g} m, PSNR dB against the true view:", {k: round(v, 1) for k, v in scores.items()}
+    )
+    assert scores["translation"] >= scores["rotation only"] + 6.0, scores
+    if plane_m == 6.0:
+        assert scores["translation"] >= 28.0, scores
 
 
 def test_parallax_through_the_inspection_plane(rig: RigConfig) -> None:

@@ -11,9 +11,15 @@ import pytest
 from teleview.common.geometry import optical_rotation, quat_from_euler
 from teleview.common.grid import cell_box, cell_pixels, grid_points, upsample
 from teleview.common.rig import RigConfig
-from teleview.ground.predict import apply_homography, border_distance, mixed_cells, ptz_homography
+from teleview.ground.predict import (
+    InspectionPlane,
+    apply_homography,
+    border_distance,
+    mixed_cells,
+    ptz_homography,
+)
 from teleview.sim.render import render_ptz
-from teleview.sim.world import World
+from teleview.sim.world import World, default_world
 
 SIZE = (960, 540)
 
@@ -60,6 +66,34 @@ def test_homography_with_a_zoom_change(world: World, rig: RigConfig) -> None:
     mask = overlap_mask(g, SIZE)
     assert mask.mean() > 0.9  # zooming in: the old frame covers the new view
     assert psnr_over(warped, after, mask) >= 35.0
+
+
+@pytest.mark.parametrize("plane_m", [3.0, 6.0])
+def test_the_plane_induced_homography_moves_a_render_to_the_render_from_the_moved_centre(
+    rig: RigConfig, plane_m: float
+) -> None:
+    """0.5 m of lateral drift (and a small pan) before a plane: the rotation alone leaves the shift on
+    screen, the plane-induced homography takes it out (issue 31's warp, exact on the plane)."""
+    world = default_world(plane_distance_m=plane_m)
+    plane = InspectionPlane(distance_m=plane_m)
+    cam = rig.ptz.model()
+    k = cam.intrinsics(8.0, SIZE)
+    qa, qb = q(0, 0), q(2, 1)
+    ca, cb = np.zeros(3), np.array([0.0, 0.5, 0.1])
+    before = render_ptz(world, cam, qa, 8.0, size=SIZE, centre=ca)
+    after = render_ptz(world, cam, qb, 8.0, size=SIZE, centre=cb)
+    ra, rb = optical_rotation(qa), optical_rotation(qb)
+    moved = ptz_homography(k, rb, ra, k, centres=(ca, cb), plane=plane)
+    still = ptz_homography(k, rb, ra, k)
+    assert np.allclose(ptz_homography(k, rb, ra, k, centres=(ca, cb), plane=InspectionPlane()), still)
+    scores = {}
+    for name, g in (("translation", moved), ("rotation only", still)):
+        mask = overlap_mask(g, SIZE)
+        scores[name] = psnr_over(cv2.warpPerspective(before, g, SIZE), after, mask)
+    print(f"plane at {plane_m:g} m, PSNR dB over the overlap:", {k: round(v, 1) for k, v in scores.items()})
+    assert scores["translation"] >= 35.0 and scores["translation"] >= scores["rotation only"] + 6.0, scores
+    with pytest.raises(ValueError, match="in front of the inspection plane"):
+        ptz_homography(k, rb, ra, k, centres=(np.array([plane_m + 1, 0, 0]), cb), plane=plane)
 
 
 def test_upsample_is_exact_for_affine_functions() -> None:

@@ -43,9 +43,32 @@ class InspectionPlane:
         return math.isinf(self.distance_m)
 
 
-def ptz_homography(k_out: F64, r_wp_display: Mat3, r_wp_capture: Mat3, k_capture: F64) -> F64:
-    """Homography from captured PTZ pixels to their place in the view at display time."""
-    return np.asarray(k_out @ r_wp_display.T @ r_wp_capture @ np.linalg.inv(k_capture))
+def ptz_homography(
+    k_out: F64,
+    r_wp_display: Mat3,
+    r_wp_capture: Mat3,
+    k_capture: F64,
+    *,
+    centres: tuple[F64, F64] | None = None,
+    plane: InspectionPlane | None = None,
+) -> F64:
+    """Homography from captured PTZ pixels to their place in the view at display time.
+
+    With the PTZ's centres at capture and at display (``centres``, world, m) and a ``plane`` at a finite
+    distance, it is the plane-induced one, ``K_out R_dᵀ (I - t nᵀ / d) R_c K_cap⁻¹`` for the centre's
+    motion ``t`` and the plane's distance ``d`` from the capture centre: exact for points on the plane, and
+    the rotation alone as ``d`` goes to infinity or ``t`` to zero."""
+    middle = np.eye(3)
+    if centres is not None and plane is not None and not plane.at_infinity:
+        capture, display = (np.asarray(c, np.float64) for c in centres)
+        n = np.asarray(plane.normal, np.float64)
+        depth = plane.distance_m - float(n @ capture)
+        if not depth > 0:
+            raise ValueError(
+                f"the PTZ's capture centre is not in front of the inspection plane ({depth:.3f} m)"
+            )
+        middle = middle - np.outer(display - capture, n) / depth
+    return np.asarray(k_out @ r_wp_display.T @ middle @ r_wp_capture @ np.linalg.inv(k_capture))
 
 
 def apply_homography(h: NDArray[np.floating[Any]], pixels: F64) -> tuple[F64, NDArray[np.bool_]]:

@@ -11,5 +11,6 @@ gimbal attitude at display time (design §4).
 """
 
 from teleview.ground.compositor.modes import MODES, Composite, CompositeMeta, Compositor, Frame, FrameError
+from teleview.ground.compositor.view import Motion
 
-__all__ = ["MODES", "Composite", "CompositeMeta", "Compositor", "Frame", "FrameError"]
+__all__ = ["MODES", "Composite", "CompositeMeta", "Compositor", "Frame", "FrameError", "Motion"]

@@ -30,7 +30,7 @@ from teleview.common.rig import RigConfig
 from teleview.common.sections import DISPLAY_MODES
 from teleview.ground.compositor.omni_fill import MAX_OMNI_STRIDE
 from teleview.ground.compositor.predictive import PredictiveCompositor
-from teleview.ground.compositor.view import CompositeView
+from teleview.ground.compositor.view import CompositeView, Motion
 from teleview.ground.history import AttitudeHistory
 from teleview.ground.paper import PaperBaseline, plane_homography
 from teleview.ground.predict import InspectionPlane, apply_homography, border_distance
@@ -188,6 +188,7 @@ class Compositor:
         zoom_mm: float | None = None,
         body: AttitudeHistory | None = None,
         ahead_ns: int = 0,
+        motion: Motion | None = None,
     ) -> Composite:
         """The view at ``display_ns`` in ``mode``; ``zoom_mm`` is the zoom now (default: the frame's).
 
@@ -205,6 +206,7 @@ class Compositor:
             zoom_mm=zoom_mm,
             body=body,
             ahead_ns=ahead_ns,
+            motion=motion,
         )
         omni_img = None if omni is None else omni.image
         image, fractions = self._render_mode(mode, job, job.ptz, omni, omni_img)
@@ -222,6 +224,7 @@ class Compositor:
         zoom_mm: float | None = None,
         body: AttitudeHistory | None = None,
         ahead_ns: int = 0,
+        motion: Motion | None = None,
     ) -> CompositeView:
         """What the view at ``display_ns`` (and ``ahead_ns``) is made of, each input checked: the
         attitudes, intrinsics and the omni's pose (:meth:`compose` renders it; the page takes it)."""
@@ -246,6 +249,10 @@ class Compositor:
         job.k_cap = self.ptz_model.intrinsics(focal_capture, (ptz_img.shape[1], ptz_img.shape[0]))
         job.k_out = self.ptz_model.intrinsics(focal_display, size)
         job.size = size
+        if motion is not None and not self.plane.at_infinity:  # at infinity a move changes nothing
+            job.centre_capture = np.asarray(motion.ptz_capture, np.float64)
+            job.centre_o = job.centre_o + np.asarray(motion.omni_capture, np.float64)
+            job.plane = self.plane
         return job
 
     def _render_mode(

@@ -189,6 +189,7 @@ class PredictiveCompositor:
             view.r_capture.tobytes(),
             view.r_wo.tobytes(),
             view.centre_o.tobytes(),
+            view.centre_capture.tobytes(),
         )
         if self._coarse_key != key or self._coarse_last is None:
             self._coarse_last = self.coarse(view, model)

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from teleview.common.cameras import DualFisheye, KannalaBrandt
 from teleview.common.geometry import Mat3, Quat
 from teleview.common.images import Image
-from teleview.ground.predict import ptz_homography
+from teleview.ground.predict import InspectionPlane, ptz_homography
 
 F64 = NDArray[np.float64]
 F32 = NDArray[np.float32]
@@ -35,11 +35,33 @@ class CompositeView:
     clamped: bool
     r_wo: Mat3 = field(default_factory=lambda: np.eye(3))
     centre_o: F64 = field(default_factory=lambda: np.zeros(3))
+    #: The PTZ's centre when it captured the frame, from its centre at display time (world, m): the
+    #: vehicle's motion in between. With a ``plane`` at a finite distance the PTZ is moved through it.
+    centre_capture: F64 = field(default_factory=lambda: np.zeros(3))
+    plane: InspectionPlane | None = None
 
     @property
     def homography(self) -> F64:
-        """Captured PTZ pixels to their place at display time."""
-        return ptz_homography(self.k_out, self.r_display, self.r_capture, self.k_cap)
+        """Captured PTZ pixels to their place at display time (through the plane if the vehicle moved)."""
+        moved = self.plane is not None and bool(np.any(self.centre_capture))
+        return ptz_homography(
+            self.k_out,
+            self.r_display,
+            self.r_capture,
+            self.k_cap,
+            centres=(self.centre_capture, np.zeros(3)) if moved else None,
+            plane=self.plane if moved else None,
+        )
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Where the vehicle was when each camera captured its picture, from the PTZ's centre at display time
+    (world, m): the PTZ's centre at its capture, and the vehicle's (the omni's offset added to it) at the
+    omni's. The view is then moved through the inspection plane, not only turned."""
+
+    ptz_capture: tuple[float, float, float]
+    omni_capture: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
