@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -25,22 +26,107 @@ def test_help_lists_the_subcommands() -> None:
     assert sub.returncode == 0 and "--scene-image" in sub.stdout and "--plane-distance" in sub.stdout
 
 
+Row = dict[str, Any]
+
+
 @pytest.fixture(scope="module")
-def acceptance(
-    tmp_path_factory: pytest.TempPathFactory,
-) -> dict[tuple[str, str, float, float], dict[str, float]]:
-    """One run of the acceptance subset: tau = 1.0 s at 30 °/s, the zoom cases, the ±40° yaw offsets."""
+def eval_rows(tmp_path_factory: pytest.TempPathFactory) -> list[Row]:
+    """One run of the acceptance subset: tau = 1.0 s at 30 °/s, the zoom cases, the ±40° yaw offsets,
+    and the translation cases."""
     path = tmp_path_factory.mktemp("eval") / "scores.json"
     out = run("eval", "prediction", "--delays", "1.0", "--rates", "30", "--json", str(path))
     assert out.returncode == 0, out.stderr
     assert "eval prediction" in out.stderr  # the progress bar
-    assert "predictive" in out.stdout and "yaw+40" in out.stdout
-    data = json.loads(path.read_text())
-    rows = {}
-    for c in data["cases"]:
-        assert set(c) == {"mode", "delay_s", "rate_deg_s", "case", "psnr_db", "ssim", "valid_fraction"}
-        rows[(c["case"], c["mode"], c["delay_s"], c["rate_deg_s"])] = c
+    assert "predictive" in out.stdout and "yaw+40" in out.stdout and "pan+drift" in out.stdout
+    rows: list[Row] = json.loads(path.read_text())["cases"]
+    keys = {"mode", "delay_s", "rate_deg_s", "case", "psnr_db", "ssim", "valid_fraction"}
+    keys |= {"speed_m_s", "plane_m", "depth_error", "trials"}
+    assert all(set(c) == keys for c in rows)
     return rows
+
+
+@pytest.fixture(scope="module")
+def acceptance(eval_rows: list[Row]) -> dict[tuple[str, str, float, float], dict[str, float]]:
+    """Today's cases (a hovering vehicle), by case, mode, delay and rate."""
+    return {
+        (c["case"], c["mode"], c["delay_s"], c["rate_deg_s"]): c for c in eval_rows if c["speed_m_s"] == 0
+    }
+
+
+def translation(rows: list[Row], case: str, mode: str, speed: float, plane: float) -> Row:
+    """The one row of a translation case."""
+    found = [
+        c for c in rows if (c["case"], c["mode"], c["speed_m_s"], c["plane_m"]) == (case, mode, speed, plane)
+    ]
+    assert len(found) == 1, (case, mode, speed, plane, found)
+    return found[0]
+
+
+def test_translation_is_predicted_through_the_plane(eval_rows: list[Row]) -> None:
+    """Issue 31: τ = 1 s, 0.5 m/s of lateral drift, the plane at 6 m: the prediction through the plane
+    beats the rotation alone by 6 dB and reaches 28 dB; at 3 m it beats it by 6 dB; every translation
+    case is scored rotation-only beside it."""
+    for plane in (3.0, 6.0):
+        pred = translation(eval_rows, "drift", "predictive", 0.5, plane)
+        rotation = translation(eval_rows, "drift", "predictive-rotation-only", 0.5, plane)
+        print(
+            f"drift 0.5 m/s, plane {plane} m: {pred['psnr_db']:.2f} dB,",
+            f"rotation only {rotation['psnr_db']:.2f}",
+        )
+        assert pred["psnr_db"] >= rotation["psnr_db"] + 6.0
+        assert pred["delay_s"] == 1.0
+        if plane == 6.0:
+            assert pred["psnr_db"] >= 28.0
+    moving = [c for c in eval_rows if c["speed_m_s"] != 0]
+    assert {"drift", "approach", "pan+drift"} <= {c["case"] for c in moving}
+    for c in moving:
+        if c["mode"] == "predictive":
+            translation(eval_rows, c["case"], "predictive-rotation-only", c["speed_m_s"], c["plane_m"])
+        assert c["plane_m"] in (3.0, 6.0)
+    assert all(c["plane_m"] is None for c in eval_rows if c["speed_m_s"] == 0)  # no --plane-distance
+
+
+def test_a_lying_rangefinder_costs_little(eval_rows: list[Row]) -> None:
+    """A rangefinder 10 % off either way costs at most 3 dB at 6 m, 0.5 m/s, τ = 1 s: the ground
+    measures the plane by the PTZ's own motion; taken as it reads, the lie costs far more."""
+    truthful = translation(eval_rows, "drift-range+0%", "predictive", 0.5, 6.0)
+    for lie in ("+10%", "-10%"):
+        refined = translation(eval_rows, f"drift-range{lie}", "predictive", 0.5, 6.0)
+        as_read = translation(eval_rows, f"drift-range{lie}", "predictive-rangefinder-only", 0.5, 6.0)
+        print(
+            f"range {lie}: {refined['psnr_db']:.2f} dB ({truthful['psnr_db']:.2f} truthful),",
+            f"as read {as_read['psnr_db']:.2f}",
+        )
+        assert refined["psnr_db"] >= truthful["psnr_db"] - 3.0
+        assert as_read["psnr_db"] < refined["psnr_db"] - 3.0  # the measuring is what holds it
+        assert refined["trials"] >= 3
+
+
+def test_todays_cases_are_scored_as_without_the_translation_cases(
+    acceptance: dict[tuple[str, str, float, float], Row], tmp_path: Path
+) -> None:
+    """With no drift, every case and mode scores as the rotation-only eval does (within 0.2 dB: here,
+    exactly; the moving cases' noise is drawn from a stream of their own)."""
+    path = tmp_path / "still.json"
+    out = run(
+        "eval",
+        "prediction",
+        "--delays",
+        "1.0",
+        "--rates",
+        "30",
+        "--no-translation",
+        "--no-progress",
+        "--json",
+        str(path),
+    )
+    assert out.returncode == 0, out.stderr
+    still = json.loads(path.read_text())["cases"]
+    assert still and all(c["speed_m_s"] == 0 for c in still)
+    for c in still:
+        with_translation = acceptance[(c["case"], c["mode"], c["delay_s"], c["rate_deg_s"])]
+        assert abs(with_translation["psnr_db"] - c["psnr_db"]) <= 0.2, (c, with_translation)
+    assert len(still) == len(acceptance)
 
 
 def test_predictive_beats_delayed_and_warp_only(acceptance: dict) -> None:  # type: ignore[type-arg]
@@ -74,6 +160,7 @@ def test_any_picture_and_an_inspection_plane(tmp_path: Path) -> None:
         str(picture),
         *args.split(),
         "--no-progress",
+        "--no-translation",
         "--json",
         str(path),
     )
@@ -95,6 +182,8 @@ def test_bad_arguments_are_named(tmp_path: Path) -> None:
     assert size.returncode == 2 and "WIDTHxHEIGHT" in size.stderr
     plane = run("eval", "prediction", "--plane-distance", "-3", "--no-progress")
     assert plane.returncode == 2 and "--plane-distance must be positive" in plane.stderr
+    position = run("eval", "prediction", "--position-noise-m", "-0.1", "--no-progress")
+    assert position.returncode == 2 and "--position-noise-m must be within" in position.stderr
     noise = run("eval", "prediction", "--imu-noise-deg", "-1", "--no-progress")
     assert noise.returncode == 2 and "imu_noise_deg must be >= 0" in noise.stderr
 

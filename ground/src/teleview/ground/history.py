@@ -28,6 +28,8 @@ from teleview.common.geometry import (
 )
 
 NS = 1_000_000_000
+#: How far ahead of the ground clock a capture stamp may be before it is refused as a bad stamp.
+FUTURE_TOLERANCE_NS = 2_000_000_000
 
 
 #: A measured rate beyond this is no gimbal's (a fast one turns at 10 rad/s), rad/s: refused, since the
@@ -205,6 +207,18 @@ class AttitudeHistory:
         if t == t0:
             return Lookup(self._q[i - 1], 0, False)
         return Lookup(slerp(self._q[i - 1], self._q[i], (t - t0) / (t1 - t0)), 0, False)
+
+    def smoothed(self, t_ns: int, half_window_ns: int) -> Quat:
+        """The mean of the samples within ``half_window_ns`` of ``t_ns`` (an IMU's noise averaged, for a
+        time in the past that a window fits round), or :meth:`at` where fewer than three are there."""
+        with self._lock:
+            lo = bisect.bisect_left(self._t, t_ns - half_window_ns)
+            hi = bisect.bisect_right(self._t, t_ns + half_window_ns)
+            if hi - lo < 3 or hi == len(self._t):
+                return self.at(t_ns)
+            ref = self._q[lo]
+            total = sum((q if float(np.dot(q, ref)) >= 0 else -q) for q in self._q[lo:hi])
+            return as_quat(np.asarray(total) / (hi - lo))
 
     def at(self, t_ns: int) -> Quat:
         """The attitude quaternion at ``t_ns`` (see :meth:`lookup`)."""

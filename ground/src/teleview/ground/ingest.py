@@ -21,7 +21,7 @@ from teleview.common import annexb, chunks, keys, messages
 from teleview.common.clock import ClockOffsetEstimator, RemoteClock
 from teleview.common.handoff import Latest
 from teleview.ground.frame_queue import FrameQueue, Received, put_frame
-from teleview.ground.history import AttitudeHistory, Commanded
+from teleview.ground.history import FUTURE_TOLERANCE_NS, AttitudeHistory, Commanded
 from teleview.ground.link_report import ReceptionStats
 from teleview.ground.stages import StageCpu
 
@@ -31,8 +31,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("teleview.ground")
 MAX_FRAME_BYTES = 8 * 1024 * 1024
-#: How far ahead of the ground clock a capture stamp may be before it is refused as a bad stamp.
-FUTURE_TOLERANCE_NS = 2_000_000_000
 #: Attitude samples remembered to recognise a repeat (a few seconds at 100 Hz).
 RECENT_ATTITUDE = 512
 

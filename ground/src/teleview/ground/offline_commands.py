@@ -51,6 +51,18 @@ def _register_eval(groups: Groups) -> None:
     p.add_argument(
         "--rate-limit-deg-s", type=float, default=120.0, help="gimbal rate limit, degrees per second"
     )
+    p.add_argument(
+        "--position-noise-m",
+        type=float,
+        default=0.002,
+        metavar="M",
+        help="the autopilot's local position noise, metres (1 sigma; default 0.002)",
+    )
+    p.add_argument(
+        "--no-translation",
+        action="store_true",
+        help="leave out the translation cases (drift, approach, pan+drift, the rangefinder's depth errors)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -144,6 +156,8 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
         values = getattr(args, name) or []
         if any(not v > 0 for v in values):
             raise UsageError(f"--{name} must be positive numbers, got {values}")
+    if not 0 <= args.position_noise_m <= 1:
+        raise UsageError(f"--position-noise-m must be within 0..1 m, got {args.position_noise_m}")
     try:
         texture = load_texture(args.scene_image) if args.scene_image else None
     except ValueError as exc:
@@ -157,6 +171,9 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
     world = default_world(texture=texture, plane_distance_m=args.plane_distance)
     plane = InspectionPlane(distance_m=args.plane_distance) if args.plane_distance else None
     cases = ev.standard_cases(tuple(args.delays or ev.DELAYS_S), tuple(args.rates or ev.RATES_DEG_S))
+    if not args.no_translation:
+        delays = args.delays or ev.DELAYS_S
+        cases += ev.translation_cases(1.0 if 1.0 in delays else delays[0])
     scores = ev.evaluate(
         rig=rig,
         truth=truth,
@@ -166,6 +183,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
         plane=plane,
         dynamics=dynamics,
         seed=args.seed,
+        position_noise_m=args.position_noise_m,
         progress=not args.no_progress,
     )
     print(ev.format_table(scores))
@@ -176,6 +194,8 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
             "scene": args.scene_image or "built-in",
             "plane_distance_m": args.plane_distance,
             "seed": args.seed,
+            "position_noise_m": args.position_noise_m,
+            "velocity_noise_m_s": ev.VELOCITY_NOISE_M_S,
             "gimbal": {
                 "rate_limit_deg_s": args.rate_limit_deg_s,
                 "lag_s": args.lag_s,

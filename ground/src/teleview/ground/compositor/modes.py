@@ -249,10 +249,11 @@ class Compositor:
         job.k_cap = self.ptz_model.intrinsics(focal_capture, (ptz_img.shape[1], ptz_img.shape[0]))
         job.k_out = self.ptz_model.intrinsics(focal_display, size)
         job.size = size
-        if motion is not None and not self.plane.at_infinity:  # at infinity a move changes nothing
+        plane = self.plane if motion is None or motion.plane is None else motion.plane
+        if motion is not None and not plane.at_infinity:  # at infinity a move changes nothing
             job.centre_capture = np.asarray(motion.ptz_capture, np.float64)
             job.centre_o = job.centre_o + np.asarray(motion.omni_capture, np.float64)
-            job.plane = self.plane
+            job.plane = plane
         return job
 
     def _render_mode(

@@ -113,7 +113,7 @@ class PredictiveCompositor:
                 np.zeros(shape, bool),
                 np.zeros(shape, np.int8),
             )
-        uv, ok, lens = omni_map(model, grid, view, self.plane)
+        uv, ok, lens = omni_map(model, grid, view, view.plane or self.plane)
         # Where the omni has nothing, the PTZ is used at full weight right up to its edge.
         return Coarse(grid, np.where(ok, weight, ptz_in.astype(np.float64)), uv, ok, lens)
 
@@ -190,6 +190,7 @@ class PredictiveCompositor:
             view.r_wo.tobytes(),
             view.centre_o.tobytes(),
             view.centre_capture.tobytes(),
+            view.plane,
         )
         if self._coarse_key != key or self._coarse_last is None:
             self._coarse_last = self.coarse(view, model)
@@ -211,5 +212,7 @@ class PredictiveCompositor:
         (:func:`.omni_fill.run_maps`) float maps on the grid's first composite and fixed point after that."""
         if self._maps_kept is None:
             stride = omni_stride(c, view.size, self.max_omni_stride) if self.max_omni_stride > 1 else 1
-            self._maps_kept = Maps(stride, functools.partial(lens_seam, view, model, c, self.plane))
+            self._maps_kept = Maps(
+                stride, functools.partial(lens_seam, view, model, c, view.plane or self.plane)
+            )
         return self._maps_kept

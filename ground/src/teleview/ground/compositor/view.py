@@ -62,6 +62,9 @@ class Motion:
 
     ptz_capture: tuple[float, float, float]
     omni_capture: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: The plane to move through, its distance from the PTZ's centre at display (a rangefinder's);
+    #: None: the compositor's configured plane.
+    plane: InspectionPlane | None = None
 
 
 @dataclass(frozen=True)
