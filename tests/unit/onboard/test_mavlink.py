@@ -14,8 +14,8 @@ import pytest
 from teleview.common.devices import MavlinkGimbal
 from teleview.common.geometry import euler_from_quat, quat_from_euler
 from teleview.onboard.gimbal.base import AttitudeReading, GimbalError
-from teleview.onboard.gimbal.mavlink import BootClock, MavlinkGimbalDriver
-from teleview.onboard.gimbal.mavlink_link import MavlinkLink, load_signing_key, mavlink2
+from teleview.onboard.gimbal.mavlink import MavlinkGimbalDriver
+from teleview.onboard.gimbal.mavlink_link import BootClock, MavlinkLink, load_signing_key, mavlink2
 
 LOOP = "127.0.0.1"
 VEHICLE = mavlink2.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME

@@ -20,7 +20,8 @@ from teleview.common.session import COMMANDS, FRAMES, publisher
 from teleview.ground.compositor import Frame
 from teleview.ground.decode import Decoding
 from teleview.ground.frame_queue import frame_queue
-from teleview.ground.history import AttitudeHistory, HistoryError
+from teleview.ground.history import AttitudeHistory
+from teleview.ground.positions import PositionHistory, HistoryError
 from teleview.ground.ingest import Ingest, new_arrivals
 from teleview.ground.service import command_model
 from teleview.ground.shown import CAMERAS, Shown
@@ -52,6 +53,7 @@ class LiveCameras(ServiceBase):
             arrivals=new_arrivals(),  # nothing composes: nothing waits on them
             history=self.history,
             body=AttitudeHistory(duration_s=10.0),
+            positions=PositionHistory(),  # not listened to: a calibration does not move the view
             commands=command_model(rig, feed_forward=False),
             cpu=self.cpu,
             rejected=self.rejected,

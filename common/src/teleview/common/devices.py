@@ -129,6 +129,39 @@ class MavlinkGimbal(GimbalBase, frozen=True, tag="mavlink"):
 GimbalConfig = SimGimbal | MavlinkGimbal
 
 
+class AutopilotBase(msgspec.Struct, forbid_unknown_fields=True, frozen=True, tag_field="type"):
+    pass
+
+
+class SimAutopilot(AutopilotBase, frozen=True, tag="sim"):
+    """The vehicle simulated in-process (``teleview.sim.vehicle``): a hover wander of ``spread_m`` (1
+    sigma) over ``wander_s``, a commanded ``velocity_m_s`` (NED), and a rangefinder to an inspection
+    plane ``range_plane_m`` ahead (north; None: no rangefinder)."""
+
+    rate_hz: Rate = 50.0
+    spread_m: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.1
+    wander_s: Annotated[float, msgspec.Meta(ge=0.1, le=600)] = 3.0
+    velocity_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    range_plane_m: Annotated[float, msgspec.Meta(gt=0, le=200)] | None = None
+    seed: int = 0
+
+
+class MavlinkAutopilot(AutopilotBase, frozen=True, tag="mavlink"):
+    """An autopilot over MAVLink 2 on a link of its own (a component apart from the gimbal): its local
+    position (``LOCAL_POSITION_NED`` or ``ODOMETRY``), attitude and ``DISTANCE_SENSOR``."""
+
+    endpoint: str = "udp:127.0.0.1:14570"
+    bind: str = "udp:127.0.0.1:0"
+    system_id: Annotated[int, msgspec.Meta(ge=1, le=255)] = 245
+    component_id: Annotated[int, msgspec.Meta(ge=1, le=255)] = 190
+    signing_key_file: str | None = None
+    heartbeat_s: Annotated[float, msgspec.Meta(gt=0, le=10)] = 1.0
+    link_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 2.0
+
+
+AutopilotConfig = SimAutopilot | MavlinkAutopilot
+
+
 class SimBoard(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     """A calibration board in the simulated scene (for ``teleview calibrate capture`` against the
     simulator): facing the rig ``distance_m`` away, in the direction ``yaw_deg``/``pitch_deg`` of the body."""
@@ -160,6 +193,8 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     # for 40 % more encoding (``teleview bench codec``), and a still body codes it only until refined.
     omni: CameraConfig = SimCamera(fps=15.0, bitrate_mbps=2.0, preset="superfast")
     gimbal: GimbalConfig = SimGimbal()
+    #: The vehicle's autopilot, for its position (None: none; the prediction is then rotation-only).
+    autopilot: AutopilotConfig | None = None
     limits: GimbalLimits = GimbalLimits()
     command_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 0.5
     zoom_mm: Annotated[float, msgspec.Meta(gt=0)] = 5.0

@@ -86,6 +86,12 @@ def body_attitude(vehicle: str) -> str:
     return _key(vehicle, "body", "attitude")
 
 
+def body_pose(vehicle: str) -> str:
+    """``teleview/{v}/body/pose``: the vehicle's position, velocity and rangefinder (beside its attitude on
+    ``body/attitude``, which recordings made before it carry alone)."""
+    return _key(vehicle, "body", "pose")
+
+
 def gimbal_cmd(vehicle: str) -> str:
     return _key(vehicle, "gimbal", "cmd")
 

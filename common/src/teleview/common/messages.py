@@ -11,7 +11,7 @@ from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
-SCHEMA: tuple[int, int] = (1, 7)
+SCHEMA: tuple[int, int] = (1, 8)
 MAX_MESSAGE_BYTES = 64 * 1024
 #: A number that is one: NaN and the infinities fail the bounds, so a message carrying one is refused as
 #: malformed (and counted) before any service acts on it.
@@ -95,6 +95,22 @@ class AttitudeSample(Message, kw_only=True):
     flags: int = 0
 
 
+class BodyPose(Message, kw_only=True):
+    """The vehicle's local position (NED, m) and velocity (m/s) from its autopilot, its attitude when the
+    autopilot gives one, and the rangefinder's newest distance to the inspection surface when there is
+    one (m, and when it was measured). ``covariance``: the position's (x, y, z variances, m², as the
+    autopilot gives them; None when it does not)."""
+
+    capture_ns: int
+    position: tuple[Finite, Finite, Finite]
+    velocity: tuple[Finite, Finite, Finite]
+    q: tuple[Finite, Finite, Finite, Finite] | None = None
+    covariance: tuple[Finite, Finite, Finite] | None = None
+    source: Literal["local_position_ned", "odometry", "sim"] = "local_position_ned"
+    range_m: Finite | None = None
+    range_ns: int | None = None
+
+
 class GimbalCommand(Message, kw_only=True):
     """A set-point for the gimbal: rates (deg/s) or angles (deg, earth frame), and optionally a zoom."""
 
@@ -144,6 +160,12 @@ class CompositeHeader(Message, kw_only=True):
     # Each stream's coded quality, for the pictures shown: the encoder's ``qp`` and ``psnr_db`` (of
     # the picture against its input) and ``bpp`` (bits per pixel of its access unit).
     quality: dict[str, dict[str, float]] = {}
+    # Prediction through the vehicle's motion: its speed (m/s) and the plane's distance (m) the view was
+    # moved through, and where that came from ("config", "rangefinder"), or why the view was only
+    # turned ("no pose", "refused: jump", ...).
+    speed_m_s: float | None = None
+    plane_m: float | None = None
+    translation: str = ""
 
 
 Mat3Rows = tuple[Finite, Finite, Finite, Finite, Finite, Finite, Finite, Finite, Finite]

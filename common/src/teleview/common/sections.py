@@ -36,6 +36,10 @@ class GroundConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     feed_forward: bool = True
     #: Start a render just after an attitude sample arrives (by up to 5 ms), and at once on a command.
     attitude_trigger: bool = True
+    #: The inspection plane's distance ahead (north of the vehicle, m) that the view is moved through
+    #: when the vehicle moves (``body/pose``); a rangefinder's reading replaces it. None: no plane but
+    #: the rangefinder's (without one, the prediction is rotation-only).
+    plane_m: Annotated[float, msgspec.Meta(gt=0, le=200)] | None = None
 
 
 class PageTls(msgspec.Struct, forbid_unknown_fields=True, frozen=True):

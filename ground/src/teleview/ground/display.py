@@ -12,16 +12,19 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
 import cv2
+import numpy as np
 import zenoh
 
 from teleview.common import messages
 from teleview.common.geometry import Quat, euler_from_quat
 from teleview.common.handoff import Delay, InOrder
 from teleview.common.rig import RigConfig
-from teleview.ground.compositor import Composite, Compositor, Frame, FrameError
+from teleview.ground.compositor import Composite, Compositor, Frame, FrameError, Motion
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.ingest import Arrivals, Arrived
 from teleview.ground.pacing import DisplayClock, RenderPacer
+from teleview.ground.positions import PositionHistory
+from teleview.ground.predict import InspectionPlane
 from teleview.ground.shown import Shown
 from teleview.ground.stages import FrameTimes, StageCpu, StageStats
 
@@ -44,6 +47,8 @@ class DisplaySettings:
     ahead_ns: int
     delay: Delay
     render_on_attitude: bool
+    #: The configured inspection plane's distance (m; None: only a rangefinder's).
+    plane_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -59,6 +64,22 @@ class _Composed:
     arrival: int  # that sample's arrival (ground clock)
     display_ns: int
     times: dict[str, FrameTimes | None]
+    moving: _Moving | None = None
+
+
+@dataclass(frozen=True)
+class _Moving:
+    """How a composite was predicted through the vehicle's motion (None: only turned), and why."""
+
+    motion: Motion | None
+    translation: str
+    speed_m_s: float | None
+
+
+def _moving_plane_m(moving: _Moving | None) -> float | None:
+    """The distance of the plane a composite was moved through (None: it was only turned)."""
+    plane = None if moving is None or moving.motion is None else moving.motion.plane
+    return None if plane is None else round(plane.distance_m, 3)
 
 
 def quat_tuple(q: Quat) -> tuple[float, float, float, float]:
@@ -83,6 +104,7 @@ class Display:
         arrivals: Arrivals,
         history: AttitudeHistory,
         body: AttitudeHistory,
+        positions: PositionHistory,
         pacer: RenderPacer,
         cpu: StageCpu,
         rerun: RerunLogger | None = None,
@@ -90,7 +112,12 @@ class Display:
         self.rig, self.settings = rig, settings
         self.shown, self.arrivals, self.history, self.body = shown, arrivals, history, body
         self.pacer, self.cpu, self.rerun = pacer, cpu, rerun
-        self.compositor = Compositor(rig)
+        self.positions = positions
+        plane = None if settings.plane_m is None else InspectionPlane(distance_m=settings.plane_m)
+        self.compositor = Compositor(rig, plane=plane)
+        #: How the last composite was predicted through the vehicle's motion: the plane's source, or
+        #: why it was only turned (:meth:`PositionHistory.motion`).
+        self.translation = "no pose"
         self.stage_stats = StageStats()
         self.latencies_ms: deque[float] = deque(maxlen=4096)
         self.compose_ms: deque[float] = deque(maxlen=4096)  # the compositor's own wall time per composite
@@ -174,6 +201,15 @@ class Display:
     ) -> None:
         display = time.time_ns()
         mode = self.settings.mode if view == "composite" else "delayed"
+        motion = None
+        if view == "composite":
+            motion, self.translation = self.positions.motion(
+                ptz_capture_ns=ptz.capture_ns,
+                omni_capture_ns=None if omni is None else omni.capture_ns,
+                display_ns=display + self.settings.ahead_ns,
+                plane=self.compositor.plane,
+                now_ns=display,
+            )
         try:
             with self.cpu.stage("compose"):
                 started = time.perf_counter_ns()
@@ -186,13 +222,21 @@ class Display:
                     size=self.settings.size,
                     body=self.body if len(self.body) else None,
                     ahead_ns=self.settings.ahead_ns if view == "composite" else 0,
+                    motion=motion,
                 )
                 if view == "composite":
                     self.compose_ms.append((time.perf_counter_ns() - started) / 1e6)
         except (HistoryError, FrameError, ValueError, cv2.error) as exc:  # counted; the loop goes on
             self.errors[type(exc).__name__] += 1
             return
-        self._to_encoder.put(_Composed(view, mode, out, ptz, omni, seq, arrival, display, times))
+        moving = _Moving(motion, self.translation, self._speed()) if view == "composite" else None
+        self._to_encoder.put(_Composed(view, mode, out, ptz, omni, seq, arrival, display, times, moving))
+
+    def _speed(self) -> float | None:
+        try:
+            return float(np.linalg.norm(self.positions.velocity()))
+        except HistoryError:
+            return None
 
     def _measure_gain(self, ptz: Frame, omni: Frame) -> None:
         try:
@@ -259,6 +303,11 @@ class Display:
             ptz_seq=item.ptz.seq,
             omni_seq=0 if item.omni is None else item.omni.seq,
             quality=self.shown.qualities(),
+            speed_m_s=None
+            if item.moving is None or item.moving.speed_m_s is None
+            else round(item.moving.speed_m_s, 3),
+            plane_m=_moving_plane_m(item.moving),
+            translation="" if item.moving is None else item.moving.translation,
         )
 
     def _publish(self, item: _Composed) -> None:

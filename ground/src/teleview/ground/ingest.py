@@ -23,6 +23,7 @@ from teleview.common.handoff import Latest
 from teleview.ground.frame_queue import FrameQueue, Received, put_frame
 from teleview.ground.history import FUTURE_TOLERANCE_NS, AttitudeHistory, Commanded
 from teleview.ground.link_report import ReceptionStats
+from teleview.ground.positions import BadPose, PositionHistory
 from teleview.ground.stages import StageCpu
 
 if TYPE_CHECKING:
@@ -95,6 +96,7 @@ class Ingest:
         arrivals: Arrivals,
         history: AttitudeHistory,
         body: AttitudeHistory,
+        positions: PositionHistory,
         commands: CommandModel,
         cpu: StageCpu,
         rejected: Counter[str],
@@ -102,6 +104,8 @@ class Ingest:
     ) -> None:
         self.queues, self.shown, self.arrivals = queues, shown, arrivals
         self.history, self.body, self.commands = history, body, commands
+        self.positions = positions
+        self._range_ns: int | None = None
         self.cpu, self.rejected, self.rerun = cpu, rejected, rerun
         self.clock = ClockOffsetEstimator()
         self.received: Counter[str] = Counter()
@@ -260,6 +264,24 @@ class Ingest:
         seq = msg.seq
         self.arrivals.update(lambda old: None if old is None else old.with_attitude(seq, arrival, capture))
         self.after_attitude()
+
+    def on_pose(self, sample: zenoh.Sample) -> None:
+        """``body/pose``: the vehicle's position and velocity, and the rangefinder's reading, into the
+        position history; what it refuses is counted there, and turns the prediction rotation-only."""
+        now = time.time_ns()
+        try:
+            msg = messages.decode(sample.payload.to_bytes(), messages.BodyPose)
+        except messages.MessageError as exc:
+            self.positions.refuse(f"pose_{exc.reason}", now)
+            return
+        try:
+            self.positions.add(self.clock.to_local(msg.capture_ns), msg.position, msg.velocity, now_ns=now)
+            if msg.range_m is not None and msg.range_ns is not None and msg.range_ns != self._range_ns:
+                self._range_ns = msg.range_ns
+                self.positions.add_range(self.clock.to_local(msg.range_ns), msg.range_m, now_ns=now)
+        except BadPose:
+            return  # counted by the history
+        self.received["pose"] += 1
 
     def on_body(self, sample: zenoh.Sample) -> None:
         msg = self._attitude(sample, "body")

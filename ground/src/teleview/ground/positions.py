@@ -86,9 +86,15 @@ class PositionHistory:
         return len(self._t)
 
     def _refuse(self, reason: str, message: str, now_ns: int) -> BadPose:
-        self.rejected[reason] += 1
-        self.last_refusal = (reason, now_ns)
+        self.refuse(reason, now_ns)
         return BadPose(reason, message)
+
+    def refuse(self, reason: str, now_ns: int) -> None:
+        """Count a sample refused before it reached here (one that would not decode): the prediction is
+        rotation-only for a while, as after any refusal."""
+        with self._lock:
+            self.rejected[reason] += 1
+            self.last_refusal = (reason, now_ns)
 
     def add(self, t_ns: int, position: ArrayLike, velocity: ArrayLike, *, now_ns: int) -> None:
         """Store a sample stamped ``t_ns``; raises :class:`BadPose` (counted) if it is refused."""

@@ -39,6 +39,7 @@ from teleview.ground.history import AttitudeHistory
 from teleview.ground.ingest import Arrivals, CommandModel, Ingest, new_arrivals
 from teleview.ground.pacing import CpuPressure, RenderPacer
 from teleview.ground.page_feed import PageFeed
+from teleview.ground.positions import PositionHistory
 from teleview.ground.shown import CAMERAS, Shown
 from teleview.ground.stages import StageCpu
 
@@ -75,6 +76,7 @@ class GroundService(ServiceBase):
         # Long enough for any delay the display may be set to while it runs (at most 10 s).
         self.history = AttitudeHistory(duration_s=HISTORY_S)
         self.body = AttitudeHistory(duration_s=HISTORY_S)
+        self.positions = PositionHistory(duration_s=HISTORY_S)
         self.rejected: Counter[str] = Counter()
         arrived = shared_condition()  # the cameras' queues share it: one decode thread takes from both
         self.queues = {cam: frame_queue(self.delay, arrived) for cam in CAMERAS}
@@ -85,6 +87,7 @@ class GroundService(ServiceBase):
             arrivals=arrivals,
             history=self.history,
             body=self.body,
+            positions=self.positions,
             commands=command_model(rig, settings.feed_forward),
             cpu=self.cpu,
             rejected=self.rejected,
@@ -92,7 +95,13 @@ class GroundService(ServiceBase):
         )
         self._pub_keyframe: dict[str, zenoh.Publisher] = {}
         display = DisplaySettings(
-            settings.size, settings.mode, jpeg_quality, self.ahead_ns, self.delay, settings.attitude_trigger
+            settings.size,
+            settings.mode,
+            jpeg_quality,
+            self.ahead_ns,
+            self.delay,
+            settings.attitude_trigger,
+            plane_m=settings.plane_m,
         )
         self._make_decoding_and_display(display, shown, arrivals)
         self.page_feed = PageFeed(
@@ -123,6 +132,7 @@ class GroundService(ServiceBase):
             arrivals=arrivals,
             history=self.history,
             body=self.body,
+            positions=self.positions,
             pacer=self.pacer,
             cpu=self.cpu,
             rerun=self.rerun,
@@ -171,6 +181,7 @@ class GroundService(ServiceBase):
             ),
             session.declare_subscriber(keys.gimbal_attitude(v), ingest.on_attitude),
             session.declare_subscriber(keys.body_attitude(v), ingest.on_body),
+            session.declare_subscriber(keys.body_pose(v), ingest.on_pose),
             session.declare_subscriber(keys.gimbal_cmd(v), ingest.on_command),
             session.declare_subscriber(keys.display_delay(v), self._on_delay),
         )
@@ -271,6 +282,9 @@ class GroundService(ServiceBase):
             gimbal={
                 "attitude_samples": len(self.history),
                 **{f"history_rejected_{k}": v for k, v in dict(self.history.rejected).items()},
+                "positions": len(self.positions),
+                **{f"pose_rejected_{k}": v for k, v in dict(self.positions.rejected).items()},
+                "translation": self.display.translation,
             },
             commands=self._counters(),
             peers=self.peers.health() if self.peers is not None else {},

@@ -1,7 +1,8 @@
 """``teleview onboard``: cameras and gimbal of one vehicle, published on Zenoh (design §2).
 
 The wiring: the cameras' streams into the frame publisher (:mod:`teleview.onboard.frame_publisher`:
-pacing, link adaptation, keyframe requests), gimbal and body attitude out, gimbal commands through the
+pacing, link adaptation, keyframe requests), gimbal and body attitude out, the autopilot's pose out
+(:mod:`teleview.onboard.autopilot`), gimbal commands through the
 command gate (:mod:`teleview.onboard.command_gate`: limits, watchdog), the clock queryable
 (:func:`teleview.common.clock.answer_clock_query`), a liveliness token and health once a second.
 """
@@ -17,7 +18,9 @@ from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
+import numpy as np
 import zenoh
+from numpy.typing import NDArray
 
 from teleview.common import keys, messages
 from teleview.common.clock import answer_clock_query
@@ -27,6 +30,8 @@ from teleview.common.geometry import IDENTITY_QUAT, Quat
 from teleview.common.rig import RigConfig
 from teleview.common.service import ServiceBase
 from teleview.common.session import ATTITUDE, FRAMES, publisher
+from teleview.onboard.autopilot.base import PoseReading, RangeReading
+from teleview.onboard.autopilot.factory import make_autopilot
 from teleview.onboard.camera.factory import make_camera
 from teleview.onboard.camera.stream import CameraStream
 from teleview.onboard.command_gate import CommandGate
@@ -38,6 +43,7 @@ if TYPE_CHECKING:
     from teleview.onboard.camera.sim import SimSources
     from teleview.sim.world import World
 
+F64 = NDArray[np.float64]
 log = logging.getLogger("teleview.onboard")
 #: How long a stop waits for the simulated world still being made (a cold cache's build is not waited for).
 WORLD_WAIT_S = 2.0
@@ -59,6 +65,9 @@ class OnboardService(ServiceBase):
         self.streams: dict[str, CameraStream] = {}
         self._world: concurrent.futures.Future[World] | None = None  # the simulated world, being made
         self.gimbal = make_gimbal(self.config.gimbal)
+        autopilot = self.config.autopilot
+        self.autopilot = None if autopilot is None else make_autopilot(autopilot)
+        self.poses_published = 0
         self.rejected: Counter[str] = Counter()
         verifier = verifier_for(
             self.config.command_senders,
@@ -93,6 +102,7 @@ class OnboardService(ServiceBase):
         self._pub = {
             "attitude": publisher(session, keys.gimbal_attitude(v), ATTITUDE),
             "body": publisher(session, keys.body_attitude(v), ATTITUDE),
+            "pose": publisher(session, keys.body_pose(v), ATTITUDE),
         }
         self.declare(
             session.declare_queryable(
@@ -111,6 +121,9 @@ class OnboardService(ServiceBase):
         self.gimbal.on_attitude(self._publish_attitude)
         self.gimbal.on_body(self._publish_body)
         self.gimbal.connect()
+        if self.autopilot is not None:
+            self.autopilot.on_pose(self._publish_pose)
+            self.autopilot.connect()
         # Up before the cameras start: their devices open on their own threads (a missing one is retried,
         # never a failed start), and the first frame then always follows "up".
         self.announce_up()
@@ -155,6 +168,7 @@ class OnboardService(ServiceBase):
                 gimbal=self._gimbal_q,
                 zoom_mm=lambda: self.gate.zoom_mm,
                 body=self._body_q,
+                centre=self._centre,
             )
         for name, cfg in (("ptz", self.config.ptz), ("omni", self.config.omni)):
             stream = CameraStream(
@@ -176,6 +190,32 @@ class OnboardService(ServiceBase):
     def _body_q(self) -> Quat:
         reading = self.gimbal.latest_body()
         return IDENTITY_QUAT if reading is None else reading.q
+
+    def _centre(self) -> F64:
+        """Where the vehicle is (world, m): the autopilot's position, or the origin without one."""
+        centre = None if self.autopilot is None else self.autopilot.centre()
+        return np.zeros(3) if centre is None else centre
+
+    def _publish_pose(self, pose: PoseReading, newest_range: RangeReading | None) -> None:
+        """The autopilot's pose on ``body/pose``, as it said it (the ground refuses what no vehicle does)."""
+
+        def three(v: F64) -> tuple[float, float, float]:
+            return (float(v[0]), float(v[1]), float(v[2]))
+
+        q = pose.q
+        message = messages.BodyPose(
+            seq=self._next_seq("pose"),
+            capture_ns=pose.capture_ns,
+            position=three(pose.position),
+            velocity=three(pose.velocity),
+            q=None if q is None else (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+            covariance=None if pose.covariance is None else three(pose.covariance),
+            source=pose.source,
+            range_m=None if newest_range is None else newest_range.distance_m,
+            range_ns=None if newest_range is None else newest_range.capture_ns,
+        )
+        self._pub["pose"].put(messages.encode(message))
+        self.poses_published += 1
 
     def _attitude_message(self, key: str, reading: AttitudeReading) -> bytes:
         q = reading.q
@@ -216,6 +256,12 @@ class OnboardService(ServiceBase):
                 **self.gimbal.link(),
                 "attitude_published": self.attitude_published,
                 "attitude_hz": round(self.attitude_hz(), 1),
+                **(
+                    {}
+                    if self.autopilot is None
+                    else {f"autopilot_{k}": v for k, v in self.autopilot.link().items()}
+                ),
+                "poses_published": self.poses_published,
             },
             commands=self.gate.counters(),
             peers=self.peers.health() if self.peers is not None else {},
@@ -229,6 +275,8 @@ class OnboardService(ServiceBase):
         for stream in self.streams.values():
             stream.request_stop()  # all cameras at once: each may be in the middle of a frame
         self.gimbal.close()
+        if self.autopilot is not None:
+            self.autopilot.close()
         for stream in self.streams.values():
             stream.join()
         if self._world is not None and not self._world.done():

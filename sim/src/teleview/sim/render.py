@@ -142,6 +142,7 @@ def render_ptz_fast(
     *,
     size: tuple[int, int] | None = None,
     step: int = 16,
+    centre: F64 | None = None,
 ) -> Image:
     """:func:`render_ptz` for live use: texture coordinates on a coarse grid, upsampled, one remap.
 
@@ -150,7 +151,7 @@ def render_ptz_fast(
     never leave the cache. Worlds with an inspection plane take the exact path.
     """
     if world.plane is not None:
-        return render_ptz(world, camera, q_wg, focal_mm, size=size)
+        return render_ptz(world, camera, q_wg, focal_mm, size=size, centre=centre)
     width, height = size or (camera.width, camera.height)
     k = camera.intrinsics(focal_mm, (width, height))
     r = optical_rotation(q_wg)

@@ -10,6 +10,7 @@ from concurrent.futures import Future
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from teleview.common.devices import SimCamera
 from teleview.common.geometry import Quat, quat_to_matrix
@@ -18,6 +19,8 @@ from teleview.common.rig import RigConfig
 from teleview.onboard.camera.base import Camera, CameraError, CapturedFrame
 from teleview.sim.render import render_omni_fast, render_ptz_fast
 from teleview.sim.world import World
+
+F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -30,6 +33,8 @@ class SimSources:
     gimbal: Callable[[], Quat]
     zoom_mm: Callable[[], float]
     body: Callable[[], Quat]
+    #: Where the vehicle is (world, m): the cameras render from there.
+    centre: Callable[[], F64] = lambda: np.zeros(3)
 
 
 class SimCameraDriver(Camera):
@@ -90,22 +95,27 @@ class SimCameraDriver(Camera):
         if self.name == "ptz":
             q = self.sources.gimbal()
             focal = self.sources.zoom_mm()
+            centre = self.sources.centre()
             capture_ns = time.time_ns()
-            ptz_key = np.round(np.append(q, focal), 9).tobytes()  # 1e-9: 1e-5 px at any zoom
+            # 1e-9: 1e-5 px at any zoom. The centre matters only with a plane in the scene.
+            moved = centre if world.plane is not None else np.zeros(3)
+            ptz_key = np.round(np.concatenate([q, [focal], moved]), 9).tobytes()
             if self._ptz_cache is None or self._ptz_cache[0] != ptz_key:
-                self._ptz_cache = (ptz_key, render_ptz_fast(world, self.sources.rig.ptz.model(), q, focal))
+                image = render_ptz_fast(world, self.sources.rig.ptz.model(), q, focal, centre=moved)
+                self._ptz_cache = (ptz_key, image)
             image = self._ptz_cache[1]
             truth = (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
             return CapturedFrame(
                 capture_ns, image.shape[1], image.shape[0], image=image, focal_mm=focal, sim_q=truth
             )
         q_wb = self.sources.body()
+        centre = self.sources.centre() if world.plane is not None else np.zeros(3)
         capture_ns = time.time_ns()
-        key = np.round(q_wb, 9).tobytes()
+        key = np.round(np.concatenate([q_wb, centre]), 9).tobytes()
         if self._omni_cache is None or self._omni_cache[0] != key:
             rig = self.sources.rig.omni
             r_wb = quat_to_matrix(q_wb)
-            image = render_omni_fast(world, rig.camera(), r_wb @ rig.r_bo(), r_wb @ rig.t_bo())
+            image = render_omni_fast(world, rig.camera(), r_wb @ rig.r_bo(), centre + r_wb @ rig.t_bo())
             self._omni_cache = (key, image)
         image = self._omni_cache[1]
         return CapturedFrame(capture_ns, image.shape[1], image.shape[0], image=image)

@@ -16,7 +16,6 @@ import logging
 import math
 import threading
 import time
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -24,25 +23,11 @@ import numpy as np
 from teleview.common.devices import MavlinkGimbal, parse_udp_endpoint
 from teleview.common.geometry import InvalidQuaternion, as_quat, quat_multiply, quat_to_matrix
 from teleview.onboard.gimbal.base import AttitudeReading, Gimbal, GimbalError
-from teleview.onboard.gimbal.mavlink_link import MavlinkLink, load_signing_key, mavlink2
+from teleview.onboard.gimbal.mavlink_link import BootClock, MavlinkLink, load_signing_key, mavlink2
 
 log = logging.getLogger("teleview.onboard.gimbal")
 
 EARTH_FLAGS = mavlink2.GIMBAL_DEVICE_FLAGS_YAW_LOCK | mavlink2.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
-
-
-class BootClock:
-    """Maps a device's millisecond boot clock onto this host's ns clock with a minimum-offset filter."""
-
-    def __init__(self, window: int = 500) -> None:
-        self._offsets: deque[int] = deque(maxlen=window)
-        self._last = 0
-
-    def stamp(self, boot_ms: int, arrival_ns: int) -> int:
-        self._offsets.append(arrival_ns - boot_ms * 1_000_000)
-        stamp = boot_ms * 1_000_000 + min(self._offsets)
-        self._last = max(stamp, self._last + 1)
-        return self._last
 
 
 class MavlinkGimbalDriver(Gimbal):

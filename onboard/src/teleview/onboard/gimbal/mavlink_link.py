@@ -10,7 +10,7 @@ import hashlib
 import select
 import socket
 import time
-from collections import Counter
+from collections import Counter, deque
 from pathlib import Path
 from typing import Any
 
@@ -130,6 +130,20 @@ class MavlinkLink:
 
     def close(self) -> None:
         self.sock.close()
+
+
+class BootClock:
+    """Maps a device's millisecond boot clock onto this host's ns clock with a minimum-offset filter."""
+
+    def __init__(self, window: int = 500) -> None:
+        self._offsets: deque[int] = deque(maxlen=window)
+        self._last = 0
+
+    def stamp(self, boot_ms: int, arrival_ns: int) -> int:
+        self._offsets.append(arrival_ns - boot_ms * 1_000_000)
+        stamp = boot_ms * 1_000_000 + min(self._offsets)
+        self._last = max(stamp, self._last + 1)
+        return self._last
 
 
 def nan() -> float:
