@@ -20,9 +20,9 @@ from teleview.common.session import COMMANDS, FRAMES, publisher
 from teleview.ground.compositor import Frame
 from teleview.ground.decode import Decoding
 from teleview.ground.frame_queue import frame_queue
-from teleview.ground.history import AttitudeHistory
-from teleview.ground.positions import PositionHistory, HistoryError
+from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.ingest import Ingest, new_arrivals
+from teleview.ground.positions import PositionHistory
 from teleview.ground.service import command_model
 from teleview.ground.shown import CAMERAS, Shown
 from teleview.ground.stages import StageCpu
