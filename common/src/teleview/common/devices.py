@@ -215,6 +215,8 @@ class OnboardConfig(msgspec.Struct, forbid_unknown_fields=True, frozen=True):
     sim_board: SimBoard | None = None
     #: Simulated cameras only: a study's task in the scene.
     sim_task: SimTask | None = None
+    #: Simulated cameras only: an inspection plane this far north of the vehicle's start (m).
+    sim_plane_m: Annotated[float, msgspec.Meta(gt=0, le=200)] | None = None
 
 
 def parse_udp_endpoint(text: str) -> tuple[str, int]:

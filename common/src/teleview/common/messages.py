@@ -166,6 +166,8 @@ class CompositeHeader(Message, kw_only=True):
     speed_m_s: float | None = None
     plane_m: float | None = None
     translation: str = ""
+    # Where the vehicle was predicted to be at display time (local NED, m), when it was.
+    position_m: tuple[float, float, float] | None = None
 
 
 Mat3Rows = tuple[Finite, Finite, Finite, Finite, Finite, Finite, Finite, Finite, Finite]

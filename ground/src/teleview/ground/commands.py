@@ -75,6 +75,13 @@ def _register_ground(groups: Groups) -> None:
         f"{default('feed_forward')}",
     )
     g.add_argument(
+        "--plane-m",
+        type=float,
+        metavar="M",
+        help="the inspection plane's distance ahead, which the view is moved through when the vehicle "
+        f"moves (a rangefinder's reading replaces it) {default('plane_m')}",
+    )
+    g.add_argument(
         "--attitude-trigger",
         action=argparse.BooleanOptionalAction,
         help="move a render (by up to 5 ms) to start just after an attitude sample arrives, and render at "

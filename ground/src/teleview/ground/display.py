@@ -74,6 +74,7 @@ class _Moving:
     motion: Motion | None
     translation: str
     speed_m_s: float | None
+    position_m: tuple[float, float, float] | None = None
 
 
 def _moving_plane_m(moving: _Moving | None) -> float | None:
@@ -229,8 +230,18 @@ class Display:
         except (HistoryError, FrameError, ValueError, cv2.error) as exc:  # counted; the loop goes on
             self.errors[type(exc).__name__] += 1
             return
-        moving = _Moving(motion, self.translation, self._speed()) if view == "composite" else None
+        moving = None
+        if view == "composite":
+            moving = _Moving(motion, self.translation, self._speed(), self._position(display))
         self._to_encoder.put(_Composed(view, mode, out, ptz, omni, seq, arrival, display, times, moving))
+
+    def _position(self, display_ns: int) -> tuple[float, float, float] | None:
+        """Where the vehicle is predicted to be when the composite is seen."""
+        try:
+            p = self.positions.at(display_ns + self.settings.ahead_ns)
+        except HistoryError:
+            return None
+        return (round(float(p[0]), 4), round(float(p[1]), 4), round(float(p[2]), 4))
 
     def _speed(self) -> float | None:
         try:
@@ -308,6 +319,7 @@ class Display:
             else round(item.moving.speed_m_s, 3),
             plane_m=_moving_plane_m(item.moving),
             translation="" if item.moving is None else item.moving.translation,
+            position_m=None if item.moving is None else item.moving.position_m,
         )
 
     def _publish(self, item: _Composed) -> None:

@@ -20,6 +20,7 @@ from teleview.common.cli import (
 )
 
 if TYPE_CHECKING:
+    from teleview.common.devices import OnboardConfig
     from teleview.common.rig import RigConfig
 
 
@@ -35,6 +36,17 @@ def _register_onboard(groups: Groups) -> None:
     add_network_arguments(p)
     p.add_argument("--gimbal", metavar="udp:HOST:PORT", help="use the MAVLink gimbal at this UDP endpoint")
     p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file for the gimbal link")
+    p.add_argument(
+        "--autopilot",
+        metavar="udp:HOST:PORT",
+        help="read the vehicle's position from the MAVLink autopilot at this UDP endpoint (its own link)",
+    )
+    p.add_argument(
+        "--sim-plane-m",
+        type=float,
+        metavar="M",
+        help="simulated cameras only: an inspection plane M metres north of the vehicle's start",
+    )
     p.add_argument(
         "--camera-delay",
         type=float,
@@ -127,6 +139,7 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
                 signing_key_file=args.signing_key or base.signing_key_file,
             ),
         )
+    onboard = _vehicle_for(args, onboard)
     if getattr(args, "camera_delay", None) is not None:
         if not 0 <= args.camera_delay <= 5:
             raise UsageError(f"--camera-delay must be within 0..5 s, got {args.camera_delay}")
@@ -160,9 +173,36 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
     return msgspec.structs.replace(rig, onboard=onboard)
 
 
+def _vehicle_for(args: argparse.Namespace, onboard: OnboardConfig) -> OnboardConfig:
+    """``--autopilot`` and ``--sim-plane-m`` over the onboard section."""
+    import msgspec
+
+    from teleview.common import devices
+
+    if getattr(args, "autopilot", None):
+        try:
+            devices.parse_udp_endpoint(args.autopilot)
+        except ValueError as exc:
+            raise UsageError(f"--autopilot: {exc}") from None
+        base = (
+            onboard.autopilot
+            if isinstance(onboard.autopilot, devices.MavlinkAutopilot)
+            else devices.MavlinkAutopilot()
+        )
+        onboard = msgspec.structs.replace(
+            onboard, autopilot=msgspec.structs.replace(base, endpoint=args.autopilot)
+        )
+    if getattr(args, "sim_plane_m", None) is not None:
+        if not 0 < args.sim_plane_m <= 200:
+            raise UsageError(f"--sim-plane-m must be within 0..200 m, got {args.sim_plane_m}")
+        onboard = msgspec.structs.replace(onboard, sim_plane_m=args.sim_plane_m)
+    return onboard
+
+
 def run_onboard(args: argparse.Namespace) -> int:
     from teleview.common.logs import setup_logging
     from teleview.common.session import EndpointError
+    from teleview.onboard.autopilot.base import AutopilotError
     from teleview.onboard.gimbal.base import GimbalError
     from teleview.onboard.service import OnboardService
 
@@ -175,7 +215,7 @@ def run_onboard(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     try:
         service.start()
-    except (EndpointError, GimbalError, ValueError) as exc:
+    except (EndpointError, GimbalError, AutopilotError, ValueError) as exc:
         service.close()  # what did start (a session, cameras) ends before the exit
         raise UsageError(str(exc)) from None
     try:

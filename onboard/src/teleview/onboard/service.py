@@ -145,7 +145,7 @@ class OnboardService(ServiceBase):
             return functools.partial(task_world, task.task, distance_m=task.distance_m)
         spec = self.config.sim_board
         if spec is None:
-            return default_world
+            return functools.partial(default_world, plane_distance_m=self.config.sim_plane_m)
         from teleview.common.board import Board  # noqa: PLC0415
         from teleview.sim.scenes import board_world  # noqa: PLC0415
 

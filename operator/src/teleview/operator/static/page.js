@@ -143,7 +143,7 @@ ws.onmessage = async (event) => {
       `content age ${frameMeta.contentAgeMs.toFixed(0)} ms   link ${rtt} ms   ${stats.fps} fps` +
       (stats.pathReason ? `   composed on the ground (${stats.pathReason})\n` : "\n") +
       `yaw ${frameMeta.yawDeg.toFixed(1)}°  pitch ${frameMeta.pitchDeg.toFixed(1)}°  omni ${(frameMeta.omniFraction * 100).toFixed(0)}%\n` +
-      streamQuality(frameMeta.quality) +
+      motionLine(frameMeta) + streamQuality(frameMeta.quality) +
       (frameMeta.stale ? `\n<span class="stale">STALE</span>` : "");
   }
   showControl();
@@ -206,6 +206,16 @@ function pagePainted(drawn) {
       (drawn.stale ? `\n<span class="stale">STALE</span>` : "");
     showControl();
   }
+}
+/**
+ * The vehicle's speed and the plane the view is moved through (and where its distance came from), or
+ * why the view is only turned. @param {{speedMS?: number|null, planeM?: number|null, translation?: string}} meta
+ */
+function motionLine(meta) {
+  if (!meta.translation) return "";
+  const speed = meta.speedMS === null || meta.speedMS === undefined ? "" : `vehicle ${meta.speedMS.toFixed(2)} m/s   `;
+  if (meta.planeM !== null && meta.planeM !== undefined) return `${speed}plane ${meta.planeM.toFixed(1)} m (${meta.translation})\n`;
+  return `${speed}<span class="rotation-only">rotation only: ${meta.translation}</span>\n`;
 }
 function showControl() {
   control.textContent = stats.controlHeld ? "you have control" : stats.role === "viewer" ?
