@@ -16,7 +16,7 @@ import pytest
 
 from teleview.common.cameras import DualFisheye, insta360_air_lens
 from teleview.common.devices import SimCamera
-from teleview.common.geometry import IDENTITY_QUAT, quat_from_euler, quat_to_matrix
+from teleview.common.geometry import IDENTITY_QUAT, optical_rotation, quat_from_euler, quat_to_matrix
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
 from teleview.onboard.camera.base import CameraError
@@ -25,6 +25,7 @@ from teleview.onboard.camera.sim import SimSources
 from teleview.sim import disk_cache
 from teleview.sim import world as sim_world
 from teleview.sim.render import render_omni, render_omni_fast, render_ptz, render_ptz_fast
+from teleview.sim.render_plane import ptz_on_plane
 from teleview.sim.world import Plane, World, cached_texture, texture_key
 
 SMALL = (256, 128, 3)  # width, height, seed: a texture made in a few milliseconds
@@ -248,12 +249,14 @@ def test_fast_omni_render_of_one_lens_and_of_a_plane(world: World) -> None:
     r = quat_to_matrix(quat_from_euler(0.7, 0.2, 0.0))
     fast, exact = render_omni_fast(world, lens, r, np.zeros(3)), render_omni(world, lens, r, np.zeros(3))
     assert fast.shape == exact.shape == (752, 752, 3) and psnr(fast, exact) >= 40
-    # A world with an inspection plane takes the exact path.
+    # A world with an inspection plane, seen from a moved centre: the plane's cells on the grid too,
+    # its edge exact.
     plane_world = World(panorama=world.panorama, plane=Plane(distance_m=3.0))
     dual = DualFisheye(front=lens, back=lens)
-    assert np.array_equal(
-        render_omni_fast(plane_world, dual, r, np.zeros(3)), render_omni(plane_world, dual, r, np.zeros(3))
-    )
+    for centre in (np.zeros(3), np.array([0.4, -0.5, 0.2])):
+        fast = render_omni_fast(plane_world, dual, r, centre)
+        assert psnr(fast, render_omni(plane_world, dual, r, centre)) >= 40
+        assert not np.array_equal(fast, render_omni_fast(world, dual, r, centre))  # the plane is in it
 
 
 def test_fast_ptz_render_matches_the_exact_one(world: World, rig: RigConfig) -> None:
@@ -272,10 +275,20 @@ def test_fast_ptz_render_matches_the_exact_one(world: World, rig: RigConfig) -> 
     small = render_ptz_fast(world, camera, q, 8.0, size=(333, 187))
     assert small.shape == (187, 333, 3)
     assert psnr(small, render_ptz(world, camera, q, 8.0, size=(333, 187))) >= 35
+    # A view of the plane alone is one warp of its texture, as exact as the pixel-by-pixel render, from
+    # any centre; one that sees past the plane's edge is rendered pixel by pixel.
     plane_world = World(panorama=world.panorama, plane=Plane(distance_m=3.0))
+    for centre in (np.zeros(3), np.array([0.5, -1.0, 0.3])):
+        fast = render_ptz_fast(plane_world, camera, q, 8.0, size=(320, 180), centre=centre)
+        assert psnr(fast, render_ptz(plane_world, camera, q, 8.0, size=(320, 180), centre=centre)) >= 50
+        k = camera.intrinsics(8.0, (320, 180))
+        assert ptz_on_plane(plane_world, k, optical_rotation(q), centre, (320, 180)) is not None  # one warp
+    along = quat_from_euler(math.pi / 2, 0.0, 0.0)  # looking east, along the plane: it is not in view
+    k = camera.intrinsics(5.0, (320, 180))
+    assert ptz_on_plane(plane_world, k, optical_rotation(along), np.zeros(3), (320, 180)) is None
     assert np.array_equal(
-        render_ptz_fast(plane_world, camera, q, 8.0, size=(320, 180)),
-        render_ptz(plane_world, camera, q, 8.0, size=(320, 180)),
+        render_ptz_fast(plane_world, camera, along, 5.0, size=(320, 180)),
+        render_ptz(plane_world, camera, along, 5.0, size=(320, 180)),
     )
 
 

@@ -27,6 +27,7 @@ from teleview.common.cameras import (
 from teleview.common.geometry import Mat3, Quat, optical_rotation
 from teleview.common.grid import cell_pixels, grid_points, upsample
 from teleview.common.images import Image, as_image
+from teleview.sim.render_plane import ptz_on_plane
 from teleview.sim.world import World, panorama_coords
 
 F64 = NDArray[np.float64]
@@ -150,11 +151,17 @@ def render_ptz_fast(
     made in strips of :data:`STRIP_ROWS` rows (upsampled maps, fixed-point maps, remap), so the maps
     never leave the cache. Worlds with an inspection plane take the exact path.
     """
-    if world.plane is not None:
-        return render_ptz(world, camera, q_wg, focal_mm, size=size, centre=centre)
     width, height = size or (camera.width, camera.height)
     k = camera.intrinsics(focal_mm, (width, height))
     r = optical_rotation(q_wg)
+    if world.plane is not None:
+        c = np.zeros(3) if centre is None else np.asarray(centre, np.float64)
+        on_plane = ptz_on_plane(world, k, r, c, (width, height))
+        return (
+            on_plane
+            if on_plane is not None
+            else render_ptz(world, camera, q_wg, focal_mm, size=size, centre=c)
+        )
     pano = world.level(float(k[0, 0]))
     ph, pw = pano.shape[:2]
     grid = grid_points(width, height, step)
@@ -308,6 +315,25 @@ def _coarse_map(t: _LensTables, r_wl: Mat3, pw: int, ph: int) -> tuple[F64, F64,
     return map_x, map_y, bad
 
 
+def _onto_plane(
+    world: World, t: _LensTables, r_wl: Mat3, centre: F64, *, pw: int, maps: tuple[F64, F64]
+) -> NDArray[np.bool_]:
+    """The plane's texture coordinates put into a lens's grid ``maps`` where its rays meet the plane (the
+    plane's texture is the panorama's level, one remap samples both); the cells to map exactly: those
+    the plane's edge crosses, and plane cells whose centre the grid misses by more than the tolerance."""
+    _, px, py, on = world.plane_coords(centre, _rotate(t.grid_rays, r_wl), pw)
+    map_x, map_y = maps
+    map_x[on], map_y[on] = px[on], py[on]
+    corners = np.stack([on[:-1, :-1], on[:-1, 1:], on[1:, :-1], on[1:, 1:]])
+    all_on, any_on = corners.all(axis=0), corners.any(axis=0)
+    _, mx, my, mid_on = world.plane_coords(centre, _rotate(t.centre_rays, r_wl), pw)
+    cx = np.stack([px[:-1, :-1], px[:-1, 1:], px[1:, :-1], px[1:, 1:]]).mean(axis=0)
+    cy = np.stack([py[:-1, :-1], py[:-1, 1:], py[1:, :-1], py[1:, 1:]]).mean(axis=0)
+    with np.errstate(invalid="ignore"):
+        miss = (np.abs(mx - cx) > GRID_TOLERANCE_PX) | (np.abs(my - cy) > GRID_TOLERANCE_PX)
+    return np.asarray((any_on & ~all_on) | (all_on & (miss | ~mid_on)))
+
+
 def render_omni_fast(
     world: World, model: DualFisheye | KannalaBrandt, r_wo: Mat3, centre: F64, *, step: int = 8
 ) -> Image:
@@ -318,8 +344,6 @@ def render_omni_fast(
     pole, across the panorama's seam). The two lenses of a dual fisheye have grids of their own, so no
     cell spans the seam between them. Worlds with an inspection plane take the exact path.
     """
-    if world.plane is not None:
-        return render_omni(world, model, r_wo, centre)
     lenses, field = _omni_grid(model, step)
     pano = world.level(lenses[0].lens.fx)
     ph, pw = pano.shape[:2]
@@ -329,6 +353,8 @@ def render_omni_fast(
     for g in lenses:
         r_wl = r_wo @ g.to_omni.T  # lens frame to world
         map_x, map_y, bad = _coarse_map(g.tables, r_wl, pw, ph)
+        if world.plane is not None:
+            bad |= _onto_plane(world, g.tables, r_wl, centre, pw=pw, maps=(map_x, map_y))
         columns = slice(g.x0, g.x0 + g.size[0])
         upsample(map_x, *g.size, out=full_x[:, columns])
         upsample(map_y, *g.size, out=full_y[:, columns])
@@ -340,7 +366,11 @@ def render_omni_fast(
             pixels[:, 0] += g.x0
             exact_pixels.append(pixels)
     pixels = np.concatenate(exact_pixels)
-    ex, ey = _panorama_coords32(np.concatenate(exact_rays).astype(np.float32), pw, ph)
+    rays = np.concatenate(exact_rays)
+    ex, ey = _panorama_coords32(rays.astype(np.float32), pw, ph)
+    if world.plane is not None:
+        _, px, py, on = world.plane_coords(centre, rays, pw)
+        ex[on], ey[on] = px[on], py[on]
     rows, cols = pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp)
     full_x[rows, cols] = ex
     full_y[rows, cols] = ey

@@ -323,10 +323,33 @@ class World:
         )
         if self.plane is None:
             return out
+        tex, tx, ty, on_plane = self.plane_coords(centre, rays, pw)
+        plane_img = as_image(
+            cv2.remap(
+                tex,
+                tx.astype(np.float32),
+                ty.astype(np.float32),
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REFLECT,
+            )
+        )
+        out[on_plane] = plane_img[on_plane]
+        return out
+
+    def plane_source(self, pw: int) -> tuple[Image, float]:
+        """The plane's texture for a camera that samples the panorama's level ``pw`` wide, and its metres
+        per texture pixel: its own texture, or that level of the panorama (keeping the plane's size)."""
+        assert self.plane is not None
         if self.plane_texture is not None:
-            tex, mpp = self.plane_texture, self.plane.metres_per_px
-        else:  # the panorama's texture at the level chosen for this camera, keeping the plane's size
-            tex, mpp = pano, self.plane.metres_per_px * self.panorama.shape[1] / pw
+            return self.plane_texture, self.plane.metres_per_px
+        level = next(p for p in self._pyramid if p.shape[1] == pw)
+        return level, self.plane.metres_per_px * self.panorama.shape[1] / pw
+
+    def plane_coords(self, centre: F64, rays: F64, pw: int) -> tuple[Image, F64, F64, NDArray[np.bool_]]:
+        """Where world ``rays`` from ``centre`` meet the plane in its texture (:meth:`plane_source`): the
+        texture, its x and y there, and whether each ray meets the textured part of the plane."""
+        assert self.plane is not None
+        tex, mpp = self.plane_source(pw)
         n = np.asarray(self.plane.normal, dtype=np.float64)
         denom = rays @ n
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -335,12 +358,10 @@ class World:
         points = centre + rays * np.where(hit, s, 0.0)[..., None]
         e1, e2 = self.plane.axes()
         th, tw = tex.shape[:2]
-        tx = (points @ e1 / mpp + tw / 2 - 0.5).astype(np.float32)
-        ty = (points @ e2 / mpp + th / 2 - 0.5).astype(np.float32)
+        tx = points @ e1 / mpp + tw / 2 - 0.5
+        ty = points @ e2 / mpp + th / 2 - 0.5
         on_plane = hit & (tx >= 0) & (tx <= tw - 1) & (ty >= 0) & (ty <= th - 1)
-        plane_img = as_image(cv2.remap(tex, tx, ty, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT))
-        out[on_plane] = plane_img[on_plane]
-        return out
+        return tex, tx, ty, on_plane
 
 
 def _log_progress(done: float, stage: str) -> None:
