@@ -8,6 +8,7 @@ import base64
 import json
 from collections.abc import Iterator
 from importlib import resources
+from typing import Any
 
 import cv2
 import numpy as np
@@ -16,7 +17,8 @@ import pytest
 from teleview.common.rig import RigConfig
 from teleview.ground.compositor import Compositor
 from teleview.ground.compositor.page_view import page_view
-from teleview.ground.eval_prediction import case_frames, standard_cases
+from teleview.ground.eval_prediction import PredictionCase, case_frames, standard_cases, translation_cases
+from teleview.ground.predict import InspectionPlane
 from teleview.harness.browser import CHROMIUM, WEBGL_ARGS
 from teleview.sim.world import default_world
 
@@ -50,17 +52,32 @@ window.ready = true;
 </script>"""
 
 
-def _cases() -> Iterator[tuple[str, np.ndarray, np.ndarray, np.ndarray, dict[str, object]]]:
-    """Each case's name, PTZ and omni pictures, the Python composite and the view as the page takes it."""
+def _cases(
+    cases: list[PredictionCase] | None = None,
+) -> Iterator[tuple[str, np.ndarray, np.ndarray, np.ndarray, dict[str, object]]]:
+    """Each case's name, PTZ and omni pictures, the Python composite and the view as the page takes it;
+    a moving vehicle's view moved through the plane it drifts past."""
     rig = RigConfig()
-    compositor = Compositor(rig)
     for case, run, _truth, ptz, omni in case_frames(
-        rig=rig, world=default_world(), cases=standard_cases(), size=SIZE, progress=False
+        rig=rig, world=default_world(), cases=cases or standard_cases(), size=SIZE, progress=False
     ):
-        compositor.reset()
-        args = {"ptz": ptz, "omni": omni, "gimbal": run.history, "display_ns": run.display_ns, "size": SIZE}
-        out = compositor.compose(mode="predictive", zoom_mm=case.focal_display_mm, **args)
-        view = compositor.view(zoom_mm=case.focal_display_mm, **args)
+        compositor = Compositor(
+            rig, plane=None if case.plane_m is None else InspectionPlane(distance_m=case.plane_m)
+        )
+        motion = None
+        if case.speed_m_s > 0:
+            motion, _ = run.positions.motion(
+                ptz_capture_ns=run.capture_ns,
+                omni_capture_ns=run.capture_ns,
+                display_ns=run.display_ns,
+                plane=compositor.plane,
+                now_ns=run.display_ns,
+            )
+            assert motion is not None
+        args: dict[str, Any] = {"ptz": ptz, "omni": omni, "gimbal": run.history, "display_ns": run.display_ns}
+        args |= {"size": SIZE, "motion": motion, "zoom_mm": case.focal_display_mm}
+        out = compositor.compose(mode="predictive", **args)
+        view = compositor.view(**args)
         page = page_view(
             view,
             compositor.omni_at(omni.image.shape[1]),
@@ -69,6 +86,8 @@ def _cases() -> Iterator[tuple[str, np.ndarray, np.ndarray, np.ndarray, dict[str
             feather_px=compositor.feather_px,
         )
         name = f"{case.case} {case.delay_s:.1f} s {case.rate_deg_s:.0f} deg/s"
+        if case.speed_m_s > 0:
+            name += f" {case.speed_m_s:g} m/s, plane {case.plane_m:g} m"
         yield name, ptz.image, omni.image, out.image, page
 
 
@@ -119,6 +138,23 @@ def test_the_page_composes_every_prediction_case_as_the_ground_does(page: object
     assert len(scores) == len(standard_cases())
     worst = min(scores, key=scores.__getitem__)
     assert scores[worst] >= MIN_PSNR_DB, (worst, scores)
+
+
+def test_the_page_moves_the_view_through_the_plane_as_the_ground_does(page: object) -> None:
+    """Issue 31's drift, approach and pan with drift, the plane at 3 and 6 m: the page's warp through
+    the plane and its omni cast from the moved centres, against the ground's; and a page that only
+    turned the view would be far from it."""
+    moving = [c for c in translation_cases() if c.depth_error is None]
+    scores, turned = {}, {}
+    for name, ptz, omni, python, view in _cases(moving):
+        scores[name] = float(cv2.PSNR(_render(page, ptz, omni, view), python))
+        if name.startswith("drift"):
+            turned[name] = float(cv2.PSNR(_render(page, ptz, omni, {**view, "moved": None}), python))
+    print("page against Python, moving, PSNR dB:", json.dumps({k: round(v, 2) for k, v in scores.items()}))
+    assert len(scores) == len(moving)
+    worst = min(scores, key=scores.__getitem__)
+    assert scores[worst] >= MIN_PSNR_DB, (worst, scores)
+    assert max(turned.values()) < MIN_PSNR_DB - 10, turned
 
 
 def test_the_delayed_view_is_the_ptz_picture_and_a_wrong_picture_shows(page: object) -> None:

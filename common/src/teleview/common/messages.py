@@ -11,7 +11,7 @@ from typing import Annotated, Literal, TypeVar
 
 import msgspec
 
-SCHEMA: tuple[int, int] = (1, 8)
+SCHEMA: tuple[int, int] = (1, 9)
 MAX_MESSAGE_BYTES = 64 * 1024
 #: A number that is one: NaN and the infinities fail the bounds, so a message carrying one is refused as
 #: malformed (and counted) before any service acts on it.
@@ -187,6 +187,13 @@ class PagePose(Message, kw_only=True):
     extrapolated_s: float = 0.0  # how far past the newest sample ``q`` lies
     clamped: bool = False  # the newest sample is older than the history extrapolates
     delay_s: float = 0.0  # the display delay
+    # The vehicle's position at ``t_ns`` (local NED, m) and its velocity (m/s), and the plane's distance
+    # from it there (m), when the view moves through the plane; else None, and ``translation`` says why
+    # (as CompositeHeader's).
+    position: tuple[Finite, Finite, Finite] | None = None
+    velocity: tuple[Finite, Finite, Finite] | None = None
+    plane_m: Finite | None = None
+    translation: str = ""
 
 
 class PagePicture(Message, kw_only=True):
@@ -206,6 +213,8 @@ class PagePicture(Message, kw_only=True):
     focal_mm: float | None = None
     centre: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
     gain: tuple[Finite, Finite, Finite] = (1.0, 1.0, 1.0)
+    # Where the vehicle was at ``capture_ns`` (local NED, m; None: no position then).
+    position: tuple[Finite, Finite, Finite] | None = None
 
 
 class PageLens(msgspec.Struct, kw_only=True):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -20,6 +21,7 @@ from teleview.ground.compositor.view import F64
 from teleview.ground.frame_queue import Received
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.ingest import CommandModel
+from teleview.ground.positions import PositionHistory
 
 #: The step over which the pose's angular rate is measured (the history's own prediction, so it turns
 #: towards a commanded rate as the view will).
@@ -29,6 +31,10 @@ RATE_STEP_NS = 5_000_000
 def _rows(m: F64) -> messages.Mat3Rows:
     r = [float(v) for v in np.asarray(m, np.float64).ravel()]
     return (r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8])
+
+
+def _triple(v: F64) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def _gain(gain: F64) -> tuple[float, float, float]:
@@ -62,11 +68,12 @@ class PageFeed:
         *,
         history: AttitudeHistory,
         body: AttitudeHistory,
+        positions: PositionHistory,
         delay: Delay,
         commands: CommandModel,
         mode: str,
     ) -> None:
-        self.compositor, self.history, self.body = compositor, history, body
+        self.compositor, self.history, self.body, self.positions = compositor, history, body, positions
         self.delay, self.commands, self.mode = delay, commands, mode
         self.errors: Counter[str] = Counter()
         self.sent: Counter[str] = Counter()
@@ -106,8 +113,30 @@ class PageFeed:
             extrapolated_s=at.extrapolated_ns / 1e9,
             clamped=at.clamped,
             delay_s=self.delay.seconds,
+            **self._moving(now),
         )
         self._put("pose", pose)
+
+    def _moving(self, now: int) -> dict[str, Any]:
+        """The vehicle's position, velocity and the plane at ``now``, for a page that moves the view
+        through it; or why it only turns it (:meth:`PositionHistory.motion`)."""
+        motion, why = self.positions.motion(
+            ptz_capture_ns=now, omni_capture_ns=None, display_ns=now, plane=self.compositor.plane, now_ns=now
+        )
+        if motion is None or motion.plane is None:
+            return {"translation": why}
+        return {
+            "position": _triple(self.positions.at(now)),
+            "velocity": _triple(self.positions.velocity()),
+            "plane_m": motion.plane.distance_m,
+            "translation": why,
+        }
+
+    def _position(self, capture_ns: int) -> tuple[float, float, float] | None:
+        try:
+            return _triple(self.positions.at(capture_ns))
+        except HistoryError:
+            return None
 
     def due(self, camera: str, items: list[Received]) -> None:
         """``camera``'s frames released to the decoder (the display delay has passed): the newest one's
@@ -140,6 +169,7 @@ class PageFeed:
             focal_mm=focal,
             centre=(float(centre[0]), float(centre[1]), float(centre[2])),
             gain=(1.0, 1.0, 1.0) if camera == "ptz" else _gain(self.compositor.gain),
+            position=self._position(item.capture_ns),
         )
         self._put("picture", picture)
 

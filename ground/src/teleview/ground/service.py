@@ -108,6 +108,7 @@ class GroundService(ServiceBase):
             self.display.compositor,
             history=self.history,
             body=self.body,
+            positions=self.positions,
             delay=self.delay,
             commands=self.ingest.commands,
             mode=settings.mode,

@@ -56,14 +56,16 @@ def page_view(
     feather_px: float,
     mode: str = "predictive",
 ) -> Json:
-    """``view`` for ``compose.js``'s ``PageCompositor.draw`` (its ``View``); no omni part without a model."""
+    """``view`` for ``compose.js``'s ``PageCompositor.draw`` (its ``View``); no omni part without a model.
+    A view moved through the plane (the vehicle moved: ``view.plane``) takes that plane, and ``moved``."""
     omni: Json | None = None
+    moved_through = view.plane if view.plane is not None and bool(np.any(view.centre_capture)) else None
     if model is not None:
         omni = {
             "model": omni_model_json(model),
             "rWo": rows(view.r_wo),
             "centreO": rows(view.centre_o),
-            "plane": plane_json(plane),
+            "plane": plane_json(plane if view.plane is None else view.plane),
             "gainBgr": [float(g) for g in gain_bgr],
         }
     return {
@@ -74,4 +76,11 @@ def page_view(
         "rCapture": rows(view.r_capture),
         "featherPx": feather_px,
         "omni": omni,
+        "moved": None
+        if moved_through is None
+        else {
+            "capture": rows(view.centre_capture),
+            "normal": [float(v) for v in moved_through.normal],
+            "distanceM": moved_through.distance_m,
+        },
     }

@@ -26,7 +26,8 @@ import { PLAIN, PREDICTIVE, VERTEX, WARP } from "./shaders.js";
  * What one view is made of.
  * @typedef {{mode: "predictive" | "delayed", kOut: Mat3, kCap: Mat3, rDisplay: Mat3, rCapture: Mat3,
  *            featherPx: number, omni: null | {model: OmniModel, rWo: Mat3, centreO: Vec3,
- *            plane: null | {normal: Vec3, distanceM: number}, gainBgr: Vec3}}} View
+ *            plane: null | {normal: Vec3, distanceM: number}, gainBgr: Vec3},
+ *            moved?: null | {capture: Vec3, normal: Vec3, distanceM: number}}} View
  */
 
 /** The page has no WebGL2 (or it was lost): it falls back to the ground's composite. */
@@ -276,7 +277,7 @@ export class PageCompositor {
     }
     const ptz = this.pictures.ptz;
     if (!ptz) throw new RangeError("no ptz picture to draw");
-    const g = ptzHomography(view.kOut, view.rDisplay, view.rCapture, view.kCap);
+    const g = ptzHomography(view.kOut, view.rDisplay, view.rCapture, view.kCap, view.moved ?? null);
     const toPtz = inverse(g);
     const shown = visibleEdges(g, [ptz.width, ptz.height], size);
     const featherScale = view.kOut[0] / view.kCap[0] / view.featherPx;

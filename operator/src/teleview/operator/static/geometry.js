@@ -80,11 +80,25 @@ export function scaleIntrinsics(k, sx, sy) {
 }
 
 /**
- * Captured PTZ pixels to their place at display time: K_out R_display^T R_capture K_cap^-1.
+ * Captured PTZ pixels to their place at display time: K_out R_display^T R_capture K_cap^-1, or through the
+ * inspection plane when the vehicle moved, K_out R_display^T (I - t n^T / d) R_capture K_cap^-1 for the
+ * PTZ's centre's motion ``t`` from capture to display and the plane's distance ``d`` from the capture
+ * centre (teleview.ground.predict.ptz_homography). ``moved.capture`` is the capture centre from the
+ * display centre (m, world); ``moved.distanceM`` the plane's distance from the display centre.
  * @param {Mat3} kOut @param {Mat3} rDisplay @param {Mat3} rCapture @param {Mat3} kCap
+ * @param {null | {capture: Vec3, normal: Vec3, distanceM: number}} moved
  */
-export function ptzHomography(kOut, rDisplay, rCapture, kCap) {
-  return multiply(multiply(kOut, transpose(rDisplay)), multiply(rCapture, inverse(kCap)));
+export function ptzHomography(kOut, rDisplay, rCapture, kCap, moved = null) {
+  let middle = rCapture;
+  if (moved) {
+    const [n, c] = [moved.normal, moved.capture];
+    const depth = moved.distanceM - (n[0] * c[0] + n[1] * c[1] + n[2] * c[2]);
+    if (depth > 0) {  // t = display - capture = -c: I - t n^T / d = I + c n^T / d
+      const m = [0, 1, 2].flatMap((i) => [0, 1, 2].map((j) => (i === j ? 1 : 0) + (c[i] * n[j]) / depth));
+      middle = multiply(/** @type {Mat3} */ (m), rCapture);
+    }
+  }
+  return multiply(multiply(kOut, transpose(rDisplay)), multiply(middle, inverse(kCap)));
 }
 
 /**

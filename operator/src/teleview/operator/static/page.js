@@ -202,7 +202,8 @@ function pagePainted(drawn) {
     hud.innerHTML = `${stats.vehicle}   ${drawn.view === "composite" ? "PREDICTION ON" : "prediction off (delayed)"}` +
       `   composed here (WebGL2)\ncontent age ${drawn.ageMs.toFixed(0)} ms   ${drawn.fps} fps   ` +
       `${(pagePath.refreshMs).toFixed(1)} ms refresh\nyaw ${drawn.yawDeg.toFixed(1)}°  pitch ${drawn.pitchDeg.toFixed(1)}°  ` +
-      `omni ${(drawn.omniFraction * 100).toFixed(0)}%   following ${drawn.follows}\n` + streamQuality(pagePath.quality()) +
+      `omni ${(drawn.omniFraction * 100).toFixed(0)}%   following ${drawn.follows}\n` + motionLine(drawn) +
+      streamQuality(pagePath.quality()) +
       (drawn.stale ? `\n<span class="stale">STALE</span>` : "");
     showControl();
   }

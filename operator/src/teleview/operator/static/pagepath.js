@@ -11,7 +11,7 @@ import { CameraStream, readUnit } from "./video.js";
 /** @typedef {import("./predict.js").Command} Command */
 /** @typedef {{camera: string, frame_seq: number, capture_ns: number, rotation: number[], width: number,
  *             height: number, k: number[] | null, focal_mm: number | null, centre: number[],
- *             gain?: number[]}} Picture */
+ *             gain?: number[], position?: number[] | null}} Picture */
 
 const CAMERAS = ["ptz", "omni"];
 const STALE_AFTER_S = 2.0;
@@ -24,6 +24,9 @@ export function cannotCompose() {
   probe.getExtension("WEBGL_lose_context")?.loseContext();
   return null;
 }
+
+/** ``a`` from ``b``. @param {number[]} a @param {number[]} b */
+function from(a, b) { return vec3(a.map((x, i) => x - b[i])); }
 
 /** @param {number[]} x */
 function vec3(x) { return /** @type {[number, number, number]} */ ([x[0], x[1], x[2]]); }
@@ -249,11 +252,15 @@ export class PagePath {
     const stick = this.to.stick();
     const at = q ? { rotation: opticalRotation(q), body: quatToMatrix(q), aheadNs: 0, follows: "given", command: null }
       : displayRotation(pose, cameras, stick, nowNs, this.refreshMs * 1e6);
-    const omni = this.shown.omni && cameras ? this.omniView(this.shown.omni) : null;
+    const moving = this.moving(pose, at.aheadNs);
+    const omni = this.shown.omni && cameras ? this.omniView(this.shown.omni, moving) : null;
     const kOut = scaleIntrinsics(ptz.k, this.canvas.width / ptz.width, this.canvas.height / ptz.height);
+    const moved = moving && ptz.position ? { capture: from(ptz.position, moving.at), normal: moving.normal,
+      distanceM: moving.distanceM } : null;
     this.compositor.draw({ mode: this.predicting ? "predictive" : "delayed", kOut, kCap: ptz.k,
-      rDisplay: at.rotation, rCapture: ptz.rotation, featherPx: cameras.feather_px, omni });
-    this.record(t, nowNs, ptz, pose, at);
+      rDisplay: at.rotation, rCapture: ptz.rotation, featherPx: cameras.feather_px, omni, moved });
+    const why = moved ? pose.translation ?? "" : pose.position ? "no position at the picture's capture" : pose.translation || "no pose";
+    this.record(t, nowNs, ptz, pose, at, { translation: why, planeM: moved ? moved.distanceM : null });
     return true;
   }
 
@@ -269,23 +276,42 @@ export class PagePath {
       width: this.canvas.width, height: this.canvas.height, rgba: btoa(text) };
   }
 
-  /** @param {Picture} omni */
-  omniView(omni) {
+  /** Where the vehicle is when the page draws (the pose's position carried on by its velocity for as long
+   * as the attitude is), and the plane the view moves through; null: the view only turns.
+   * @param {Pose} pose @param {number} aheadNs */
+  moving(pose, aheadNs) {
+    const c = this.cameras;
+    if (!pose.position || !pose.velocity || pose.plane_m === null || pose.plane_m === undefined || !c) return null;
+    const v = pose.velocity, s = aheadNs / 1e9;
+    return { at: vec3(pose.position.map((p, i) => p + v[i] * s)), normal: vec3(c.plane_normal),
+      distanceM: pose.plane_m - (c.plane_normal[0] * v[0] + c.plane_normal[1] * v[1] + c.plane_normal[2] * v[2]) * s };
+  }
+
+  /** @param {Picture} omni @param {ReturnType<PagePath["moving"]>} moving */
+  omniView(omni, moving = null) {
     const c = this.cameras, lens = (/** @type {any} */ l) => l && { fx: l.fx, fy: l.fy, cx: l.cx, cy: l.cy,
       k: l.k, width: l.width, height: l.height, maxThetaDeg: l.max_theta_deg };
     const scale = omni.width / (c.front.width + (c.back ? c.back.width : 0));
     const scaled = (/** @type {any} */ l) => l && { ...l, fx: l.fx * scale, fy: l.fy * scale,
       cx: (l.cx + 0.5) * scale - 0.5, cy: (l.cy + 0.5) * scale - 0.5, width: Math.round(l.width * scale),
       height: Math.round(l.height * scale) };
-    return { model: { front: scaled(lens(c.front)), back: scaled(lens(c.back)), rBack: c.r_back },
-      rWo: omni.rotation, centreO: vec3(omni.centre),
+    const model = { front: scaled(lens(c.front)), back: scaled(lens(c.back)), rBack: c.r_back };
+    const gainBgr = vec3(omni.gain ?? [1, 1, 1]);
+    if (moving && omni.position) {  // the omni's centre where the vehicle was when it captured
+      const moved = from(omni.position, moving.at);
+      return { model, rWo: omni.rotation, centreO: vec3(omni.centre.map((x, i) => x + moved[i])),
+        plane: { normal: moving.normal, distanceM: moving.distanceM }, gainBgr };
+    }
+    return { model, rWo: omni.rotation, centreO: vec3(omni.centre),
       plane: c.plane_distance_m === null ? null : { normal: vec3(c.plane_normal), distanceM: c.plane_distance_m },
-      gainBgr: vec3(omni.gain ?? [1, 1, 1]) };
+      gainBgr };
   }
 
   /** What the page drew, for the HUD and the tests. @param {number} t @param {number} nowNs
-   * @param {Picture} ptz @param {Pose} pose @param {ReturnType<typeof displayRotation>} at */
-  record(t, nowNs, ptz, pose, at) {
+   * @param {Picture} ptz @param {Pose} pose @param {ReturnType<typeof displayRotation>} at
+   * @param {{translation: string, planeM: number | null}} moving how the view was moved through the plane
+   *   (the plane's distance, and where it came from), or why it only turned */
+  record(t, nowNs, ptz, pose, at, moving) {
     this.frames += 1;
     this.drawTimes.push(t);
     while (this.drawTimes.length && t - this.drawTimes[0] > 1000) this.drawTimes.shift();
@@ -296,7 +322,8 @@ export class PagePath {
       ageMs, yawDeg: this.predicting ? yaw : Math.atan2(ptz.rotation[5], ptz.rotation[2]) * 180 / Math.PI,
       pitchDeg: this.predicting ? pitch : Math.asin(Math.max(-1, Math.min(1, -ptz.rotation[8]))) * 180 / Math.PI,
       omniFraction: this.predicting ? this.compositor.omniShare : 0,
-      follows: at.follows, command: at.command, stale: ageMs / 1000 > (pose.delay_s ?? 0) + STALE_AFTER_S || Boolean(pose.clamped),
+      follows: at.follows, command: at.command, ...moving,
+      speedMS: pose.velocity ? Math.hypot(...pose.velocity) : null, stale: ageMs / 1000 > (pose.delay_s ?? 0) + STALE_AFTER_S || Boolean(pose.clamped),
       fps: this.drawTimes.length });
   }
 

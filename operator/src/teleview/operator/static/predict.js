@@ -12,7 +12,8 @@ import { R_BODY_OPTICAL, multiply, quatToMatrix, rotationFromVector } from "./ge
  * What page/pose says (teleview.common.messages.PagePose).
  * A field that is zero, null or false may be left out.
  * @typedef {{t_ns: number, q: Quat, rate: Vec3, command?: [number, number] | null, command_ns?: number,
- *            delay_s?: number, clamped?: boolean}} Pose
+ *            delay_s?: number, clamped?: boolean, position?: Vec3 | null, velocity?: Vec3 | null,
+ *            plane_m?: number | null, translation?: string}} Pose
  */
 /** A rate set-point: deg/s, earth frame, and when it was given (ns, this clock). @typedef {{yaw: number,
  *  pitch: number, sinceNs: number}} Command */
