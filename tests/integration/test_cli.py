@@ -195,6 +195,7 @@ def test_bench_compositor_writes_its_figures(tmp_path: Path) -> None:
     results = json.loads(path.read_text())["results"]
     seen = {(r["mode"], r["output"]) for r in results}
     assert {("predictive", "1280x720"), ("paper", "1920x1080"), ("warp", "1280x720")} <= seen
+    assert ("predictive-translation", "1280x720") in seen  # issue 31: through the plane
     for r in results:
         assert r["p95_ms"] >= r["p50_ms"] > 0 and r["ratio_to_warp"] > 0
     assert run("bench", "compositor", "--iterations", "1").returncode == 2

@@ -34,6 +34,7 @@ PUTS: dict[str, list[tuple[str, set[str]]]] = {
     "calibration": [(keys.calibration(V), {"ground"}), (keys.calibration(C), {"ground"})],
     "gimbal_attitude": [(keys.gimbal_attitude(V), {"drone1"})],
     "body_attitude": [(keys.body_attitude(V), {"drone1"})],
+    "body_pose": [(keys.body_pose(V), {"drone1"})],
     "gimbal_cmd": [(keys.gimbal_cmd(V), {"operator1"})],
     "link_feedback": [(keys.link_feedback(V), {"ground"})],
     "clock": [],  # a queryable, not a put: see the test of queries

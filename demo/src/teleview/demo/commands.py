@@ -62,6 +62,22 @@ def _register_demo(groups: Groups) -> None:
         help="with --servo: where the teaching pair and teach file go",
     )
     d.add_argument(
+        "--wander-m",
+        type=float,
+        default=0.05,
+        metavar="M",
+        help="the simulated vehicle's hover wander, metres (1 sigma; 0: it holds still), which the ground "
+        "predicts through (default 0.05)",
+    )
+    d.add_argument(
+        "--plane-m",
+        type=float,
+        default=6.0,
+        metavar="M",
+        help="the inspection surface's distance ahead of the vehicle, metres, which its rangefinder reads "
+        "(default 6)",
+    )
+    d.add_argument(
         "--operator-listen",
         action="append",
         default=[],
@@ -291,6 +307,9 @@ def check_demo_arguments(args: argparse.Namespace) -> None:
     for flag in ("ptz_fps", "omni_fps"):
         if hasattr(args, flag):
             within(f"--{flag.replace('_', '-')}", getattr(args, flag), 0.1, 240)
+    if hasattr(args, "wander_m"):
+        within("--wander-m", args.wander_m, 0, 10, "m")
+        within("--plane-m", args.plane_m, 0.5, 200, "m")
 
 
 def run_demo(args: argparse.Namespace) -> int:
@@ -311,6 +330,8 @@ def run_demo(args: argparse.Namespace) -> int:
         servo=args.servo,
         servo_dir=args.servo_dir,
         operator_listen=args.operator_listen,
+        wander_m=args.wander_m,
+        plane_m=args.plane_m,
     )
     stop = wait_for_signal()
     code = demo.start(stop)

@@ -38,6 +38,8 @@ class Demo:
         servo: bool = False,
         servo_dir: str = "out/demo-servo",
         operator_listen: Sequence[str] = (),
+        wander_m: float = 0.0,
+        plane_m: float | None = None,
     ) -> None:
         onboard_ep = f"tcp/{LOOP}:{zenoh_port}"
         ground_ep = f"tcp/{LOOP}:{zenoh_port + 1}"
@@ -45,19 +47,17 @@ class Demo:
         #: The page's tokens (the pilot's, the viewer's), handed to the operator in files only it reads.
         self.tokens = {role: secrets.token_urlsafe(32) for role in ("pilot", "viewer")}
         self._token_dir = Path(tempfile.mkdtemp(prefix="teleview-demo-"))  # 0700
-        token_files = []
-        for role, token in self.tokens.items():
-            path = self._token_dir / role
-            path.touch(0o600)
-            path.write_text(token + "\n", encoding="utf-8")
-            token_files.append(f"{role}={path}")
+        token_files = self._token_files()
         self.specs: list[tuple[str, list[str]]] = [
             ("sim-gimbal", ["sim-gimbal", "--listen", f"udp:{LOOP}:{gimbal_port}", "--status-s", "30"]),
             # Everything shares this machine's cores: by default the omni camera runs at 10 fps, enough for
             # the fill.
             (
                 "onboard",
-                onboard_args(cfg, onboard_ep, gimbal_port, ptz_fps, omni_fps),
+                [
+                    *onboard_args(cfg, onboard_ep, gimbal_port, ptz_fps, omni_fps),
+                    *vehicle_args(wander_m, plane_m),
+                ],
             ),
             (
                 "ground",
@@ -83,6 +83,16 @@ class Demo:
         self.servo_dir = servo_dir
         self.lifeline = Lifeline()
         self._reported: set[str] = set()
+
+    def _token_files(self) -> list[str]:
+        """Each role's token in a file of its own only this user reads: ``role=path`` for ``--tokens``."""
+        files = []
+        for role, token in self.tokens.items():
+            path = self._token_dir / role
+            path.touch(0o600)
+            path.write_text(token + "\n", encoding="utf-8")
+            files.append(f"{role}={path}")
+        return files
 
     @property
     def procs(self) -> dict[str, subprocess.Popen[bytes]]:
@@ -214,6 +224,13 @@ def onboard_args(
         "--video-nice",
         "0",
     ]
+
+
+def vehicle_args(wander_m: float, plane_m: float | None) -> list[str]:
+    """The simulated vehicle: a plane in the scene ``plane_m`` ahead, and a hover wander of ``wander_m``
+    (with a rangefinder to the plane), which the ground predicts through."""
+    plane = [] if plane_m is None else ["--sim-plane-m", str(plane_m)]
+    return [*plane, *(["--wander-m", str(wander_m)] if wander_m > 0 else [])]
 
 
 def ground_args(

@@ -79,6 +79,7 @@ def _vehicle_rules(v: str) -> list[dict[str, Any]]:
                 *(f"{k}/{c}" for c in _CAMERAS),
                 f"{k}/gimbal/attitude",
                 f"{k}/body/attitude",
+                f"{k}/body/pose",
                 f"{k}/health/onboard",
             ],
         ),

@@ -1,4 +1,6 @@
-"""``teleview bench compositor``: per-composite time of ``predictive`` and ``paper``, beside a plain warp.
+"""``teleview bench compositor``: per-composite time of ``predictive``, of ``predictive`` moved through the
+inspection plane (``predictive-translation``: the vehicle drifting 0.1-0.6 m between capture and display
+past a plane 6 m ahead), and of ``paper``, beside a plain warp.
 
 All timings are taken in one run, interleaved round-robin, so the ratio to one ``cv2.warpPerspective`` of
 the same output size holds on a busy machine even when the absolute figures move.
@@ -22,13 +24,16 @@ from tqdm import tqdm
 from teleview.common.geometry import quat_from_euler
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
-from teleview.ground.compositor import Compositor, Frame
+from teleview.ground.compositor import Compositor, Frame, Motion
 from teleview.ground.history import NS, AttitudeHistory
+from teleview.ground.predict import InspectionPlane
 from teleview.sim.render import render_omni, render_ptz
 from teleview.sim.world import default_world
 
 SIZES = ((1280, 720), (1920, 1080))
-MODES = ("predictive", "paper")
+MODES = ("predictive", "predictive-translation", "paper")
+TRANSLATION = "predictive-translation"
+PLANE_M = 6.0
 #: The gimbal turns this far between capture and display, so both PTZ and omni content are used.
 TURN_DEG = 20.0
 #: The omni camera exposes darker than the PTZ, as real pairs do, so the gain match does real work.
@@ -68,13 +73,16 @@ class _CompositeJob:
     size: tuple[int, int]
 
     def __call__(self, i: int) -> object:
+        moving = self.mode == TRANSLATION
+        drift = (0.0, -0.1 - 0.5 * (i % 50) / 50, 0.0)  # where the vehicle was, from where it is
         return self.compositor.compose(
-            mode=self.mode,
+            mode="predictive" if moving else self.mode,
             ptz=self.ptz,
             omni=self.omni,
             gimbal=self.history,
             display_ns=NS + (i % 50) * NS // 50,
             size=self.size,
+            motion=Motion(drift, drift) if moving else None,
         )
 
 
@@ -90,6 +98,7 @@ def run_bench(
     omni = Frame(np.asarray(cv2.convertScaleAbs(omni_image, alpha=OMNI_EXPOSURE)), 0)
     history = _history()
     compositor = Compositor(rig)
+    moving = Compositor(rig, plane=InspectionPlane(distance_m=PLANE_M))
     warp_h = ptz_model.intrinsics(5.0, (1280, 720)) @ np.linalg.inv(ptz_model.intrinsics(5.0))
     results: list[BenchResult] = []
     for size in sizes:
@@ -98,7 +107,9 @@ def run_bench(
             "warp": functools.partial(_plain_warp, ptz.image, h, size)
         }
         for mode in MODES:
-            jobs[mode] = _CompositeJob(compositor, mode, ptz, omni, history, size)
+            jobs[mode] = _CompositeJob(
+                moving if mode == TRANSLATION else compositor, mode, ptz, omni, history, size
+            )
         times: dict[str, list[float]] = {name: [] for name in jobs}
         for job in jobs.values():  # warm up caches and OpenCV's thread pool
             job(0)
@@ -118,9 +129,9 @@ def run_bench(
 
 
 def format_results(results: Sequence[BenchResult]) -> str:
-    lines = [f"{'mode':<11} {'output':>10} {'p50 ms':>8} {'p95 ms':>8} {'x warp':>7}"]
+    lines = [f"{'mode':<22} {'output':>10} {'p50 ms':>8} {'p95 ms':>8} {'x warp':>7}"]
     lines += [
-        f"{r.mode:<11} {r.output:>10} {r.p50_ms:8.2f} {r.p95_ms:8.2f} {r.ratio_to_warp:7.2f}" for r in results
+        f"{r.mode:<22} {r.output:>10} {r.p50_ms:8.2f} {r.p95_ms:8.2f} {r.ratio_to_warp:7.2f}" for r in results
     ]
     return "\n".join(lines)
 

@@ -26,7 +26,7 @@ from tqdm import tqdm
 from teleview.common.geometry import optical_rotation
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
-from teleview.ground.compositor import MODES, Compositor, Frame, Motion
+from teleview.ground.compositor import MODES, Composite, Compositor, Frame, Motion
 from teleview.ground.eval_cases import (
     ATTITUDE_HZ,
     DELAYS_S,
@@ -205,9 +205,7 @@ def evaluate(
     ):
         known = InspectionPlane(distance_m=case.plane_m) if case.plane_m is not None else plane
         key = None if known is None else known.distance_m
-        compositor = compositors.get(key)
-        if compositor is None:
-            compositor = compositors[key] = Compositor(rig, plane=known)
+        compositor = compositors.get(key) or compositors.setdefault(key, Compositor(rig, plane=known))
         motion = _motion(case, run, compositor.plane)
         refined = _refined(motion, case, run, ptz, compositor)
         plane_m = case.plane_m if case.plane_m is not None else (None if plane is None else plane.distance_m)
@@ -223,23 +221,25 @@ def evaluate(
                 zoom_mm=case.focal_display_mm,
                 motion={ROTATION_ONLY: None, "predictive": refined}.get(mode, motion),
             )
-            psnr, ssim = score(out.image, true_view)
-            valid = 1.0 if mode == "delayed" else 1.0 - out.meta.empty_fraction
-            results.append(
-                Score(
-                    mode,
-                    case.delay_s,
-                    case.rate_deg_s,
-                    case.case,
-                    psnr,
-                    ssim,
-                    valid,
-                    speed_m_s=round(case.speed_m_s, 6),
-                    plane_m=plane_m,
-                    depth_error=case.depth_error,
-                )
-            )
+            results.append(_scored(mode, case, out, true_view, plane_m))
     return _means(results)
+
+
+def _scored(mode: str, case: PredictionCase, out: Composite, truth: Image, plane_m: float | None) -> Score:
+    psnr, ssim = score(out.image, truth)
+    valid = 1.0 if mode == "delayed" else 1.0 - out.meta.empty_fraction
+    return Score(
+        mode,
+        case.delay_s,
+        case.rate_deg_s,
+        case.case,
+        psnr,
+        ssim,
+        valid,
+        speed_m_s=round(case.speed_m_s, 6),
+        plane_m=plane_m,
+        depth_error=case.depth_error,
+    )
 
 
 def _means(scores: Sequence[Score]) -> list[Score]:

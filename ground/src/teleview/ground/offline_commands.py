@@ -141,6 +141,17 @@ def _register_benches(groups: Groups) -> None:
     b.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _check_eval_arguments(args: argparse.Namespace) -> None:
+    if args.plane_distance is not None and not args.plane_distance > 0:
+        raise UsageError(f"--plane-distance must be positive, got {args.plane_distance}")
+    for name in ("delays", "rates"):
+        values = getattr(args, name) or []
+        if any(not v > 0 for v in values):
+            raise UsageError(f"--{name} must be positive numbers, got {values}")
+    if not 0 <= args.position_noise_m <= 1:
+        raise UsageError(f"--position-noise-m must be within 0..1 m, got {args.position_noise_m}")
+
+
 def run_eval_prediction(args: argparse.Namespace) -> int:
     from teleview.common.rig import load_rig
     from teleview.ground import eval_prediction as ev
@@ -150,14 +161,7 @@ def run_eval_prediction(args: argparse.Namespace) -> int:
 
     rig = load_rig(args.config)
     truth = load_rig(args.truth) if args.truth else None
-    if args.plane_distance is not None and not args.plane_distance > 0:
-        raise UsageError(f"--plane-distance must be positive, got {args.plane_distance}")
-    for name in ("delays", "rates"):
-        values = getattr(args, name) or []
-        if any(not v > 0 for v in values):
-            raise UsageError(f"--{name} must be positive numbers, got {values}")
-    if not 0 <= args.position_noise_m <= 1:
-        raise UsageError(f"--position-noise-m must be within 0..1 m, got {args.position_noise_m}")
+    _check_eval_arguments(args)
     try:
         texture = load_texture(args.scene_image) if args.scene_image else None
     except ValueError as exc:

@@ -42,6 +42,13 @@ def _register_onboard(groups: Groups) -> None:
         help="read the vehicle's position from the MAVLink autopilot at this UDP endpoint (its own link)",
     )
     p.add_argument(
+        "--wander-m",
+        type=float,
+        metavar="M",
+        help="simulate the vehicle in-process: a hover wander of M metres (1 sigma), and with --sim-plane-m "
+        "a rangefinder to the plane (0: it holds still)",
+    )
+    p.add_argument(
         "--sim-plane-m",
         type=float,
         metavar="M",
@@ -174,7 +181,7 @@ def _rig_for(args: argparse.Namespace) -> RigConfig:
 
 
 def _vehicle_for(args: argparse.Namespace, onboard: OnboardConfig) -> OnboardConfig:
-    """``--autopilot`` and ``--sim-plane-m`` over the onboard section."""
+    """``--autopilot``, ``--wander-m`` and ``--sim-plane-m`` over the onboard section."""
     import msgspec
 
     from teleview.common import devices
@@ -196,6 +203,13 @@ def _vehicle_for(args: argparse.Namespace, onboard: OnboardConfig) -> OnboardCon
         if not 0 < args.sim_plane_m <= 200:
             raise UsageError(f"--sim-plane-m must be within 0..200 m, got {args.sim_plane_m}")
         onboard = msgspec.structs.replace(onboard, sim_plane_m=args.sim_plane_m)
+    if getattr(args, "wander_m", None) is not None:
+        if args.autopilot:
+            raise UsageError("--wander-m simulates the autopilot: it cannot go with --autopilot")
+        if not 0 <= args.wander_m <= 10:
+            raise UsageError(f"--wander-m must be within 0..10 m, got {args.wander_m}")
+        sim = devices.SimAutopilot(spread_m=args.wander_m, wander_s=4.0, range_plane_m=onboard.sim_plane_m)
+        onboard = msgspec.structs.replace(onboard, autopilot=sim)
     return onboard
 
 

@@ -135,6 +135,25 @@ def _exact_pixels(
     return pixels[:, 1].astype(np.intp), pixels[:, 0].astype(np.intp), ex, ey
 
 
+def _ptz_with_plane(
+    world: World,
+    camera: ZoomPinhole,
+    q_wg: Quat,
+    focal_mm: float,
+    *,
+    size: tuple[int, int] | None,
+    centre: F64 | None,
+) -> Image:
+    """A PTZ view in a world with a plane: one warp of its texture if the plane fills it, else exact."""
+    width, height = size or (camera.width, camera.height)
+    c = np.zeros(3) if centre is None else np.asarray(centre, np.float64)
+    k = camera.intrinsics(focal_mm, (width, height))
+    plane_only = ptz_on_plane(world, k, optical_rotation(q_wg), c, (width, height))
+    return (
+        render_ptz(world, camera, q_wg, focal_mm, size=size, centre=c) if plane_only is None else plane_only
+    )
+
+
 def render_ptz_fast(
     world: World,
     camera: ZoomPinhole,
@@ -149,19 +168,14 @@ def render_ptz_fast(
 
     Cells that straddle the panorama's seam or come near a pole are mapped pixel by pixel. The image is
     made in strips of :data:`STRIP_ROWS` rows (upsampled maps, fixed-point maps, remap), so the maps
-    never leave the cache. Worlds with an inspection plane take the exact path.
+    never leave the cache. A view of an inspection plane alone (from ``centre``) is one warp of its
+    texture (:func:`ptz_on_plane`); one that also sees past the plane takes the exact path.
     """
+    if world.plane is not None:
+        return _ptz_with_plane(world, camera, q_wg, focal_mm, size=size, centre=centre)
     width, height = size or (camera.width, camera.height)
     k = camera.intrinsics(focal_mm, (width, height))
     r = optical_rotation(q_wg)
-    if world.plane is not None:
-        c = np.zeros(3) if centre is None else np.asarray(centre, np.float64)
-        on_plane = ptz_on_plane(world, k, r, c, (width, height))
-        return (
-            on_plane
-            if on_plane is not None
-            else render_ptz(world, camera, q_wg, focal_mm, size=size, centre=c)
-        )
     pano = world.level(float(k[0, 0]))
     ph, pw = pano.shape[:2]
     grid = grid_points(width, height, step)

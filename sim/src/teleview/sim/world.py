@@ -311,16 +311,8 @@ class World:
         """Colours along world ``rays`` (H, W, 3) from ``centre``: the plane if hit, else the panorama."""
         pano = self.level(px_per_rad)
         ph, pw = pano.shape[:2]
-        map_x, map_y = panorama_coords(rays, pw, ph)
-        out = as_image(
-            cv2.remap(
-                pano,
-                map_x.astype(np.float32),
-                map_y.astype(np.float32),
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_WRAP,
-            )
-        )
+        map_x, map_y = (m.astype(np.float32) for m in panorama_coords(rays, pw, ph))
+        out = as_image(cv2.remap(pano, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP))
         if self.plane is None:
             return out
         tex, tx, ty, on_plane = self.plane_coords(centre, rays, pw)

@@ -21,6 +21,9 @@ from teleview.sim.render import render_omni_fast, render_ptz_fast
 from teleview.sim.world import World
 
 F64 = NDArray[np.float64]
+#: The omni is rendered again once the vehicle has moved this far (m) since its last render (3008 px
+#: across 360°: 2 cm at 6 m is 1.6 of its pixels), not at every frame: a render takes a sixth of a second.
+OMNI_MOVE_M = 0.02
 
 
 @dataclass(frozen=True)
@@ -55,7 +58,7 @@ class SimCameraDriver(Camera):
         self._stop = threading.Event()
         self._wake = threading.Event()  # the world is ready, or a stop
         self._next = 0.0
-        self._omni_cache: tuple[bytes, Image] | None = None
+        self._omni_cache: tuple[bytes, Image, F64] | None = None
         self._ptz_cache: tuple[bytes, Image] | None = None
         if isinstance(sources.world, Future):
             sources.world.add_done_callback(lambda _world: self._wake.set())
@@ -111,13 +114,14 @@ class SimCameraDriver(Camera):
         q_wb = self.sources.body()
         centre = self.sources.centre() if world.plane is not None else np.zeros(3)
         capture_ns = time.time_ns()
-        key = np.round(np.concatenate([q_wb, centre]), 9).tobytes()
-        if self._omni_cache is None or self._omni_cache[0] != key:
+        key = np.round(q_wb, 9).tobytes()
+        cached = self._omni_cache
+        if cached is None or cached[0] != key or float(np.linalg.norm(centre - cached[2])) > OMNI_MOVE_M:
             rig = self.sources.rig.omni
             r_wb = quat_to_matrix(q_wb)
             image = render_omni_fast(world, rig.camera(), r_wb @ rig.r_bo(), centre + r_wb @ rig.t_bo())
-            self._omni_cache = (key, image)
-        image = self._omni_cache[1]
+            cached = self._omni_cache = (key, image, centre)
+        image = cached[1]
         return CapturedFrame(capture_ns, image.shape[1], image.shape[0], image=image)
 
     def disconnect(self) -> None:
