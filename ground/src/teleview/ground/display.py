@@ -23,6 +23,7 @@ from teleview.ground.compositor import Composite, Compositor, Frame, FrameError,
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.ingest import Arrivals, Arrived
 from teleview.ground.pacing import DisplayClock, RenderPacer
+from teleview.ground.plane_tracker import PlaneTracker
 from teleview.ground.positions import PositionHistory
 from teleview.ground.predict import InspectionPlane
 from teleview.ground.shown import Shown
@@ -116,6 +117,10 @@ class Display:
         self.positions = positions
         plane = None if settings.plane_m is None else InspectionPlane(distance_m=settings.plane_m)
         self.compositor = Compositor(rig, plane=plane)
+        #: The plane's distance measured from the PTZ's own motion, where the prior is wrong.
+        self.plane_tracker = PlaneTracker(
+            self.compositor.ptz_model, history, positions, self.compositor.plane
+        )
         #: How the last composite was predicted through the vehicle's motion: the plane's source, or
         #: why it was only turned (:meth:`PositionHistory.motion`).
         self.translation = "no pose"
@@ -169,6 +174,7 @@ class Display:
         arrives, and at once on a command (:class:`DisplayClock`)."""
         clock = DisplayClock(sync=self.settings.render_on_attitude, start_ns=time.monotonic_ns())
         last_ptz: Frame | None = None
+        last_offered: Frame | None = None
         arrived = Arrived()
         while not stop.is_set():
             arrived = self._wait_for_tick(clock, stop, arrived)
@@ -178,6 +184,9 @@ class Display:
             ptz, omni, times = self.shown.snapshot()
             if ptz is None or len(self.history) == 0:
                 continue
+            if ptz is not last_offered and len(self.positions):
+                self.plane_tracker.offer(ptz)
+                last_offered = ptz
             # Nobody watching (no subscriber, no rerun): no composite to make, and the CPU stays free.
             if watched(self._pub["composite"]) or self.rerun is not None:
                 self._render("composite", ptz, omni, seq, arrival, times=times)
@@ -210,6 +219,9 @@ class Display:
                 display_ns=display + self.settings.ahead_ns,
                 plane=self.compositor.plane,
                 now_ns=display,
+            )
+            motion, self.translation = self.plane_tracker.apply(
+                motion, display + self.settings.ahead_ns, self.translation
             )
         try:
             with self.cpu.stage("compose"):

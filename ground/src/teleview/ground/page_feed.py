@@ -21,6 +21,7 @@ from teleview.ground.compositor.view import F64
 from teleview.ground.frame_queue import Received
 from teleview.ground.history import AttitudeHistory, HistoryError
 from teleview.ground.ingest import CommandModel
+from teleview.ground.plane_tracker import PlaneTracker
 from teleview.ground.positions import PositionHistory
 
 #: The step over which the pose's angular rate is measured (the history's own prediction, so it turns
@@ -77,6 +78,8 @@ class PageFeed:
         self.delay, self.commands, self.mode = delay, commands, mode
         self.errors: Counter[str] = Counter()
         self.sent: Counter[str] = Counter()
+        #: The plane measured from the PTZ's motion, where the prior is wrong (the display's).
+        self.plane_tracker: PlaneTracker | None = None
         self._pub: dict[str, zenoh.Publisher] = {}
 
     def bind(self, publishers: dict[str, zenoh.Publisher]) -> None:
@@ -123,6 +126,8 @@ class PageFeed:
         motion, why = self.positions.motion(
             ptz_capture_ns=now, omni_capture_ns=None, display_ns=now, plane=self.compositor.plane, now_ns=now
         )
+        if self.plane_tracker is not None:
+            motion, why = self.plane_tracker.apply(motion, now, why)
         if motion is None or motion.plane is None:
             return {"translation": why}
         return {

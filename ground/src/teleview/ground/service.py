@@ -113,6 +113,7 @@ class GroundService(ServiceBase):
             commands=self.ingest.commands,
             mode=settings.mode,
         )
+        self.page_feed.plane_tracker = self.display.plane_tracker
         self.ingest.after_attitude = self.page_feed.pose
         self.decoding.on_due = self.page_feed.due
 
@@ -190,6 +191,7 @@ class GroundService(ServiceBase):
         self.spawn(functools.partial(ingest.clock_loop, session, v, stop), "ground-clock")
         self.spawn(functools.partial(self.decoding.loop, stop), "ground-decode")
         self.spawn(functools.partial(self.display.render_loop, stop), "ground-render")
+        self.spawn(functools.partial(self.display.plane_tracker.loop, stop), "ground-plane")
         self.spawn(self.display.encode_loop, "ground-encode")
         self.spawn(functools.partial(self.health_loop, FEEDBACK_PERIOD_S, self._report), "ground-health")
         self.announce_up(f"delay {self.delay.seconds:.2f} s")
@@ -286,6 +288,8 @@ class GroundService(ServiceBase):
                 "positions": len(self.positions),
                 **{f"pose_rejected_{k}": v for k, v in dict(self.positions.rejected).items()},
                 "translation": self.display.translation,
+                "plane_sweeps": self.display.plane_tracker.sweeps,
+                "plane_fits": self.display.plane_tracker.fits,
             },
             commands=self._counters(),
             peers=self.peers.health() if self.peers is not None else {},
