@@ -38,7 +38,7 @@ DEQUES = {
         "compose_ms": "figures the benchmarks read",
     },
     "onboard/src/teleview/onboard/service.py": {"_attitude_times": "the attitude rate, for the health"},
-    "onboard/src/teleview/onboard/gimbal/mavlink_link.py": {"_offsets": "a MAVLink boot clock's offset window"},
+    "onboard/src/teleview/onboard/gimbal/mavlink_link.py": {"_offsets": "a boot clock's offset window"},
     "onboard/src/teleview/onboard/link_adapt.py": {"_ages": "the attitude's ages, for the link adapter"},
     "onboard/src/teleview/onboard/camera/stream.py": {
         "_encode_ms": "encode times, for the health",

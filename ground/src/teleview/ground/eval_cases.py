@@ -37,6 +37,9 @@ RANGE_ONLY = "predictive-rangefinder-only"
 TRANSLATION_SPEEDS_M_S = (0.3, 0.5)
 TRANSLATION_PLANES_M = (3.0, 6.0)
 #: The rangefinder's errors (fractions of the true distance) of the depth-error curve.
+#: Runs of each translation case: its scores are their means (one run's IMU and position noise moves
+#: a moving case by ±2 dB).
+MOVING_TRIALS = 3
 #: Runs of each depth-error case (the sweep's precision is the attitudes' noise: its cost is a mean).
 DEPTH_TRIALS = 4
 DEPTH_ERRORS = (-0.3, -0.2, -0.1, -0.05, 0.05, 0.1, 0.2, 0.3)
@@ -63,6 +66,9 @@ class PredictionCase:
     modes: tuple[str, ...] | None = None
     #: Runs of the case, each with its own noise; its scores are their means.
     trials: int = 1
+    #: Which run this is (the depth-error cases' run ``i`` all draw the same noise: common random
+    #: numbers, so their differences are the depth error's alone).
+    trial: int = 0
 
     @property
     def speed_m_s(self) -> float:
@@ -104,18 +110,22 @@ def standard_cases(
 def translation_cases(delay_s: float = 1.0) -> list[PredictionCase]:
     """Lateral drift at 0.3 and 0.5 m/s and an approach at 0.5 m/s with the plane at 3 and 6 m, a 30 °/s
     pan with 0.5 m/s drift, and the drift at 6 m with a rangefinder wrong by each of
-    :data:`DEPTH_ERRORS`."""
+    :data:`DEPTH_ERRORS`; each the mean of a few runs."""
     cases = [
-        PredictionCase("drift", delay_s, 0.0, velocity_m_s=(0.0, v, 0.0), plane_m=d)
+        PredictionCase("drift", delay_s, 0.0, velocity_m_s=(0.0, v, 0.0), plane_m=d, trials=MOVING_TRIALS)
         for d in TRANSLATION_PLANES_M
         for v in TRANSLATION_SPEEDS_M_S
     ]
     cases += [
-        PredictionCase("approach", delay_s, 0.0, velocity_m_s=(0.5, 0.0, 0.0), plane_m=d)
+        PredictionCase(
+            "approach", delay_s, 0.0, velocity_m_s=(0.5, 0.0, 0.0), plane_m=d, trials=MOVING_TRIALS
+        )
         for d in TRANSLATION_PLANES_M
     ]
     cases += [
-        PredictionCase("pan+drift", delay_s, 30.0, velocity_m_s=(0.0, 0.5, 0.0), plane_m=d)
+        PredictionCase(
+            "pan+drift", delay_s, 30.0, velocity_m_s=(0.0, 0.5, 0.0), plane_m=d, trials=MOVING_TRIALS
+        )
         for d in TRANSLATION_PLANES_M
     ]
     cases += [

@@ -191,7 +191,7 @@ def evaluate(
     with that plane, and composed knowing it (or the rangefinder's reading of it)."""
     compositors: dict[float | None, Compositor] = {}
     results: list[Score] = []
-    runs = [case for case in cases for _ in range(case.trials)]
+    runs = [dataclasses.replace(case, trial=i) for case in cases for i in range(case.trials)]
     for case, run, true_view, ptz, omni in case_frames(
         rig=rig,
         world=world,
@@ -330,6 +330,9 @@ def case_frames(
     still_omni: dict[float | None, Image] = {}
     rng = np.random.default_rng(seed)
     position_rng = np.random.default_rng([seed, 31])
+    # The moving cases' IMU noise has a stream of its own too: their figures are the same whatever
+    # delays and rates the hovering cases before them are run at.
+    moving_rng = np.random.default_rng([seed, 7])
     case_list = list(cases)
     for case in tqdm(case_list, desc="eval prediction", unit="case", disable=not progress, file=sys.stderr):
         scene = world
@@ -337,7 +340,10 @@ def case_frames(
             scene = worlds.get(case.plane_m) or worlds.setdefault(
                 case.plane_m, dataclasses.replace(world, plane=Plane(distance_m=case.plane_m))
             )
-        run = _simulate(case, dyn, rng, position_rng, position_noise_m)
+        imu, positions = (moving_rng if case.speed_m_s > 0 else rng), position_rng
+        if case.depth_error is not None:  # the same noise for every depth error of one trial
+            imu, positions = (np.random.default_rng([seed, 11, case.trial, i]) for i in (0, 1))
+        run = _simulate(case, dyn, imu, positions, position_noise_m)
         # The true view at T uses the true attitude and position; the histories hold noisy samples.
         true_view = render_ptz(scene, ptz_model, run.q_display, case.focal_display_mm, size=size)
         ptz = Frame(
