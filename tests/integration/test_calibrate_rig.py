@@ -103,7 +103,9 @@ def test_omni_rotation_within_a_tenth_of_a_degree(calibrated: dict[str, Path]) -
 
 
 def _predictive(*args: str) -> dict[str, float]:
-    out = _ok("eval", "prediction", "--delays", "1.0", "--rates", "30", "--no-progress", *args)
+    out = _ok(
+        "eval", "prediction", "--delays", "1.0", "--rates", "30", "--no-translation", "--no-progress", *args
+    )
     return {
         line.split()[0]: float(line.split("|")[1].split()[0]) for line in out.splitlines() if " 1.0 " in line
     }

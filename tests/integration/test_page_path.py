@@ -90,7 +90,7 @@ def test_its_composite_agrees_with_the_grounds_for_a_still_gimbal(page: Page, de
         watcher.wait_count(composite, 10, 30)
         page.wait_for_timeout(3000)  # the composites of the pictures on their way to the page meanwhile
         scores = []
-        for _ in range(8):  # the page's picture held, drawn at the attitude the ground's of it was made for
+        for _ in range(12):  # the page's picture held, drawn at the attitude the ground's of it was made for
             page.evaluate("window.televiewPagePath.hold(true)")
             try:
                 shown = page.evaluate("window.televiewPagePath.shown.ptz.frame_seq")
@@ -104,6 +104,8 @@ def test_its_composite_agrees_with_the_grounds_for_a_still_gimbal(page: Page, de
                 page.evaluate("window.televiewPagePath.hold(false)")
             if shot is None or shot["seq"] != shown:
                 continue  # the hold came a picture late: another try
+            if shot["omniSeq"] != _header(attachment).omni_seq:
+                continue  # the ground's view of that PTZ frame had another omni picture: another try
             rgba = np.frombuffer(base64.b64decode(shot["rgba"]), np.uint8)
             mine = np.ascontiguousarray(rgba.reshape(shot["height"], shot["width"], 4)[..., 2::-1])
             ground = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)

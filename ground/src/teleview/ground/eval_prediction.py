@@ -23,6 +23,7 @@ import numpy as np
 from skimage.metrics import structural_similarity
 from tqdm import tqdm
 
+from teleview.common.cameras import ZoomPinhole
 from teleview.common.geometry import optical_rotation
 from teleview.common.images import Image
 from teleview.common.rig import RigConfig
@@ -309,6 +310,18 @@ def _motion(case: PredictionCase, run: PredictionRun, plane: InspectionPlane) ->
     return motion
 
 
+def _with_earlier(
+    run: PredictionRun, scene: World, model: ZoomPinhole, focal_mm: float, size: tuple[int, int]
+) -> PredictionRun:
+    """``run`` with its earlier PTZ pictures rendered (the plane sweep's), at the composite's size: the
+    sweep works at a third of it."""
+    frames = tuple(
+        Frame(render_ptz(scene, model, q, focal_mm, size=size, centre=run.centre_at(t)), t, focal_mm)
+        for t, q in run.earlier
+    )
+    return dataclasses.replace(run, earlier_frames=frames)
+
+
 def case_frames(
     *,
     rig: RigConfig,
@@ -352,18 +365,7 @@ def case_frames(
             case.focal_capture_mm,
         )
         if case.depth_error is not None:
-            frames = tuple(
-                Frame(
-                    # At the composite's size: the sweep works at a third of it.
-                    render_ptz(
-                        scene, ptz_model, q, case.focal_capture_mm, size=size, centre=run.centre_at(t)
-                    ),
-                    t,
-                    case.focal_capture_mm,
-                )
-                for t, q in run.earlier
-            )
-            run = dataclasses.replace(run, earlier_frames=frames)
+            run = _with_earlier(run, scene, ptz_model, case.focal_capture_mm, size)
         omni_at = run.centre_capture + real.omni.t_bo()
         if case.speed_m_s > 0:
             omni_image = render_omni(scene, real.omni.camera(), real.omni.r_bo(), omni_at)

@@ -94,16 +94,7 @@ class GroundService(ServiceBase):
             rerun=rerun,
         )
         self._pub_keyframe: dict[str, zenoh.Publisher] = {}
-        display = DisplaySettings(
-            settings.size,
-            settings.mode,
-            jpeg_quality,
-            self.ahead_ns,
-            self.delay,
-            settings.attitude_trigger,
-            plane_m=settings.plane_m,
-        )
-        self._make_decoding_and_display(display, shown, arrivals)
+        self._make_decoding_and_display(self._display_settings(jpeg_quality), shown, arrivals)
         self.page_feed = PageFeed(
             self.display.compositor,
             history=self.history,
@@ -116,6 +107,12 @@ class GroundService(ServiceBase):
         self.page_feed.plane_tracker = self.display.plane_tracker
         self.ingest.after_attitude = self.page_feed.pose
         self.decoding.on_due = self.page_feed.due
+
+    def _display_settings(self, jpeg_quality: int) -> DisplaySettings:
+        s = self.settings
+        return DisplaySettings(
+            s.size, s.mode, jpeg_quality, self.ahead_ns, self.delay, s.attitude_trigger, plane_m=s.plane_m
+        )
 
     def _make_decoding_and_display(self, settings: DisplaySettings, shown: Shown, arrivals: Arrivals) -> None:
         self.decoding = Decoding(
