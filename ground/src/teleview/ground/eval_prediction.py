@@ -53,7 +53,7 @@ from teleview.ground.plane_depth import SweepPicture, refine_motion
 from teleview.ground.positions import PositionHistory
 from teleview.ground.predict import InspectionPlane
 from teleview.sim.gimbal_dynamics import GimbalDynamics, GimbalDynamicsConfig, measure
-from teleview.sim.render import render_omni, render_ptz
+from teleview.sim.render import render_omni, render_omni_fast, render_ptz, render_ptz_fast
 from teleview.sim.world import Plane, World
 
 __all__ = [
@@ -316,7 +316,7 @@ def _with_earlier(
     """``run`` with its earlier PTZ pictures rendered (the plane sweep's), at the composite's size: the
     sweep works at a third of it."""
     frames = tuple(
-        Frame(render_ptz(scene, model, q, focal_mm, size=size, centre=run.centre_at(t)), t, focal_mm)
+        Frame(render_ptz_fast(scene, model, q, focal_mm, size=size, centre=run.centre_at(t)), t, focal_mm)
         for t, q in run.earlier
     )
     return dataclasses.replace(run, earlier_frames=frames)
@@ -343,9 +343,9 @@ def case_frames(
     still_omni: dict[float | None, Image] = {}
     rng = np.random.default_rng(seed)
     position_rng = np.random.default_rng([seed, 31])
-    # The moving cases' IMU noise has a stream of its own too: their figures are the same whatever
-    # delays and rates the hovering cases before them are run at.
-    moving_rng = np.random.default_rng([seed, 7])
+    # The moving cases' noise has streams of its own too: their figures are the same whatever delays and
+    # rates the hovering cases before them are run at.
+    moving_rng, moving_positions = np.random.default_rng([seed, 7]), np.random.default_rng([seed, 13])
     case_list = list(cases)
     for case in tqdm(case_list, desc="eval prediction", unit="case", disable=not progress, file=sys.stderr):
         scene = world
@@ -353,14 +353,17 @@ def case_frames(
             scene = worlds.get(case.plane_m) or worlds.setdefault(
                 case.plane_m, dataclasses.replace(world, plane=Plane(distance_m=case.plane_m))
             )
-        imu, positions = (moving_rng if case.speed_m_s > 0 else rng), position_rng
+        imu, positions = (moving_rng, moving_positions) if case.speed_m_s > 0 else (rng, position_rng)
         if case.depth_error is not None:  # the same noise for every depth error of one trial
             imu, positions = (np.random.default_rng([seed, 11, case.trial, i]) for i in (0, 1))
         run = _simulate(case, dyn, imu, positions, position_noise_m)
         # The true view at T uses the true attitude and position; the histories hold noisy samples.
-        true_view = render_ptz(scene, ptz_model, run.q_display, case.focal_display_mm, size=size)
+        # A scene with a plane: a view of the plane alone is one warp of its texture, as exact as the
+        # pixel-by-pixel render (the same picture), 70 times quicker; anything else is rendered exactly.
+        ptz_render = render_ptz_fast if scene.plane is not None else render_ptz
+        true_view = ptz_render(scene, ptz_model, run.q_display, case.focal_display_mm, size=size)
         ptz = Frame(
-            render_ptz(scene, ptz_model, run.q_capture, case.focal_capture_mm, centre=run.centre_capture),
+            ptz_render(scene, ptz_model, run.q_capture, case.focal_capture_mm, centre=run.centre_capture),
             run.capture_ns,
             case.focal_capture_mm,
         )
@@ -368,7 +371,8 @@ def case_frames(
             run = _with_earlier(run, scene, ptz_model, case.focal_capture_mm, size)
         omni_at = run.centre_capture + real.omni.t_bo()
         if case.speed_m_s > 0:
-            omni_image = render_omni(scene, real.omni.camera(), real.omni.r_bo(), omni_at)
+            # The omni from where the vehicle was: on the grid (54 dB against the exact render).
+            omni_image = render_omni_fast(scene, real.omni.camera(), real.omni.r_bo(), omni_at)
         elif case.plane_m in still_omni:
             omni_image = still_omni[case.plane_m]
         else:
