@@ -14,16 +14,14 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
-import time
 from typing import Any
 
 import numpy as np
 
-from teleview.common.devices import MavlinkGimbal, parse_udp_endpoint
+from teleview.common.devices import MavlinkGimbal
 from teleview.common.geometry import InvalidQuaternion, as_quat, quat_multiply, quat_to_matrix
 from teleview.onboard.gimbal.base import AttitudeReading, Gimbal, GimbalError
-from teleview.onboard.gimbal.mavlink_link import BootClock, MavlinkLink, load_signing_key, mavlink2
+from teleview.onboard.gimbal.mavlink_link import BootClock, MavlinkLink, MavlinkPeer, mavlink2
 
 log = logging.getLogger("teleview.onboard.gimbal")
 
@@ -34,61 +32,22 @@ class MavlinkGimbalDriver(Gimbal):
     def __init__(self, config: MavlinkGimbal) -> None:
         super().__init__()
         self.config = config
-        self._link: MavlinkLink | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._peer = MavlinkPeer(
+            config, name="gimbal", mav_type=mavlink2.MAV_TYPE_GCS, handle=self._handle, log=log
+        )
         self._clock = BootClock()
         self._body_clock = BootClock()
-        self._state = "down"
         self.invalid_attitude = 0
+
+    @property
+    def _link(self) -> MavlinkLink | None:
+        return self._peer.link
 
     def connect(self) -> None:
         try:
-            peer = parse_udp_endpoint(self.config.endpoint)
-            bind = parse_udp_endpoint(self.config.bind)
-            key = load_signing_key(self.config.signing_key_file) if self.config.signing_key_file else None
-            self._link = MavlinkLink(
-                bind=bind,
-                peer=peer,
-                system_id=self.config.system_id,
-                component_id=self.config.component_id,
-                key=key,
-            )
+            self._peer.start()
         except (ValueError, OSError) as exc:
             raise GimbalError(f"gimbal {self.config.endpoint}: {exc}") from exc
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="mavlink-gimbal", daemon=True)
-        self._thread.start()
-        log.info(
-            "gimbal: MAVLink 2 to %s from %s%s",
-            self.config.endpoint,
-            self._link.address,
-            " (signed)" if key else "",
-        )
-
-    def _run(self) -> None:
-        link = self._link
-        assert link is not None
-        next_heartbeat = time.monotonic()
-        while not self._stop.is_set():
-            now = time.monotonic()
-            if now >= next_heartbeat:
-                link.send(
-                    link.mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-                )
-                next_heartbeat = now + self.config.heartbeat_s
-            for message, _ in link.poll(min(0.05, max(0.0, next_heartbeat - time.monotonic()))):
-                self._handle(message, time.time_ns())
-            self._update_state()
-
-    def _update_state(self) -> None:
-        link = self._link
-        last = None if link is None else link.last_rx_monotonic
-        up = last is not None and time.monotonic() - last <= self.config.link_timeout_s
-        state = "up" if up else ("lost" if last is not None else "down")
-        if state != self._state:
-            log.info("gimbal link %s (%s)", state, self.config.endpoint)
-            self._state = state
 
     def _handle(self, message: Any, arrival_ns: int) -> None:
         kind = message.get_type()
@@ -147,28 +106,7 @@ class MavlinkGimbalDriver(Gimbal):
         )
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-            self._thread = None
-        if self._link is not None:
-            self._link.close()
-            self._link = None
+        self._peer.close()
 
     def link(self) -> dict[str, float | int | str]:
-        link = self._link
-        out: dict[str, float | int | str] = {
-            "driver": "mavlink",
-            "state": self._state,
-            "endpoint": self.config.endpoint,
-        }
-        if link is None:
-            return out
-        last = link.last_rx_monotonic
-        out["last_rx_age_s"] = -1.0 if last is None else round(time.monotonic() - last, 3)
-        out["signed"] = int(link.signing)
-        out["send_errors"] = link.send_errors
-        out["invalid_attitude"] = self.invalid_attitude
-        out.update({f"rx_{k.lower()}": v for k, v in link.received.items()})
-        out.update({f"rejected_{k}": v for k, v in link.rejected.items()})
-        return out
+        return {**self._peer.health(), "invalid_attitude": self.invalid_attitude}

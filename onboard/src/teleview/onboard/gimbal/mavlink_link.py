@@ -7,14 +7,19 @@ signing is on, or cannot be decoded are dropped and counted by reason, never rai
 from __future__ import annotations
 
 import hashlib
+import logging
 import select
 import socket
+import threading
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from pymavlink.dialects.v20 import common as mavlink2
+
+from teleview.common.devices import parse_udp_endpoint
 
 MAVLINK2_MAGIC = 0xFD
 SIGNED_FLAG = 0x01
@@ -144,6 +149,112 @@ class BootClock:
         stamp = boot_ms * 1_000_000 + min(self._offsets)
         self._last = max(stamp, self._last + 1)
         return self._last
+
+
+class PeerConfig(Protocol):
+    """What a MAVLink driver's config says of its link (``MavlinkGimbal``, ``MavlinkAutopilot``)."""
+
+    @property
+    def endpoint(self) -> str: ...
+    @property
+    def bind(self) -> str: ...
+    @property
+    def system_id(self) -> int: ...
+    @property
+    def component_id(self) -> int: ...
+    @property
+    def signing_key_file(self) -> str | None: ...
+    @property
+    def heartbeat_s(self) -> float: ...
+    @property
+    def link_timeout_s(self) -> float: ...
+
+
+class MavlinkPeer:
+    """A driver's MAVLink 2 link to one device, on a thread of its own: heartbeats of ``mav_type`` to
+    the configured endpoint, every message received handed to ``handle`` (with its arrival, this host's
+    ns clock), and the link's state (down, up, lost) logged as ``{name} link ...`` when it changes."""
+
+    def __init__(
+        self,
+        config: PeerConfig,
+        *,
+        name: str,
+        mav_type: int,
+        handle: Callable[[Any, int], None],
+        log: logging.Logger,
+        link_id: int = 0,
+    ) -> None:
+        self.config, self.name, self.mav_type, self.handle, self.log = config, name, mav_type, handle, log
+        self.link_id = link_id
+        self.link: MavlinkLink | None = None
+        self.state = "down"
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        """Open the link and start its thread; ValueError or OSError (naming why) if it cannot open."""
+        c = self.config
+        key = load_signing_key(c.signing_key_file) if c.signing_key_file else None
+        self.link = MavlinkLink(
+            bind=parse_udp_endpoint(c.bind),
+            peer=parse_udp_endpoint(c.endpoint),
+            system_id=c.system_id,
+            component_id=c.component_id,
+            key=key,
+            link_id=self.link_id,
+        )
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f"mavlink-{self.name}", daemon=True)
+        self._thread.start()
+        signed = " (signed)" if key else ""
+        self.log.info("%s: MAVLink 2 to %s from %s%s", self.name, c.endpoint, self.link.address, signed)
+
+    def _run(self) -> None:
+        link = self.link
+        assert link is not None
+        next_heartbeat = time.monotonic()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                link.send(link.mav.heartbeat_encode(self.mav_type, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+                next_heartbeat = now + self.config.heartbeat_s
+            for message, _ in link.poll(min(0.05, max(0.0, next_heartbeat - time.monotonic()))):
+                self.handle(message, time.time_ns())
+            last = link.last_rx_monotonic
+            up = last is not None and time.monotonic() - last <= self.config.link_timeout_s
+            state = "up" if up else ("lost" if last is not None else "down")
+            if state != self.state:
+                self.log.info("%s link %s (%s)", self.name, state, self.config.endpoint)
+                self.state = state
+
+    def close(self) -> None:
+        """Stop the thread and close the link; safe to call twice."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(2.0)
+            self._thread = None
+        if self.link is not None:
+            self.link.close()
+            self.link = None
+
+    def health(self) -> dict[str, float | int | str]:
+        """The link's state and counters."""
+        link = self.link
+        out: dict[str, float | int | str] = {
+            "driver": "mavlink",
+            "state": self.state,
+            "endpoint": self.config.endpoint,
+        }
+        if link is None:
+            return out
+        last = link.last_rx_monotonic
+        out["last_rx_age_s"] = -1.0 if last is None else round(time.monotonic() - last, 3)
+        out["signed"] = int(link.signing)
+        out["send_errors"] = link.send_errors
+        out.update({f"rx_{k.lower()}": v for k, v in link.received.items()})
+        out.update({f"rejected_{k}": v for k, v in link.rejected.items()})
+        return out
 
 
 def nan() -> float:
