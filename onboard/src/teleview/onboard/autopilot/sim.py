@@ -7,6 +7,7 @@ import time
 
 from teleview.common.devices import SimAutopilot
 from teleview.onboard.autopilot.base import F64, Autopilot, PoseReading, RangeReading
+from teleview.onboard.sample_loop import SampleLoop
 from teleview.sim.vehicle import VehicleWander, WanderConfig, range_to_plane
 
 #: The simulated rangefinder looks north, along the inspection plane's normal.
@@ -23,36 +24,24 @@ class SimAutopilotDriver(Autopilot):
             spread_m=config.spread_m, time_s=config.wander_s, velocity_m_s=config.velocity_m_s
         )
         self.vehicle = VehicleWander(wander, seed=config.seed)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._loop = SampleLoop("sim-autopilot", config.rate_hz, self._sample)
         self._state_lock = threading.Lock()
         self.samples = 0
 
     def connect(self) -> None:
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="sim-autopilot", daemon=True)
-        self._thread.start()
+        self._loop.start()
 
-    def _run(self) -> None:
-        period = 1.0 / self.config.rate_hz
-        last = time.monotonic()
-        next_tick = last
-        while not self._stop.is_set():
-            next_tick += period
-            if self._stop.wait(max(0.0, next_tick - time.monotonic())):  # the sample clock
-                break
-            now = time.monotonic()
-            with self._state_lock:
-                self.vehicle.step(now - last)
-                position, velocity = self.vehicle.position.copy(), self.vehicle.velocity.copy()
-            last = now
-            stamp = time.time_ns()
-            if self.config.range_plane_m is not None:
-                self._emit_range(
-                    RangeReading(stamp, range_to_plane(position, RANGE_NORMAL, self.config.range_plane_m))
-                )
-            self.samples += 1
-            self._emit_pose(PoseReading(stamp, position, velocity, source="sim"))
+    def _sample(self, dt_s: float) -> None:
+        with self._state_lock:
+            self.vehicle.step(dt_s)
+            position, velocity = self.vehicle.position.copy(), self.vehicle.velocity.copy()
+        stamp = time.time_ns()
+        if self.config.range_plane_m is not None:
+            self._emit_range(
+                RangeReading(stamp, range_to_plane(position, RANGE_NORMAL, self.config.range_plane_m))
+            )
+        self.samples += 1
+        self._emit_pose(PoseReading(stamp, position, velocity, source="sim"))
 
     def centre(self) -> F64:
         """The true position (what the simulated cameras render from)."""
@@ -60,14 +49,7 @@ class SimAutopilotDriver(Autopilot):
             return self.vehicle.position.copy()
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-            self._thread = None
+        self._loop.close()
 
     def link(self) -> dict[str, float | int | str]:
-        return {
-            "driver": "sim",
-            "state": "up" if self._thread is not None else "down",
-            "samples": self.samples,
-        }
+        return {"driver": "sim", "state": "up" if self._loop.running else "down", "samples": self.samples}

@@ -10,6 +10,7 @@ import numpy as np
 from teleview.common.devices import SimGimbal
 from teleview.common.geometry import Quat
 from teleview.onboard.gimbal.base import AttitudeReading, Gimbal
+from teleview.onboard.sample_loop import SampleLoop
 from teleview.sim.gimbal_dynamics import GimbalDynamics, GimbalDynamicsConfig, measure
 
 
@@ -27,38 +28,23 @@ class SimGimbalDriver(Gimbal):
             )
         )
         self._rng = np.random.default_rng(seed)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._loop = SampleLoop("sim-gimbal", config.rate_hz, self._sample)
         self._cmd_lock = threading.Lock()
         self.samples = 0
 
     def connect(self) -> None:
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="sim-gimbal", daemon=True)
-        self._thread.start()
+        self._loop.start()
 
-    def _run(self) -> None:
-        period = 1.0 / self.config.rate_hz
-        last = time.monotonic()
-        next_tick = last
-        while not self._stop.is_set():
-            next_tick += period
-            if self._stop.wait(max(0.0, next_tick - time.monotonic())):  # the sample clock
-                break
-            now = time.monotonic()
-            with self._cmd_lock:
-                self.dynamics.step(now - last)
-                state = self.dynamics.state()
-            last = now
-            q, rate = measure(state, self._rng, self.config.imu_noise_deg)
-            self.samples += 1
-            self._emit_attitude(AttitudeReading(time.time_ns(), q, rate))
+    def _sample(self, dt_s: float) -> None:
+        with self._cmd_lock:
+            self.dynamics.step(dt_s)
+            state = self.dynamics.state()
+        q, rate = measure(state, self._rng, self.config.imu_noise_deg)
+        self.samples += 1
+        self._emit_attitude(AttitudeReading(time.time_ns(), q, rate))
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(2.0)
-            self._thread = None
+        self._loop.close()
 
     def pointing(self) -> Quat:
         """The true attitude: a still gimbal's picture stays the same while its IMU readings jitter (and
@@ -77,6 +63,6 @@ class SimGimbalDriver(Gimbal):
     def link(self) -> dict[str, float | int | str]:
         return {
             "driver": "sim",
-            "state": "up" if self._thread is not None else "down",
+            "state": "up" if self._loop.running else "down",
             "samples": self.samples,
         }
