@@ -179,10 +179,13 @@ class PositionHistory:
             t0, t1 = self._t[i - 1], self._t[i]
             f = (t - t0) / (t1 - t0)
             return np.asarray(self._p[i - 1] * (1.0 - f) + self._p[i] * f)
+        # Least squares of p = a + b dt, in closed form: the line through the means.
         dt = (np.asarray(self._t[lo:hi], np.float64) - t) / NS
-        a = np.stack([np.ones_like(dt), dt], axis=1)
-        coef, *_ = np.linalg.lstsq(a, np.stack(self._p[lo:hi]), rcond=None)
-        return np.asarray(coef[0])
+        p = np.stack(self._p[lo:hi])
+        dt_mean, p_mean = dt.mean(), p.mean(axis=0)
+        d = dt - dt_mean
+        slope = (d @ (p - p_mean)) / float(d @ d)
+        return np.asarray(p_mean - slope * dt_mean)
 
     def velocity(self) -> F64:
         """The newest velocity (m/s, NED)."""
@@ -229,7 +232,7 @@ class PositionHistory:
             return None, f"refused: {refused}"
         try:
             at_display = self.at(display_ns)
-            ptz = self.at(ptz_capture_ns) - at_display
+            ptz = np.zeros(3) if ptz_capture_ns == display_ns else self.at(ptz_capture_ns) - at_display
             omni = ptz if omni_capture_ns is None else self.at(omni_capture_ns) - at_display
         except HistoryEmpty:
             return None, "no pose"
