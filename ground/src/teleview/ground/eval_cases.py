@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from teleview.ground.compositor import MODES
+from teleview.ground.plane_tracker import BASELINES_S
 
 DELAYS_S = (0.1, 0.5, 1.0, 1.5)
 RATES_DEG_S = (10.0, 30.0, 60.0)
@@ -23,10 +24,8 @@ TURN_DIRECTION_DEG = -20.0
 WARMUP_S = 0.5
 ATTITUDE_HZ = 200.0
 POSITION_HZ = 50.0
-#: How long before the capture the plane sweep's other PTZ pictures were taken (s).
-SWEEP_BASELINES_S = (0.6, 0.8, 1.0)
-#: The sweep's pictures' attitudes are the mean of the IMU's samples this near (ns).
-SWEEP_SMOOTH_NS = 25_000_000
+#: How long before the capture the plane sweep's other PTZ pictures were taken (s): as the live ground's.
+SWEEP_BASELINES_S = BASELINES_S
 #: The autopilot's local position noise (m, 1 sigma: an EKF's output, smooth at the millimetre scale)
 #: and its velocity's (m/s).
 POSITION_NOISE_M = 0.002

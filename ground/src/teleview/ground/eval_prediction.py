@@ -37,7 +37,6 @@ from teleview.ground.eval_cases import (
     RATES_DEG_S,
     ROTATION_ONLY,
     SWEEP_BASELINES_S,
-    SWEEP_SMOOTH_NS,
     TURN_DIRECTION_DEG,
     VELOCITY_NOISE_M_S,
     WARMUP_S,
@@ -49,7 +48,7 @@ from teleview.ground.eval_cases import (
     write_json,
 )
 from teleview.ground.history import NS, AttitudeHistory
-from teleview.ground.plane_depth import SweepPicture, refine_motion
+from teleview.ground.plane_depth import ATTITUDE_SMOOTH_NS, SweepPicture, refine_motion
 from teleview.ground.positions import PositionHistory
 from teleview.ground.predict import InspectionPlane
 from teleview.sim.gimbal_dynamics import GimbalDynamics, GimbalDynamicsConfig, measure
@@ -277,7 +276,7 @@ def _refined(
         return SweepPicture(
             frame.image,
             model.intrinsics(frame.focal_mm, size),
-            optical_rotation(run.history.smoothed(t_ns, SWEEP_SMOOTH_NS)),
+            optical_rotation(run.history.smoothed(t_ns, ATTITUDE_SMOOTH_NS)),
             centre,
         )
 

@@ -33,6 +33,8 @@ F32 = NDArray[np.float32]
 WORK_WIDTH = 480
 #: The parallax between the sweep's nearest and farthest candidates must reach this (working px).
 MIN_PARALLAX_PX = 2.0
+#: A picture's attitude for the sweep is the mean of the IMU's samples this near its capture (ns).
+ATTITUDE_SMOOTH_NS = 25_000_000
 #: A sweep within this fraction of its prior agrees with it (the attitudes' noise makes the sweep's
 #: own error about 1-1.5 % at 0.5 m of motion and 6 m): the prior stands.
 AGREE = 0.02
@@ -136,12 +138,24 @@ def sweep_plane(
     return PlaneFit(1.0 / (fine[top] + offset * (fine[1] - fine[0])), float(y1), parallax)
 
 
+def sweep_planes(
+    olders: Sequence[SweepPicture], newer: SweepPicture, prior: InspectionPlane, *, width: int = WORK_WIDTH
+) -> PlaneFit | None:
+    """:func:`sweep_plane` between ``newer`` and each of ``olders``, their inverse depths averaged,
+    weighted by the parallax each spans (the attitudes' noise averages out); None when no pair fits."""
+    fits = [f for f in (sweep_plane(older, newer, prior, width=width) for older in olders) if f is not None]
+    if not fits:
+        return None
+    weights = np.array([f.parallax_px for f in fits])
+    inverse = float(np.average([1.0 / f.distance_m for f in fits], weights=weights))
+    return PlaneFit(1.0 / inverse, float(np.mean([f.score for f in fits])), float(weights.max()))
+
+
 def refine_motion(
     motion: Motion, olders: Sequence[SweepPicture], newer: SweepPicture
 ) -> tuple[Motion, PlaneFit | None]:
-    """``motion`` with its plane's distance measured by :func:`sweep_plane` around its own, between
-    ``newer`` and each of ``olders`` (their inverse depths averaged, weighted by the parallax each spans:
-    the attitudes' noise averages out); the pictures' centres are from the PTZ's centre at display time,
+    """``motion`` with its plane's distance measured by :func:`sweep_planes` around its own; the
+    pictures' centres are from the PTZ's centre at display time,
     as ``motion``'s are. Unchanged when no pair fits, or the fit agrees with the prior within
     :data:`AGREE`."""
     if motion.plane is None or motion.plane.at_infinity:
@@ -149,12 +163,9 @@ def refine_motion(
     n = np.asarray(motion.plane.normal, np.float64)
     ahead = float(n @ newer.centre)  # the plane is nearer the newer picture's centre by this much
     prior = InspectionPlane(normal=motion.plane.normal, distance_m=motion.plane.distance_m - ahead)
-    fits = [f for f in (sweep_plane(older, newer, prior) for older in olders) if f is not None]
-    if not fits:
+    fit = sweep_planes(olders, newer, prior)
+    if fit is None:
         return motion, None
-    weights = np.array([f.parallax_px for f in fits])
-    inverse = float(np.average([1.0 / f.distance_m for f in fits], weights=weights))
-    fit = PlaneFit(1.0 / inverse, float(np.mean([f.score for f in fits])), float(weights.max()))
     if abs(fit.distance_m - prior.distance_m) <= AGREE * prior.distance_m:
         return motion, fit  # they agree within what the sweep can tell: the reading stands
     plane = InspectionPlane(normal=motion.plane.normal, distance_m=fit.distance_m + ahead)

@@ -25,7 +25,7 @@ from teleview.common.geometry import optical_rotation
 from teleview.common.images import Image, as_image
 from teleview.ground.compositor import Frame, Motion
 from teleview.ground.history import NS, AttitudeHistory, HistoryError
-from teleview.ground.plane_depth import AGREE, WORK_WIDTH, SweepPicture, sweep_plane
+from teleview.ground.plane_depth import AGREE, ATTITUDE_SMOOTH_NS, WORK_WIDTH, SweepPicture, sweep_planes
 from teleview.ground.positions import PositionHistory
 from teleview.ground.predict import InspectionPlane
 
@@ -36,8 +36,6 @@ KEEP_S = 2.5
 KEEP_EVERY_S = 0.1
 #: A measured plane is used this long after the newest picture it was measured on (s).
 FRESH_S = 2.0
-#: The IMU's samples within this of a picture's capture are averaged for its attitude (ns).
-SMOOTH_NS = 25_000_000
 
 
 @dataclass(frozen=True)
@@ -100,7 +98,7 @@ class PlaneTracker:
                 [0.0, 0.0, 1.0],
             ]
         )
-        r = optical_rotation(self.history.smoothed(kept.capture_ns, SMOOTH_NS))
+        r = optical_rotation(self.history.smoothed(kept.capture_ns, ATTITUDE_SMOOTH_NS))
         return SweepPicture(kept.grey, k_small, r, self.positions.at(kept.capture_ns))
 
     def measure(self, now_ns: int) -> Measured | None:
@@ -133,14 +131,12 @@ class PlaneTracker:
             return None
         self.sweeps += 1
         prior = motion.plane
-        fits = [f for f in (sweep_plane(p, newer, prior, width=newest.grey.shape[1]) for p in pictures) if f]
-        if not fits:
+        fit = sweep_planes(pictures, newer, prior, width=newest.grey.shape[1])
+        if fit is None:
             return None
-        weights = np.array([f.parallax_px for f in fits])
-        distance = 1.0 / float(np.average([1.0 / f.distance_m for f in fits], weights=weights))
         n = np.asarray(prior.normal, np.float64)
         self.fits += 1
-        self.measured = Measured(prior.normal, distance + float(n @ newer.centre), newest.capture_ns)
+        self.measured = Measured(prior.normal, fit.distance_m + float(n @ newer.centre), newest.capture_ns)
         return self.measured
 
     def apply(self, motion: Motion | None, display_ns: int, why: str) -> tuple[Motion | None, str]:
