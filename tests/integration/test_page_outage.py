@@ -152,7 +152,10 @@ def test_the_page_shows_nothing_corrupt_and_resumes_at_the_first_keyframe(radio:
     # decoded without its reference would be), and the decoder reported no error.
     between = sorted({p["seq"] for p in paints if last_before < p["seq"] < keyframe["seq"]})
     assert not between, f"pictures shown that came before the keyframe after the gap: {between}"
-    decoded = [s for s in stats["decodedSeqs"]["ptz"] if last_before < s < keyframe["seq"]]
+    # A picture that came before the gap but was not yet due when it began is decoded on its reference, the
+    # picture before it; one of after the gap, before the keyframe, would be decoded without it.
+    seqs = set(stats["decodedSeqs"]["ptz"])  # the last 64 decoded: the oldest of them cannot be judged
+    decoded = [s for s in seqs if last_before < s < keyframe["seq"] and s - 1 not in seqs and s > min(seqs)]
     assert not decoded, f"pictures decoded without their reference, after the gap: {decoded}"
     assert stats["streams"]["ptz"]["errors"] == errors_before and stats["malformed"] == 0, stats
     assert stats["streams"]["ptz"]["gaps"] >= 1, stats["streams"]["ptz"]
